@@ -1,0 +1,87 @@
+//! Environments: the [`Env`] interface, the [`Task`] cost interface, the model-input transform,
+//! the 3-dof arm and a 1-D point mass for planner tests ([`point_mass`]).
+
+pub mod point_mass;
+mod task;
+mod transform;
+
+pub use task::Task;
+pub use transform::InputTransform;
+
+use rand::RngCore;
+use serde::{Deserialize, Serialize};
+
+use crate::Result;
+
+/// Static description of an environment: dimensions, action bounds and control period.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EnvSpec {
+    /// Short name, e.g. `arm3` or `point_mass`.
+    pub name: String,
+    /// Dimension p of the state s.
+    pub state_dim: usize,
+    /// Dimension a of the action u.
+    pub action_dim: usize,
+    /// Lower action bound per component.
+    pub action_low: Vec<f64>,
+    /// Upper action bound per component.
+    pub action_high: Vec<f64>,
+    /// Control period in seconds (the action is held over it).
+    pub dt: f64,
+    /// Indices of state components that are angles; models see them as (cos, sin).
+    pub angle_dims: Vec<usize>,
+}
+
+/// A simulated system driven one control period at a time.
+///
+/// The state is a plain `f64` vector; [`Env::transition`] is the pure dynamics (it is what an
+/// oracle model steps), and [`Env::step`] applies it to the environment's own state.
+///
+/// ```
+/// use mneme::env::{Env, point_mass::PointMass};
+/// use rand::SeedableRng;
+///
+/// let mut env = PointMass::new(Default::default())?;
+/// let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+/// let s0 = env.reset(&mut rng);
+/// let s1 = env.step(&[1.0])?; // full force for one period
+/// assert!(s1[1] > s0[1]); // the velocity grew
+/// assert!(env.step(&[f64::NAN]).is_err()); // non-finite actions are errors, not NaN states
+/// # Ok::<(), mneme::Error>(())
+/// ```
+pub trait Env {
+    /// Dimensions, bounds and control period.
+    fn spec(&self) -> &EnvSpec;
+
+    /// The current state.
+    fn state(&self) -> &[f64];
+
+    /// Puts the environment in a (possibly random) initial state and returns it.
+    fn reset(&mut self, rng: &mut dyn RngCore) -> Vec<f64>;
+
+    /// Sets the current state; errors on a wrong length or non-finite values.
+    fn set_state(&mut self, state: &[f64]) -> Result<()>;
+
+    /// The pure dynamics: writes into `next` the state one control period after `state` under
+    /// `action` (held over the period). Out-of-bounds actions are clipped; non-finite ones are
+    /// errors.
+    fn transition(&self, state: &[f64], action: &[f64], next: &mut [f64]) -> Result<()>;
+
+    /// Advances the environment by one control period and returns the new state.
+    fn step(&mut self, action: &[f64]) -> Result<Vec<f64>> {
+        let mut next = vec![0.0; self.spec().state_dim];
+        self.transition(self.state(), action, &mut next)?;
+        self.set_state(&next)?;
+        Ok(next)
+    }
+}
+
+/// Validates an action (length, finiteness) and clips it into `[low, high]` into `out`.
+pub(crate) fn clip_action(spec: &EnvSpec, action: &[f64], out: &mut [f64]) -> Result<()> {
+    crate::error::check_len("action", spec.action_dim, action.len())?;
+    crate::error::check_finite("action", action)?;
+    for (i, (o, &a)) in out.iter_mut().zip(action).enumerate() {
+        *o = a.clamp(spec.action_low[i], spec.action_high[i]);
+    }
+    Ok(())
+}

@@ -1,0 +1,14 @@
+//! mneme: model-based control that remembers.
+//!
+//! Probabilistic world models with closed-form uncertainty (a neural feature map whose last layer
+//! is an exact Bayesian linear regression with heteroskedastic noise), a memory of one model per
+//! kind of dynamics met, per-step recognition of the remembered dynamics, and MPC (iCEM with
+//! trajectory sampling) over the recognised model.
+//!
+//! Modules by concept: [`env`] (environments and tasks), [`io`] (files).
+
+pub mod env;
+pub mod error;
+pub mod io;
+
+pub use error::{Error, Result};
