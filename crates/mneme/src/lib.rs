@@ -5,8 +5,9 @@
 //! kind of dynamics met, per-step recognition of the remembered dynamics, and MPC (iCEM with
 //! trajectory sampling) over the recognised model.
 //!
-//! Modules by concept: [`env`] (environments and tasks), [`io`] (files).
+//! Modules by concept: [`env`] (environments and tasks), [`io`] (files), [`bench`] (timing harness).
 
+pub mod bench;
 pub mod env;
 pub mod error;
 pub mod io;
