@@ -1,5 +1,9 @@
 //! The `mneme` command-line tool.
 
+mod cmd;
+
+use std::process::ExitCode;
+
 use clap::{Parser, Subcommand};
 
 /// Model-based control that remembers.
@@ -11,9 +15,17 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
-enum Command {}
+enum Command {
+    /// Run the main experiment (for now: the arm demo with the PD baseline).
+    Run(cmd::run::RunArgs),
+    /// Inspect the simulated arm.
+    #[command(subcommand)]
+    Env(cmd::env::EnvCommand),
+    /// Simulate an action sequence on the arm and write the trajectory as CSV.
+    Rollout(cmd::rollout::RolloutArgs),
+}
 
-fn main() -> anyhow::Result<()> {
+fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
@@ -21,5 +33,16 @@ fn main() -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    match cli.command {}
+    let result = match cli.command {
+        Command::Run(args) => cmd::run::run(args),
+        Command::Env(command) => cmd::env::run(command),
+        Command::Rollout(args) => cmd::rollout::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

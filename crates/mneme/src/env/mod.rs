@@ -1,6 +1,7 @@
 //! Environments: the [`Env`] interface, the [`Task`] cost interface, the model-input transform,
-//! the 3-dof arm and a 1-D point mass for planner tests ([`point_mass`]).
+//! the 3-dof arm ([`arm`]) and a 1-D point mass for planner tests ([`point_mass`]).
 
+pub mod arm;
 pub mod point_mass;
 mod task;
 mod transform;

@@ -1,0 +1,5 @@
+//! One module per subcommand.
+
+pub mod env;
+pub mod rollout;
+pub mod run;
