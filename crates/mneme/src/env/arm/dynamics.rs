@@ -53,16 +53,20 @@ impl ArmDynamics {
     pub fn mass_matrix(&self, q: &[f64; DOF]) -> [[f64; DOF]; DOF] {
         let phi = absolute(q);
         let mut m = [[0.0; DOF]; DOF];
-        // (S^T D S)_ij = sum_{a >= i, b >= j} D_ab
-        for (i, row) in m.iter_mut().enumerate() {
-            for (j, mij) in row.iter_mut().enumerate() {
+        // (S^T D S)_ij = sum_{a >= i, b >= j} D_ab; upper triangle, mirrored so M is exactly
+        // symmetric.
+        for i in 0..DOF {
+            for j in i..DOF {
+                let mut mij = 0.0;
                 for a in i..DOF {
                     for b in j..DOF {
-                        *mij += self.c[a][b] * (phi[a] - phi[b]).cos();
+                        mij += self.c[a][b] * (phi[a] - phi[b]).cos();
                     }
                 }
+                m[i][j] = mij;
+                m[j][i] = mij;
             }
-            row[i] += self.armature[i];
+            m[i][i] += self.armature[i];
         }
         m
     }
