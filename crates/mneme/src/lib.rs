@@ -11,5 +11,6 @@ pub mod bench;
 pub mod env;
 pub mod error;
 pub mod io;
+pub mod model;
 
 pub use error::{Error, Result};

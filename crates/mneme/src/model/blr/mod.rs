@@ -1,0 +1,334 @@
+//! The heteroskedastic Bayesian last layer (DESIGN.md §3): exact Bayesian multivariate linear
+//! regression on the network's features with per-row full noise covariance, in f64.
+//!
+//! Weights beta = vec(B^T) (rows of B in R^{d x p} stacked: index `k * p + j` is feature k,
+//! output j). Prior beta ~ N(beta0, alpha^-1 I_d (x) V0); likelihood y_i ~ N(B^T phi_i, P_i^-1).
+//! The posterior is kept in information form, Lambda = sum_i (phi_i phi_i^T) (x) P_i +
+//! alpha I (x) V0^-1 = R R^T, with mean mu = beta0 + Lambda^-1 Phi_I^T S^-1 (y - Phi_I beta0);
+//! nothing is ever inverted explicitly. Everything here is in the (z-scored) units the network
+//! was trained in; the world model converts likelihoods to original units.
+
+mod batch;
+mod evidence;
+mod linalg;
+mod predictive;
+mod sample;
+#[cfg(test)]
+mod tests;
+
+pub use batch::Batch;
+pub use predictive::{JointPredictive, Predictive};
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, Par};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{check_finite, check_len};
+use crate::{Error, Result};
+use evidence::EvidenceCurve;
+use linalg::{Factor, cholesky, column, log_det, solve_lower, solve_lower_transpose};
+
+/// Where the prior over the last-layer weights is centred.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PriorMean {
+    /// beta0 = 0.
+    Zero,
+    /// beta0 = the trained mean head Z: the posterior shrinks towards what training found.
+    #[default]
+    TrainedHead,
+}
+
+/// The output covariance V0 of the matrix-normal prior MN(B0, alpha^-1 I, V0).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PriorOutputCov {
+    /// V0 = mean over the training rows of Sigma(x_i).
+    #[default]
+    MeanNoise,
+    /// V0 = I.
+    Identity,
+}
+
+/// Settings of the Bayesian last layer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BlrConfig {
+    /// Prior mean of the weights.
+    pub prior_mean: PriorMean,
+    /// Prior output covariance.
+    pub prior_output_cov: PriorOutputCov,
+    /// Fixed prior precision alpha; `None` chooses it by maximising the evidence.
+    pub alpha: Option<f64>,
+    /// Lower end of the evidence search for alpha.
+    pub alpha_min: f64,
+    /// Upper end of the evidence search for alpha.
+    pub alpha_max: f64,
+}
+
+impl Default for BlrConfig {
+    fn default() -> Self {
+        Self {
+            prior_mean: PriorMean::default(),
+            prior_output_cov: PriorOutputCov::default(),
+            alpha: None,
+            alpha_min: 1e-6,
+            alpha_max: 1e6,
+        }
+    }
+}
+
+impl BlrConfig {
+    /// Checks the alpha settings.
+    pub fn validate(&self) -> Result<()> {
+        if let Some(a) = self.alpha {
+            if !(a.is_finite() && a > 0.0) {
+                return Err(Error::config(
+                    "blr.alpha",
+                    format!("must be positive, got {a}"),
+                ));
+            }
+        }
+        let (lo, hi) = (self.alpha_min, self.alpha_max);
+        if !(lo.is_finite() && lo > 0.0 && hi.is_finite() && hi > lo) {
+            return Err(Error::config(
+                "blr.alpha_min",
+                format!("need 0 < alpha_min < alpha_max < inf, got [{lo}, {hi}]"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The exact posterior over the last-layer weights.
+#[derive(Clone, Debug)]
+pub struct Posterior {
+    d: usize,
+    p: usize,
+    mean: Vec<f64>,
+    prior_mean: Vec<f64>,
+    lambda: Mat<f64>,
+    factor: Factor,
+    alpha: f64,
+    v0: Mat<f64>,
+    log_evidence: f64,
+    rank: usize,
+}
+
+impl Posterior {
+    /// Fits the posterior to `batch` with targets `y` (n x p, row-major). `head` is the trained
+    /// mean head Z (d x p, row-major), required when the prior is centred on it.
+    pub fn fit(
+        batch: &Batch<'_>,
+        y: &[f64],
+        head: Option<&[f64]>,
+        config: &BlrConfig,
+    ) -> Result<Self> {
+        config.validate()?;
+        let (n, d, p) = (batch.n, batch.d, batch.p);
+        let dp = d * p;
+        check_len("targets (n x p)", n * p, y.len())?;
+        check_finite("targets", y)?;
+        let prior_mean = match (config.prior_mean, head) {
+            (PriorMean::Zero, _) => vec![0.0; dp],
+            (PriorMean::TrainedHead, Some(z)) => {
+                check_len("trained head (d x p)", dp, z.len())?;
+                check_finite("trained head", z)?;
+                z.to_vec()
+            }
+            (PriorMean::TrainedHead, None) => {
+                return Err(Error::config(
+                    "blr.prior_mean",
+                    "`trained_head` needs the trained mean head; none was given",
+                ));
+            }
+        };
+        let (a, b, r_s_r) = data_terms(batch, y, &prior_mean);
+        let v0 = match config.prior_output_cov {
+            PriorOutputCov::Identity => Mat::identity(p, p),
+            PriorOutputCov::MeanNoise if n == 0 => Mat::identity(p, p),
+            PriorOutputCov::MeanNoise => mean_noise_covariance(batch),
+        };
+        let l0 = cholesky(v0.as_ref(), "prior output covariance V0")?;
+        let constant =
+            (n * p) as f64 * (2.0 * std::f64::consts::PI).ln() - batch.log_det_precision() + r_s_r;
+        let curve = EvidenceCurve::new(&a, &b, l0.l.as_ref(), d, constant)?;
+        if curve.rank < dp {
+            tracing::warn!(
+                "last-layer data term is rank-deficient (rank {} of {dp}: duplicate features or \
+                 fewer rows than weights); the prior keeps the posterior proper",
+                curve.rank
+            );
+        }
+        let alpha = match config.alpha {
+            Some(a) => a,
+            None => curve.maximise(config.alpha_min, config.alpha_max),
+        };
+        // Lambda = A + alpha I (x) V0^-1, with V0^-1 from its factor.
+        let mut v0_inv = Mat::identity(p, p);
+        solve_lower(l0.l.as_ref(), &mut v0_inv);
+        solve_lower_transpose(l0.l.as_ref(), &mut v0_inv);
+        let mut lambda = a;
+        for k in 0..d {
+            for j in 0..p {
+                for m in 0..p {
+                    lambda[(k * p + j, k * p + m)] += alpha * v0_inv[(j, m)];
+                }
+            }
+        }
+        let factor = cholesky(lambda.as_ref(), "posterior precision Lambda")?;
+        for i in 0..dp {
+            lambda[(i, i)] += factor.jitter;
+        }
+        let mut delta = column(&b);
+        solve_lower(factor.l.as_ref(), &mut delta);
+        let b_lambda_b: f64 = (0..dp).map(|i| delta[(i, 0)] * delta[(i, 0)]).sum();
+        solve_lower_transpose(factor.l.as_ref(), &mut delta);
+        let mean = (0..dp).map(|i| prior_mean[i] + delta[(i, 0)]).collect();
+        // Evidence at the chosen alpha from the factor (the eigen form is used for the search).
+        let log_det_prior_cov = -(dp as f64) * alpha.ln() + d as f64 * log_det(l0.l.as_ref());
+        let log_evidence =
+            -0.5 * (constant + log_det_prior_cov + log_det(factor.l.as_ref()) - b_lambda_b);
+        Ok(Self {
+            d,
+            p,
+            mean,
+            prior_mean,
+            lambda,
+            factor,
+            alpha,
+            v0,
+            log_evidence,
+            rank: curve.rank,
+        })
+    }
+
+    /// Feature dimension d.
+    pub fn feature_dim(&self) -> usize {
+        self.d
+    }
+
+    /// Output dimension p.
+    pub fn output_dim(&self) -> usize {
+        self.p
+    }
+
+    /// Posterior mean of beta = vec(B^T) (length d p; B row-major d x p).
+    pub fn mean(&self) -> &[f64] {
+        &self.mean
+    }
+
+    /// Prior mean beta0.
+    pub fn prior_mean(&self) -> &[f64] {
+        &self.prior_mean
+    }
+
+    /// The prior precision alpha in use.
+    pub fn alpha(&self) -> f64 {
+        self.alpha
+    }
+
+    /// The prior output covariance V0 (p x p, row-major).
+    pub fn prior_output_cov(&self) -> Vec<f64> {
+        let p = self.p;
+        (0..p * p).map(|i| self.v0[(i / p, i % p)]).collect()
+    }
+
+    /// log p(Y | alpha) of the training data at the chosen alpha (z-scored units).
+    pub fn log_evidence(&self) -> f64 {
+        self.log_evidence
+    }
+
+    /// Jitter that had to be added to Lambda's diagonal to factor it (0 when none).
+    pub fn jitter(&self) -> f64 {
+        self.factor.jitter
+    }
+
+    /// Numerical rank of the data term (d p when the features are well conditioned).
+    pub fn data_rank(&self) -> usize {
+        self.rank
+    }
+
+    /// Posterior covariance Lambda^-1 as a dense d p x d p matrix (row-major). For inspection
+    /// and tests: it costs (dp)^3, and the rest of the API never forms it.
+    pub fn covariance(&self) -> Vec<f64> {
+        let dp = self.d * self.p;
+        let mut inv = Mat::identity(dp, dp);
+        solve_lower(self.factor.l.as_ref(), &mut inv);
+        solve_lower_transpose(self.factor.l.as_ref(), &mut inv);
+        (0..dp * dp).map(|i| inv[(i / dp, i % dp)]).collect()
+    }
+}
+
+/// The data term A = sum_i (phi_i phi_i^T) (x) P_i as p(p+1)/2 weighted Gram matrices
+/// Phi^T diag(P[j,m]) Phi (one GEMM each), b = Phi_I^T S^-1 r and r^T S^-1 r, with
+/// r = y - Phi_I beta0.
+fn data_terms(batch: &Batch<'_>, y: &[f64], beta0: &[f64]) -> (Mat<f64>, Vec<f64>, f64) {
+    let (n, d, p) = (batch.n, batch.d, batch.p);
+    let (dp, pp) = (d * p, p * p);
+    let phi = Mat::from_fn(n, d, |i, k| batch.phi[i * d + k]);
+    let mut prec = vec![0.0; n * pp];
+    for i in 0..n {
+        batch.precision_row(i, &mut prec[i * pp..(i + 1) * pp]);
+    }
+    let mut a = Mat::zeros(dp, dp);
+    let mut scaled = Mat::zeros(n, d);
+    let mut gram = Mat::zeros(d, d);
+    for j in 0..p {
+        for m in j..p {
+            for k in 0..d {
+                for i in 0..n {
+                    scaled[(i, k)] = phi[(i, k)] * prec[i * pp + j * p + m];
+                }
+            }
+            matmul(
+                gram.as_mut(),
+                Accum::Replace,
+                phi.transpose(),
+                scaled.as_ref(),
+                1.0,
+                Par::Seq,
+            );
+            for k in 0..d {
+                for l in 0..d {
+                    a[(k * p + j, l * p + m)] = gram[(k, l)];
+                    a[(k * p + m, l * p + j)] = gram[(k, l)];
+                }
+            }
+        }
+    }
+    // Weighted residuals q_i = P_i r_i, then b = Phi^T Q flattened row-major.
+    let mut q = Mat::zeros(n, p);
+    let mut r_s_r = 0.0;
+    let mut r = vec![0.0; p];
+    for i in 0..n {
+        let phi_i = batch.phi_row(i);
+        for j in 0..p {
+            let fit: f64 = (0..d).map(|k| phi_i[k] * beta0[k * p + j]).sum();
+            r[j] = y[i * p + j] - fit;
+        }
+        for j in 0..p {
+            let qj: f64 = (0..p).map(|m| prec[i * pp + j * p + m] * r[m]).sum();
+            q[(i, j)] = qj;
+            r_s_r += r[j] * qj;
+        }
+    }
+    let bt = phi.transpose() * &q;
+    let b = (0..dp).map(|i| bt[(i / p, i % p)]).collect();
+    (a, b, r_s_r)
+}
+
+/// Mean over rows of Sigma(x_i).
+fn mean_noise_covariance(batch: &Batch<'_>) -> Mat<f64> {
+    let p = batch.p;
+    let mut acc = vec![0.0; p * p];
+    let mut row = vec![0.0; p * p];
+    for i in 0..batch.n {
+        batch.covariance_row(i, &mut row);
+        for (a, r) in acc.iter_mut().zip(&row) {
+            *a += r;
+        }
+    }
+    let n = batch.n as f64;
+    Mat::from_fn(p, p, |j, m| acc[j * p + m] / n)
+}

@@ -1,0 +1,3 @@
+//! World models: the Bayesian last layer ([`blr`]).
+
+pub mod blr;
