@@ -5,11 +5,13 @@
 //! kind of dynamics met, per-step recognition of the remembered dynamics, and MPC (iCEM with
 //! trajectory sampling) over the recognised model.
 //!
-//! Modules by concept: [`env`] (environments and tasks), [`io`] (files), [`bench`] (timing harness).
+//! Modules by concept: [`env`] (environments and tasks), [`plan`] (iCEM MPC over any dynamics
+//! model), [`io`] (files), [`bench`] (timing harness).
 
 pub mod bench;
 pub mod env;
 pub mod error;
 pub mod io;
+pub mod plan;
 
 pub use error::{Error, Result};
