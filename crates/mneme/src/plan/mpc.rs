@@ -1,0 +1,104 @@
+//! The model-predictive controller: a planner plus a rollout, one action per control step.
+
+use rand::RngCore;
+use serde::{Deserialize, Serialize};
+
+use super::icem::{Icem, IcemSettings};
+use super::model::DynamicsModel;
+use super::planner::{ActionBounds, Planner};
+use super::rollout::{Rollout, RolloutSettings};
+use super::shooting::{RandomShooting, RandomShootingSettings};
+use crate::Result;
+use crate::env::{EnvSpec, Task};
+
+/// Which planner, with its settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlannerSettings {
+    /// iCEM (plain CEM is [`IcemSettings::plain_cem`]).
+    Icem(IcemSettings),
+    /// Random shooting.
+    RandomShooting(RandomShootingSettings),
+}
+
+impl Default for PlannerSettings {
+    fn default() -> Self {
+        Self::Icem(IcemSettings::default())
+    }
+}
+
+impl PlannerSettings {
+    /// Builds the planner for the given action bounds (validating the settings).
+    pub fn build(&self, bounds: ActionBounds) -> Result<Box<dyn Planner + Send>> {
+        Ok(match self {
+            Self::Icem(s) => Box::new(Icem::new(s.clone(), bounds)?),
+            Self::RandomShooting(s) => Box::new(RandomShooting::new(s.clone(), bounds)?),
+        })
+    }
+}
+
+/// Settings of [`Mpc`].
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MpcSettings {
+    /// The optimiser over action sequences.
+    pub planner: PlannerSettings,
+    /// Particles, threads and terminal cost of the rollouts.
+    pub rollout: RolloutSettings,
+}
+
+/// Receding-horizon control: at every step, plan over the model from the current state and
+/// return the first action of the chosen sequence (warm-starting the next step).
+pub struct Mpc {
+    planner: Box<dyn Planner + Send>,
+    rollout: Rollout,
+    action: Vec<f64>,
+}
+
+impl Mpc {
+    /// A controller for an environment's action space.
+    pub fn new(settings: &MpcSettings, spec: &EnvSpec) -> Result<Self> {
+        let planner = settings.planner.build(ActionBounds::from_spec(spec)?)?;
+        Ok(Self {
+            planner,
+            rollout: Rollout::new(settings.rollout.clone())?,
+            action: vec![0.0; spec.action_dim],
+        })
+    }
+
+    /// Forgets the warm start; call at the start of every episode.
+    pub fn reset(&mut self) {
+        self.planner.reset();
+    }
+
+    /// The action to apply in `state` to approach `goal`, planned over `model`.
+    pub fn act<M, T>(
+        &mut self,
+        model: &mut M,
+        task: &T,
+        state: &[f64],
+        goal: &[f64],
+        rng: &mut dyn RngCore,
+    ) -> Result<&[f64]>
+    where
+        M: DynamicsModel + Sync + ?Sized,
+        T: Task + Sync + ?Sized,
+    {
+        crate::error::check_len(
+            "mpc model action_dim",
+            self.action.len(),
+            model.action_dim(),
+        )?;
+        let mut objective = self.rollout.objective(model, task, state, goal)?;
+        let u = self.planner.plan(&mut objective, rng)?;
+        for (dst, &src) in self.action.iter_mut().zip(u) {
+            *dst = f64::from(src);
+        }
+        Ok(&self.action)
+    }
+
+    /// The planner (for its chosen sequence and cost).
+    pub fn planner(&self) -> &dyn Planner {
+        &*self.planner
+    }
+}

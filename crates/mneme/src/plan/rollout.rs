@@ -1,0 +1,286 @@
+//! Trajectory sampling: a dynamics model plus a task cost, as an [`Objective`] over action
+//! sequences, split over worker threads deterministically.
+
+use rand::{RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::model::{DynamicsModel, Scratch};
+use super::planner::Objective;
+use crate::env::Task;
+use crate::{Error, Result};
+
+/// Settings of [`Rollout`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RolloutSettings {
+    /// Particles P per action sequence (trajectory sampling); the cost is their mean.
+    pub num_particles: usize,
+    /// Weight of a terminal cost `stage_cost(s_H, 0, goal)` added to the summed stage costs.
+    pub terminal_weight: f64,
+    /// Worker threads; 0 = the available parallelism.
+    pub threads: usize,
+    /// The population is cut into this many chunks, each with its own random stream derived from
+    /// the planner's; results depend on it but never on `threads`.
+    pub num_chunks: usize,
+}
+
+impl Default for RolloutSettings {
+    fn default() -> Self {
+        Self {
+            num_particles: 5,
+            terminal_weight: 0.0,
+            threads: 0,
+            num_chunks: 4,
+        }
+    }
+}
+
+impl RolloutSettings {
+    /// Checks every range; errors name the field.
+    pub fn validate(&self) -> Result<()> {
+        if self.num_particles == 0 {
+            return Err(Error::config("num_particles", "must be at least 1"));
+        }
+        if self.num_chunks == 0 {
+            return Err(Error::config("num_chunks", "must be at least 1"));
+        }
+        if !(self.terminal_weight.is_finite() && self.terminal_weight >= 0.0) {
+            return Err(Error::config("terminal_weight", "must be finite and >= 0"));
+        }
+        Ok(())
+    }
+}
+
+/// Buffers of one worker thread (grown on first use, reused afterwards).
+#[derive(Debug, Default)]
+struct Worker {
+    states: Vec<f32>,
+    next: Vec<f32>,
+    actions: Vec<f32>,
+    row_costs: Vec<f32>,
+    terminal: Vec<f32>,
+    /// Sequence costs of this worker's chunks, indexed by sequence.
+    out: Vec<f32>,
+    scratch: Scratch,
+    error: Option<Error>,
+}
+
+fn grow(v: &mut Vec<f32>, len: usize) -> &mut [f32] {
+    if v.len() < len {
+        v.resize(len, 0.0);
+    }
+    &mut v[..len]
+}
+
+/// Rolls action sequences through a [`DynamicsModel`] and scores them with a [`Task`]: the cost of
+/// a sequence is the mean over particles of the summed stage costs `c(s_{t+1}, u_t, goal)`,
+/// t = 0..H, plus `terminal_weight c(s_H, 0, goal)`.
+#[derive(Debug)]
+pub struct Rollout {
+    s: RolloutSettings,
+    workers: Vec<Worker>,
+    start: Vec<f32>,
+    goal: Vec<f32>,
+}
+
+impl Rollout {
+    /// Validates the settings and sets up the workers.
+    pub fn new(settings: RolloutSettings) -> Result<Self> {
+        settings.validate()?;
+        let threads = match settings.threads {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            t => t,
+        };
+        let workers = (0..threads.min(settings.num_chunks))
+            .map(|_| Worker::default())
+            .collect();
+        Ok(Self {
+            s: settings,
+            workers,
+            start: Vec::new(),
+            goal: Vec::new(),
+        })
+    }
+
+    /// The settings in use.
+    pub fn settings(&self) -> &RolloutSettings {
+        &self.s
+    }
+
+    /// The objective of one control step: `model` and `task` from state `start` towards `goal`.
+    pub fn objective<'a, M, T>(
+        &'a mut self,
+        model: &'a mut M,
+        task: &'a T,
+        start: &[f64],
+        goal: &[f64],
+    ) -> Result<RolloutObjective<'a, M, T>>
+    where
+        M: DynamicsModel + Sync + ?Sized,
+        T: Task + Sync + ?Sized,
+    {
+        crate::error::check_len("rollout start state", model.state_dim(), start.len())?;
+        crate::error::check_len("rollout goal", task.goal_dim(), goal.len())?;
+        crate::error::check_finite("rollout start state", start)?;
+        self.start.clear();
+        self.start.extend(start.iter().map(|&v| v as f32));
+        self.goal.clear();
+        self.goal.extend(goal.iter().map(|&v| v as f32));
+        Ok(RolloutObjective {
+            rollout: self,
+            model,
+            task,
+        })
+    }
+}
+
+/// [`Rollout`] bound to a model, a task, a start state and a goal: an [`Objective`].
+pub struct RolloutObjective<'a, M: ?Sized, T: ?Sized> {
+    rollout: &'a mut Rollout,
+    model: &'a mut M,
+    task: &'a T,
+}
+
+impl<M, T> Objective for RolloutObjective<'_, M, T>
+where
+    M: DynamicsModel + Sync + ?Sized,
+    T: Task + Sync + ?Sized,
+{
+    fn evaluate(
+        &mut self,
+        sequences: &[f32],
+        horizon: usize,
+        costs: &mut [f32],
+        rng: &mut dyn RngCore,
+    ) -> Result<()> {
+        let n = costs.len();
+        let d = horizon * self.model.action_dim();
+        crate::error::check_len("rollout action sequences", n * d, sequences.len())?;
+        if n == 0 {
+            return Ok(());
+        }
+        let (p, np) = (self.model.state_dim(), self.rollout.s.num_particles);
+        let seed = rng.next_u64();
+        self.model.begin_rollout(np, rng)?;
+        let job = Job {
+            model: &*self.model,
+            task: self.task,
+            start: &self.rollout.start,
+            goal: &self.rollout.goal,
+            sequences,
+            horizon,
+            p,
+            np,
+            terminal_weight: self.rollout.s.terminal_weight as f32,
+            seed,
+            chunk: n.div_ceil(self.rollout.s.num_chunks.min(n)),
+            n,
+        };
+        let workers = &mut self.rollout.workers;
+        let stride = workers.len();
+        if stride == 1 {
+            job.run(&mut workers[0], 0, 1);
+        } else {
+            std::thread::scope(|scope| {
+                let (first, rest) = workers.split_at_mut(1);
+                for (w, worker) in rest.iter_mut().enumerate() {
+                    let job = &job;
+                    scope.spawn(move || job.run(worker, w + 1, stride));
+                }
+                job.run(&mut first[0], 0, stride);
+            });
+        }
+        for (w, worker) in workers.iter_mut().enumerate() {
+            if let Some(e) = worker.error.take() {
+                return Err(e);
+            }
+            for c in (w..n.div_ceil(job.chunk)).step_by(stride) {
+                let r = c * job.chunk..((c + 1) * job.chunk).min(n);
+                costs[r.clone()].copy_from_slice(&worker.out[r]);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One batch evaluation, shared read-only by the workers.
+struct Job<'a, M: ?Sized, T: ?Sized> {
+    model: &'a M,
+    task: &'a T,
+    start: &'a [f32],
+    goal: &'a [f32],
+    sequences: &'a [f32],
+    horizon: usize,
+    p: usize,
+    np: usize,
+    terminal_weight: f32,
+    seed: u64,
+    /// Sequences per chunk.
+    chunk: usize,
+    n: usize,
+}
+
+impl<M: DynamicsModel + ?Sized, T: Task + ?Sized> Job<'_, M, T> {
+    /// Runs chunks `first, first + stride, ...` on `worker`, recording the first error.
+    fn run(&self, worker: &mut Worker, first: usize, stride: usize) {
+        grow(&mut worker.out, self.n);
+        for c in (first..self.n.div_ceil(self.chunk)).step_by(stride) {
+            let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
+            rng.set_stream(c as u64);
+            let seqs = c * self.chunk..((c + 1) * self.chunk).min(self.n);
+            if let Err(e) = self.run_chunk(worker, seqs, &mut rng) {
+                worker.error = Some(e);
+                return;
+            }
+        }
+    }
+
+    fn run_chunk(
+        &self,
+        w: &mut Worker,
+        seqs: std::ops::Range<usize>,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<()> {
+        let (p, a, np) = (self.p, self.model.action_dim(), self.np);
+        let d = self.horizon * a;
+        let m = seqs.len();
+        let rows = m * np;
+        for row in grow(&mut w.states, rows * p).chunks_exact_mut(p) {
+            row.copy_from_slice(self.start);
+        }
+        grow(&mut w.next, rows * p);
+        grow(&mut w.actions, rows * a);
+        grow(&mut w.row_costs, rows).fill(0.0);
+        let my_seqs = &self.sequences[seqs.start * d..seqs.end * d];
+        for t in 0..self.horizon {
+            for block in w.actions[..rows * a].chunks_exact_mut(m * a) {
+                for (dst, seq) in block.chunks_exact_mut(a).zip(my_seqs.chunks_exact(d)) {
+                    dst.copy_from_slice(&seq[t * a..(t + 1) * a]);
+                }
+            }
+            let (s, u) = (&w.states[..rows * p], &w.actions[..rows * a]);
+            let next = &mut w.next[..rows * p];
+            self.model.step(s, u, np, next, &mut w.scratch, rng)?;
+            let rc = &mut w.row_costs[..rows];
+            self.task.add_stage_costs(next, u, self.goal, rc);
+            std::mem::swap(&mut w.states, &mut w.next);
+        }
+        if self.terminal_weight > 0.0 {
+            grow(&mut w.actions, rows * a).fill(0.0);
+            let term = grow(&mut w.terminal, rows);
+            term.fill(0.0);
+            let s = &w.states[..rows * p];
+            self.task
+                .add_stage_costs(s, &w.actions[..rows * a], self.goal, term);
+            for (c, t) in w.row_costs[..rows].iter_mut().zip(term.iter()) {
+                *c += self.terminal_weight * t;
+            }
+        }
+        let inv = 1.0 / np as f32;
+        for (i, out) in w.out[seqs].iter_mut().enumerate() {
+            *out = (0..np).map(|j| w.row_costs[j * m + i]).sum::<f32>() * inv;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,373 @@
+//! Planner tests: optimisation quality against the baselines, NaN safety, determinism across
+//! thread counts, and oracle MPC on the point mass.
+
+use rand::{Rng, RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
+use super::*;
+use crate::Result;
+use crate::env::point_mass::{PointMass, PointMassParams, PointMassTask};
+use crate::env::{Env, Task};
+
+fn bounds(a: usize) -> Result<ActionBounds> {
+    ActionBounds::new(vec![-1.0; a], vec![1.0; a])
+}
+
+/// A smooth target sequence inside the bounds, horizon h, a components.
+fn target(h: usize, a: usize) -> Vec<f32> {
+    (0..h * a)
+        .map(|k| 0.8 * ((k / a) as f32 * 0.3 + (k % a) as f32).sin())
+        .collect()
+}
+
+fn quadratic(h: usize, a: usize) -> impl FnMut(&[f32]) -> f32 {
+    let t = target(h, a);
+    move |s: &[f32]| s.iter().zip(&t).map(|(u, v)| (u - v).powi(2)).sum()
+}
+
+/// Mean over seeds of the cost a planner reaches in one (cold) planning call.
+fn one_shot(planner: &mut dyn Planner, h: usize, a: usize, seeds: u64) -> Result<f32> {
+    let mut total = 0.0;
+    for seed in 0..seeds {
+        planner.reset();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut obj = FnObjective(quadratic(h, a));
+        planner.plan(&mut obj, &mut rng)?;
+        total += quadratic(h, a)(planner.sequence());
+    }
+    Ok(total / seeds as f32)
+}
+
+#[test]
+fn icem_minimises_a_quadratic_better_than_cem_and_random_shooting() -> Result<()> {
+    let (h, a) = (15, 2);
+    let icem = IcemSettings {
+        horizon: h,
+        ..Default::default()
+    };
+    let budget = Icem::new(icem.clone(), bounds(a)?)?.budget();
+    assert_eq!(budget, 100 + 80 + 64);
+    let cem = IcemSettings {
+        horizon: h,
+        ..IcemSettings::plain_cem(budget / 3, 10, 3)
+    };
+    let rs = RandomShootingSettings {
+        population_size: budget,
+        horizon: h,
+    };
+    let c_icem = one_shot(&mut Icem::new(icem, bounds(a)?)?, h, a, 10)?;
+    let c_cem = one_shot(&mut Icem::new(cem, bounds(a)?)?, h, a, 10)?;
+    let c_rs = one_shot(&mut RandomShooting::new(rs, bounds(a)?)?, h, a, 10)?;
+    eprintln!("quadratic one-shot: icem {c_icem} cem {c_cem} rs {c_rs}");
+    assert!(c_icem < 0.8 * c_cem, "icem {c_icem} vs cem {c_cem}");
+    assert!(c_cem < c_rs, "cem {c_cem} vs rs {c_rs}");
+    Ok(())
+}
+
+#[test]
+fn icem_reaches_stated_tolerances_on_quadratics() -> Result<()> {
+    // Constant target (0.5, -0.3) over H = 15, a = 2: a 30-dimensional quadratic whose optimum
+    // is smooth, as the brown-noise prior assumes. CEM-type methods shrink their std
+    // geometrically, so 12 iterations reach an RMS error of about 0.07 (measured, seed 0) rather
+    // than machine precision; 0.1 is the stated tolerance, and the start (the midpoint) is at 0.41.
+    let f = |s: &[f32]| -> f32 {
+        s.chunks(2)
+            .map(|u| (u[0] - 0.5).powi(2) + (u[1] + 0.3).powi(2))
+            .sum()
+    };
+    let settings = IcemSettings {
+        horizon: 15,
+        num_iterations: 12,
+        ..Default::default()
+    };
+    let mut planner = Icem::new(settings, bounds(2)?)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    planner.plan(&mut FnObjective(f), &mut rng)?;
+    let rms = (f(planner.sequence()) / 30.0).sqrt();
+    assert!(rms < 0.1, "rms {rms}");
+    // In two dimensions (H = 1) the same iterations pin the optimum to 1e-2 per component.
+    let settings = IcemSettings {
+        horizon: 1,
+        num_iterations: 12,
+        ..Default::default()
+    };
+    let mut planner = Icem::new(settings, bounds(2)?)?;
+    planner.plan(&mut FnObjective(f), &mut rng)?;
+    let u = planner.sequence();
+    assert!(
+        (u[0] - 0.5).abs() < 1e-2 && (u[1] + 0.3).abs() < 1e-2,
+        "{u:?}"
+    );
+    Ok(())
+}
+
+#[test]
+fn a_sequence_whose_cost_is_nan_is_never_chosen() -> Result<()> {
+    // The unconstrained optimum (every action 0.5) lies where the objective is NaN (first
+    // action above 0.2) or +inf / -inf (other regions): the planner must stay where it is finite.
+    let f = |s: &[f32]| -> f32 {
+        if s[0] > 0.2 {
+            f32::NAN
+        } else if s[0] < -0.9 {
+            f32::NEG_INFINITY
+        } else {
+            s.iter().map(|u| (u - 0.5).powi(2)).sum()
+        }
+    };
+    for execute in [Execute::Best, Execute::Mean] {
+        let settings = IcemSettings {
+            horizon: 5,
+            execute,
+            ..Default::default()
+        };
+        let mut planner = Icem::new(settings, bounds(1)?)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..20 {
+            let u = planner.plan(&mut FnObjective(f), &mut rng)?[0];
+            assert!((-0.9..=0.2).contains(&u), "{execute:?}: chose {u}");
+            if execute == Execute::Best {
+                assert!(planner.cost().is_finite() && planner.cost() < NON_FINITE_COST);
+                assert!(
+                    (u - 0.2).abs() < 0.1,
+                    "best should press against 0.2, got {u}"
+                );
+            }
+        }
+    }
+    let mut rs = RandomShooting::new(
+        RandomShootingSettings {
+            population_size: 50,
+            horizon: 5,
+        },
+        bounds(1)?,
+    )?;
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    for _ in 0..20 {
+        let u = rs.plan(&mut FnObjective(f), &mut rng)?[0];
+        assert!((-0.9..=0.2).contains(&u), "random shooting chose {u}");
+    }
+    // All-NaN: the planner still returns an in-bounds action and reports the penalty.
+    let mut planner = Icem::new(IcemSettings::default(), bounds(1)?)?;
+    let u = planner.plan(&mut FnObjective(|_: &[f32]| f32::NAN), &mut rng)?[0];
+    assert!((-1.0..=1.0).contains(&u));
+    assert_eq!(planner.cost(), NON_FINITE_COST);
+    Ok(())
+}
+
+/// A point-mass-like model with a per-particle force gain (drawn per rollout) and aleatoric
+/// velocity noise: exercises particles and the per-chunk random streams.
+struct NoisyPointMass {
+    gains: Vec<f32>,
+    sigma: f32,
+}
+
+impl DynamicsModel for NoisyPointMass {
+    fn state_dim(&self) -> usize {
+        2
+    }
+    fn action_dim(&self) -> usize {
+        1
+    }
+    fn begin_rollout(&mut self, num_particles: usize, rng: &mut dyn RngCore) -> Result<()> {
+        self.gains.clear();
+        for _ in 0..num_particles {
+            let z: f32 = rng.sample(StandardNormal);
+            self.gains.push(1.0 + 0.1 * z);
+        }
+        Ok(())
+    }
+    fn step(
+        &self,
+        states: &[f32],
+        actions: &[f32],
+        num_particles: usize,
+        next: &mut [f32],
+        _scratch: &mut Scratch,
+        rng: &mut dyn RngCore,
+    ) -> Result<()> {
+        let m = actions.len() / num_particles;
+        for (r, (s, o)) in states.chunks(2).zip(next.chunks_mut(2)).enumerate() {
+            let z: f32 = rng.sample(StandardNormal);
+            o[0] = s[0] + 0.05 * s[1];
+            o[1] = s[1] + 0.05 * self.gains[r / m] * actions[r] + self.sigma * z;
+        }
+        Ok(())
+    }
+}
+
+/// Runs one point-mass episode from x = 0 towards `goal`; returns the final distance and the
+/// summed true stage cost.
+fn episode(
+    settings: &MpcSettings,
+    model: &mut (dyn DynamicsModel + Sync),
+    goal: f64,
+    steps: usize,
+    seed: u64,
+) -> Result<(f64, f64)> {
+    let mut env = PointMass::new(PointMassParams::default())?;
+    let task = PointMassTask::default();
+    let mut mpc = Mpc::new(settings, env.spec())?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    env.reset(&mut rng);
+    mpc.reset();
+    let mut total = 0.0;
+    for _ in 0..steps {
+        let state = env.state().to_vec();
+        let u = mpc.act(model, &task, &state, &[goal], &mut rng)?.to_vec();
+        let s = env.step(&u)?;
+        let f = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<_>>();
+        total += f64::from(task.stage_cost(&f(&s), &f(&u), &[goal as f32]));
+    }
+    Ok((task.distance(env.state(), &[goal]), total))
+}
+
+fn oracle() -> Result<Oracle<PointMass>> {
+    Ok(Oracle::new(PointMass::new(PointMassParams::default())?))
+}
+
+fn with_planner(planner: PlannerSettings) -> MpcSettings {
+    MpcSettings {
+        planner,
+        rollout: RolloutSettings {
+            num_particles: 1,
+            ..Default::default()
+        },
+    }
+}
+
+#[test]
+fn oracle_mpc_reaches_point_mass_goals() -> Result<()> {
+    // 80 steps = 4 s; a 1 m move at 1 m/s^2 takes 2 s bang-bang, so every goal in [-1, 1] is
+    // reachable with time to settle inside the 2 cm success radius.
+    let settings = with_planner(PlannerSettings::default());
+    let task = PointMassTask::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for seed in 0..4 {
+        let goal = task.sample_goal(&mut rng)[0];
+        let (dist, _) = episode(&settings, &mut oracle()?, goal, 80, seed)?;
+        assert!(
+            dist <= task.success_radius,
+            "goal {goal}: final distance {dist}"
+        );
+    }
+    Ok(())
+}
+
+#[test]
+fn icem_controls_the_point_mass_better_than_cem_and_random_shooting() -> Result<()> {
+    let icem = IcemSettings::default();
+    let budget = 100 + 80 + 64;
+    let planners = [
+        PlannerSettings::Icem(icem),
+        PlannerSettings::Icem(IcemSettings::plain_cem(budget / 3, 10, 3)),
+        PlannerSettings::RandomShooting(RandomShootingSettings {
+            population_size: budget,
+            horizon: 30,
+        }),
+    ];
+    let mut totals = [0.0; 3];
+    for (total, planner) in totals.iter_mut().zip(planners) {
+        for (seed, goal) in [(0, 0.8), (1, -0.6), (2, 0.3)] {
+            *total += episode(
+                &with_planner(planner.clone()),
+                &mut oracle()?,
+                goal,
+                60,
+                seed,
+            )?
+            .1;
+        }
+    }
+    eprintln!(
+        "point mass episode cost: icem {} cem {} rs {}",
+        totals[0], totals[1], totals[2]
+    );
+    assert!(totals[0] < totals[1] && totals[0] < totals[2], "{totals:?}");
+    Ok(())
+}
+
+#[test]
+fn same_seed_same_actions_with_one_and_two_threads() -> Result<()> {
+    let run = |threads: usize| -> Result<Vec<f32>> {
+        let settings = MpcSettings {
+            rollout: RolloutSettings {
+                threads,
+                num_particles: 3,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let mut model = NoisyPointMass {
+            gains: vec![],
+            sigma: 0.01,
+        };
+        let mut mpc = Mpc::new(
+            &settings,
+            PointMass::new(PointMassParams::default())?.spec(),
+        )?;
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let task = PointMassTask::default();
+        let mut state = vec![0.0, 0.0];
+        let mut actions = Vec::new();
+        for _ in 0..5 {
+            let u = mpc.act(&mut model, &task, &state, &[0.7], &mut rng)?[0];
+            actions.push(u as f32);
+            actions.extend_from_slice(mpc.planner().sequence());
+            state[1] += 0.05 * u;
+            state[0] += 0.05 * state[1];
+        }
+        Ok(actions)
+    };
+    let one = run(1)?;
+    assert_eq!(one, run(2)?);
+    assert_eq!(one, run(3)?);
+    Ok(())
+}
+
+#[test]
+fn a_model_that_diverges_is_never_followed() -> Result<()> {
+    // A model whose next state is NaN whenever the action exceeds 0.3 (and stays NaN): the goal
+    // at +1 pulls towards large actions, but every executed and planned action stays <= 0.3.
+    struct Diverging(Oracle<PointMass>);
+    impl DynamicsModel for Diverging {
+        fn state_dim(&self) -> usize {
+            2
+        }
+        fn action_dim(&self) -> usize {
+            1
+        }
+        fn step(
+            &self,
+            states: &[f32],
+            actions: &[f32],
+            np: usize,
+            next: &mut [f32],
+            scratch: &mut Scratch,
+            rng: &mut dyn RngCore,
+        ) -> Result<()> {
+            self.0.step(states, actions, np, next, scratch, rng)?;
+            for (o, &u) in next.chunks_mut(2).zip(actions) {
+                if u > 0.3 {
+                    o[0] = f32::NAN;
+                }
+            }
+            Ok(())
+        }
+    }
+    let settings = with_planner(PlannerSettings::default());
+    let mut mpc = Mpc::new(
+        &settings,
+        PointMass::new(PointMassParams::default())?.spec(),
+    )?;
+    let mut model = Diverging(oracle()?);
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let task = PointMassTask::default();
+    for _ in 0..10 {
+        let u = mpc.act(&mut model, &task, &[0.0, 0.0], &[1.0], &mut rng)?[0];
+        assert!(u <= 0.3, "executed {u}");
+        assert!(mpc.planner().sequence().iter().all(|&v| v <= 0.3));
+        assert!(mpc.planner().cost().is_finite() && mpc.planner().cost() < NON_FINITE_COST);
+    }
+    Ok(())
+}
