@@ -13,6 +13,8 @@ mod mpc;
 mod noise;
 mod planner;
 mod rollout;
+#[cfg(test)]
+mod rollout_tests;
 mod shooting;
 #[cfg(test)]
 mod tests;

@@ -256,34 +256,41 @@ fn oracle_mpc_reaches_point_mass_goals() -> Result<()> {
 
 #[test]
 fn icem_controls_the_point_mass_better_than_cem_and_random_shooting() -> Result<()> {
-    let icem = IcemSettings::default();
-    let budget = 100 + 80 + 64;
+    // A small budget (population 20, 2 elites: 20 + 16 + 13 = 49 sequences per step) is
+    // where sample efficiency shows; at the default budget the 1-D point mass is easy for all.
+    // Score: summed true stage cost over 3 s plus 100 x final distance, over 4 seeded goals.
+    // Measured on three goal sets: iCEM/CEM 0.84-0.90, iCEM/RS 0.49-0.64; asserted with margin.
+    let icem = IcemSettings {
+        population_size: 20,
+        num_elites: 2,
+        ..Default::default()
+    };
+    let budget = Icem::new(icem.clone(), bounds(1)?)?.budget();
+    assert_eq!(budget, 20 + 16 + 13);
     let planners = [
         PlannerSettings::Icem(icem),
-        PlannerSettings::Icem(IcemSettings::plain_cem(budget / 3, 10, 3)),
+        PlannerSettings::Icem(IcemSettings::plain_cem(budget / 3, 2, 3)),
         PlannerSettings::RandomShooting(RandomShootingSettings {
             population_size: budget,
             horizon: 30,
         }),
     ];
+    let mut rng = ChaCha8Rng::seed_from_u64(100);
+    let task = PointMassTask::default();
+    let goals: Vec<f64> = (0..4).map(|_| task.sample_goal(&mut rng)[0]).collect();
     let mut totals = [0.0; 3];
     for (total, planner) in totals.iter_mut().zip(planners) {
-        for (seed, goal) in [(0, 0.8), (1, -0.6), (2, 0.3)] {
-            *total += episode(
-                &with_planner(planner.clone()),
-                &mut oracle()?,
-                goal,
-                60,
-                seed,
-            )?
-            .1;
+        for (seed, &goal) in goals.iter().enumerate() {
+            let settings = with_planner(planner.clone());
+            let (dist, cost) = episode(&settings, &mut oracle()?, goal, 60, seed as u64)?;
+            *total += cost + 100.0 * dist;
         }
     }
-    eprintln!(
-        "point mass episode cost: icem {} cem {} rs {}",
-        totals[0], totals[1], totals[2]
+    assert!(totals[0] < 0.95 * totals[1], "icem vs cem: {totals:?}");
+    assert!(
+        totals[0] < 0.8 * totals[2],
+        "icem vs random shooting: {totals:?}"
     );
-    assert!(totals[0] < totals[1] && totals[0] < totals[2], "{totals:?}");
     Ok(())
 }
 
