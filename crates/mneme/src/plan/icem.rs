@@ -328,3 +328,7 @@ impl Planner for Icem {
             .sum()
     }
 }
+
+#[cfg(test)]
+#[path = "icem_tests.rs"]
+mod tests;
