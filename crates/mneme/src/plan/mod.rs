@@ -13,11 +13,14 @@ mod mpc;
 mod noise;
 mod planner;
 mod rollout;
+mod shooting;
+
+#[cfg(test)]
+mod control_tests;
+#[cfg(test)]
+mod planner_tests;
 #[cfg(test)]
 mod rollout_tests;
-mod shooting;
-#[cfg(test)]
-mod tests;
 
 pub use icem::{Execute, Icem, IcemSettings};
 pub use model::{DynamicsModel, Oracle, Scratch};
