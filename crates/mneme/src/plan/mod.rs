@@ -6,6 +6,21 @@
 //! that steps the true simulator) plus a [`crate::env::Task`] into that objective; [`Mpc`] puts
 //! the two together as a receding-horizon controller. [`ColoredNoise`] samples the power-law
 //! noise iCEM draws its action sequences from.
+//!
+//! # Plugging in a model
+//! Implement [`DynamicsModel`]: `begin_rollout` is called once per planner iteration with the
+//! number of particles (draw one posterior weight sample per particle there and keep it for the
+//! horizon); `step(&self, ..)` is then called once per time step of the horizon for each chunk of
+//! the population, with `num_particles` contiguous blocks of rows (block j = particle j), from
+//! several threads at once, so the model must be `Sync` and keep its mutable buffers in the
+//! caller's [`Scratch`]. Random numbers (aleatoric noise) must come from the `rng` argument: it
+//! is a per-chunk stream derived from the planner's seed, which makes results independent of
+//! the thread count.
+//!
+//! # Determinism
+//! All randomness flows from the `rng` passed to [`Planner::plan`] / [`Mpc::act`]; the rollout
+//! derives one stream per chunk ([`RolloutSettings::num_chunks`]) from it, so the same seed gives
+//! the same actions with 1, 2 or more threads.
 
 mod icem;
 mod model;

@@ -34,7 +34,7 @@ pub struct Scratch {
 ///
 /// ```
 /// use mneme::plan::{DynamicsModel, Scratch};
-/// use rand::RngCore;
+/// use rand::{RngCore, SeedableRng};
 ///
 /// /// x' = x + u, with particle j adding a fixed offset drawn at the start of each rollout.
 /// struct Drift { offsets: Vec<f32> }
@@ -57,8 +57,7 @@ pub struct Scratch {
 /// }
 ///
 /// let mut model = Drift { offsets: vec![] };
-/// let mut rng = rand_chacha::ChaCha8Rng::from_seed([0; 32]);
-/// # use rand::SeedableRng;
+/// let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
 /// model.begin_rollout(2, &mut rng)?;
 /// let mut next = [0.0f32; 4]; // 2 sequences x 2 particles
 /// model.step(&[0.0; 4], &[1.0; 4], 2, &mut next, &mut Scratch::default(), &mut rng)?;

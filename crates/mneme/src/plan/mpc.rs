@@ -49,6 +49,29 @@ pub struct MpcSettings {
 
 /// Receding-horizon control: at every step, plan over the model from the current state and
 /// return the first action of the chosen sequence (warm-starting the next step).
+///
+/// ```
+/// use mneme::env::point_mass::{PointMass, PointMassTask};
+/// use mneme::env::{Env, Task};
+/// use mneme::plan::{Mpc, MpcSettings, Oracle, RolloutSettings};
+/// use rand::SeedableRng;
+///
+/// let mut env = PointMass::new(Default::default())?;
+/// let mut model = Oracle::new(env.clone()); // plan over the true dynamics
+/// let task = PointMassTask::default();
+/// let rollout = RolloutSettings { num_particles: 1, ..Default::default() };
+/// let mut mpc = Mpc::new(&MpcSettings { rollout, ..Default::default() }, env.spec())?;
+/// let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+/// let goal = [0.5];
+/// mpc.reset();
+/// for _ in 0..60 {
+///     let state = env.state().to_vec();
+///     let action = mpc.act(&mut model, &task, &state, &goal, &mut rng)?.to_vec();
+///     env.step(&action)?;
+/// }
+/// assert!(task.is_success(env.state(), &goal));
+/// # Ok::<(), mneme::Error>(())
+/// ```
 pub struct Mpc {
     planner: Box<dyn Planner + Send>,
     rollout: Rollout,
