@@ -31,6 +31,8 @@ mod rollout;
 mod shooting;
 
 #[cfg(test)]
+mod alloc_tests;
+#[cfg(test)]
 mod control_tests;
 #[cfg(test)]
 mod planner_tests;

@@ -155,7 +155,8 @@ impl ActionBounds {
 }
 
 /// Replaces non-finite costs by [`NON_FINITE_COST`] and writes into `order` the indices
-/// `0..costs.len()` sorted by increasing cost (stable, so ties keep sample order).
+/// `0..costs.len()` sorted by increasing cost, ties in sample order (an unstable sort on the
+/// total order (cost, index): deterministic, and allocation-free at any population size).
 pub(crate) fn rank(costs: &mut [f32], order: &mut Vec<usize>) {
     for c in costs.iter_mut() {
         if !c.is_finite() {
@@ -164,7 +165,7 @@ pub(crate) fn rank(costs: &mut [f32], order: &mut Vec<usize>) {
     }
     order.clear();
     order.extend(0..costs.len());
-    order.sort_by(|&i, &j| costs[i].total_cmp(&costs[j]));
+    order.sort_unstable_by(|&i, &j| costs[i].total_cmp(&costs[j]).then(i.cmp(&j)));
 }
 
 #[cfg(test)]
