@@ -1,6 +1,6 @@
 //! Planning: iCEM with trajectory sampling over any dynamics model.
 //!
-//! The split follows mbrl-lib: a [`Planner`] ([`Icem`], plain CEM as an [`IcemSettings`] preset,
+//! The split follows mbrl-lib: a [`Planner`] ([`Icem`], plain CEM via [`CemSettings`],
 //! [`RandomShooting`]) optimises any [`Objective`] over action sequences and knows nothing of
 //! models; a [`Rollout`] turns a [`DynamicsModel`] (the learned world model, or the [`Oracle`]
 //! that steps the true simulator) plus a [`crate::env::Task`] into that objective; [`Mpc`] puts
@@ -22,6 +22,7 @@
 //! derives one stream per chunk ([`RolloutSettings::num_chunks`]) from it, so the same seed gives
 //! the same actions with 1, 2 or more threads.
 
+mod cem;
 mod icem;
 mod model;
 mod mpc;
@@ -39,6 +40,7 @@ mod planner_tests;
 #[cfg(test)]
 mod rollout_tests;
 
+pub use cem::CemSettings;
 pub use icem::{Execute, Icem, IcemSettings};
 pub use model::{DynamicsModel, Oracle, Scratch};
 pub use mpc::{Mpc, MpcSettings, PlannerSettings};

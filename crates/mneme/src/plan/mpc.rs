@@ -3,6 +3,7 @@
 use rand::RngCore;
 use serde::{Deserialize, Serialize};
 
+use super::cem::CemSettings;
 use super::icem::{Icem, IcemSettings};
 use super::model::DynamicsModel;
 use super::planner::{ActionBounds, Planner};
@@ -15,8 +16,10 @@ use crate::env::{EnvSpec, Task};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PlannerSettings {
-    /// iCEM (plain CEM is [`IcemSettings::plain_cem`]).
+    /// iCEM.
     Icem(IcemSettings),
+    /// Plain CEM (PETS), run as iCEM with its additions switched off.
+    Cem(CemSettings),
     /// Random shooting.
     RandomShooting(RandomShootingSettings),
 }
@@ -32,6 +35,7 @@ impl PlannerSettings {
     pub fn build(&self, bounds: ActionBounds) -> Result<Box<dyn Planner + Send>> {
         Ok(match self {
             Self::Icem(s) => Box::new(Icem::new(s.clone(), bounds)?),
+            Self::Cem(s) => Box::new(Icem::new(s.to_icem(), bounds)?),
             Self::RandomShooting(s) => Box::new(RandomShooting::new(s.clone(), bounds)?),
         })
     }

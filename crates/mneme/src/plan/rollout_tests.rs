@@ -185,6 +185,14 @@ fn settings_defaults_validate_and_unknown_fields_are_rejected() -> Result<()> {
     assert_eq!((icem.horizon, icem.execute), (12, Execute::Mean));
     assert_eq!(icem.population_size, 100);
     assert_eq!(mpc.rollout.num_particles, 2);
+    let cem: MpcSettings = toml::from_str("[planner.cem]\npopulation_size = 30\n")
+        .map_err(|e| crate::Error::config("toml", e.to_string()))?;
+    let planner = cem
+        .planner
+        .build(ActionBounds::new(vec![-1.0], vec![1.0])?)?;
+    assert_eq!(planner.budget(), 90);
+    assert_eq!(CemSettings::default().to_icem().population_size * 3, 243);
+    assert!(toml::from_str::<CemSettings>("colored_noise_exponent = 2.0").is_err());
     assert!(toml::from_str::<IcemSettings>("populaton_size = 5").is_err());
     assert!(toml::from_str::<RolloutSettings>("particles = 5").is_err());
     let field = |s: IcemSettings| match s.validate() {
