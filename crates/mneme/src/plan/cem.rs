@@ -37,8 +37,8 @@ pub struct CemSettings {
 
 impl Default for CemSettings {
     fn default() -> Self {
-        // Population 81 x 3 iterations: the default iCEM budget (100 + 80 + 64 = 244), so that
-        // default-vs-default comparisons are at an equal number of rollouts.
+        // Population 81 x 3 iterations = 243 rollouts, within one of the default iCEM budget
+        // (100 + 80 + 64 = 244), so that default-vs-default comparisons are at an equal budget.
         let icem = IcemSettings::default();
         Self {
             population_size: 81,

@@ -191,10 +191,17 @@ where
                 job.run(&mut first[0], 0, stride);
             });
         }
-        for (w, worker) in workers.iter_mut().enumerate() {
+        // Clear every worker's error (not just the first) so none leaks into the next call.
+        let mut error = None;
+        for worker in workers.iter_mut() {
             if let Some(e) = worker.error.take() {
-                return Err(e);
+                error.get_or_insert(e);
             }
+        }
+        if let Some(e) = error {
+            return Err(e);
+        }
+        for (w, worker) in workers.iter().enumerate() {
             for c in (w..n.div_ceil(job.chunk)).step_by(stride) {
                 let r = c * job.chunk..((c + 1) * job.chunk).min(n);
                 costs[r.clone()].copy_from_slice(&worker.out[r]);

@@ -255,3 +255,51 @@ fn settings_defaults_validate_and_unknown_fields_are_rejected() -> Result<()> {
     }
     Ok(())
 }
+
+/// Fails on rows whose first action is above 0.5, on every chunk that has one.
+struct Picky;
+
+impl DynamicsModel for Picky {
+    fn state_dim(&self) -> usize {
+        2
+    }
+    fn action_dim(&self) -> usize {
+        1
+    }
+    fn step(
+        &self,
+        states: &[f32],
+        actions: &[f32],
+        _np: usize,
+        next: &mut [f32],
+        _scratch: &mut Scratch,
+        _rng: &mut dyn RngCore,
+    ) -> Result<()> {
+        if actions.iter().any(|&u| u > 0.5) {
+            return Err(crate::Error::non_finite("picky model"));
+        }
+        next.copy_from_slice(states);
+        Ok(())
+    }
+}
+
+#[test]
+fn model_errors_surface_once_and_do_not_leak_into_the_next_call() -> Result<()> {
+    let settings = RolloutSettings {
+        threads: 2,
+        num_chunks: 2,
+        ..Default::default()
+    };
+    let mut rollout = Rollout::new(settings)?;
+    let task = PointMassTask::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut model = Picky;
+    let mut obj = rollout.objective(&mut model, &task, &[0.0, 0.0], &[0.5])?;
+    let mut costs = [0.0f32; 4];
+    // Both chunks (sequences 0-1 and 2-3) fail.
+    let bad = [0.9, 0.0, 0.9, 0.9];
+    assert!(obj.evaluate(&bad, 1, &mut costs, &mut rng).is_err());
+    obj.evaluate(&[0.1; 4], 1, &mut costs, &mut rng)?;
+    assert!(costs.iter().all(|c| c.is_finite()));
+    Ok(())
+}
