@@ -17,7 +17,7 @@ mod sample;
 mod tests;
 
 pub use batch::Batch;
-pub use predictive::{JointPredictive, Predictive};
+pub use predictive::{JointPredictive, Method, Predictive};
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, Par};

@@ -75,6 +75,23 @@ impl Posterior {
         g
     }
 
+    /// The p columns of G = R^-1 (phi (x) I_p) for one feature row (column j at
+    /// `out[j * d p..(j + 1) * d p]`): the epistemic covariance between rows s and t is
+    /// G_s^T G_t, which lets a sliding window update its joint covariance incrementally.
+    pub fn whitened_columns(&self, phi: &[f64]) -> Result<Vec<f64>> {
+        check_len("feature row", self.d, phi.len())?;
+        let (d, p) = (self.d, self.p);
+        let dp = d * p;
+        let mut g = Mat::zeros(dp, p);
+        for j in 0..p {
+            for k in 0..d {
+                g[(k * p + j, j)] = phi[k];
+            }
+        }
+        solve_lower(self.factor.l.as_ref(), &mut g);
+        Ok((0..p * dp).map(|t| g[(t % dp, t / dp)]).collect())
+    }
+
     /// Per-row predictive mean, aleatoric and epistemic covariance.
     pub fn predict(&self, batch: &Batch<'_>) -> Result<Vec<Predictive>> {
         let mean = self.predict_mean(batch)?;
