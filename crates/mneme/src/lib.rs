@@ -5,11 +5,14 @@
 //! kind of dynamics met, per-step recognition of the remembered dynamics, and MPC (iCEM with
 //! trajectory sampling) over the recognised model.
 //!
-//! Modules by concept: [`env`] (environments and tasks), [`io`] (files), [`bench`] (timing harness).
+//! Modules by concept: [`env`] (environments and tasks), [`model`] (the
+//! probabilistic network: features, mean and precision-factor heads, NLL training, persistence),
+//! [`io`] (files), [`bench`] (timing harness).
 
 pub mod bench;
 pub mod env;
 pub mod error;
 pub mod io;
+pub mod model;
 
 pub use error::{Error, Result};

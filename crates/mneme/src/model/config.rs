@@ -1,0 +1,213 @@
+//! Settings of the network (architecture) and of its training, validated once.
+
+use serde::{Deserialize, Serialize};
+
+use crate::{Error, Result};
+
+/// Hidden-layer non-linearity.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Activation {
+    /// SiLU / swish, `x * sigmoid(x)` (the default, as in PETS and the seed).
+    Silu,
+    /// Hyperbolic tangent.
+    Tanh,
+    /// Rectified linear unit.
+    Relu,
+}
+
+/// How the covariance head maps its raw outputs to the diagonal of the precision factor `C(x)`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PrecisionDiag {
+    /// `C_jj = softplus(a) + precision_floor`: bounds each conditional standard deviation above.
+    Softplus,
+    /// PETS-style soft bounds on `log C_jj` between learned per-output limits, which the
+    /// variance-bound penalty pulls together: guards against variance collapse and explosion.
+    SoftBoundedLog,
+}
+
+/// Architecture of the probabilistic network.
+///
+/// ```
+/// let cfg = mneme::model::NetworkConfig { hidden_width: 32, ..Default::default() };
+/// assert!(cfg.validate().is_ok());
+/// assert_eq!(cfg.hidden_layers, 3);
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NetworkConfig {
+    /// Number of hidden layers of the feature map (0 gives features `[x, 1]`).
+    pub hidden_layers: usize,
+    /// Width of every hidden layer; the feature dimension is `hidden_width + 1`.
+    pub hidden_width: usize,
+    /// Hidden-layer non-linearity.
+    pub activation: Activation,
+    /// Parameterisation of the diagonal of the precision Cholesky factor.
+    pub precision_diag: PrecisionDiag,
+    /// Floor added to the softplus diagonal (z-scored units); used by [`PrecisionDiag::Softplus`].
+    pub precision_floor: f32,
+    /// Initial `[lower, upper]` bounds of `log C_jj` (z-scored units); used by
+    /// [`PrecisionDiag::SoftBoundedLog`]. `log C_jj = -log sigma` for one output, so the default
+    /// `[-1.0, 5.0]` allows standard deviations from about 0.007 to 2.7 target standard deviations.
+    pub log_precision_bounds: [f32; 2],
+}
+
+impl Default for NetworkConfig {
+    fn default() -> Self {
+        Self {
+            hidden_layers: 3,
+            hidden_width: 64,
+            activation: Activation::Silu,
+            precision_diag: PrecisionDiag::SoftBoundedLog,
+            precision_floor: 1e-3,
+            log_precision_bounds: [-1.0, 5.0],
+        }
+    }
+}
+
+impl NetworkConfig {
+    /// Checks ranges; called by everything that builds a network from a config.
+    pub fn validate(&self) -> Result<()> {
+        if self.hidden_layers > 0 && self.hidden_width == 0 {
+            return Err(Error::config("network.hidden_width", "must be at least 1"));
+        }
+        if !(self.precision_floor.is_finite() && self.precision_floor >= 0.0) {
+            return Err(Error::config(
+                "network.precision_floor",
+                "must be finite and >= 0",
+            ));
+        }
+        let [lo, hi] = self.log_precision_bounds;
+        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+            return Err(Error::config(
+                "network.log_precision_bounds",
+                "must be finite with lower < upper",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Settings of NLL training (Adam with decoupled weight decay, minibatches, early stopping).
+///
+/// ```
+/// let cfg = mneme::model::TrainConfig { seed: 7, ..Default::default() };
+/// assert!(cfg.validate().is_ok());
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// The one seed: initialisation, hold-out split and shuffling use streams derived from it.
+    pub seed: u64,
+    /// Upper limit on passes over the training rows.
+    pub max_epochs: usize,
+    /// Rows per minibatch.
+    pub batch_size: usize,
+    /// Adam step size.
+    pub learning_rate: f32,
+    /// Decoupled (AdamW) weight decay on weight matrices (not biases or bounds).
+    pub weight_decay: f32,
+    /// Fraction of rows held out for early stopping (0 trains for `max_epochs` and keeps the last
+    /// weights).
+    pub holdout_fraction: f64,
+    /// Epochs without hold-out improvement before stopping; the best weights are kept.
+    pub patience: usize,
+    /// beta-NLL exponent (Seitzer et al. 2022): each row's loss is weighted by the (stopped)
+    /// geometric-mean variance to the power beta; 0 is the plain NLL.
+    pub beta_nll: f32,
+    /// PETS variance-bound penalty: `coef * sum_j (upper_j - lower_j)` of the learned
+    /// log-precision bounds (only with [`PrecisionDiag::SoftBoundedLog`]).
+    pub var_bound_penalty: f32,
+    /// Epochs of mean-squared-error training of the trunk and mean head before the NLL.
+    pub warm_start_epochs: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            max_epochs: 400,
+            batch_size: 64,
+            learning_rate: 1e-3,
+            weight_decay: 1e-4,
+            holdout_fraction: 0.15,
+            patience: 25,
+            beta_nll: 0.0,
+            var_bound_penalty: 0.01,
+            warm_start_epochs: 0,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<()> {
+        if self.max_epochs == 0 {
+            return Err(Error::config("train.max_epochs", "must be at least 1"));
+        }
+        if self.batch_size == 0 {
+            return Err(Error::config("train.batch_size", "must be at least 1"));
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return Err(Error::config(
+                "train.learning_rate",
+                "must be finite and > 0",
+            ));
+        }
+        if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
+            return Err(Error::config(
+                "train.weight_decay",
+                "must be finite and >= 0",
+            ));
+        }
+        if !(0.0..0.9).contains(&self.holdout_fraction) {
+            return Err(Error::config(
+                "train.holdout_fraction",
+                "must be in [0, 0.9)",
+            ));
+        }
+        if !(self.beta_nll.is_finite() && (0.0..=1.0).contains(&self.beta_nll)) {
+            return Err(Error::config("train.beta_nll", "must be in [0, 1]"));
+        }
+        if !(self.var_bound_penalty.is_finite() && self.var_bound_penalty >= 0.0) {
+            return Err(Error::config(
+                "train.var_bound_penalty",
+                "must be finite and >= 0",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The whole `model.toml`: `[network]` and `[train]` tables.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ModelConfig {
+    /// Architecture.
+    pub network: NetworkConfig,
+    /// Training.
+    pub train: TrainConfig,
+}
+
+impl ModelConfig {
+    /// Parses TOML text (`source_name` labels errors) and validates it.
+    pub fn from_toml(text: &str, source_name: &str) -> Result<Self> {
+        let cfg: Self = toml::from_str(text).map_err(|e| Error::Parse {
+            source_name: source_name.to_string(),
+            line: e
+                .span()
+                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
+                .unwrap_or(1),
+            reason: e.message().to_string(),
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Validates both parts.
+    pub fn validate(&self) -> Result<()> {
+        self.network.validate()?;
+        self.train.validate()
+    }
+}

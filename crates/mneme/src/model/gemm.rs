@@ -1,0 +1,211 @@
+//! The one audited wrapper around the f32 GEMM kernel, and the GEMM rate probe.
+//!
+//! Why matrixmultiply and not faer: on this machine both run single-core f32 GEMM at the same
+//! ~130-150 GFLOP/s at our shapes (DESIGN.md §7; `mneme bench --suite network` re-measures it as
+//! `gemm_gflops_1core`), matrixmultiply takes general row/column strides (we multiply by
+//! transposes and by the feature block of the `[h, 1]` matrix without copying) and it compiles in
+//! seconds with no dependencies, where faer pulls in a large generic stack. faer stays the choice
+//! for the f64 Cholesky of the Bayesian last layer, where it is 7x faster than the alternatives.
+//! matrixmultiply runs on the calling thread only (its `threading` feature is off), so results are
+//! bitwise reproducible.
+
+use std::time::Instant;
+
+/// A read-only strided view of a matrix stored in a slice.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Mat<'a> {
+    data: &'a [f32],
+    rows: usize,
+    cols: usize,
+    rs: usize,
+    cs: usize,
+}
+
+/// A mutable strided view of a matrix stored in a slice.
+#[derive(Debug)]
+pub(crate) struct MatMut<'a> {
+    data: &'a mut [f32],
+    rows: usize,
+    cols: usize,
+    rs: usize,
+    cs: usize,
+}
+
+/// Largest index a `rows x cols` view with strides `rs`, `cs` touches, plus one (0 if empty).
+fn extent(rows: usize, cols: usize, rs: usize, cs: usize) -> usize {
+    if rows == 0 || cols == 0 {
+        0
+    } else {
+        (rows - 1) * rs + (cols - 1) * cs + 1
+    }
+}
+
+impl<'a> Mat<'a> {
+    /// A row-major `rows x cols` matrix with row stride `rs` (>= cols). Panics if `data` is short.
+    pub(crate) fn strided(data: &'a [f32], rows: usize, cols: usize, rs: usize) -> Self {
+        assert!(
+            extent(rows, cols, rs, 1) <= data.len(),
+            "matrix view out of bounds"
+        );
+        Self {
+            data,
+            rows,
+            cols,
+            rs,
+            cs: 1,
+        }
+    }
+
+    /// A dense row-major `rows x cols` matrix.
+    pub(crate) fn new(data: &'a [f32], rows: usize, cols: usize) -> Self {
+        Self::strided(data, rows, cols, cols)
+    }
+
+    /// The transpose (a view, no copy).
+    pub(crate) fn t(self) -> Self {
+        Self {
+            rows: self.cols,
+            cols: self.rows,
+            rs: self.cs,
+            cs: self.rs,
+            ..self
+        }
+    }
+}
+
+impl<'a> MatMut<'a> {
+    /// A row-major `rows x cols` matrix with row stride `rs` (>= cols). Panics if `data` is short.
+    pub(crate) fn strided(data: &'a mut [f32], rows: usize, cols: usize, rs: usize) -> Self {
+        assert!(rs >= cols || rows <= 1, "row stride shorter than a row");
+        assert!(
+            extent(rows, cols, rs, 1) <= data.len(),
+            "matrix view out of bounds"
+        );
+        Self {
+            data,
+            rows,
+            cols,
+            rs,
+            cs: 1,
+        }
+    }
+
+    /// A dense row-major `rows x cols` matrix.
+    pub(crate) fn new(data: &'a mut [f32], rows: usize, cols: usize) -> Self {
+        Self::strided(data, rows, cols, cols)
+    }
+}
+
+/// `c = alpha * a * b + beta * c`. Panics on mismatched shapes (a programming error, never
+/// reachable from user data: every caller sizes its buffers from the network's layout).
+pub(crate) fn gemm(alpha: f32, a: Mat<'_>, b: Mat<'_>, beta: f32, c: MatMut<'_>) {
+    assert_eq!(a.cols, b.rows, "gemm inner dimensions");
+    assert_eq!(a.rows, c.rows, "gemm output rows");
+    assert_eq!(b.cols, c.cols, "gemm output columns");
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        for i in 0..m {
+            for j in 0..n {
+                let x = &mut c.data[i * c.rs + j * c.cs];
+                *x = if beta == 0.0 { 0.0 } else { beta * *x };
+            }
+        }
+        return;
+    }
+    // Strides fit in isize: every view was checked to lie inside a slice, and slices are at most
+    // isize::MAX bytes long.
+    let s = |x: usize| x as isize;
+    #[allow(unsafe_code)]
+    // SAFETY: the constructors of `Mat`/`MatMut` checked that every element index
+    // `(i, j) -> i * rs + j * cs` of each view lies inside its slice, and the asserts above
+    // checked that the shapes agree, so matrixmultiply reads and writes only inside the three
+    // slices; `c` is borrowed mutably, so it cannot alias `a` or `b`.
+    unsafe {
+        matrixmultiply::sgemm(
+            m,
+            k,
+            n,
+            alpha,
+            a.data.as_ptr(),
+            s(a.rs),
+            s(a.cs),
+            b.data.as_ptr(),
+            s(b.rs),
+            s(b.cs),
+            beta,
+            c.data.as_mut_ptr(),
+            s(c.rs),
+            s(c.cs),
+        );
+    }
+}
+
+/// Measures the single-core f32 GEMM rate in GFLOP/s with the kernel the network uses, at the
+/// shapes of its forward pass (thousands of rows times a 64-wide layer, and a wider square case).
+/// Returns the best rate over the shapes (each shape timed by its median over repeats), so the
+/// benchmarks can report what fraction of this peak the network reaches. Takes about half a
+/// second.
+pub fn gemm_gflops_1core() -> f64 {
+    let shapes = [(4096, 64, 64), (1024, 128, 128), (256, 256, 256)];
+    let mut best = 0.0f64;
+    for (m, k, n) in shapes {
+        let a: Vec<f32> = (0..m * k).map(|i| ((i % 17) as f32 - 8.0) * 0.01).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| ((i % 13) as f32 - 6.0) * 0.01).collect();
+        let mut c = vec![0.0f32; m * n];
+        let flops = 2.0 * (m * k * n) as f64;
+        let reps = ((2.0e8 / flops).ceil() as usize).max(1);
+        let mut samples = Vec::with_capacity(7);
+        for round in 0..8 {
+            let start = Instant::now();
+            for _ in 0..reps {
+                gemm(
+                    1.0,
+                    Mat::new(&a, m, k),
+                    Mat::new(&b, k, n),
+                    0.0,
+                    MatMut::new(&mut c, m, n),
+                );
+            }
+            let secs = start.elapsed().as_secs_f64();
+            if round > 0 {
+                samples.push(secs / reps as f64);
+            }
+        }
+        samples.sort_by(f64::total_cmp);
+        let median = samples[samples.len() / 2];
+        best = best.max(flops / median / 1e9);
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gemm_matches_naive_with_transposes_and_strides() {
+        let (m, k, n) = (5, 3, 4);
+        let a: Vec<f32> = (0..m * k).map(|i| i as f32 * 0.5 - 2.0).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| 1.0 - i as f32 * 0.25).collect();
+        // c = a^T^T * b, with a given as its transpose and c written with row stride n + 2.
+        let at: Vec<f32> = (0..k * m).map(|i| a[(i % m) * k + i / m]).collect();
+        let mut c = vec![7.0f32; m * (n + 2)];
+        gemm(
+            2.0,
+            Mat::new(&at, k, m).t(),
+            Mat::new(&b, k, n),
+            0.0,
+            MatMut::strided(&mut c, m, n, n + 2),
+        );
+        for i in 0..m {
+            for j in 0..n {
+                let want: f32 = (0..k).map(|l| 2.0 * a[i * k + l] * b[l * n + j]).sum();
+                assert!((c[i * (n + 2) + j] - want).abs() < 1e-5);
+            }
+            assert_eq!(c[i * (n + 2) + n], 7.0, "padding untouched");
+        }
+    }
+}

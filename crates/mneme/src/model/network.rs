@@ -1,0 +1,512 @@
+//! The network: feature map phi(x) = [h_L(x), 1], linear mean head Z, and the covariance head
+//! giving the lower-triangular Cholesky factor C(x) of the precision, all in z-scored units.
+
+use rand::Rng;
+
+use super::config::{Activation, NetworkConfig, PrecisionDiag};
+use super::gemm::{Mat, MatMut, gemm};
+use super::norm::Normalizer;
+use crate::{Error, Result};
+
+/// Length of a packed lower triangle of a `p x p` matrix.
+pub const fn tri_len(p: usize) -> usize {
+    p * (p + 1) / 2
+}
+
+/// Index of element `(j, k)`, `k <= j`, in a packed lower triangle (row-major: row `j` holds
+/// `(j, 0), .., (j, j)`).
+pub const fn tri_index(j: usize, k: usize) -> usize {
+    j * (j + 1) / 2 + k
+}
+
+/// One named parameter tensor inside the network's flat parameter vector.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TensorInfo {
+    /// Name, as stored in the safetensors file (`hidden.0.weight`, `mean_head`, ...).
+    pub name: String,
+    /// Shape, row-major.
+    pub shape: Vec<usize>,
+    /// Offset in [`Network::params`].
+    pub offset: usize,
+    /// Decoupled weight decay applies to it (weight matrices only).
+    pub decay: bool,
+}
+
+impl TensorInfo {
+    /// Number of elements.
+    pub fn len(&self) -> usize {
+        self.shape.iter().product()
+    }
+
+    /// True when the tensor has no elements.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Where each parameter group lives in the flat vector.
+#[derive(Clone, Debug)]
+pub(crate) struct Layout {
+    /// Per hidden layer: (weight offset, bias offset, fan-in).
+    pub hidden: Vec<(usize, usize, usize)>,
+    pub mean: usize,
+    pub cov: usize,
+    /// Offset of the `[lower (p), upper (p)]` log-precision bounds, when learned.
+    pub bounds: Option<usize>,
+    pub total: usize,
+    pub tensors: Vec<TensorInfo>,
+}
+
+impl Layout {
+    fn new(cfg: &NetworkConfig, input_dim: usize, output_dim: usize) -> Self {
+        let mut tensors = Vec::new();
+        let mut off = 0;
+        let mut push = |name: String, shape: Vec<usize>, decay: bool| {
+            let t = TensorInfo {
+                name,
+                shape,
+                offset: off,
+                decay,
+            };
+            off += t.len();
+            let o = t.offset;
+            tensors.push(t);
+            o
+        };
+        let w = cfg.hidden_width;
+        let mut hidden = Vec::new();
+        let mut fan_in = input_dim;
+        for l in 0..cfg.hidden_layers {
+            let wo = push(format!("hidden.{l}.weight"), vec![fan_in, w], true);
+            let bo = push(format!("hidden.{l}.bias"), vec![w], false);
+            hidden.push((wo, bo, fan_in));
+            fan_in = w;
+        }
+        let d = fan_in + 1;
+        let mean = push("mean_head".into(), vec![d, output_dim], true);
+        let cov = push("cov_head".into(), vec![d, tri_len(output_dim)], true);
+        let bounds = match cfg.precision_diag {
+            PrecisionDiag::SoftBoundedLog => Some(push(
+                "log_precision_bounds".into(),
+                vec![2, output_dim],
+                false,
+            )),
+            PrecisionDiag::Softplus => None,
+        };
+        Self {
+            hidden,
+            mean,
+            cov,
+            bounds,
+            total: off,
+            tensors,
+        }
+    }
+}
+
+/// Numerically safe softplus `ln(1 + e^x)`.
+pub(crate) fn softplus(x: f32) -> f32 {
+    x.max(0.0) + (-x.abs()).exp().ln_1p()
+}
+
+/// Logistic sigmoid.
+pub(crate) fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+impl Activation {
+    pub(crate) fn apply(self, x: f32) -> f32 {
+        match self {
+            Activation::Silu => x * sigmoid(x),
+            Activation::Tanh => x.tanh(),
+            Activation::Relu => x.max(0.0),
+        }
+    }
+
+    /// Derivative with respect to the pre-activation `x`.
+    pub(crate) fn derivative(self, x: f32) -> f32 {
+        match self {
+            Activation::Silu => {
+                let s = sigmoid(x);
+                s * (1.0 + x * (1.0 - s))
+            }
+            Activation::Tanh => {
+                let t = x.tanh();
+                1.0 - t * t
+            }
+            Activation::Relu => {
+                if x > 0.0 {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+}
+
+/// The probabilistic network `x -> (phi(x), y_hat(x) = Z^T phi(x), C(x))`, with its normaliser.
+///
+/// All outputs of [`Network::forward`] are in z-scored units; [`Normalizer`] converts them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Network {
+    config: NetworkConfig,
+    input_dim: usize,
+    output_dim: usize,
+    pub(crate) layout: Layout,
+    pub(crate) params: Vec<f32>,
+    norm: Normalizer,
+}
+
+impl PartialEq for Layout {
+    fn eq(&self, other: &Self) -> bool {
+        self.tensors == other.tensors
+    }
+}
+
+impl Network {
+    /// A freshly initialised network (LeCun-uniform weights, zero biases, `C(x)` near the
+    /// identity) for `norm.input_dim()` inputs and `norm.output_dim()` outputs.
+    pub fn init(config: &NetworkConfig, norm: Normalizer, rng: &mut impl Rng) -> Result<Self> {
+        config.validate()?;
+        norm.validate()?;
+        let (input_dim, output_dim) = (norm.input_dim(), norm.output_dim());
+        if input_dim == 0 || output_dim == 0 {
+            return Err(Error::config(
+                "network",
+                "needs at least one input and one output",
+            ));
+        }
+        let layout = Layout::new(config, input_dim, output_dim);
+        let mut params = vec![0.0f32; layout.total];
+        let mut uniform = |slice: &mut [f32], fan_in: usize, gain: f32| {
+            let limit = gain * (3.0 / fan_in as f32).sqrt();
+            for v in slice {
+                *v = rng.random_range(-limit..limit);
+            }
+        };
+        for &(wo, _, fan_in) in &layout.hidden {
+            uniform(
+                &mut params[wo..wo + fan_in * config.hidden_width],
+                fan_in,
+                1.0,
+            );
+        }
+        let d = layout
+            .hidden
+            .last()
+            .map_or(input_dim, |_| config.hidden_width)
+            + 1;
+        let q = tri_len(output_dim);
+        uniform(
+            &mut params[layout.mean..layout.mean + d * output_dim],
+            d,
+            1.0,
+        );
+        uniform(&mut params[layout.cov..layout.cov + d * q], d, 0.1);
+        // Bias row (the constant feature is last): start the diagonal at C_jj = 1.
+        let diag_bias = match config.precision_diag {
+            PrecisionDiag::Softplus => {
+                let c = (1.0 - config.precision_floor).max(0.05);
+                (c.exp() - 1.0).ln()
+            }
+            PrecisionDiag::SoftBoundedLog => 0.0,
+        };
+        for j in 0..output_dim {
+            params[layout.cov + (d - 1) * q + tri_index(j, j)] = diag_bias;
+        }
+        if let Some(b) = layout.bounds {
+            let [lo, hi] = config.log_precision_bounds;
+            params[b..b + output_dim].fill(lo);
+            params[b + output_dim..b + 2 * output_dim].fill(hi);
+        }
+        Ok(Self {
+            config: config.clone(),
+            input_dim,
+            output_dim,
+            layout,
+            params,
+            norm,
+        })
+    }
+
+    /// Rebuilds a network from stored parts, checking sizes and finiteness.
+    pub fn from_parts(config: &NetworkConfig, norm: Normalizer, params: Vec<f32>) -> Result<Self> {
+        config.validate()?;
+        norm.validate()?;
+        let layout = Layout::new(config, norm.input_dim(), norm.output_dim());
+        if params.len() != layout.total {
+            return Err(Error::dims(
+                "network parameters",
+                layout.total,
+                params.len(),
+            ));
+        }
+        if let Some(i) = params.iter().position(|v| !v.is_finite()) {
+            return Err(Error::non_finite(format!("network parameter {i}")));
+        }
+        Ok(Self {
+            config: config.clone(),
+            input_dim: norm.input_dim(),
+            output_dim: norm.output_dim(),
+            layout,
+            params,
+            norm,
+        })
+    }
+
+    /// Architecture.
+    pub fn config(&self) -> &NetworkConfig {
+        &self.config
+    }
+
+    /// Number of inputs `D`.
+    pub fn input_dim(&self) -> usize {
+        self.input_dim
+    }
+
+    /// Number of outputs `p`.
+    pub fn output_dim(&self) -> usize {
+        self.output_dim
+    }
+
+    /// Feature dimension `d` (last hidden width, or `D`, plus the appended constant 1).
+    pub fn feature_dim(&self) -> usize {
+        if self.config.hidden_layers == 0 {
+            self.input_dim + 1
+        } else {
+            self.config.hidden_width + 1
+        }
+    }
+
+    /// The z-scoring statistics.
+    pub fn normalizer(&self) -> &Normalizer {
+        &self.norm
+    }
+
+    /// All parameters, flat; [`Network::tensors`] says what lives where.
+    pub fn params(&self) -> &[f32] {
+        &self.params
+    }
+
+    /// The named parameter tensors.
+    pub fn tensors(&self) -> &[TensorInfo] {
+        &self.layout.tensors
+    }
+
+    /// The trained mean head `Z` (`d x p`, row-major, z-scored units; its last row is the bias).
+    pub fn mean_head(&self) -> &[f32] {
+        let n = self.feature_dim() * self.output_dim;
+        &self.params[self.layout.mean..self.layout.mean + n]
+    }
+
+    /// Batched forward pass on `n = x.len() / D` rows of raw (original-unit) inputs, row-major.
+    /// Allocates only when `ws` has never held this many rows. A non-finite input is an error
+    /// naming its row and column.
+    pub fn forward<'w>(&self, x: &[f32], ws: &'w mut Workspace) -> Result<Forward<'w>> {
+        let dim = self.input_dim;
+        if x.len() % dim != 0 {
+            return Err(Error::dims(
+                "network input (a multiple of the input dimension)",
+                dim,
+                x.len(),
+            ));
+        }
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            return Err(Error::non_finite(format!(
+                "network input row {} column {}",
+                i / dim,
+                i % dim + 1
+            )));
+        }
+        let n = x.len() / dim;
+        ws.prepare(self, n);
+        for (row, out) in x.chunks_exact(dim).zip(ws.xz.chunks_exact_mut(dim)) {
+            self.norm.normalize_input(row, out);
+        }
+        self.forward_z(n, ws);
+        Ok(ws.view(self, n))
+    }
+
+    /// Forward pass on the `n` z-scored rows already in `ws.xz`.
+    pub(crate) fn forward_z(&self, n: usize, ws: &mut Workspace) {
+        let (w, d, p) = (
+            self.config.hidden_width,
+            self.feature_dim(),
+            self.output_dim,
+        );
+        let q = tri_len(p);
+        let act = self.config.activation;
+        let layers = self.layout.hidden.len();
+        let Workspace {
+            xz,
+            pre,
+            act: acts,
+            phi,
+            mean,
+            raw,
+            chol,
+            log_diag,
+            ..
+        } = ws;
+        if layers == 0 {
+            for (src, dst) in xz[..n * self.input_dim]
+                .chunks_exact(self.input_dim)
+                .zip(phi.chunks_exact_mut(d))
+            {
+                dst[..self.input_dim].copy_from_slice(src);
+            }
+        }
+        for (l, &(wo, bo, fan_in)) in self.layout.hidden.iter().enumerate() {
+            let bias = &self.params[bo..bo + w];
+            let pre_l = &mut pre[l][..n * w];
+            for row in pre_l.chunks_exact_mut(w) {
+                row.copy_from_slice(bias);
+            }
+            let h = if l == 0 {
+                &xz[..n * fan_in]
+            } else {
+                &acts[l - 1][..n * fan_in]
+            };
+            let weight = Mat::new(&self.params[wo..wo + fan_in * w], fan_in, w);
+            gemm(
+                1.0,
+                Mat::new(h, n, fan_in),
+                weight,
+                1.0,
+                MatMut::new(pre_l, n, w),
+            );
+            let out: &mut [f32] = if l + 1 < layers {
+                &mut acts[l][..n * w]
+            } else {
+                &mut phi[..n * d]
+            };
+            let stride = if l + 1 < layers { w } else { d };
+            for (src, dst) in pre_l.chunks_exact(w).zip(out.chunks_exact_mut(stride)) {
+                for (o, v) in dst.iter_mut().zip(src) {
+                    *o = act.apply(*v);
+                }
+            }
+        }
+        for row in phi[..n * d].chunks_exact_mut(d) {
+            row[d - 1] = 1.0;
+        }
+        let features = Mat::new(&phi[..n * d], n, d);
+        let z = Mat::new(
+            &self.params[self.layout.mean..self.layout.mean + d * p],
+            d,
+            p,
+        );
+        gemm(1.0, features, z, 0.0, MatMut::new(&mut mean[..n * p], n, p));
+        let wc = Mat::new(&self.params[self.layout.cov..self.layout.cov + d * q], d, q);
+        gemm(1.0, features, wc, 0.0, MatMut::new(&mut raw[..n * q], n, q));
+        let bounds = self.layout.bounds.map(|b| &self.params[b..b + 2 * p]);
+        for ((r, c), ld) in raw[..n * q]
+            .chunks_exact(q)
+            .zip(chol[..n * q].chunks_exact_mut(q))
+            .zip(log_diag[..n * p].chunks_exact_mut(p))
+        {
+            c.copy_from_slice(r);
+            for j in 0..p {
+                let a = r[tri_index(j, j)];
+                let log_c = match bounds {
+                    None => (softplus(a) + self.config.precision_floor).ln(),
+                    Some(b) => {
+                        let (lo, hi) = (b[j], b[p + j]);
+                        let t = hi - softplus(hi - a);
+                        lo + softplus(t - lo)
+                    }
+                };
+                ld[j] = log_c;
+                c[tri_index(j, j)] = log_c.exp();
+            }
+        }
+    }
+}
+
+/// What [`Network::forward`] returns: views into the workspace, all z-scored, row-major.
+#[derive(Clone, Copy, Debug)]
+pub struct Forward<'w> {
+    /// Number of rows `n`.
+    pub rows: usize,
+    /// Feature dimension `d`.
+    pub feature_dim: usize,
+    /// Output dimension `p`.
+    pub output_dim: usize,
+    /// Features `phi(x)` with the constant 1 last: `n x d`.
+    pub features: &'w [f32],
+    /// Mean-head predictions `Z^T phi(x)`: `n x p`.
+    pub mean: &'w [f32],
+    /// Per row, the packed lower-triangular precision factor `C(x)` (see [`tri_index`]):
+    /// `n x p(p+1)/2`, with `Sigma(x)^-1 = C C^T` and positive diagonal.
+    pub precision_chol: &'w [f32],
+    /// Per row, `log C_jj`: `n x p` (more accurate than the log of the diagonal).
+    pub log_diag: &'w [f32],
+}
+
+/// Reusable buffers for batched forward (and backward) passes; grows, never shrinks.
+///
+/// ```
+/// use mneme::model::{Network, NetworkConfig, Normalizer, Workspace};
+/// use rand::SeedableRng;
+/// let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+/// let net = Network::init(&NetworkConfig::default(), Normalizer::identity(2, 3), &mut rng)?;
+/// let mut ws = Workspace::default();
+/// let out = net.forward(&[0.1, 0.2, 0.3, 0.4], &mut ws)?; // two rows
+/// assert_eq!(out.rows, 2);
+/// assert_eq!(out.features.len(), 2 * net.feature_dim());
+/// assert_eq!(out.precision_chol.len(), 2 * 6);
+/// # Ok::<(), mneme::Error>(())
+/// ```
+#[derive(Clone, Debug, Default)]
+pub struct Workspace {
+    pub(crate) xz: Vec<f32>,
+    pub(crate) pre: Vec<Vec<f32>>,
+    pub(crate) act: Vec<Vec<f32>>,
+    pub(crate) phi: Vec<f32>,
+    pub(crate) mean: Vec<f32>,
+    pub(crate) raw: Vec<f32>,
+    pub(crate) chol: Vec<f32>,
+    pub(crate) log_diag: Vec<f32>,
+}
+
+fn grow(buf: &mut Vec<f32>, len: usize) {
+    if buf.len() < len {
+        buf.resize(len, 0.0);
+    }
+}
+
+impl Workspace {
+    /// Sizes every buffer for `n` rows of `net`.
+    pub(crate) fn prepare(&mut self, net: &Network, n: usize) {
+        let (w, d, p) = (net.config.hidden_width, net.feature_dim(), net.output_dim);
+        let layers = net.layout.hidden.len();
+        grow(&mut self.xz, n * net.input_dim);
+        if self.pre.len() < layers {
+            self.pre.resize_with(layers, Vec::new);
+            self.act.resize_with(layers, Vec::new);
+        }
+        for l in 0..layers {
+            grow(&mut self.pre[l], n * w);
+            grow(&mut self.act[l], n * w);
+        }
+        grow(&mut self.phi, n * d);
+        grow(&mut self.mean, n * p);
+        grow(&mut self.raw, n * tri_len(p));
+        grow(&mut self.chol, n * tri_len(p));
+        grow(&mut self.log_diag, n * p);
+    }
+
+    pub(crate) fn view(&self, net: &Network, n: usize) -> Forward<'_> {
+        let (d, p) = (net.feature_dim(), net.output_dim);
+        Forward {
+            rows: n,
+            feature_dim: d,
+            output_dim: p,
+            features: &self.phi[..n * d],
+            mean: &self.mean[..n * p],
+            precision_chol: &self.chol[..n * tri_len(p)],
+            log_diag: &self.log_diag[..n * p],
+        }
+    }
+}

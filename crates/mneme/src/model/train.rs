@@ -1,0 +1,329 @@
+//! Training data and the NLL training loop: Adam with decoupled weight decay, shuffled
+//! minibatches, a hold-out split with early stopping, all from one seed.
+
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use super::backward::{GradWorkspace, LossOptions, loss_and_grad, mean_nll};
+use super::config::ModelConfig;
+use super::network::{Network, Workspace};
+use super::norm::Normalizer;
+use crate::{Error, Result};
+
+/// Transitions `(x_i, y_i)` in original units, row-major f64, all finite.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Dataset {
+    inputs: Vec<f64>,
+    targets: Vec<f64>,
+    input_dim: usize,
+    output_dim: usize,
+}
+
+fn first_non_finite(what: &str, data: &[f64], cols: usize) -> Result<()> {
+    match data.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(Error::non_finite(format!(
+            "{what} row {} column {}",
+            i / cols,
+            i % cols + 1
+        ))),
+    }
+}
+
+impl Dataset {
+    /// Builds a data set from row-major inputs (`n x input_dim`) and targets (`n x output_dim`).
+    /// A NaN or infinity is an error naming its (0-based) row and (1-based) column.
+    pub fn new(
+        inputs: Vec<f64>,
+        targets: Vec<f64>,
+        input_dim: usize,
+        output_dim: usize,
+    ) -> Result<Self> {
+        if input_dim == 0 || output_dim == 0 {
+            return Err(Error::config(
+                "dataset",
+                "needs at least one input and one target column",
+            ));
+        }
+        if inputs.len() % input_dim != 0 {
+            return Err(Error::dims(
+                "dataset inputs (a multiple of input_dim)",
+                input_dim,
+                inputs.len(),
+            ));
+        }
+        let n = inputs.len() / input_dim;
+        if targets.len() != n * output_dim {
+            return Err(Error::dims(
+                "dataset targets",
+                n * output_dim,
+                targets.len(),
+            ));
+        }
+        first_non_finite("dataset inputs", &inputs, input_dim)?;
+        first_non_finite("dataset targets", &targets, output_dim)?;
+        Ok(Self {
+            inputs,
+            targets,
+            input_dim,
+            output_dim,
+        })
+    }
+
+    /// Number of rows.
+    pub fn rows(&self) -> usize {
+        self.inputs.len() / self.input_dim
+    }
+
+    /// Input dimension `D`.
+    pub fn input_dim(&self) -> usize {
+        self.input_dim
+    }
+
+    /// Target dimension `p`.
+    pub fn output_dim(&self) -> usize {
+        self.output_dim
+    }
+
+    /// All inputs, row-major.
+    pub fn inputs(&self) -> &[f64] {
+        &self.inputs
+    }
+
+    /// All targets, row-major.
+    pub fn targets(&self) -> &[f64] {
+        &self.targets
+    }
+}
+
+/// Progress of one epoch.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct EpochStats {
+    /// 0-based epoch.
+    pub epoch: usize,
+    /// Mean minibatch loss (z-scored units; MSE during the warm start).
+    pub train_loss: f64,
+    /// Mean hold-out NLL per row in z-scored units, including `0.5 p log 2 pi` (None without a
+    /// hold-out set).
+    pub holdout_nll: Option<f64>,
+    /// Whether this epoch was MSE warm start.
+    pub warm_start: bool,
+}
+
+/// Summary of a training run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TrainReport {
+    /// Rows used for gradient steps.
+    pub train_rows: usize,
+    /// Rows held out for early stopping.
+    pub holdout_rows: usize,
+    /// Epochs run.
+    pub epochs: usize,
+    /// Epoch whose weights were kept.
+    pub best_epoch: usize,
+    /// Hold-out NLL of the kept weights (z-scored units, per row), if there was a hold-out set.
+    pub best_holdout_nll: Option<f64>,
+    /// Per-epoch statistics.
+    pub history: Vec<EpochStats>,
+}
+
+const ADAM_BETA1: f32 = 0.9;
+const ADAM_BETA2: f32 = 0.999;
+const ADAM_EPS: f32 = 1e-8;
+const EVAL_CHUNK: usize = 2048;
+
+/// Mean hold-out NLL (z-scored, with the constant) over rows `idx` of `xz`/`yz`.
+fn holdout_nll(
+    net: &Network,
+    xz: &[f32],
+    yz: &[f32],
+    idx: &[usize],
+    ws: &mut Workspace,
+    yb: &mut Vec<f32>,
+) -> f64 {
+    let p = net.output_dim();
+    let mut total = 0.0;
+    for chunk in idx.chunks(EVAL_CHUNK) {
+        gather(net, chunk, xz, yz, ws, yb);
+        net.forward_z(chunk.len(), ws);
+        total += mean_nll(net, chunk.len(), ws, yb) * chunk.len() as f64;
+    }
+    total / idx.len() as f64 + 0.5 * p as f64 * (2.0 * std::f64::consts::PI).ln()
+}
+
+/// Copies rows `idx` of the z-scored data into the workspace input and `yb`.
+fn gather(
+    net: &Network,
+    idx: &[usize],
+    xz: &[f32],
+    yz: &[f32],
+    ws: &mut Workspace,
+    yb: &mut Vec<f32>,
+) {
+    let (dim, p) = (net.input_dim(), net.output_dim());
+    ws.prepare(net, idx.len());
+    yb.clear();
+    for (b, &i) in idx.iter().enumerate() {
+        ws.xz[b * dim..(b + 1) * dim].copy_from_slice(&xz[i * dim..(i + 1) * dim]);
+        yb.extend_from_slice(&yz[i * p..(i + 1) * p]);
+    }
+}
+
+/// Trains a network on `data`: z-scoring fitted on all of `data`, then `train.holdout_fraction`
+/// of the rows held out (seeded split) for early stopping; `progress` is called after each epoch.
+/// Same config and data give bitwise the same network.
+pub fn train(
+    data: &Dataset,
+    config: &ModelConfig,
+    mut progress: impl FnMut(&EpochStats),
+) -> Result<(Network, TrainReport)> {
+    config.validate()?;
+    let tc = &config.train;
+    let n = data.rows();
+    if n < 2 {
+        return Err(Error::config(
+            "dataset",
+            format!("needs at least 2 rows to train, got {n}"),
+        ));
+    }
+    let (dim, p) = (data.input_dim(), data.output_dim());
+    let norm = Normalizer::fit(data.inputs(), dim, data.targets(), p);
+    let mut xz = vec![0.0f32; n * dim];
+    let mut yz = vec![0.0f32; n * p];
+    for i in 0..n {
+        let x: Vec<f32> = data.inputs()[i * dim..(i + 1) * dim]
+            .iter()
+            .map(|v| *v as f32)
+            .collect();
+        norm.normalize_input(&x, &mut xz[i * dim..(i + 1) * dim]);
+        norm.normalize_target(
+            &data.targets()[i * p..(i + 1) * p],
+            &mut yz[i * p..(i + 1) * p],
+        );
+    }
+    let stream = |k: u64| {
+        let mut r = ChaCha8Rng::seed_from_u64(tc.seed);
+        r.set_stream(k);
+        r
+    };
+    let (mut init_rng, mut split_rng, mut shuffle_rng) = (stream(1), stream(2), stream(3));
+    let mut net = Network::init(&config.network, norm, &mut init_rng)?;
+
+    let mut order: Vec<usize> = (0..n).collect();
+    order.shuffle(&mut split_rng);
+    let holdout = if tc.holdout_fraction > 0.0 {
+        ((tc.holdout_fraction * n as f64).round() as usize).clamp(1, n - 1)
+    } else {
+        0
+    };
+    let (hold_idx, train_idx) = order.split_at(holdout);
+    let (hold_idx, mut train_idx) = (hold_idx.to_vec(), train_idx.to_vec());
+
+    let np = net.params.len();
+    let decay: Vec<bool> = {
+        let mut mask = vec![false; np];
+        for t in net.tensors() {
+            mask[t.offset..t.offset + t.len()].fill(t.decay);
+        }
+        mask
+    };
+    let (mut m, mut v, mut grad) = (vec![0.0f32; np], vec![0.0f32; np], vec![0.0f32; np]);
+    let mut step = 0i32;
+    let (mut ws, mut gws, mut yb) = (Workspace::default(), GradWorkspace::default(), Vec::new());
+    let mut best: Option<(f64, usize, Vec<f32>)> = None;
+    let mut since_best = 0;
+    let mut history = Vec::new();
+    let opts = LossOptions {
+        beta_nll: tc.beta_nll,
+        var_bound_penalty: tc.var_bound_penalty,
+        mse: false,
+    };
+    for epoch in 0..tc.max_epochs {
+        let warm = epoch < tc.warm_start_epochs;
+        let opts = LossOptions { mse: warm, ..opts };
+        train_idx.shuffle(&mut shuffle_rng);
+        let (mut loss_sum, mut batches) = (0.0, 0usize);
+        for batch in train_idx.chunks(tc.batch_size) {
+            gather(&net, batch, &xz, &yz, &mut ws, &mut yb);
+            net.forward_z(batch.len(), &mut ws);
+            let loss = loss_and_grad(&net, batch.len(), &ws, &yb, opts, &mut gws, &mut grad);
+            if !loss.is_finite() || grad.iter().any(|g| !g.is_finite()) {
+                return Err(Error::non_finite(format!(
+                    "training loss or gradient at epoch {epoch} (try a smaller learning_rate)"
+                )));
+            }
+            loss_sum += loss;
+            batches += 1;
+            step += 1;
+            let (c1, c2) = (1.0 - ADAM_BETA1.powi(step), 1.0 - ADAM_BETA2.powi(step));
+            for i in 0..np {
+                let g = grad[i];
+                m[i] = ADAM_BETA1 * m[i] + (1.0 - ADAM_BETA1) * g;
+                v[i] = ADAM_BETA2 * v[i] + (1.0 - ADAM_BETA2) * g * g;
+                let update = (m[i] / c1) / ((v[i] / c2).sqrt() + ADAM_EPS);
+                let wd = if decay[i] {
+                    tc.weight_decay * net.params[i]
+                } else {
+                    0.0
+                };
+                net.params[i] -= tc.learning_rate * (update + wd);
+            }
+        }
+        let holdout_nll = (!hold_idx.is_empty())
+            .then(|| holdout_nll(&net, &xz, &yz, &hold_idx, &mut ws, &mut yb));
+        let stats = EpochStats {
+            epoch,
+            train_loss: loss_sum / batches.max(1) as f64,
+            holdout_nll,
+            warm_start: warm,
+        };
+        progress(&stats);
+        history.push(stats);
+        if warm {
+            continue;
+        }
+        match holdout_nll {
+            Some(h) if !h.is_finite() => {
+                return Err(Error::non_finite(format!("hold-out NLL at epoch {epoch}")));
+            }
+            Some(h) if best.as_ref().is_none_or(|b| h < b.0) => {
+                best = Some((h, epoch, net.params.clone()));
+                since_best = 0;
+            }
+            Some(_) => {
+                since_best += 1;
+                if since_best >= tc.patience {
+                    break;
+                }
+            }
+            None => {}
+        }
+    }
+    let epochs = history.len();
+    let (best_holdout_nll, best_epoch) = match best {
+        Some((h, e, params)) => {
+            net.params = params;
+            (Some(h), e)
+        }
+        None => (None, epochs - 1),
+    };
+    tracing::info!(epochs, best_epoch, ?best_holdout_nll, "trained network");
+    let report = TrainReport {
+        train_rows: train_idx.len(),
+        holdout_rows: hold_idx.len(),
+        epochs,
+        best_epoch,
+        best_holdout_nll,
+        history,
+    };
+    Ok((net, report))
+}
+
+impl ModelConfig {
+    /// [`train`] without a progress callback.
+    pub fn fit(&self, data: &Dataset) -> Result<(Network, TrainReport)> {
+        train(data, self, |_| {})
+    }
+}
