@@ -128,11 +128,11 @@ impl Default for TrainConfig {
         Self {
             seed: 0,
             max_epochs: 400,
-            batch_size: 64,
+            batch_size: 128,
             learning_rate: 1e-3,
             weight_decay: 1e-4,
             holdout_fraction: 0.15,
-            patience: 25,
+            patience: 50,
             beta_nll: 0.0,
             var_bound_penalty: 0.01,
             warm_start_epochs: 0,

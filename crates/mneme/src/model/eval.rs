@@ -27,6 +27,20 @@ pub struct Predictions {
 pub fn predict(net: &Network, inputs: &[f64], ws: &mut Workspace) -> Result<Predictions> {
     let (dim, p) = (net.input_dim(), net.output_dim());
     let q = tri_len(p);
+    if inputs.len() % dim != 0 {
+        return Err(crate::Error::dims(
+            "prediction inputs (a multiple of the input dimension)",
+            dim,
+            inputs.len(),
+        ));
+    }
+    if let Some(i) = inputs.iter().position(|v| !v.is_finite()) {
+        return Err(crate::Error::non_finite(format!(
+            "prediction input row {} column {}",
+            i / dim,
+            i % dim + 1
+        )));
+    }
     let x: Vec<f32> = inputs.iter().map(|v| *v as f32).collect();
     let rows = x.len() / dim.max(1);
     let mut out = Predictions {
@@ -40,14 +54,7 @@ pub fn predict(net: &Network, inputs: &[f64], ws: &mut Workspace) -> Result<Pred
     let chunk = 4096;
     for start in (0..rows).step_by(chunk) {
         let end = (start + chunk).min(rows);
-        let f = net
-            .forward(&x[start * dim..end * dim], ws)
-            .map_err(|e| match e {
-                crate::Error::NonFinite { what } => {
-                    crate::Error::non_finite(format!("{what} (of chunk starting at row {start})"))
-                }
-                other => other,
-            })?;
+        let f = net.forward(&x[start * dim..end * dim], ws)?;
         for i in 0..end - start {
             let r = start + i;
             norm.denormalize_target(

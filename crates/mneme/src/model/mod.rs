@@ -13,6 +13,7 @@ mod eval;
 mod gemm;
 mod network;
 mod norm;
+mod persist;
 mod train;
 
 pub use config::{Activation, ModelConfig, NetworkConfig, PrecisionDiag, TrainConfig};
@@ -23,7 +24,12 @@ pub use eval::{
 pub use gemm::gemm_gflops_1core;
 pub use network::{Forward, Network, TensorInfo, Workspace, tri_index, tri_len};
 pub use norm::Normalizer;
+pub use persist::{FORMAT_NAME, FORMAT_VERSION, METADATA_FILE, WEIGHTS_FILE};
 pub use train::{Dataset, EpochStats, TrainReport, train};
 
 #[cfg(test)]
 mod gradcheck;
+#[cfg(test)]
+mod synthetic;
+#[cfg(test)]
+mod tests;

@@ -230,6 +230,19 @@ impl Network {
         })
     }
 
+    /// A zero-parameter network of the given architecture (the loader's template).
+    pub(crate) fn from_layout_only(config: &NetworkConfig, norm: Normalizer) -> Self {
+        let layout = Layout::new(config, norm.input_dim(), norm.output_dim());
+        Self {
+            config: config.clone(),
+            input_dim: norm.input_dim(),
+            output_dim: norm.output_dim(),
+            params: vec![0.0; layout.total],
+            layout,
+            norm,
+        }
+    }
+
     /// Rebuilds a network from stored parts, checking sizes and finiteness.
     pub fn from_parts(config: &NetworkConfig, norm: Normalizer, params: Vec<f32>) -> Result<Self> {
         config.validate()?;

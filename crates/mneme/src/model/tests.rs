@@ -1,0 +1,173 @@
+//! Reproducibility, persistence, error reporting and allocation-free inference.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::synthetic::sample;
+use super::*;
+use crate::Error;
+
+fn quick() -> ModelConfig {
+    let mut cfg = ModelConfig::default();
+    cfg.network.hidden_width = 16;
+    cfg.train.max_epochs = 5;
+    cfg
+}
+
+#[test]
+fn same_seed_gives_bitwise_identical_weights_and_another_seed_does_not() -> crate::Result<()> {
+    let data = sample(300, 1);
+    let (a, _) = quick().fit(&data)?;
+    let (b, _) = quick().fit(&data)?;
+    let bits = |n: &Network| n.params().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&a), bits(&b));
+    let mut other = quick();
+    other.train.seed = 1;
+    let (c, _) = other.fit(&data)?;
+    assert_ne!(bits(&a), bits(&c));
+    Ok(())
+}
+
+#[test]
+fn save_load_round_trip_is_bitwise() -> crate::Result<()> {
+    let (net, _) = quick().fit(&sample(200, 2))?;
+    let dir = tempfile::tempdir().map_err(|e| Error::io("tempdir", e))?;
+    net.save(dir.path())?;
+    let back = Network::load(dir.path())?;
+    assert_eq!(back, net);
+    let bits = |n: &Network| n.params().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&back), bits(&net));
+    let norm_bits = |n: &Network| {
+        n.normalizer()
+            .y_std
+            .iter()
+            .map(|v| v.to_bits())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(norm_bits(&back), norm_bits(&net));
+    Ok(())
+}
+
+fn expect_corrupt(dir: &std::path::Path, file: &str, needle: &str) {
+    match Network::load(dir) {
+        Err(Error::Corrupt { path, reason }) => {
+            assert!(path.ends_with(file), "{path:?}");
+            assert!(reason.contains(needle), "{reason}");
+        }
+        other => panic!("expected Corrupt({file}), got {other:?}"),
+    }
+}
+
+#[test]
+fn foreign_truncated_and_mismatched_files_are_named() -> crate::Result<()> {
+    let (net, _) = quick().fit(&sample(100, 3))?;
+    let dir = tempfile::tempdir().map_err(|e| Error::io("tempdir", e))?;
+    let d = dir.path();
+    let weights = d.join(WEIGHTS_FILE);
+    let meta = d.join(METADATA_FILE);
+    let write = |p: &std::path::Path, b: &[u8]| std::fs::write(p, b).map_err(|e| Error::io(p, e));
+    net.save(d)?;
+    let good = std::fs::read(&weights).map_err(|e| Error::io(&weights, e))?;
+    write(&weights, &good[..good.len() - 10])?;
+    expect_corrupt(d, WEIGHTS_FILE, "not a valid safetensors");
+    write(&weights, b"PK\x03\x04 definitely a zip file")?;
+    expect_corrupt(d, WEIGHTS_FILE, "not a valid safetensors");
+    // Weights of another architecture.
+    let mut wide = quick();
+    wide.network.hidden_width = 8;
+    let (other, _) = wide.fit(&sample(100, 3))?;
+    let other_dir = tempfile::tempdir().map_err(|e| Error::io("tempdir", e))?;
+    other.save(other_dir.path())?;
+    std::fs::copy(other_dir.path().join(WEIGHTS_FILE), &weights)
+        .map_err(|e| Error::io(&weights, e))?;
+    expect_corrupt(d, WEIGHTS_FILE, "has shape");
+    write(&meta, b"{\"hello\": 1}")?;
+    expect_corrupt(d, METADATA_FILE, "not mneme network metadata");
+    net.save(d)?;
+    let text = std::fs::read_to_string(&meta).map_err(|e| Error::io(&meta, e))?;
+    write(
+        &meta,
+        text.replace("\"format_version\": 1", "\"format_version\": 99")
+            .as_bytes(),
+    )?;
+    expect_corrupt(d, METADATA_FILE, "version 99");
+    std::fs::remove_file(&weights).map_err(|e| Error::io(&weights, e))?;
+    net.save(d)?;
+    std::fs::remove_file(&weights).map_err(|e| Error::io(&weights, e))?;
+    assert!(matches!(Network::load(d), Err(Error::Io { .. })));
+    Ok(())
+}
+
+#[test]
+fn non_finite_data_and_inputs_name_the_row() -> crate::Result<()> {
+    let mut x = vec![0.0; 10];
+    x[7] = f64::NAN;
+    match Dataset::new(x, vec![0.0; 5], 2, 1) {
+        Err(Error::NonFinite { what }) => assert_eq!(what, "dataset inputs row 3 column 2"),
+        other => panic!("{other:?}"),
+    }
+    match Dataset::new(vec![0.0; 4], vec![0.0, f64::INFINITY], 2, 1) {
+        Err(Error::NonFinite { what }) => assert_eq!(what, "dataset targets row 1 column 1"),
+        other => panic!("{other:?}"),
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let net = Network::init(
+        &NetworkConfig::default(),
+        Normalizer::identity(2, 2),
+        &mut rng,
+    )?;
+    let mut ws = Workspace::default();
+    match net.forward(&[0.0, 1.0, 2.0, f32::NAN], &mut ws) {
+        Err(Error::NonFinite { what }) => assert_eq!(what, "network input row 1 column 2"),
+        other => panic!("{other:?}"),
+    }
+    match predict(&net, &[0.0, 1.0, f64::NEG_INFINITY, 0.0], &mut ws) {
+        Err(Error::NonFinite { what }) => assert_eq!(what, "prediction input row 1 column 1"),
+        other => panic!("{other:?}"),
+    }
+    Ok(())
+}
+
+#[test]
+fn forward_reuses_the_workspace_and_rows_are_independent() -> crate::Result<()> {
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let norm = Normalizer {
+        x_mean: vec![1.0, -1.0],
+        x_std: vec![2.0, 0.5],
+        y_mean: vec![0.0; 3],
+        y_std: vec![1.0; 3],
+    };
+    let net = Network::init(&NetworkConfig::default(), norm, &mut rng)?;
+    let x: Vec<f32> = (0..2000).map(|i| (i as f32 * 0.37).sin()).collect();
+    let mut ws = Workspace::default();
+    let all = net.forward(&x, &mut ws)?.precision_chol.to_vec();
+    let ptr = ws.phi.as_ptr();
+    // A smaller batch: same buffers, and each row's output does not depend on the batch.
+    let few = net.forward(&x[..20], &mut ws)?;
+    assert_eq!(few.precision_chol, &all[..10 * 6]);
+    assert_eq!(ws.phi.as_ptr(), ptr, "no reallocation");
+    Ok(())
+}
+
+#[test]
+fn model_toml_parses_and_rejects_unknown_fields() {
+    let cfg = ModelConfig::from_toml(
+        "[network]\nhidden_width = 32\n[train]\nseed = 3\n",
+        "m.toml",
+    );
+    assert!(
+        matches!(&cfg, Ok(c) if c.network.hidden_width == 32 && c.train.seed == 3),
+        "{cfg:?}"
+    );
+    match ModelConfig::from_toml("[train]\nseed = 3\nlearning_rat = 0.1\n", "m.toml") {
+        Err(Error::Parse { line, reason, .. }) => {
+            assert_eq!(line, 3);
+            assert!(reason.contains("learning_rat"), "{reason}");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(matches!(
+        ModelConfig::from_toml("[train]\nbatch_size = 0\n", "m.toml"),
+        Err(Error::InvalidConfig { field, .. }) if field == "train.batch_size"
+    ));
+}
