@@ -2,6 +2,8 @@
 
 use clap::{Parser, Subcommand};
 
+mod cmd;
+
 /// Model-based control that remembers.
 #[derive(Parser)]
 #[command(name = "mneme", version, about)]
@@ -11,7 +13,14 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
-enum Command {}
+enum Command {
+    /// Train the probabilistic network on a transitions CSV (`x1..xD,y1..yp`).
+    Train(cmd::train::TrainArgs),
+    /// Evaluate a trained model on a labelled CSV: NLL, RMSE, coverage (original units).
+    Eval(cmd::eval::EvalArgs),
+    /// Run a benchmark suite.
+    Bench(cmd::BenchArgs),
+}
 
 fn main() -> anyhow::Result<()> {
     tracing_subscriber::fmt()
@@ -21,5 +30,9 @@ fn main() -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    match cli.command {}
+    match &cli.command {
+        Command::Train(a) => cmd::train::run(a),
+        Command::Eval(a) => cmd::eval::run(a),
+        Command::Bench(a) => cmd::bench(a),
+    }
 }

@@ -1,0 +1,127 @@
+//! `mneme train`: fit the probabilistic network to a user's transitions CSV.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use mneme::io::{Header, atomic_write, read_numeric_csv};
+use mneme::model::{Dataset, ModelConfig, train};
+
+/// `mneme train --data transitions.csv --out model_dir [--config model.toml]`.
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// CSV with a header `x1..xD,y1..yp` (any column order), one transition per row.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Directory to write the model into (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// TOML with `[network]` and `[train]` tables (defaults otherwise).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Overrides `train.seed`.
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+/// Parses `x<k>`/`y<k>` column names; returns, for inputs and for targets, the CSV column of each
+/// index 1..=D (1..=p) in order.
+fn split_columns(header: &[String], path: &Path) -> anyhow::Result<(Vec<usize>, Vec<usize>)> {
+    let mut xs: Vec<(usize, usize)> = Vec::new();
+    let mut ys: Vec<(usize, usize)> = Vec::new();
+    for (col, name) in header.iter().enumerate() {
+        let (kind, rest) = name.split_at(name.chars().next().map_or(0, char::len_utf8));
+        let index: Option<usize> = rest.parse().ok().filter(|k| *k >= 1);
+        match (kind, index) {
+            ("x", Some(k)) => xs.push((k, col)),
+            ("y", Some(k)) => ys.push((k, col)),
+            _ => bail!(
+                "{}: header column {} is `{name}`; expected names x1..xD and y1..yp",
+                path.display(),
+                col + 1
+            ),
+        }
+    }
+    let ordered = |mut v: Vec<(usize, usize)>, prefix: &str| -> anyhow::Result<Vec<usize>> {
+        v.sort();
+        if v.is_empty() {
+            bail!("{}: no `{prefix}` columns in the header", path.display());
+        }
+        for (want, (k, _)) in (1..).zip(&v) {
+            if *k != want {
+                bail!(
+                    "{}: `{prefix}` columns must be {prefix}1..{prefix}{} without gaps or duplicates (found {prefix}{k} where {prefix}{want} was expected)",
+                    path.display(),
+                    v.len()
+                );
+            }
+        }
+        Ok(v.into_iter().map(|(_, c)| c).collect())
+    };
+    Ok((ordered(xs, "x")?, ordered(ys, "y")?))
+}
+
+/// Reads a transitions CSV (`x1..xD,y1..yp`, header required) into a data set.
+pub fn load_transitions(path: &Path) -> anyhow::Result<Dataset> {
+    let table = read_numeric_csv(path, Header::Required)?;
+    let header = table.header.unwrap_or_default();
+    let (xc, yc) = split_columns(&header, path)?;
+    let mut inputs = Vec::with_capacity(table.rows.len() * xc.len());
+    let mut targets = Vec::with_capacity(table.rows.len() * yc.len());
+    for row in &table.rows {
+        inputs.extend(xc.iter().map(|c| row[*c]));
+        targets.extend(yc.iter().map(|c| row[*c]));
+    }
+    Dataset::new(inputs, targets, xc.len(), yc.len())
+        .with_context(|| format!("reading {}", path.display()))
+}
+
+/// Runs `mneme train`.
+pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
+    let mut config = match &args.config {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            ModelConfig::from_toml(&text, &p.display().to_string())?
+        }
+        None => ModelConfig::default(),
+    };
+    if let Some(seed) = args.seed {
+        config.train.seed = seed;
+    }
+    let data = load_transitions(&args.data)?;
+    let bar = ProgressBar::new(config.train.max_epochs as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} epoch {pos}/{len} [{elapsed}] {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let (net, report) = train(&data, &config, |s| {
+        bar.inc(1);
+        if let Some(h) = s.holdout_nll {
+            bar.set_message(format!("hold-out NLL {h:.4} (z-scored)"));
+        }
+    })?;
+    bar.finish_and_clear();
+    net.save(&args.out)?;
+    let toml = toml::to_string(&config).context("serialising the resolved config")?;
+    atomic_write(&args.out.join("config.toml"), toml.as_bytes())?;
+    let report_json =
+        serde_json::to_vec_pretty(&report).context("serialising the training report")?;
+    atomic_write(&args.out.join("train_report.json"), &report_json)?;
+    println!(
+        "trained on {} rows ({} held out): {} inputs, {} outputs; {} epochs, kept epoch {}{}; wrote {}",
+        report.train_rows,
+        report.holdout_rows,
+        data.input_dim(),
+        data.output_dim(),
+        report.epochs,
+        report.best_epoch,
+        report
+            .best_holdout_nll
+            .map(|h| format!(", hold-out NLL {h:.4} (z-scored)"))
+            .unwrap_or_default(),
+        args.out.display()
+    );
+    Ok(())
+}
