@@ -171,3 +171,10 @@ fn model_toml_parses_and_rejects_unknown_fields() {
         Err(Error::InvalidConfig { field, .. }) if field == "train.batch_size"
     ));
 }
+
+#[test]
+fn shipped_model_toml_is_the_default() -> crate::Result<()> {
+    let text = include_str!("../../../../configs/model.toml");
+    assert_eq!(ModelConfig::from_toml(text, "configs/model.toml")?, ModelConfig::default());
+    Ok(())
+}
