@@ -8,7 +8,8 @@
 
 use super::config::PrecisionDiag;
 use super::gemm::{Mat, MatMut, gemm};
-use super::network::{Network, Workspace, sigmoid, softplus, tri_index, tri_len};
+use super::math::{sigmoid, softplus};
+use super::network::{Network, Workspace, tri_index, tri_len};
 
 /// What the loss includes.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -9,10 +9,20 @@ use super::network::{Network, Workspace};
 use super::norm::Normalizer;
 
 fn loss(net: &Network, x: &[f32], yz: &[f32], opts: LossOptions) -> f64 {
+    let mut net = net.clone();
+    net.refresh_heads();
     let mut ws = Workspace::default();
     let n = net.forward(x, &mut ws).map(|f| f.rows).unwrap_or(0);
     let mut g = vec![0.0; net.params.len()];
-    loss_and_grad(net, n, &ws, yz, opts, &mut GradWorkspace::default(), &mut g)
+    loss_and_grad(
+        &net,
+        n,
+        &ws,
+        yz,
+        opts,
+        &mut GradWorkspace::default(),
+        &mut g,
+    )
 }
 
 /// Central differences in f32 with step 3e-3: the forward pass rounds at ~6e-8 relative per
@@ -29,6 +39,7 @@ fn check(cfg: NetworkConfig, opts: LossOptions, seed: u64) {
     for v in net.params.iter_mut() {
         *v += rng.random_range(-0.3f32..0.3);
     }
+    net.refresh_heads();
     let x: Vec<f32> = (0..n * dim)
         .map(|_| rng.random_range(-1.5f32..1.5))
         .collect();
@@ -119,4 +130,28 @@ fn gradient_of_mse_warm_start() {
         LossOptions { mse: true, ..NLL },
         4,
     );
+}
+
+#[test]
+fn fast_exp_matches_std_to_f32_rounding() {
+    let mut worst = 0.0f64;
+    for i in 0..=200_000 {
+        let x = -87.0 + 175.0 * i as f32 / 200_000.0;
+        let want = (x as f64).exp();
+        let got = super::math::exp_f32(x) as f64;
+        worst = worst.max(((got - want) / want).abs());
+    }
+    assert!(worst < 5e-7, "worst relative error {worst:e}");
+}
+
+#[test]
+fn fast_ln_matches_std_to_f32_rounding() {
+    let mut worst = 0.0f64;
+    for i in 0..=200_000 {
+        let x = 10f32.powf(-30.0 + 60.0 * i as f32 / 200_000.0);
+        let want = (x as f64).ln();
+        let got = super::math::ln_f32(x) as f64;
+        worst = worst.max((got - want).abs() / want.abs().max(1.0));
+    }
+    assert!(worst < 5e-7, "worst error {worst:e}");
 }

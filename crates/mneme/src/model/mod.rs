@@ -11,6 +11,7 @@ mod backward;
 mod config;
 mod eval;
 mod gemm;
+mod math;
 mod network;
 mod norm;
 mod persist;

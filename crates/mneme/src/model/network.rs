@@ -3,8 +3,9 @@
 
 use rand::Rng;
 
-use super::config::{Activation, NetworkConfig, PrecisionDiag};
+use super::config::{NetworkConfig, PrecisionDiag};
 use super::gemm::{Mat, MatMut, gemm};
+use super::math::{exp_f32, ln_f32, softplus};
 use super::norm::Normalizer;
 use crate::{Error, Result};
 
@@ -104,47 +105,6 @@ impl Layout {
     }
 }
 
-/// Numerically safe softplus `ln(1 + e^x)`.
-pub(crate) fn softplus(x: f32) -> f32 {
-    x.max(0.0) + (-x.abs()).exp().ln_1p()
-}
-
-/// Logistic sigmoid.
-pub(crate) fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + (-x).exp())
-}
-
-impl Activation {
-    pub(crate) fn apply(self, x: f32) -> f32 {
-        match self {
-            Activation::Silu => x * sigmoid(x),
-            Activation::Tanh => x.tanh(),
-            Activation::Relu => x.max(0.0),
-        }
-    }
-
-    /// Derivative with respect to the pre-activation `x`.
-    pub(crate) fn derivative(self, x: f32) -> f32 {
-        match self {
-            Activation::Silu => {
-                let s = sigmoid(x);
-                s * (1.0 + x * (1.0 - s))
-            }
-            Activation::Tanh => {
-                let t = x.tanh();
-                1.0 - t * t
-            }
-            Activation::Relu => {
-                if x > 0.0 {
-                    1.0
-                } else {
-                    0.0
-                }
-            }
-        }
-    }
-}
-
 /// The probabilistic network `x -> (phi(x), y_hat(x) = Z^T phi(x), C(x))`, with its normaliser.
 ///
 /// All outputs of [`Network::forward`] are in z-scored units; [`Normalizer`] converts them.
@@ -155,6 +115,8 @@ pub struct Network {
     output_dim: usize,
     pub(crate) layout: Layout,
     pub(crate) params: Vec<f32>,
+    /// `[Z | W_c]`, derived from `params` by [`Network::refresh_heads`].
+    heads: Vec<f32>,
     norm: Normalizer,
 }
 
@@ -220,14 +182,17 @@ impl Network {
             params[b..b + output_dim].fill(lo);
             params[b + output_dim..b + 2 * output_dim].fill(hi);
         }
-        Ok(Self {
+        let mut net = Self {
             config: config.clone(),
             input_dim,
             output_dim,
             layout,
             params,
+            heads: Vec::new(),
             norm,
-        })
+        };
+        net.refresh_heads();
+        Ok(net)
     }
 
     /// A zero-parameter network of the given architecture (the loader's template).
@@ -238,6 +203,7 @@ impl Network {
             input_dim: norm.input_dim(),
             output_dim: norm.output_dim(),
             params: vec![0.0; layout.total],
+            heads: Vec::new(),
             layout,
             norm,
         }
@@ -258,14 +224,37 @@ impl Network {
         if let Some(i) = params.iter().position(|v| !v.is_finite()) {
             return Err(Error::non_finite(format!("network parameter {i}")));
         }
-        Ok(Self {
+        let mut net = Self {
             config: config.clone(),
             input_dim: norm.input_dim(),
             output_dim: norm.output_dim(),
             layout,
             params,
+            heads: Vec::new(),
             norm,
-        })
+        };
+        net.refresh_heads();
+        Ok(net)
+    }
+
+    /// Rebuilds the fused head matrix `[Z | W_c]` (`d x (p + q)`) from the parameters; called
+    /// after every change of the parameters. One GEMM over the features then serves both heads
+    /// (matrixmultiply packs its left operand on every call, so two narrow GEMMs cost twice).
+    pub(crate) fn refresh_heads(&mut self) {
+        let (d, p) = (self.feature_dim(), self.output_dim);
+        let q = tri_len(p);
+        self.heads.resize(d * (p + q), 0.0);
+        let z = &self.params[self.layout.mean..self.layout.mean + d * p];
+        let wc = &self.params[self.layout.cov..self.layout.cov + d * q];
+        for ((row, zr), cr) in self
+            .heads
+            .chunks_exact_mut(p + q)
+            .zip(z.chunks_exact(p))
+            .zip(wc.chunks_exact(q))
+        {
+            row[..p].copy_from_slice(zr);
+            row[p..].copy_from_slice(cr);
+        }
     }
 
     /// Architecture.
@@ -356,11 +345,12 @@ impl Network {
             pre,
             act: acts,
             phi,
+            heads_out,
             mean,
             raw,
             chol,
             log_diag,
-            ..
+            scratch,
         } = ws;
         if layers == 0 {
             for (src, dst) in xz[..n * self.input_dim]
@@ -405,33 +395,54 @@ impl Network {
             row[d - 1] = 1.0;
         }
         let features = Mat::new(&phi[..n * d], n, d);
-        let z = Mat::new(
-            &self.params[self.layout.mean..self.layout.mean + d * p],
-            d,
-            p,
+        let both = &mut heads_out[..n * (p + q)];
+        gemm(
+            1.0,
+            features,
+            Mat::new(&self.heads, d, p + q),
+            0.0,
+            MatMut::new(both, n, p + q),
         );
-        gemm(1.0, features, z, 0.0, MatMut::new(&mut mean[..n * p], n, p));
-        let wc = Mat::new(&self.params[self.layout.cov..self.layout.cov + d * q], d, q);
-        gemm(1.0, features, wc, 0.0, MatMut::new(&mut raw[..n * q], n, q));
-        let bounds = self.layout.bounds.map(|b| &self.params[b..b + 2 * p]);
-        for ((r, c), ld) in raw[..n * q]
-            .chunks_exact(q)
-            .zip(chol[..n * q].chunks_exact_mut(q))
-            .zip(log_diag[..n * p].chunks_exact_mut(p))
+        for ((src, m), r) in both
+            .chunks_exact(p + q)
+            .zip(mean.chunks_exact_mut(p))
+            .zip(raw.chunks_exact_mut(q))
         {
-            c.copy_from_slice(r);
-            for j in 0..p {
-                let a = r[tri_index(j, j)];
-                let log_c = match bounds {
-                    None => (softplus(a) + self.config.precision_floor).ln(),
-                    Some(b) => {
-                        let (lo, hi) = (b[j], b[p + j]);
-                        let t = hi - softplus(hi - a);
-                        lo + softplus(t - lo)
+            m.copy_from_slice(&src[..p]);
+            r.copy_from_slice(&src[p..]);
+        }
+        // The diagonal transform runs column by column over contiguous copies, so its
+        // polynomial exp/log vectorise across rows (row by row it was most of the forward time).
+        let bounds = self.layout.bounds.map(|b| &self.params[b..b + 2 * p]);
+        let raw = &raw[..n * q];
+        chol[..n * q].copy_from_slice(raw);
+        let (logs, exps) = scratch[..2 * n].split_at_mut(n);
+        for j in 0..p {
+            let jj = tri_index(j, j);
+            for (s, r) in logs.iter_mut().zip(raw.chunks_exact(q)) {
+                *s = r[jj];
+            }
+            match bounds {
+                None => {
+                    let floor = self.config.precision_floor;
+                    for s in logs.iter_mut() {
+                        *s = ln_f32(softplus(*s) + floor);
                     }
-                };
-                ld[j] = log_c;
-                c[tri_index(j, j)] = log_c.exp();
+                }
+                Some(b) => {
+                    let (lo, hi) = (b[j], b[p + j]);
+                    for s in logs.iter_mut() {
+                        let t = hi - softplus(hi - *s);
+                        *s = lo + softplus(t - lo);
+                    }
+                }
+            }
+            for (e, s) in exps.iter_mut().zip(logs.iter()) {
+                *e = exp_f32(*s);
+            }
+            for (i, (s, e)) in logs.iter().zip(exps.iter()).enumerate() {
+                log_diag[i * p + j] = *s;
+                chol[i * q + jj] = *e;
             }
         }
     }
@@ -477,10 +488,12 @@ pub struct Workspace {
     pub(crate) pre: Vec<Vec<f32>>,
     pub(crate) act: Vec<Vec<f32>>,
     pub(crate) phi: Vec<f32>,
+    pub(crate) heads_out: Vec<f32>,
     pub(crate) mean: Vec<f32>,
     pub(crate) raw: Vec<f32>,
     pub(crate) chol: Vec<f32>,
     pub(crate) log_diag: Vec<f32>,
+    pub(crate) scratch: Vec<f32>,
 }
 
 fn grow(buf: &mut Vec<f32>, len: usize) {
@@ -504,10 +517,12 @@ impl Workspace {
             grow(&mut self.act[l], n * w);
         }
         grow(&mut self.phi, n * d);
+        grow(&mut self.heads_out, n * (p + tri_len(p)));
         grow(&mut self.mean, n * p);
         grow(&mut self.raw, n * tri_len(p));
         grow(&mut self.chol, n * tri_len(p));
         grow(&mut self.log_diag, n * p);
+        grow(&mut self.scratch, 2 * n);
     }
 
     pub(crate) fn view(&self, net: &Network, n: usize) -> Forward<'_> {

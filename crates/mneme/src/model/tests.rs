@@ -175,6 +175,9 @@ fn model_toml_parses_and_rejects_unknown_fields() {
 #[test]
 fn shipped_model_toml_is_the_default() -> crate::Result<()> {
     let text = include_str!("../../../../configs/model.toml");
-    assert_eq!(ModelConfig::from_toml(text, "configs/model.toml")?, ModelConfig::default());
+    assert_eq!(
+        ModelConfig::from_toml(text, "configs/model.toml")?,
+        ModelConfig::default()
+    );
     Ok(())
 }

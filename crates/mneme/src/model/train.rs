@@ -270,6 +270,7 @@ pub fn train(
                 };
                 net.params[i] -= tc.learning_rate * (update + wd);
             }
+            net.refresh_heads();
         }
         let holdout_nll = (!hold_idx.is_empty())
             .then(|| holdout_nll(&net, &xz, &yz, &hold_idx, &mut ws, &mut yb));
@@ -305,6 +306,7 @@ pub fn train(
     let (best_holdout_nll, best_epoch) = match best {
         Some((h, e, params)) => {
             net.params = params;
+            net.refresh_heads();
             (Some(h), e)
         }
         None => (None, epochs - 1),
