@@ -115,6 +115,10 @@ pub(crate) fn gemm(alpha: f32, a: Mat<'_>, b: Mat<'_>, beta: f32, c: MatMut<'_>)
         }
         return;
     }
+    if m <= SMALL_M && b.cs == 1 && c.cs == 1 {
+        small_m(alpha, a, b, beta, c);
+        return;
+    }
     // Strides fit in isize: every view was checked to lie inside a slice, and slices are at most
     // isize::MAX bytes long.
     let s = |x: usize| x as isize;
@@ -140,6 +144,31 @@ pub(crate) fn gemm(alpha: f32, a: Mat<'_>, b: Mat<'_>, beta: f32, c: MatMut<'_>)
             s(c.rs),
             s(c.cs),
         );
+    }
+}
+
+/// Up to this many rows, [`gemm`] runs a plain row-times-matrix loop: matrixmultiply packs both
+/// operands into freshly allocated buffers on every call, which dominates a batch-1 forward pass.
+const SMALL_M: usize = 4;
+
+/// `c = alpha a b + beta c` for few rows of `a`, with `b` and `c` row-contiguous: each output row
+/// accumulates `a_il * b_l` (a vectorisable axpy over the row).
+fn small_m(alpha: f32, a: Mat<'_>, b: Mat<'_>, beta: f32, c: MatMut<'_>) {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    for i in 0..m {
+        let row = &mut c.data[i * c.rs..i * c.rs + n];
+        if beta == 0.0 {
+            row.fill(0.0);
+        } else if beta != 1.0 {
+            row.iter_mut().for_each(|v| *v *= beta);
+        }
+        for l in 0..k {
+            let s = alpha * a.data[i * a.rs + l * a.cs];
+            let brow = &b.data[l * b.rs..l * b.rs + n];
+            for (o, v) in row.iter_mut().zip(brow) {
+                *o += s * v;
+            }
+        }
     }
 }
 
@@ -206,6 +235,34 @@ mod tests {
                 assert!((c[i * (n + 2) + j] - want).abs() < 1e-5);
             }
             assert_eq!(c[i * (n + 2) + n], 7.0, "padding untouched");
+        }
+    }
+
+    #[test]
+    fn small_row_path_matches_the_packed_kernel() {
+        let (k, n) = (7, 9);
+        let a: Vec<f32> = (0..8 * k).map(|i| (i as f32 * 0.3).sin()).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| (i as f32 * 0.7).cos()).collect();
+        let mut big = vec![1.0f32; 8 * n];
+        gemm(
+            0.5,
+            Mat::new(&a, 8, k),
+            Mat::new(&b, k, n),
+            2.0,
+            MatMut::new(&mut big, 8, n),
+        );
+        for m in 1..=SMALL_M {
+            let mut small = vec![1.0f32; m * n];
+            gemm(
+                0.5,
+                Mat::new(&a[..m * k], m, k),
+                Mat::new(&b, k, n),
+                2.0,
+                MatMut::new(&mut small, m, n),
+            );
+            for (x, y) in small.iter().zip(&big) {
+                assert!((x - y).abs() < 1e-5, "{x} vs {y}");
+            }
         }
     }
 }
