@@ -4,8 +4,10 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
-use super::network::{Network, Workspace, tri_index, tri_len};
+use super::layout::{tri_index, tri_len};
+use super::network::Network;
 use super::train::Dataset;
+use super::workspace::Workspace;
 use crate::Result;
 
 /// Gaussian predictions for `rows` inputs, in original units (f64, row-major).

@@ -5,8 +5,9 @@ use rand_chacha::ChaCha8Rng;
 
 use super::backward::{GradWorkspace, LossOptions, loss_and_grad};
 use super::config::{Activation, NetworkConfig, PrecisionDiag};
-use super::network::{Network, Workspace};
+use super::network::Network;
 use super::norm::Normalizer;
+use super::workspace::Workspace;
 
 fn loss(net: &Network, x: &[f32], yz: &[f32], opts: LossOptions) -> f64 {
     let mut net = net.clone();
@@ -154,4 +155,63 @@ fn fast_ln_matches_std_to_f32_rounding() {
         worst = worst.max((got - want).abs() / want.abs().max(1.0));
     }
     assert!(worst < 5e-7, "worst error {worst:e}");
+}
+
+/// beta-NLL treats its weight `det(Sigma)^(beta/p)` as a constant, so a finite-difference check
+/// does not apply; instead, on one row its gradient must be exactly the weight times the plain one.
+#[test]
+fn beta_nll_scales_the_plain_gradient_by_the_stopped_weight() {
+    let cfg = small(PrecisionDiag::SoftBoundedLog, Activation::Silu, 2);
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut net =
+        Network::init(&cfg, Normalizer::identity(3, 3), &mut rng).unwrap_or_else(|e| panic!("{e}"));
+    for v in net.params.iter_mut() {
+        *v += rng.random_range(-0.3f32..0.3);
+    }
+    net.refresh_heads();
+    let mut ws = Workspace::default();
+    let log_det_c: f32 = net
+        .forward(&[0.3, -0.7, 1.1], &mut ws)
+        .map(|f| f.log_diag.iter().sum())
+        .unwrap_or_else(|e| panic!("{e}"));
+    let plain = LossOptions {
+        var_bound_penalty: 0.0,
+        ..NLL
+    };
+    let beta = LossOptions {
+        beta_nll: 0.5,
+        ..plain
+    };
+    let (mut g0, mut g1) = (vec![0.0; net.params.len()], vec![0.0; net.params.len()]);
+    let y = [0.5, -1.0, 2.0];
+    let l0 = loss_and_grad(
+        &net,
+        1,
+        &ws,
+        &y,
+        plain,
+        &mut GradWorkspace::default(),
+        &mut g0,
+    );
+    let l1 = loss_and_grad(
+        &net,
+        1,
+        &ws,
+        &y,
+        beta,
+        &mut GradWorkspace::default(),
+        &mut g1,
+    );
+    let w = (-(2.0 * 0.5 / 3.0) * log_det_c).exp();
+    assert!(
+        (w - 1.0).abs() > 0.05,
+        "weight {w} must differ from 1 for the test to mean anything"
+    );
+    assert!((l1 - w as f64 * l0).abs() < 1e-5 * l0.abs().max(1.0));
+    for (a, b) in g0.iter().zip(&g1) {
+        assert!(
+            (b - w * a).abs() <= 1e-5 * (1.0 + a.abs()),
+            "{b} vs {w} * {a}"
+        );
+    }
 }

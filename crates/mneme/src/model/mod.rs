@@ -11,11 +11,13 @@ mod backward;
 mod config;
 mod eval;
 mod gemm;
+mod layout;
 mod math;
 mod network;
 mod norm;
 mod persist;
 mod train;
+mod workspace;
 
 pub use config::{Activation, ModelConfig, NetworkConfig, PrecisionDiag, TrainConfig};
 pub use eval::{
@@ -23,10 +25,12 @@ pub use eval::{
     gaussian_nll_precision_chol, predict,
 };
 pub use gemm::gemm_gflops_1core;
-pub use network::{Forward, Network, TensorInfo, Workspace, tri_index, tri_len};
+pub use layout::{TensorInfo, tri_index, tri_len};
+pub use network::Network;
 pub use norm::Normalizer;
 pub use persist::{FORMAT_NAME, FORMAT_VERSION, METADATA_FILE, WEIGHTS_FILE};
 pub use train::{Dataset, EpochStats, TrainReport, train};
+pub use workspace::{Forward, Workspace};
 
 #[cfg(test)]
 mod gradcheck;

@@ -5,105 +5,11 @@ use rand::Rng;
 
 use super::config::{NetworkConfig, PrecisionDiag};
 use super::gemm::{Mat, MatMut, gemm};
+use super::layout::{Layout, TensorInfo, tri_index, tri_len};
 use super::math::{exp_f32, ln_f32, softplus};
 use super::norm::Normalizer;
+use super::workspace::{Forward, Workspace};
 use crate::{Error, Result};
-
-/// Length of a packed lower triangle of a `p x p` matrix.
-pub const fn tri_len(p: usize) -> usize {
-    p * (p + 1) / 2
-}
-
-/// Index of element `(j, k)`, `k <= j`, in a packed lower triangle (row-major: row `j` holds
-/// `(j, 0), .., (j, j)`).
-pub const fn tri_index(j: usize, k: usize) -> usize {
-    j * (j + 1) / 2 + k
-}
-
-/// One named parameter tensor inside the network's flat parameter vector.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct TensorInfo {
-    /// Name, as stored in the safetensors file (`hidden.0.weight`, `mean_head`, ...).
-    pub name: String,
-    /// Shape, row-major.
-    pub shape: Vec<usize>,
-    /// Offset in [`Network::params`].
-    pub offset: usize,
-    /// Decoupled weight decay applies to it (weight matrices only).
-    pub decay: bool,
-}
-
-impl TensorInfo {
-    /// Number of elements.
-    pub fn len(&self) -> usize {
-        self.shape.iter().product()
-    }
-
-    /// True when the tensor has no elements.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-}
-
-/// Where each parameter group lives in the flat vector.
-#[derive(Clone, Debug)]
-pub(crate) struct Layout {
-    /// Per hidden layer: (weight offset, bias offset, fan-in).
-    pub hidden: Vec<(usize, usize, usize)>,
-    pub mean: usize,
-    pub cov: usize,
-    /// Offset of the `[lower (p), upper (p)]` log-precision bounds, when learned.
-    pub bounds: Option<usize>,
-    pub total: usize,
-    pub tensors: Vec<TensorInfo>,
-}
-
-impl Layout {
-    fn new(cfg: &NetworkConfig, input_dim: usize, output_dim: usize) -> Self {
-        let mut tensors = Vec::new();
-        let mut off = 0;
-        let mut push = |name: String, shape: Vec<usize>, decay: bool| {
-            let t = TensorInfo {
-                name,
-                shape,
-                offset: off,
-                decay,
-            };
-            off += t.len();
-            let o = t.offset;
-            tensors.push(t);
-            o
-        };
-        let w = cfg.hidden_width;
-        let mut hidden = Vec::new();
-        let mut fan_in = input_dim;
-        for l in 0..cfg.hidden_layers {
-            let wo = push(format!("hidden.{l}.weight"), vec![fan_in, w], true);
-            let bo = push(format!("hidden.{l}.bias"), vec![w], false);
-            hidden.push((wo, bo, fan_in));
-            fan_in = w;
-        }
-        let d = fan_in + 1;
-        let mean = push("mean_head".into(), vec![d, output_dim], true);
-        let cov = push("cov_head".into(), vec![d, tri_len(output_dim)], true);
-        let bounds = match cfg.precision_diag {
-            PrecisionDiag::SoftBoundedLog => Some(push(
-                "log_precision_bounds".into(),
-                vec![2, output_dim],
-                false,
-            )),
-            PrecisionDiag::Softplus => None,
-        };
-        Self {
-            hidden,
-            mean,
-            cov,
-            bounds,
-            total: off,
-            tensors,
-        }
-    }
-}
 
 /// The probabilistic network `x -> (phi(x), y_hat(x) = Z^T phi(x), C(x))`, with its normaliser.
 ///
@@ -118,12 +24,6 @@ pub struct Network {
     /// `[Z | W_c]`, derived from `params` by [`Network::refresh_heads`].
     heads: Vec<f32>,
     norm: Normalizer,
-}
-
-impl PartialEq for Layout {
-    fn eq(&self, other: &Self) -> bool {
-        self.tensors == other.tensors
-    }
 }
 
 impl Network {
@@ -444,97 +344,6 @@ impl Network {
                 log_diag[i * p + j] = *s;
                 chol[i * q + jj] = *e;
             }
-        }
-    }
-}
-
-/// What [`Network::forward`] returns: views into the workspace, all z-scored, row-major.
-#[derive(Clone, Copy, Debug)]
-pub struct Forward<'w> {
-    /// Number of rows `n`.
-    pub rows: usize,
-    /// Feature dimension `d`.
-    pub feature_dim: usize,
-    /// Output dimension `p`.
-    pub output_dim: usize,
-    /// Features `phi(x)` with the constant 1 last: `n x d`.
-    pub features: &'w [f32],
-    /// Mean-head predictions `Z^T phi(x)`: `n x p`.
-    pub mean: &'w [f32],
-    /// Per row, the packed lower-triangular precision factor `C(x)` (see [`tri_index`]):
-    /// `n x p(p+1)/2`, with `Sigma(x)^-1 = C C^T` and positive diagonal.
-    pub precision_chol: &'w [f32],
-    /// Per row, `log C_jj`: `n x p` (more accurate than the log of the diagonal).
-    pub log_diag: &'w [f32],
-}
-
-/// Reusable buffers for batched forward (and backward) passes; grows, never shrinks.
-///
-/// ```
-/// use mneme::model::{Network, NetworkConfig, Normalizer, Workspace};
-/// use rand::SeedableRng;
-/// let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-/// let net = Network::init(&NetworkConfig::default(), Normalizer::identity(2, 3), &mut rng)?;
-/// let mut ws = Workspace::default();
-/// let out = net.forward(&[0.1, 0.2, 0.3, 0.4], &mut ws)?; // two rows
-/// assert_eq!(out.rows, 2);
-/// assert_eq!(out.features.len(), 2 * net.feature_dim());
-/// assert_eq!(out.precision_chol.len(), 2 * 6);
-/// # Ok::<(), mneme::Error>(())
-/// ```
-#[derive(Clone, Debug, Default)]
-pub struct Workspace {
-    pub(crate) xz: Vec<f32>,
-    pub(crate) pre: Vec<Vec<f32>>,
-    pub(crate) act: Vec<Vec<f32>>,
-    pub(crate) phi: Vec<f32>,
-    pub(crate) heads_out: Vec<f32>,
-    pub(crate) mean: Vec<f32>,
-    pub(crate) raw: Vec<f32>,
-    pub(crate) chol: Vec<f32>,
-    pub(crate) log_diag: Vec<f32>,
-    pub(crate) scratch: Vec<f32>,
-}
-
-fn grow(buf: &mut Vec<f32>, len: usize) {
-    if buf.len() < len {
-        buf.resize(len, 0.0);
-    }
-}
-
-impl Workspace {
-    /// Sizes every buffer for `n` rows of `net`.
-    pub(crate) fn prepare(&mut self, net: &Network, n: usize) {
-        let (w, d, p) = (net.config.hidden_width, net.feature_dim(), net.output_dim);
-        let layers = net.layout.hidden.len();
-        grow(&mut self.xz, n * net.input_dim);
-        if self.pre.len() < layers {
-            self.pre.resize_with(layers, Vec::new);
-            self.act.resize_with(layers, Vec::new);
-        }
-        for l in 0..layers {
-            grow(&mut self.pre[l], n * w);
-            grow(&mut self.act[l], n * w);
-        }
-        grow(&mut self.phi, n * d);
-        grow(&mut self.heads_out, n * (p + tri_len(p)));
-        grow(&mut self.mean, n * p);
-        grow(&mut self.raw, n * tri_len(p));
-        grow(&mut self.chol, n * tri_len(p));
-        grow(&mut self.log_diag, n * p);
-        grow(&mut self.scratch, 2 * n);
-    }
-
-    pub(crate) fn view(&self, net: &Network, n: usize) -> Forward<'_> {
-        let (d, p) = (net.feature_dim(), net.output_dim);
-        Forward {
-            rows: n,
-            feature_dim: d,
-            output_dim: p,
-            features: &self.phi[..n * d],
-            mean: &self.mean[..n * p],
-            precision_chol: &self.chol[..n * tri_len(p)],
-            log_diag: &self.log_diag[..n * p],
         }
     }
 }

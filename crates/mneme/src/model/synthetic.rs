@@ -7,8 +7,8 @@ use rand_distr::StandardNormal;
 
 use super::config::ModelConfig;
 use super::eval::{covariance_from_precision_chol, predict};
-use super::network::Workspace;
 use super::train::{Dataset, train};
+use super::workspace::Workspace;
 
 /// The generating model: x in [-2, 2]^2, two outputs.
 pub(crate) fn true_mean(x: &[f64]) -> [f64; 2] {

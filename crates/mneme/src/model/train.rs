@@ -8,8 +8,9 @@ use serde::Serialize;
 
 use super::backward::{GradWorkspace, LossOptions, loss_and_grad, mean_nll};
 use super::config::ModelConfig;
-use super::network::{Network, Workspace};
+use super::network::Network;
 use super::norm::Normalizer;
+use super::workspace::Workspace;
 use crate::{Error, Result};
 
 /// Transitions `(x_i, y_i)` in original units, row-major f64, all finite.
