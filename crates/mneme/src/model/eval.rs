@@ -146,6 +146,9 @@ pub fn evaluate(net: &Network, data: &Dataset) -> Result<Evaluation> {
         net.output_dim(),
         data.output_dim(),
     )?;
+    if data.rows() == 0 {
+        return Err(crate::Error::config("evaluation data", "has no rows"));
+    }
     let p = net.output_dim();
     let q = tri_len(p);
     let pred = predict(net, data.inputs(), &mut Workspace::default())?;

@@ -6,6 +6,26 @@
 //! For the Bayesian last layer: [`Network::forward`] gives, for `n` rows at once, the features
 //! (`n x d`, constant 1 last), the packed per-row precision factors and the mean-head outputs, all
 //! z-scored; [`Network::mean_head`] is the trained `Z`; [`Network::normalizer`] converts units.
+//!
+//! ```
+//! use mneme::model::{Dataset, ModelConfig, Workspace, tri_index};
+//! // y = 2x + noise-free wiggle, 200 rows of one input and one target.
+//! let x: Vec<f64> = (0..200).map(|i| i as f64 / 100.0 - 1.0).collect();
+//! let y: Vec<f64> = x.iter().map(|v| 2.0 * v + 0.1 * (7.0 * v).sin()).collect();
+//! let data = Dataset::new(x, y, 1, 1)?;
+//! let mut cfg = ModelConfig::default();
+//! cfg.network.hidden_width = 16;
+//! cfg.train.max_epochs = 20;
+//! let (net, report) = cfg.fit(&data)?;
+//! assert!(report.epochs <= 20);
+//!
+//! let mut ws = Workspace::default(); // reuse across calls: no allocation once sized
+//! let out = net.forward(&[0.5, -0.5], &mut ws)?; // two rows, original units
+//! assert_eq!(out.features.len(), 2 * net.feature_dim()); // n x d, constant 1 last
+//! assert_eq!(out.features[net.feature_dim() - 1], 1.0);
+//! assert!(out.precision_chol[tri_index(0, 0)] > 0.0); // C(x) of row 0, z-scored units
+//! # Ok::<(), mneme::Error>(())
+//! ```
 
 mod backward;
 mod config;
