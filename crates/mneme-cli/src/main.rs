@@ -23,6 +23,12 @@ enum Command {
     Env(cmd::env::EnvCommand),
     /// Simulate an action sequence on the arm and write the trajectory as CSV.
     Rollout(cmd::rollout::RolloutArgs),
+    /// Train the probabilistic network on a transitions CSV (`x1..xD,y1..yp`).
+    Train(cmd::train::TrainArgs),
+    /// Evaluate a trained model on a labelled CSV: NLL, RMSE, coverage (original units).
+    Eval(cmd::eval::EvalArgs),
+    /// Run a benchmark suite.
+    Bench(cmd::BenchArgs),
 }
 
 fn main() -> ExitCode {
@@ -37,6 +43,9 @@ fn main() -> ExitCode {
         Command::Run(args) => cmd::run::run(args),
         Command::Env(command) => cmd::env::run(command),
         Command::Rollout(args) => cmd::rollout::run(args),
+        Command::Train(args) => cmd::train::run(&args),
+        Command::Eval(args) => cmd::eval::run(&args),
+        Command::Bench(args) => cmd::bench(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -5,8 +5,9 @@
 //! kind of dynamics met, per-step recognition of the remembered dynamics, and MPC (iCEM with
 //! trajectory sampling) over the recognised model.
 //!
-//! Modules by concept: [`env`] (environments and tasks), [`plan`] (iCEM MPC over any dynamics
-//! model), [`model`] (world models: the Bayesian last layer), [`io`] (files), [`bench`] (timing
+//! Modules by concept: [`env`] (environments and tasks), [`model`] (world models: the
+//! probabilistic network and its Bayesian last layer), [`memory`] (blocks, window selection,
+//! merging), [`plan`] (iCEM MPC over any dynamics model), [`io`] (files), [`bench`] (timing
 //! harness).
 
 pub mod bench;

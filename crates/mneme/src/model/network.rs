@@ -1,0 +1,349 @@
+//! The network: feature map phi(x) = [h_L(x), 1], linear mean head Z, and the covariance head
+//! giving the lower-triangular Cholesky factor C(x) of the precision, all in z-scored units.
+
+use rand::Rng;
+
+use super::config::{NetworkConfig, PrecisionDiag};
+use super::gemm::{Mat, MatMut, gemm};
+use super::layout::{Layout, TensorInfo, tri_index, tri_len};
+use super::math::{exp_f32, ln_f32, softplus};
+use super::norm::Normalizer;
+use super::workspace::{Forward, Workspace};
+use crate::{Error, Result};
+
+/// The probabilistic network `x -> (phi(x), y_hat(x) = Z^T phi(x), C(x))`, with its normaliser.
+///
+/// All outputs of [`Network::forward`] are in z-scored units; [`Normalizer`] converts them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Network {
+    config: NetworkConfig,
+    input_dim: usize,
+    output_dim: usize,
+    pub(crate) layout: Layout,
+    pub(crate) params: Vec<f32>,
+    /// `[Z | W_c]`, derived from `params` by [`Network::refresh_heads`].
+    heads: Vec<f32>,
+    norm: Normalizer,
+}
+
+impl Network {
+    /// A freshly initialised network (LeCun-uniform weights, zero biases, `C(x)` near the
+    /// identity) for `norm.input_dim()` inputs and `norm.output_dim()` outputs.
+    pub fn init(config: &NetworkConfig, norm: Normalizer, rng: &mut impl Rng) -> Result<Self> {
+        config.validate()?;
+        norm.validate()?;
+        let (input_dim, output_dim) = (norm.input_dim(), norm.output_dim());
+        if input_dim == 0 || output_dim == 0 {
+            return Err(Error::config(
+                "network",
+                "needs at least one input and one output",
+            ));
+        }
+        let layout = Layout::new(config, input_dim, output_dim);
+        let mut params = vec![0.0f32; layout.total];
+        let mut uniform = |slice: &mut [f32], fan_in: usize, gain: f32| {
+            let limit = gain * (3.0 / fan_in as f32).sqrt();
+            for v in slice {
+                *v = rng.random_range(-limit..limit);
+            }
+        };
+        for &(wo, _, fan_in) in &layout.hidden {
+            uniform(
+                &mut params[wo..wo + fan_in * config.hidden_width],
+                fan_in,
+                1.0,
+            );
+        }
+        let d = layout
+            .hidden
+            .last()
+            .map_or(input_dim, |_| config.hidden_width)
+            + 1;
+        let q = tri_len(output_dim);
+        uniform(
+            &mut params[layout.mean..layout.mean + d * output_dim],
+            d,
+            1.0,
+        );
+        uniform(&mut params[layout.cov..layout.cov + d * q], d, 0.1);
+        // Bias row (the constant feature is last): start the diagonal at C_jj = 1.
+        let diag_bias = match config.precision_diag {
+            PrecisionDiag::Softplus => {
+                let c = (1.0 - config.precision_floor).max(0.05);
+                (c.exp() - 1.0).ln()
+            }
+            PrecisionDiag::SoftBoundedLog => 0.0,
+        };
+        for j in 0..output_dim {
+            params[layout.cov + (d - 1) * q + tri_index(j, j)] = diag_bias;
+        }
+        if let Some(b) = layout.bounds {
+            let [lo, hi] = config.log_precision_bounds;
+            params[b..b + output_dim].fill(lo);
+            params[b + output_dim..b + 2 * output_dim].fill(hi);
+        }
+        let mut net = Self {
+            config: config.clone(),
+            input_dim,
+            output_dim,
+            layout,
+            params,
+            heads: Vec::new(),
+            norm,
+        };
+        net.refresh_heads();
+        Ok(net)
+    }
+
+    /// A zero-parameter network of the given architecture (the loader's template).
+    pub(crate) fn from_layout_only(config: &NetworkConfig, norm: Normalizer) -> Self {
+        let layout = Layout::new(config, norm.input_dim(), norm.output_dim());
+        Self {
+            config: config.clone(),
+            input_dim: norm.input_dim(),
+            output_dim: norm.output_dim(),
+            params: vec![0.0; layout.total],
+            heads: Vec::new(),
+            layout,
+            norm,
+        }
+    }
+
+    /// Rebuilds a network from stored parts, checking sizes and finiteness.
+    pub fn from_parts(config: &NetworkConfig, norm: Normalizer, params: Vec<f32>) -> Result<Self> {
+        config.validate()?;
+        norm.validate()?;
+        let layout = Layout::new(config, norm.input_dim(), norm.output_dim());
+        if params.len() != layout.total {
+            return Err(Error::dims(
+                "network parameters",
+                layout.total,
+                params.len(),
+            ));
+        }
+        if let Some(i) = params.iter().position(|v| !v.is_finite()) {
+            return Err(Error::non_finite(format!("network parameter {i}")));
+        }
+        let mut net = Self {
+            config: config.clone(),
+            input_dim: norm.input_dim(),
+            output_dim: norm.output_dim(),
+            layout,
+            params,
+            heads: Vec::new(),
+            norm,
+        };
+        net.refresh_heads();
+        Ok(net)
+    }
+
+    /// Rebuilds the fused head matrix `[Z | W_c]` (`d x (p + q)`) from the parameters; called
+    /// after every change of the parameters. One GEMM over the features then serves both heads
+    /// (matrixmultiply packs its left operand on every call, so two narrow GEMMs cost twice).
+    pub(crate) fn refresh_heads(&mut self) {
+        let (d, p) = (self.feature_dim(), self.output_dim);
+        let q = tri_len(p);
+        self.heads.resize(d * (p + q), 0.0);
+        let z = &self.params[self.layout.mean..self.layout.mean + d * p];
+        let wc = &self.params[self.layout.cov..self.layout.cov + d * q];
+        for ((row, zr), cr) in self
+            .heads
+            .chunks_exact_mut(p + q)
+            .zip(z.chunks_exact(p))
+            .zip(wc.chunks_exact(q))
+        {
+            row[..p].copy_from_slice(zr);
+            row[p..].copy_from_slice(cr);
+        }
+    }
+
+    /// Architecture.
+    pub fn config(&self) -> &NetworkConfig {
+        &self.config
+    }
+
+    /// Number of inputs `D`.
+    pub fn input_dim(&self) -> usize {
+        self.input_dim
+    }
+
+    /// Number of outputs `p`.
+    pub fn output_dim(&self) -> usize {
+        self.output_dim
+    }
+
+    /// Feature dimension `d` (last hidden width, or `D`, plus the appended constant 1).
+    pub fn feature_dim(&self) -> usize {
+        if self.config.hidden_layers == 0 {
+            self.input_dim + 1
+        } else {
+            self.config.hidden_width + 1
+        }
+    }
+
+    /// The z-scoring statistics.
+    pub fn normalizer(&self) -> &Normalizer {
+        &self.norm
+    }
+
+    /// All parameters, flat; [`Network::tensors`] says what lives where.
+    pub fn params(&self) -> &[f32] {
+        &self.params
+    }
+
+    /// The named parameter tensors.
+    pub fn tensors(&self) -> &[TensorInfo] {
+        &self.layout.tensors
+    }
+
+    /// The trained mean head `Z` (`d x p`, row-major, z-scored units; its last row is the bias).
+    pub fn mean_head(&self) -> &[f32] {
+        let n = self.feature_dim() * self.output_dim;
+        &self.params[self.layout.mean..self.layout.mean + n]
+    }
+
+    /// Batched forward pass on `n = x.len() / D` rows of raw (original-unit) inputs, row-major.
+    /// Allocates only when `ws` has never held this many rows. A non-finite input is an error
+    /// naming its row and column.
+    pub fn forward<'w>(&self, x: &[f32], ws: &'w mut Workspace) -> Result<Forward<'w>> {
+        let dim = self.input_dim;
+        if x.len() % dim != 0 {
+            return Err(Error::dims(
+                "network input (a multiple of the input dimension)",
+                dim,
+                x.len(),
+            ));
+        }
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            return Err(Error::non_finite(format!(
+                "network input row {} column {}",
+                i / dim,
+                i % dim + 1
+            )));
+        }
+        let n = x.len() / dim;
+        ws.prepare(self, n);
+        for (row, out) in x.chunks_exact(dim).zip(ws.xz.chunks_exact_mut(dim)) {
+            self.norm.normalize_input(row, out);
+        }
+        self.forward_z(n, ws);
+        Ok(ws.view(self, n))
+    }
+
+    /// Forward pass on the `n` z-scored rows already in `ws.xz`.
+    pub(crate) fn forward_z(&self, n: usize, ws: &mut Workspace) {
+        let (w, d, p) = (
+            self.config.hidden_width,
+            self.feature_dim(),
+            self.output_dim,
+        );
+        let q = tri_len(p);
+        let act = self.config.activation;
+        let layers = self.layout.hidden.len();
+        let Workspace {
+            xz,
+            pre,
+            act: acts,
+            phi,
+            heads_out,
+            mean,
+            raw,
+            chol,
+            log_diag,
+            scratch,
+        } = ws;
+        if layers == 0 {
+            for (src, dst) in xz[..n * self.input_dim]
+                .chunks_exact(self.input_dim)
+                .zip(phi.chunks_exact_mut(d))
+            {
+                dst[..self.input_dim].copy_from_slice(src);
+            }
+        }
+        for (l, &(wo, bo, fan_in)) in self.layout.hidden.iter().enumerate() {
+            let bias = &self.params[bo..bo + w];
+            let pre_l = &mut pre[l][..n * w];
+            for row in pre_l.chunks_exact_mut(w) {
+                row.copy_from_slice(bias);
+            }
+            let h = if l == 0 {
+                &xz[..n * fan_in]
+            } else {
+                &acts[l - 1][..n * fan_in]
+            };
+            let weight = Mat::new(&self.params[wo..wo + fan_in * w], fan_in, w);
+            gemm(
+                1.0,
+                Mat::new(h, n, fan_in),
+                weight,
+                1.0,
+                MatMut::new(pre_l, n, w),
+            );
+            let out: &mut [f32] = if l + 1 < layers {
+                &mut acts[l][..n * w]
+            } else {
+                &mut phi[..n * d]
+            };
+            let stride = if l + 1 < layers { w } else { d };
+            for (src, dst) in pre_l.chunks_exact(w).zip(out.chunks_exact_mut(stride)) {
+                for (o, v) in dst.iter_mut().zip(src) {
+                    *o = act.apply(*v);
+                }
+            }
+        }
+        for row in phi[..n * d].chunks_exact_mut(d) {
+            row[d - 1] = 1.0;
+        }
+        let features = Mat::new(&phi[..n * d], n, d);
+        let both = &mut heads_out[..n * (p + q)];
+        gemm(
+            1.0,
+            features,
+            Mat::new(&self.heads, d, p + q),
+            0.0,
+            MatMut::new(both, n, p + q),
+        );
+        for ((src, m), r) in both
+            .chunks_exact(p + q)
+            .zip(mean.chunks_exact_mut(p))
+            .zip(raw.chunks_exact_mut(q))
+        {
+            m.copy_from_slice(&src[..p]);
+            r.copy_from_slice(&src[p..]);
+        }
+        // The diagonal transform runs column by column over contiguous copies, so its
+        // polynomial exp/log vectorise across rows (row by row it was most of the forward time).
+        let bounds = self.layout.bounds.map(|b| &self.params[b..b + 2 * p]);
+        let raw = &raw[..n * q];
+        chol[..n * q].copy_from_slice(raw);
+        let (logs, exps) = scratch[..2 * n].split_at_mut(n);
+        for j in 0..p {
+            let jj = tri_index(j, j);
+            for (s, r) in logs.iter_mut().zip(raw.chunks_exact(q)) {
+                *s = r[jj];
+            }
+            match bounds {
+                None => {
+                    let floor = self.config.precision_floor;
+                    for s in logs.iter_mut() {
+                        *s = ln_f32(softplus(*s) + floor);
+                    }
+                }
+                Some(b) => {
+                    let (lo, hi) = (b[j], b[p + j]);
+                    for s in logs.iter_mut() {
+                        let t = hi - softplus(hi - *s);
+                        *s = lo + softplus(t - lo);
+                    }
+                }
+            }
+            for (e, s) in exps.iter_mut().zip(logs.iter()) {
+                *e = exp_f32(*s);
+            }
+            for (i, (s, e)) in logs.iter().zip(exps.iter()).enumerate() {
+                log_diag[i * p + j] = *s;
+                chol[i * q + jj] = *e;
+            }
+        }
+    }
+}
