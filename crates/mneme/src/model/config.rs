@@ -188,6 +188,8 @@ pub struct ModelConfig {
     pub network: NetworkConfig,
     /// Training.
     pub train: TrainConfig,
+    /// The Bayesian last layer fitted on the trained features.
+    pub blr: super::blr::BlrConfig,
 }
 
 impl ModelConfig {
@@ -208,6 +210,7 @@ impl ModelConfig {
     /// Validates both parts.
     pub fn validate(&self) -> Result<()> {
         self.network.validate()?;
-        self.train.validate()
+        self.train.validate()?;
+        self.blr.validate()
     }
 }

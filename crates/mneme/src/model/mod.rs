@@ -40,6 +40,8 @@ mod norm;
 mod persist;
 mod train;
 mod workspace;
+mod world;
+mod world_persist;
 
 pub use config::{Activation, ModelConfig, NetworkConfig, PrecisionDiag, TrainConfig};
 pub use eval::{
@@ -53,6 +55,11 @@ pub use norm::Normalizer;
 pub use persist::{FORMAT_NAME, FORMAT_VERSION, METADATA_FILE, WEIGHTS_FILE};
 pub use train::{Dataset, EpochStats, TrainReport, train};
 pub use workspace::{Forward, Workspace};
+pub use world::{WorldModel, WorldPredictions};
+pub use world_persist::{
+    POSTERIOR_FORMAT_NAME, POSTERIOR_FORMAT_VERSION, POSTERIOR_METADATA_FILE,
+    POSTERIOR_WEIGHTS_FILE,
+};
 
 #[cfg(test)]
 mod gradcheck;
@@ -60,3 +67,5 @@ mod gradcheck;
 mod synthetic;
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod world_tests;

@@ -17,6 +17,7 @@ mod sample;
 mod tests;
 
 pub use batch::Batch;
+
 pub use predictive::{JointPredictive, Method, Predictive};
 
 use faer::linalg::matmul::matmul;
@@ -29,13 +30,17 @@ use evidence::EvidenceCurve;
 use linalg::{Factor, cholesky, column, log_det, solve_lower, solve_lower_transpose};
 
 /// Where the prior over the last-layer weights is centred.
+///
+/// The default is [`PriorMean::Zero`], chosen by measurement: centring on the trained head uses
+/// the training data twice, the evidence then picks a very large alpha and the posterior is
+/// overconfident (held-out NLL 0.3-0.5 nats/row worse at n = 100; see the world-model tests).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PriorMean {
     /// beta0 = 0.
+    #[default]
     Zero,
     /// beta0 = the trained mean head Z: the posterior shrinks towards what training found.
-    #[default]
     TrainedHead,
 }
 
@@ -257,6 +262,84 @@ impl Posterior {
         solve_lower(self.factor.l.as_ref(), &mut inv);
         solve_lower_transpose(self.factor.l.as_ref(), &mut inv);
         (0..dp * dp).map(|i| inv[(i / dp, i % dp)]).collect()
+    }
+}
+
+/// Everything that defines a fitted posterior, as flat row-major arrays (for persistence).
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct PosteriorParts {
+    pub d: usize,
+    pub p: usize,
+    pub mean: Vec<f64>,
+    pub prior_mean: Vec<f64>,
+    pub lambda: Vec<f64>,
+    pub chol: Vec<f64>,
+    pub jitter: f64,
+    pub alpha: f64,
+    pub v0: Vec<f64>,
+    pub log_evidence: f64,
+    pub rank: usize,
+}
+
+fn to_flat(m: &Mat<f64>) -> Vec<f64> {
+    let c = m.ncols();
+    (0..m.nrows() * c).map(|t| m[(t / c, t % c)]).collect()
+}
+
+impl Posterior {
+    pub(crate) fn to_parts(&self) -> PosteriorParts {
+        PosteriorParts {
+            d: self.d,
+            p: self.p,
+            mean: self.mean.clone(),
+            prior_mean: self.prior_mean.clone(),
+            lambda: to_flat(&self.lambda),
+            chol: to_flat(&self.factor.l),
+            jitter: self.factor.jitter,
+            alpha: self.alpha,
+            v0: to_flat(&self.v0),
+            log_evidence: self.log_evidence,
+            rank: self.rank,
+        }
+    }
+
+    /// Rebuilds a posterior from saved parts, checking sizes and finiteness.
+    pub(crate) fn from_parts(parts: PosteriorParts) -> Result<Self> {
+        let PosteriorParts { d, p, .. } = parts;
+        let dp = d * p;
+        check_len("posterior mean", dp, parts.mean.len())?;
+        check_len("posterior prior mean", dp, parts.prior_mean.len())?;
+        check_len("posterior precision", dp * dp, parts.lambda.len())?;
+        check_len("posterior factor", dp * dp, parts.chol.len())?;
+        check_len("prior output covariance", p * p, parts.v0.len())?;
+        for (what, v) in [
+            ("posterior mean", &parts.mean),
+            ("posterior precision", &parts.lambda),
+            ("posterior factor", &parts.chol),
+        ] {
+            check_finite(what, v)?;
+        }
+        if (0..dp).any(|i| parts.chol[i * dp + i] <= 0.0) {
+            return Err(Error::NotPositiveDefinite {
+                what: "saved posterior factor".into(),
+            });
+        }
+        let mat = |v: &[f64], n: usize| Mat::from_fn(n, n, |i, j| v[i * n + j]);
+        Ok(Self {
+            d,
+            p,
+            mean: parts.mean,
+            prior_mean: parts.prior_mean,
+            lambda: mat(&parts.lambda, dp),
+            factor: Factor {
+                l: mat(&parts.chol, dp),
+                jitter: parts.jitter,
+            },
+            alpha: parts.alpha,
+            v0: mat(&parts.v0, p),
+            log_evidence: parts.log_evidence,
+            rank: parts.rank,
+        })
     }
 }
 

@@ -1,0 +1,289 @@
+//! The whole world model: the trained network's features and covariance head with the exact
+//! Bayesian last layer in place of the linear mean head. Everything public is in original units.
+
+use super::blr::{Batch, BlrConfig, Method, Posterior};
+use super::layout::{tri_index, tri_len};
+use super::{Dataset, ModelConfig, Network, TrainReport, Workspace};
+use crate::error::check_len;
+use crate::memory::WindowScorer;
+use crate::{Error, Result};
+
+/// Rows through the network, in the z-scored units of the Bayesian last layer (f64).
+#[derive(Clone, Debug, Default)]
+pub(crate) struct ZRows {
+    /// Features, n x d.
+    pub phi: Vec<f64>,
+    /// Full lower precision factors, n x p x p.
+    pub chol: Vec<f64>,
+}
+
+/// The predictive distribution of n inputs in original units, split into its parts.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WorldPredictions {
+    /// Rows n.
+    pub rows: usize,
+    /// Output dimension p.
+    pub output_dim: usize,
+    /// Means, n x p.
+    pub mean: Vec<f64>,
+    /// Aleatoric covariances Sigma(x), n x p x p.
+    pub aleatoric: Vec<f64>,
+    /// Epistemic covariances, n x p x p.
+    pub epistemic: Vec<f64>,
+}
+
+/// Network + Bayesian last layer, trained from transitions.
+///
+/// ```
+/// use mneme::model::{Dataset, ModelConfig, WorldModel};
+/// // y = sin(3x) with noise growing in |x|: 300 rows.
+/// let x: Vec<f64> = (0..300).map(|i| i as f64 / 150.0 - 1.0).collect();
+/// let y: Vec<f64> = x.iter().enumerate()
+///     .map(|(i, v)| (3.0 * v).sin() + 0.05 * v.abs() * ((i * 7919 % 13) as f64 / 6.0 - 1.0))
+///     .collect();
+/// let data = Dataset::new(x, y, 1, 1)?;
+/// let mut cfg = ModelConfig::default();
+/// cfg.network.hidden_width = 16;
+/// cfg.train.max_epochs = 30;
+/// let (model, _report) = WorldModel::fit(&cfg, &data)?;
+/// let pred = model.predict(&[0.0, 3.0])?; // inside and far outside the data
+/// assert!(pred.epistemic[1] > pred.epistemic[0]); // more model uncertainty away from the data
+/// # Ok::<(), mneme::Error>(())
+/// ```
+#[derive(Clone, Debug)]
+pub struct WorldModel {
+    net: Network,
+    posterior: Posterior,
+    blr: BlrConfig,
+}
+
+impl WorldModel {
+    /// Trains the network on `data`, then fits the Bayesian last layer on all of it.
+    pub fn fit(config: &ModelConfig, data: &Dataset) -> Result<(Self, TrainReport)> {
+        config.validate()?;
+        let (net, report) = config.fit(data)?;
+        Ok((Self::from_network(net, data, &config.blr)?, report))
+    }
+
+    /// Fits the Bayesian last layer of a trained network on `data`.
+    pub fn from_network(net: Network, data: &Dataset, blr: &BlrConfig) -> Result<Self> {
+        check_len("dataset input dimension", net.input_dim(), data.input_dim())?;
+        check_len(
+            "dataset output dimension",
+            net.output_dim(),
+            data.output_dim(),
+        )?;
+        let rows = z_rows(&net, data.inputs(), &mut Workspace::default())?;
+        let y_z = normalize_targets(&net, data.targets());
+        let head: Vec<f64> = net.mean_head().iter().map(|&v| f64::from(v)).collect();
+        let batch = Batch::new(net.feature_dim(), net.output_dim(), &rows.phi, &rows.chol)?;
+        let posterior = Posterior::fit(&batch, &y_z, Some(&head), blr)?;
+        Ok(Self {
+            net,
+            posterior,
+            blr: blr.clone(),
+        })
+    }
+
+    /// Assembles a model from its parts (used when loading).
+    pub(crate) fn from_parts(net: Network, posterior: Posterior, blr: BlrConfig) -> Result<Self> {
+        check_len(
+            "posterior feature dimension",
+            net.feature_dim(),
+            posterior.feature_dim(),
+        )?;
+        check_len(
+            "posterior output dimension",
+            net.output_dim(),
+            posterior.output_dim(),
+        )?;
+        Ok(Self {
+            net,
+            posterior,
+            blr,
+        })
+    }
+
+    /// The trained network (features and covariance head).
+    pub fn network(&self) -> &Network {
+        &self.net
+    }
+
+    /// The Bayesian last layer.
+    pub fn posterior(&self) -> &Posterior {
+        &self.posterior
+    }
+
+    /// The last layer's settings.
+    pub fn blr_config(&self) -> &BlrConfig {
+        &self.blr
+    }
+
+    /// Model input dimension D.
+    pub fn input_dim(&self) -> usize {
+        self.net.input_dim()
+    }
+
+    /// Output dimension p.
+    pub fn output_dim(&self) -> usize {
+        self.net.output_dim()
+    }
+
+    /// Per-row predictive mean and the aleatoric and epistemic covariances, original units.
+    pub fn predict(&self, inputs: &[f64]) -> Result<WorldPredictions> {
+        let p = self.output_dim();
+        let rows = z_rows(&self.net, inputs, &mut Workspace::default())?;
+        let batch = Batch::new(self.net.feature_dim(), p, &rows.phi, &rows.chol)?;
+        let parts = self.posterior.predict(&batch)?;
+        let norm = self.net.normalizer();
+        let n = parts.len();
+        let mut out = WorldPredictions {
+            rows: n,
+            output_dim: p,
+            mean: Vec::with_capacity(n * p),
+            aleatoric: Vec::with_capacity(n * p * p),
+            epistemic: Vec::with_capacity(n * p * p),
+        };
+        for part in parts {
+            for j in 0..p {
+                out.mean.push(norm.y_mean[j] + norm.y_std[j] * part.mean[j]);
+            }
+            for t in 0..p * p {
+                let scale = norm.y_std[t / p] * norm.y_std[t % p];
+                out.aleatoric.push(scale * part.aleatoric[t]);
+                out.epistemic.push(scale * part.epistemic[t]);
+            }
+        }
+        Ok(out)
+    }
+
+    /// Posterior-mean predictions (n x p, original units).
+    pub fn predict_mean(&self, inputs: &[f64]) -> Result<Vec<f64>> {
+        let rows = z_rows(&self.net, inputs, &mut Workspace::default())?;
+        let batch = Batch::new(
+            self.net.feature_dim(),
+            self.output_dim(),
+            &rows.phi,
+            &rows.chol,
+        )?;
+        let mean_z = self.posterior.predict_mean(&batch)?;
+        Ok(self.denormalize(&mean_z))
+    }
+
+    fn denormalize(&self, y_z: &[f64]) -> Vec<f64> {
+        let (norm, p) = (self.net.normalizer(), self.output_dim());
+        y_z.iter()
+            .enumerate()
+            .map(|(t, v)| norm.y_mean[t % p] + norm.y_std[t % p] * v)
+            .collect()
+    }
+
+    /// Joint predictive log-density of `targets` (n x p) at `inputs` (n x D), original units:
+    /// one n p-dimensional Gaussian whose epistemic part couples the rows.
+    pub fn log_likelihood(&self, inputs: &[f64], targets: &[f64]) -> Result<f64> {
+        let p = self.output_dim();
+        let rows = z_rows(&self.net, inputs, &mut Workspace::default())?;
+        let n = rows.phi.len() / self.net.feature_dim();
+        check_len("targets (n x p)", n * p, targets.len())?;
+        let batch = Batch::new(self.net.feature_dim(), p, &rows.phi, &rows.chol)?;
+        let y_z = normalize_targets(&self.net, targets);
+        let ll = self.posterior.log_likelihood(&batch, &y_z, Method::Auto)?;
+        Ok(ll - n as f64 * self.net.normalizer().log_jacobian())
+    }
+
+    /// For residuals `r` (n x p, original units) at `inputs`, the Mahalanobis statistic
+    /// r^T C^-1 r under this model's joint predictive covariance C (unit-free).
+    pub fn mahalanobis(&self, inputs: &[f64], r: &[f64]) -> Result<f64> {
+        let p = self.output_dim();
+        let rows = z_rows(&self.net, inputs, &mut Workspace::default())?;
+        let batch = Batch::new(self.net.feature_dim(), p, &rows.phi, &rows.chol)?;
+        check_len("residuals (n x p)", batch.len() * p, r.len())?;
+        let std = &self.net.normalizer().y_std;
+        let r_z: Vec<f64> = r.iter().enumerate().map(|(t, v)| v / std[t % p]).collect();
+        Ok(self
+            .posterior
+            .joint_quadratic(&batch, &r_z, Method::Auto)?
+            .0)
+    }
+
+    /// A sliding-window scorer of this model's joint log-likelihood ([`WorldModel::push_window`]).
+    pub fn window_scorer(&self, capacity: usize) -> Result<WindowScorer> {
+        WindowScorer::new(
+            &self.posterior,
+            capacity,
+            -self.net.normalizer().log_jacobian(),
+        )
+    }
+
+    /// Adds the transition `(x, y)` (original units) to a window of this model.
+    pub fn push_window(
+        &self,
+        scorer: &mut WindowScorer,
+        x: &[f64],
+        y: &[f64],
+        ws: &mut Workspace,
+    ) -> Result<()> {
+        let p = self.output_dim();
+        check_len("window target", p, y.len())?;
+        let rows = z_rows(&self.net, x, ws)?;
+        if rows.phi.len() != self.net.feature_dim() {
+            return Err(Error::dims(
+                "window input (one row)",
+                self.input_dim(),
+                x.len(),
+            ));
+        }
+        let batch = Batch::new(self.net.feature_dim(), p, &rows.phi, &rows.chol)?;
+        let mean = self.posterior.predict_mean(&batch)?;
+        let mut noise = vec![0.0; p * p];
+        batch.covariance_row(0, &mut noise);
+        let y_z = normalize_targets(&self.net, y);
+        let residual: Vec<f64> = y_z.iter().zip(&mean).map(|(a, b)| a - b).collect();
+        scorer.push(&self.posterior, &rows.phi, &noise, &residual)
+    }
+}
+
+/// z-scores targets with the network's normaliser (f64).
+fn normalize_targets(net: &Network, y: &[f64]) -> Vec<f64> {
+    let norm = net.normalizer();
+    let p = net.output_dim();
+    y.iter()
+        .enumerate()
+        .map(|(t, v)| (v - norm.y_mean[t % p]) / norm.y_std[t % p])
+        .collect()
+}
+
+/// Features and full precision factors of `inputs` (original units, n x D) in f64.
+pub(crate) fn z_rows(net: &Network, inputs: &[f64], ws: &mut Workspace) -> Result<ZRows> {
+    let (dim, d, p) = (net.input_dim(), net.feature_dim(), net.output_dim());
+    if inputs.len() % dim != 0 {
+        return Err(Error::dims(
+            "model inputs (a multiple of D)",
+            dim,
+            inputs.len(),
+        ));
+    }
+    let n = inputs.len() / dim;
+    let q = tri_len(p);
+    let mut rows = ZRows {
+        phi: Vec::with_capacity(n * d),
+        chol: vec![0.0; n * p * p],
+    };
+    let x: Vec<f32> = inputs.iter().map(|&v| v as f32).collect();
+    let chunk = 4096;
+    for start in (0..n).step_by(chunk) {
+        let end = (start + chunk).min(n);
+        let f = net.forward(&x[start * dim..end * dim], ws)?;
+        rows.phi.extend(f.features.iter().map(|&v| f64::from(v)));
+        for i in 0..end - start {
+            let packed = &f.precision_chol[i * q..(i + 1) * q];
+            let full = &mut rows.chol[(start + i) * p * p..(start + i + 1) * p * p];
+            for j in 0..p {
+                for k in 0..=j {
+                    full[j * p + k] = f64::from(packed[tri_index(j, k)]);
+                }
+            }
+        }
+    }
+    Ok(rows)
+}

@@ -1,0 +1,196 @@
+//! The world model (network + Bayesian last layer): calibration, epistemic behaviour,
+//! window likelihoods and persistence.
+
+use super::synthetic::{sample, true_mean};
+use super::{Dataset, ModelConfig, WorldModel};
+use crate::Result;
+
+fn config() -> ModelConfig {
+    let mut cfg = ModelConfig::default();
+    cfg.train.seed = 3;
+    cfg
+}
+
+/// Fraction of rows whose targets fall inside the central interval of each level, per output,
+/// under the full predictive marginal (aleatoric + epistemic).
+fn coverage(model: &WorldModel, data: &Dataset) -> Result<Vec<[f64; 3]>> {
+    let pred = model.predict(data.inputs())?;
+    let p = pred.output_dim;
+    let z = [
+        0.674_489_750_196_081_7,
+        1.644_853_626_951_472_2,
+        1.959_963_984_540_054,
+    ];
+    let mut hits = vec![[0.0; 3]; p];
+    for i in 0..pred.rows {
+        for j in 0..p {
+            let var = pred.aleatoric[i * p * p + j * p + j] + pred.epistemic[i * p * p + j * p + j];
+            let r = (data.targets()[i * p + j] - pred.mean[i * p + j]).abs();
+            for (h, zz) in hits[j].iter_mut().zip(z) {
+                *h += f64::from(u8::from(r <= zz * var.sqrt())) / pred.rows as f64;
+            }
+        }
+    }
+    Ok(hits)
+}
+
+/// Held-out coverage of the central 50/90/95% intervals is within 3 points of nominal
+/// (4000 training and 4000 test rows: the binomial standard error at 50% is 0.8 points).
+#[test]
+fn predictive_intervals_are_calibrated_on_heteroskedastic_data() -> Result<()> {
+    let (model, _) = WorldModel::fit(&config(), &sample(4000, 21))?;
+    let cov = coverage(&model, &sample(4000, 22))?;
+    eprintln!("held-out coverage (50/90/95) per output: {cov:?}");
+    for per_output in &cov {
+        for (got, nominal) in per_output.iter().zip([0.5, 0.9, 0.95]) {
+            assert!(
+                (got - nominal).abs() <= 0.03,
+                "coverage {got} vs {nominal}: {cov:?}"
+            );
+        }
+    }
+    Ok(())
+}
+
+fn mean_epistemic_var(model: &WorldModel, inputs: &[f64]) -> Result<f64> {
+    let pred = model.predict(inputs)?;
+    let p = pred.output_dim;
+    let mut total = 0.0;
+    for i in 0..pred.rows {
+        total += (0..p)
+            .map(|j| pred.epistemic[i * p * p + j * p + j])
+            .sum::<f64>()
+            / p as f64;
+    }
+    Ok(total / pred.rows as f64)
+}
+
+#[test]
+fn epistemic_variance_shrinks_with_data_and_grows_away_from_it() -> Result<()> {
+    let full = sample(4000, 31);
+    let (model, _) = WorldModel::fit(&config(), &full)?;
+    let net = model.network().clone();
+    let few = Dataset::new(
+        full.inputs()[..2 * 100].to_vec(),
+        full.targets()[..2 * 100].to_vec(),
+        2,
+        2,
+    )?;
+    let small = WorldModel::from_network(net, &few, model.blr_config())?;
+    let inside: Vec<f64> = sample(500, 32).inputs().to_vec();
+    let (e_small, e_full) = (
+        mean_epistemic_var(&small, &inside)?,
+        mean_epistemic_var(&model, &inside)?,
+    );
+    eprintln!("epistemic variance: {e_small:.3e} (100 rows) vs {e_full:.3e} (4000 rows)");
+    assert!(e_full < 0.5 * e_small, "{e_full} vs {e_small}");
+    // Far outside the training box [-2, 2]^2.
+    let outside: Vec<f64> = inside.iter().map(|v| 3.0 * v.signum() + v).collect();
+    let e_out = mean_epistemic_var(&model, &outside)?;
+    eprintln!("epistemic variance outside the data: {e_out:.3e}");
+    assert!(e_out > 10.0 * e_full, "{e_out} vs {e_full}");
+    Ok(())
+}
+
+/// The joint window log-likelihood of transitions from the generating dynamics is higher under
+/// the model trained on them than under a model of the sign-flipped dynamics.
+#[test]
+fn window_likelihood_prefers_the_generating_model() -> Result<()> {
+    let data = sample(2000, 41);
+    let flipped_targets: Vec<f64> = data
+        .inputs()
+        .chunks_exact(2)
+        .zip(data.targets().chunks_exact(2))
+        .flat_map(|(x, y)| {
+            let m = true_mean(x);
+            [y[0] - 2.0 * m[0], y[1] - 2.0 * m[1]] // -m + the same noise
+        })
+        .collect();
+    let flipped = Dataset::new(data.inputs().to_vec(), flipped_targets, 2, 2)?;
+    let (right, _) = WorldModel::fit(&config(), &data)?;
+    let (wrong, _) = WorldModel::fit(&config(), &flipped)?;
+    let test = sample(200, 42);
+    let mut wins = 0;
+    for w in 0..20 {
+        let (x, y) = (
+            &test.inputs()[w * 20..w * 20 + 20],
+            &test.targets()[w * 20..w * 20 + 20],
+        );
+        if right.log_likelihood(x, y)? > wrong.log_likelihood(x, y)? {
+            wins += 1;
+        }
+    }
+    assert_eq!(
+        wins, 20,
+        "the generating model won {wins} of 20 windows of 10"
+    );
+    Ok(())
+}
+
+#[test]
+fn save_load_round_trip_is_exact_and_corruption_is_refused() -> Result<()> {
+    let mut cfg = config();
+    cfg.train.max_epochs = 5;
+    let (model, _) = WorldModel::fit(&cfg, &sample(300, 51))?;
+    let dir = tempfile::tempdir().map_err(|e| crate::Error::io("tempdir", e))?;
+    model.save(dir.path())?;
+    let loaded = WorldModel::load(dir.path())?;
+    let x = sample(50, 52);
+    assert_eq!(model.predict(x.inputs())?, loaded.predict(x.inputs())?);
+    assert_eq!(
+        model.log_likelihood(x.inputs(), x.targets())?.to_bits(),
+        loaded.log_likelihood(x.inputs(), x.targets())?.to_bits()
+    );
+    let path = dir.path().join(super::POSTERIOR_WEIGHTS_FILE);
+    let bytes = std::fs::read(&path).map_err(|e| crate::Error::io(&path, e))?;
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).map_err(|e| crate::Error::io(&path, e))?;
+    match WorldModel::load(dir.path()) {
+        Err(crate::Error::Corrupt { path: p, .. }) => assert_eq!(p, path),
+        other => panic!("truncated posterior loaded: {other:?}"),
+    }
+    Ok(())
+}
+
+/// Held-out NLL per row under the full per-row predictive (aleatoric + epistemic), 2 outputs.
+fn heldout_nll(model: &WorldModel, test: &Dataset) -> Result<f64> {
+    let pred = model.predict(test.inputs())?;
+    let mut nll = 0.0;
+    for i in 0..pred.rows {
+        let s: Vec<f64> = (0..4)
+            .map(|t| pred.aleatoric[i * 4 + t] + pred.epistemic[i * 4 + t])
+            .collect();
+        let det = s[0] * s[3] - s[1] * s[2];
+        let r0 = test.targets()[2 * i] - pred.mean[2 * i];
+        let r1 = test.targets()[2 * i + 1] - pred.mean[2 * i + 1];
+        let quad = (s[3] * r0 * r0 - 2.0 * s[1] * r0 * r1 + s[0] * r1 * r1) / det;
+        nll += 0.5 * (2.0 * (2.0 * std::f64::consts::PI).ln() + det.ln() + quad);
+    }
+    Ok(nll / pred.rows as f64)
+}
+
+/// Why the prior is centred on zero by default: centring it on the trained head uses the
+/// training data twice (once to fit the head, once as evidence), so the evidence picks a huge
+/// alpha and the posterior is overconfident. Measured (held-out NLL per row, seeds 1 and 2):
+/// n = 100: head 0.32 / 0.50, zero -0.12 / 0.04; n = 1000: head -1.121 / -1.098, zero -1.134 /
+/// -1.113; n = 4000: head -1.198 / -1.143, zero -1.200 / -1.147.
+#[test]
+fn zero_prior_mean_beats_the_trained_head_on_held_out_data() -> Result<()> {
+    use super::blr::{BlrConfig, PriorMean};
+    let data = sample(100, 61);
+    let test = sample(2000, 71);
+    let mut cfg = config();
+    cfg.train.seed = 1;
+    let (net, _) = cfg.fit(&data)?;
+    let nll = |prior_mean| -> Result<f64> {
+        let blr = BlrConfig {
+            prior_mean,
+            ..Default::default()
+        };
+        heldout_nll(&WorldModel::from_network(net.clone(), &data, &blr)?, &test)
+    };
+    let (head, zero) = (nll(PriorMean::TrainedHead)?, nll(PriorMean::Zero)?);
+    eprintln!("held-out NLL at n = 100: trained head {head:.3}, zero {zero:.3}");
+    assert!(zero < head - 0.1, "zero {zero} vs head {head}");
+    assert_eq!(BlrConfig::default().prior_mean, PriorMean::Zero);
+    Ok(())
+}
