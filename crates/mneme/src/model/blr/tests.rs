@@ -276,6 +276,7 @@ fn homoskedastic_case_equals_matrix_normal_closed_form() -> Result<()> {
     pr.chol = (0..n).flat_map(|_| c.clone()).collect();
     let config = BlrConfig {
         alpha: Some(alpha),
+        prior_mean: PriorMean::TrainedHead,
         ..Default::default()
     };
     let post = fit(&pr, &config)?;
@@ -490,6 +491,10 @@ fn bad_inputs_are_rejected() {
         Err(Error::DimensionMismatch { .. })
     ));
     let batch = Batch::new(3, 2, &pr.phi, &pr.chol).ok();
-    let no_head = batch.map(|b| Posterior::fit(&b, &pr.y, None, &BlrConfig::default()));
+    let wants_head = BlrConfig {
+        prior_mean: PriorMean::TrainedHead,
+        ..Default::default()
+    };
+    let no_head = batch.map(|b| Posterior::fit(&b, &pr.y, None, &wants_head));
     assert!(matches!(no_head, Some(Err(Error::InvalidConfig { .. }))));
 }
