@@ -81,13 +81,13 @@ impl InputTransform {
 
     /// [`Self::apply`] for n rows: `states` is n x p, `actions` n x a, `out` n x D, row-major.
     pub fn apply_batch(&self, states: &[f32], actions: &[f32], out: &mut [f32]) {
-        let d = self.input_dim();
-        for ((s, a), o) in states
-            .chunks_exact(self.state_dim)
-            .zip(actions.chunks_exact(self.action_dim))
-            .zip(out.chunks_exact_mut(d))
-        {
-            self.apply(s, a, o);
+        let (p, a, d) = (self.state_dim, self.action_dim, self.input_dim());
+        for i in 0..states.len() / p.max(1) {
+            self.apply(
+                &states[i * p..(i + 1) * p],
+                &actions[i * a..(i + 1) * a],
+                &mut out[i * d..(i + 1) * d],
+            );
         }
     }
 }

@@ -31,6 +31,7 @@
 mod backward;
 pub mod blr;
 mod config;
+mod dynamics;
 mod eval;
 mod gemm;
 mod layout;
@@ -44,6 +45,7 @@ mod world;
 mod world_persist;
 
 pub use config::{Activation, ModelConfig, NetworkConfig, PrecisionDiag, TrainConfig};
+pub use dynamics::{RolloutNoise, WorldDynamics};
 pub use eval::{
     Evaluation, Predictions, chi2_quantile, covariance_from_precision_chol, evaluate,
     gaussian_nll_precision_chol, predict,

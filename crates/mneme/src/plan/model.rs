@@ -15,6 +15,8 @@ pub struct Scratch {
     pub f32: Vec<f32>,
     /// Double-precision scratch (simulator states, ...).
     pub f64: Vec<f64>,
+    /// Network buffers for models that run the probabilistic network.
+    pub net: crate::model::Workspace,
 }
 
 /// A one-step dynamics model that the planner's rollout calls once per time step with all rows
