@@ -1,6 +1,22 @@
 //! Memory development (DESIGN.md §4): blocks of (model, data), per-step selection by the joint
-//! predictive likelihood of a sliding window, and end-of-episode merging by chi^2 tests.
+//! predictive likelihood of a sliding window, end-of-episode merging by bidirectional chi^2
+//! tests, and a crash-safe directory format.
 
+mod block;
+mod merge;
+mod npy;
+mod persist;
+mod select;
 mod window;
 
+pub use block::{Block, BlockEvent, Decision, DecisionKind, EventKind, Memory, MemoryConfig};
+pub use merge::{ChiSquareTest, MergeTest, chi_square_test, chi2_sf};
+pub use npy::{from_npy, to_npy};
+pub use persist::{
+    BlockManifest, MANIFEST_FILE, MEMORY_FORMAT_NAME, MEMORY_FORMAT_VERSION, Manifest,
+    read_manifest,
+};
+pub use select::Selector;
 pub use window::WindowScorer;
+#[cfg(test)]
+mod tests;

@@ -157,6 +157,23 @@ impl WorldModel {
         Ok(out)
     }
 
+    /// The dense joint predictive Gaussian of `inputs` in original units (n p x n p covariance:
+    /// for windows, tests and inspection; large n goes through [`WorldModel::log_likelihood`]).
+    pub fn joint_predictive(&self, inputs: &[f64]) -> Result<super::blr::JointPredictive> {
+        let p = self.output_dim();
+        let rows = z_rows(&self.net, inputs, &mut Workspace::default())?;
+        let batch = Batch::new(self.net.feature_dim(), p, &rows.phi, &rows.chol)?;
+        let z = self.posterior.joint_predictive(&batch)?;
+        let std = &self.net.normalizer().y_std;
+        let np = z.mean.len();
+        Ok(super::blr::JointPredictive {
+            mean: self.denormalize(&z.mean),
+            cov: (0..np * np)
+                .map(|t| z.cov[t] * std[(t / np) % p] * std[(t % np) % p])
+                .collect(),
+        })
+    }
+
     /// Posterior-mean predictions (n x p, original units).
     pub fn predict_mean(&self, inputs: &[f64]) -> Result<Vec<f64>> {
         let rows = z_rows(&self.net, inputs, &mut Workspace::default())?;
@@ -204,6 +221,28 @@ impl WorldModel {
             .posterior
             .joint_quadratic(&batch, &r_z, Method::Auto)?
             .0)
+    }
+
+    /// Features (n x d, z-scored model) and per-row noise precisions in original units
+    /// (n x p x p) at `inputs`: the parts of an [`EpistemicTerm`](super::blr::EpistemicTerm).
+    pub fn features_and_noise_precision(&self, inputs: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
+        let p = self.output_dim();
+        let rows = z_rows(&self.net, inputs, &mut Workspace::default())?;
+        let std = &self.net.normalizer().y_std;
+        let mut prec = vec![0.0; rows.chol.len()];
+        for (c, out) in rows
+            .chol
+            .chunks_exact(p * p)
+            .zip(prec.chunks_exact_mut(p * p))
+        {
+            for j in 0..p {
+                for m in 0..p {
+                    let pz: f64 = (0..p).map(|k| c[j * p + k] * c[m * p + k]).sum();
+                    out[j * p + m] = pz / (std[j] * std[m]);
+                }
+            }
+        }
+        Ok((rows.phi, prec))
     }
 
     /// A sliding-window scorer of this model's joint log-likelihood ([`WorldModel::push_window`]).

@@ -11,12 +11,14 @@
 mod batch;
 mod evidence;
 mod linalg;
+mod lowrank;
 mod predictive;
 mod sample;
 #[cfg(test)]
 mod tests;
 
 pub use batch::Batch;
+pub use lowrank::{EpistemicTerm, mahalanobis_low_rank};
 
 pub use predictive::{JointPredictive, Method, Predictive};
 

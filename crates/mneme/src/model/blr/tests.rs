@@ -498,3 +498,72 @@ fn bad_inputs_are_rejected() {
     let no_head = batch.map(|b| Posterior::fit(&b, &pr.y, None, &wants_head));
     assert!(matches!(no_head, Some(Err(Error::InvalidConfig { .. }))));
 }
+
+#[test]
+fn low_rank_mahalanobis_equals_dense_computation() -> Result<()> {
+    use super::lowrank::{EpistemicTerm, mahalanobis_low_rank};
+    // Two models with different feature sizes on the same 6 rows, p = 2.
+    let (n, p) = (6, 2);
+    let (pa, pb) = (problem(20, 9, 3, p), problem(21, 9, 4, p));
+    let (ma, mb) = (
+        fit(&pa, &BlrConfig::default())?,
+        fit(&pb, &BlrConfig::default())?,
+    );
+    let (wa, wb) = (problem(22, n, 3, p), problem(23, n, 4, p));
+    let (sa, sb) = ([0.7, 1.9], [1.3, 0.4]);
+    // Noise: S_i from wa's precision factors, in "original" units.
+    let (_, s_inv_rows, s_rows) = dense_design(&wa);
+    let noise_precision: Vec<f64> = (0..n)
+        .flat_map(|i| {
+            let rows = &s_inv_rows;
+            (0..p * p).map(move |t| rows[i * p + t / p][i * p + t % p])
+        })
+        .collect();
+    let epistemic = |w: &Problem, post: &Posterior, scale: &[f64; 2]| -> Dense {
+        let (design, _, _) = dense_design(w);
+        let dp = w.d * p;
+        let cov: Dense = (0..dp)
+            .map(|r| post.covariance()[r * dp..(r + 1) * dp].to_vec())
+            .collect();
+        let mut e = matmul(&matmul(&design, &cov), &transpose(&design));
+        for (r, row) in e.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                *v *= scale[r % p] * scale[c % p];
+            }
+        }
+        e
+    };
+    let (ea, eb) = (epistemic(&wa, &ma, &sa), epistemic(&wb, &mb, &sb));
+    let r: Vec<f64> = wa.y.clone();
+    for both in [false, true] {
+        let cov: Dense = (0..n * p)
+            .map(|i| {
+                (0..n * p)
+                    .map(|j| s_rows[i][j] + ea[i][j] + if both { eb[i][j] } else { 0.0 })
+                    .collect()
+            })
+            .collect();
+        let (inv, _) = inverse_logdet(&cov);
+        let brute: f64 = (0..n * p)
+            .map(|i| (0..n * p).map(|j| r[i] * inv[i][j] * r[j]).sum::<f64>())
+            .sum();
+        let mut terms = vec![EpistemicTerm {
+            posterior: &ma,
+            phi: &wa.phi,
+            scale: &sa,
+        }];
+        if both {
+            terms.push(EpistemicTerm {
+                posterior: &mb,
+                phi: &wb.phi,
+                scale: &sb,
+            });
+        }
+        let got = mahalanobis_low_rank(&noise_precision, &r, &terms)?;
+        assert!(
+            (got - brute).abs() < 1e-9 * brute.abs(),
+            "both={both}: {got} vs {brute}"
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,333 @@
+//! Memory blocks and the memory that holds them: insertion, merging and the end-of-episode
+//! decision.
+
+use serde::{Deserialize, Serialize};
+
+use super::merge::{ChiSquareTest, MergeTest, chi_square_test};
+use crate::model::{Dataset, ModelConfig, WorldModel};
+use crate::{Error, Result};
+
+/// Settings of memory development.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MemoryConfig {
+    /// Window length W: transitions of the current episode scored each step.
+    pub window: usize,
+    /// Transitions needed in the window before selection may leave the last-used block.
+    pub min_window: usize,
+    /// A candidate merges into a block when both chi^2 p-values exceed this.
+    pub p_value_threshold: f64,
+    /// Which covariance the chi^2 test uses.
+    pub merge_test: MergeTest,
+    /// Architecture and training of candidates and of merged blocks' retraining.
+    pub model: ModelConfig,
+}
+
+impl Default for MemoryConfig {
+    fn default() -> Self {
+        Self {
+            window: 10,
+            min_window: 1,
+            p_value_threshold: 0.05,
+            merge_test: MergeTest::default(),
+            model: ModelConfig::default(),
+        }
+    }
+}
+
+impl MemoryConfig {
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<()> {
+        if self.window == 0 {
+            return Err(Error::config("memory.window", "must be at least 1"));
+        }
+        if self.min_window == 0 || self.min_window > self.window {
+            return Err(Error::config(
+                "memory.min_window",
+                format!(
+                    "must be in 1..=window ({}), got {}",
+                    self.window, self.min_window
+                ),
+            ));
+        }
+        let t = self.p_value_threshold;
+        if !(t > 0.0 && t < 1.0) {
+            return Err(Error::config(
+                "memory.p_value_threshold",
+                format!("must be in (0, 1), got {t}"),
+            ));
+        }
+        self.model.validate()
+    }
+}
+
+/// Something that happened to a block.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BlockEvent {
+    /// `created` or `merged`.
+    pub kind: EventKind,
+    /// Episode at whose end it happened.
+    pub episode: usize,
+    /// Transitions added.
+    pub transitions: usize,
+}
+
+/// Kinds of [`BlockEvent`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EventKind {
+    /// The block was inserted.
+    Created,
+    /// A candidate was merged into it.
+    Merged,
+}
+
+/// One memory block: a trained world model and the transitions it was trained on.
+#[derive(Clone, Debug)]
+pub struct Block {
+    /// Stable id (never reused).
+    pub id: usize,
+    /// The model.
+    pub model: WorldModel,
+    /// Its training data.
+    pub data: Dataset,
+    /// Creation and merges.
+    pub history: Vec<BlockEvent>,
+    /// Hold-out NLL per row of its last training (z-scored units; the last training loss when
+    /// there was no hold-out set).
+    pub train_loss: f64,
+    /// Last episode in which it drove at least one step.
+    pub last_used_episode: Option<usize>,
+}
+
+/// What the end-of-episode update did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Decision {
+    /// `merged` or `inserted`.
+    pub action: DecisionKind,
+    /// The block merged into, or the new block.
+    pub block: usize,
+    /// The test against every block that existed.
+    pub tests: Vec<ChiSquareTest>,
+    /// Why, in words.
+    pub reason: String,
+}
+
+/// Kinds of [`Decision`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DecisionKind {
+    /// The candidate's data joined an existing block, which was retrained.
+    Merged,
+    /// The candidate became a new block.
+    Inserted,
+}
+
+/// The memory M = {M_1..M_K}.
+#[derive(Clone, Debug)]
+pub struct Memory {
+    config: MemoryConfig,
+    blocks: Vec<Block>,
+    last_used: Option<usize>,
+    next_id: usize,
+}
+
+fn union(a: &Dataset, b: &Dataset) -> Result<Dataset> {
+    let mut inputs = a.inputs().to_vec();
+    inputs.extend_from_slice(b.inputs());
+    let mut targets = a.targets().to_vec();
+    targets.extend_from_slice(b.targets());
+    Dataset::new(inputs, targets, a.input_dim(), a.output_dim())
+}
+
+impl Memory {
+    /// An empty memory.
+    pub fn new(config: MemoryConfig) -> Result<Self> {
+        config.validate()?;
+        Ok(Self {
+            config,
+            blocks: Vec::new(),
+            last_used: None,
+            next_id: 0,
+        })
+    }
+
+    /// Reassembles a memory from loaded parts (see `persist`).
+    pub(crate) fn from_parts(
+        config: MemoryConfig,
+        blocks: Vec<Block>,
+        last_used: Option<usize>,
+        next_id: usize,
+    ) -> Self {
+        Self {
+            config,
+            blocks,
+            last_used,
+            next_id,
+        }
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &MemoryConfig {
+        &self.config
+    }
+
+    /// The blocks, in creation order.
+    pub fn blocks(&self) -> &[Block] {
+        &self.blocks
+    }
+
+    /// The block with this id.
+    pub fn block(&self, id: usize) -> Option<&Block> {
+        self.blocks.iter().find(|b| b.id == id)
+    }
+
+    /// The block used last (the one to start an episode with).
+    pub fn last_used(&self) -> Option<usize> {
+        self.last_used
+    }
+
+    /// Id the next inserted block gets.
+    pub fn next_id(&self) -> usize {
+        self.next_id
+    }
+
+    /// Records that block `id` drove a step in `episode`.
+    pub fn mark_used(&mut self, id: usize, episode: usize) -> Result<()> {
+        let block = self
+            .blocks
+            .iter_mut()
+            .find(|b| b.id == id)
+            .ok_or_else(|| Error::config("memory", format!("no block {id}")))?;
+        block.last_used_episode = Some(episode);
+        self.last_used = Some(id);
+        Ok(())
+    }
+
+    fn train(&self, data: &Dataset, seed: u64) -> Result<(WorldModel, f64)> {
+        let mut config = self.config.model.clone();
+        config.train.seed = seed;
+        let (model, report) = WorldModel::fit(&config, data)?;
+        let loss = report
+            .best_holdout_nll
+            .or(report.history.last().map(|e| e.train_loss))
+            .unwrap_or(f64::NAN);
+        Ok((model, loss))
+    }
+
+    /// Trains a model on `data` and inserts it as a new block; returns its id.
+    pub fn insert(&mut self, data: Dataset, episode: usize, seed: u64) -> Result<usize> {
+        let (model, loss) = self.train(&data, seed)?;
+        Ok(self.push_block(model, data, episode, loss))
+    }
+
+    fn push_block(
+        &mut self,
+        model: WorldModel,
+        data: Dataset,
+        episode: usize,
+        train_loss: f64,
+    ) -> usize {
+        let id = self.next_id;
+        self.next_id += 1;
+        self.blocks.push(Block {
+            id,
+            history: vec![BlockEvent {
+                kind: EventKind::Created,
+                episode,
+                transitions: data.rows(),
+            }],
+            model,
+            data,
+            train_loss,
+            last_used_episode: None,
+        });
+        self.last_used = Some(id);
+        id
+    }
+
+    /// The end-of-episode update: trains a candidate on the episode's transitions, tests it
+    /// both ways against every block, merges it into the block with the largest smaller p-value
+    /// when both exceed the threshold (retraining that block on the union), otherwise inserts it.
+    pub fn end_episode(&mut self, data: Dataset, episode: usize, seed: u64) -> Result<Decision> {
+        if data.rows() == 0 {
+            return Err(Error::config(
+                "memory",
+                "an episode with no transitions cannot be stored",
+            ));
+        }
+        let (candidate, loss) = self.train(&data, seed)?;
+        let mut tests = Vec::with_capacity(self.blocks.len());
+        for b in &self.blocks {
+            tests.push(chi_square_test(
+                &candidate,
+                &data,
+                b.id,
+                &b.model,
+                &b.data,
+                self.config.merge_test,
+            )?);
+        }
+        let threshold = self.config.p_value_threshold;
+        let best = tests
+            .iter()
+            .filter(|t| t.min_p() > threshold)
+            .max_by(|a, b| a.min_p().total_cmp(&b.min_p()))
+            .cloned();
+        match best {
+            Some(t) => {
+                let index = self
+                    .blocks
+                    .iter()
+                    .position(|b| b.id == t.block)
+                    .ok_or_else(|| Error::config("memory", "tested block vanished"))?;
+                let merged = union(&self.blocks[index].data, &data)?;
+                let (model, loss) = self.train(&merged, seed)?;
+                let block = &mut self.blocks[index];
+                block.history.push(BlockEvent {
+                    kind: EventKind::Merged,
+                    episode,
+                    transitions: data.rows(),
+                });
+                block.model = model;
+                block.data = merged;
+                block.train_loss = loss;
+                self.last_used = Some(t.block);
+                Ok(Decision {
+                    action: DecisionKind::Merged,
+                    block: t.block,
+                    reason: format!(
+                        "both p-values against block {} exceed {threshold} (forward {:.3}, backward {:.3})",
+                        t.block, t.p_forward, t.p_backward
+                    ),
+                    tests,
+                })
+            }
+            None => {
+                let reason = if tests.is_empty() {
+                    "the memory was empty".to_string()
+                } else {
+                    let best = tests
+                        .iter()
+                        .max_by(|a, b| a.min_p().total_cmp(&b.min_p()))
+                        .map(|t| {
+                            format!(
+                                " (best: block {}, smaller p-value {:.3e})",
+                                t.block,
+                                t.min_p()
+                            )
+                        })
+                        .unwrap_or_default();
+                    format!("no block has both p-values above {threshold}{best}")
+                };
+                let id = self.push_block(candidate, data, episode, loss);
+                Ok(Decision {
+                    action: DecisionKind::Inserted,
+                    block: id,
+                    tests,
+                    reason,
+                })
+            }
+        }
+    }
+}

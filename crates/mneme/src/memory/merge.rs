@@ -1,0 +1,127 @@
+//! The bidirectional chi^2 test between a candidate model and a memory block (DESIGN.md §4).
+//!
+//! Forward: the candidate's mean predictions on the block's inputs, against the block's joint
+//! predictive there: T = r^T C_j^-1 r with r = m_c - m_j, T ~ chi^2(n_j p) if the candidate's
+//! means were a draw from the block's predictive. Backward: the same with the roles swapped.
+//! C is handled through Woodbury and the determinant lemma, so a test on 10^4 transitions costs
+//! a (d p)^3 factorisation, not an (n p)^3 one.
+
+use serde::{Deserialize, Serialize};
+use statrs::distribution::{ChiSquared, ContinuousCDF};
+
+use crate::model::blr::{EpistemicTerm, mahalanobis_low_rank};
+use crate::model::{Dataset, WorldModel};
+use crate::{Error, Result};
+
+/// Which covariance the test uses.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MergeTest {
+    /// The seed's test: C is the tested model's joint predictive only, ignoring the other
+    /// model's own uncertainty about its means.
+    Literal,
+    /// C also includes the other model's epistemic covariance on the same inputs: a candidate
+    /// trained on one short episode is not penalised for extrapolating where it has no data.
+    #[default]
+    BothEpistemic,
+}
+
+/// Both directions of the test against one block.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ChiSquareTest {
+    /// The block tested against.
+    pub block: usize,
+    /// T of the candidate's means on the block's inputs under the block's joint predictive.
+    pub stat_forward: f64,
+    /// Degrees of freedom n_block p.
+    pub dof_forward: usize,
+    /// Survival function of chi^2(dof_forward) at stat_forward.
+    pub p_forward: f64,
+    /// T of the block's means on the candidate's inputs under the candidate's joint predictive.
+    pub stat_backward: f64,
+    /// Degrees of freedom n_candidate p.
+    pub dof_backward: usize,
+    /// Survival function of chi^2(dof_backward) at stat_backward.
+    pub p_backward: f64,
+}
+
+impl ChiSquareTest {
+    /// The smaller of the two p-values: the test passes when it exceeds the threshold.
+    pub fn min_p(&self) -> f64 {
+        self.p_forward.min(self.p_backward)
+    }
+}
+
+/// chi^2 survival function P(X > t), X ~ chi^2(dof).
+pub fn chi2_sf(t: f64, dof: usize) -> Result<f64> {
+    if dof == 0 {
+        return Err(Error::config(
+            "chi-square test",
+            "no degrees of freedom (empty data)",
+        ));
+    }
+    if !t.is_finite() {
+        return Err(Error::non_finite("chi-square statistic"));
+    }
+    let dist =
+        ChiSquared::new(dof as f64).map_err(|e| Error::config("chi-square test", e.to_string()))?;
+    Ok(dist.sf(t.max(0.0)))
+}
+
+/// One direction: the Mahalanobis statistic of `other`'s mean predictions at `data`'s inputs
+/// under `model`'s joint predictive there.
+fn one_way(
+    model: &WorldModel,
+    data: &Dataset,
+    other: &WorldModel,
+    test: MergeTest,
+) -> Result<(f64, usize)> {
+    let x = data.inputs();
+    let own = model.predict_mean(x)?;
+    let theirs = other.predict_mean(x)?;
+    let r: Vec<f64> = theirs.iter().zip(&own).map(|(a, b)| a - b).collect();
+    let stat = match test {
+        MergeTest::Literal => model.mahalanobis(x, &r)?,
+        MergeTest::BothEpistemic => {
+            let (phi_own, noise_precision) = model.features_and_noise_precision(x)?;
+            let (phi_other, _) = other.features_and_noise_precision(x)?;
+            let terms = [
+                EpistemicTerm {
+                    posterior: model.posterior(),
+                    phi: &phi_own,
+                    scale: &model.network().normalizer().y_std,
+                },
+                EpistemicTerm {
+                    posterior: other.posterior(),
+                    phi: &phi_other,
+                    scale: &other.network().normalizer().y_std,
+                },
+            ];
+            mahalanobis_low_rank(&noise_precision, &r, &terms)?
+        }
+    };
+    Ok((stat, r.len()))
+}
+
+/// Runs both directions of the test of `candidate` (trained on `candidate_data`) against block
+/// `block_id`'s model (trained on `block_data`).
+pub fn chi_square_test(
+    candidate: &WorldModel,
+    candidate_data: &Dataset,
+    block_id: usize,
+    block: &WorldModel,
+    block_data: &Dataset,
+    test: MergeTest,
+) -> Result<ChiSquareTest> {
+    let (stat_forward, dof_forward) = one_way(block, block_data, candidate, test)?;
+    let (stat_backward, dof_backward) = one_way(candidate, candidate_data, block, test)?;
+    Ok(ChiSquareTest {
+        block: block_id,
+        p_forward: chi2_sf(stat_forward, dof_forward)?,
+        p_backward: chi2_sf(stat_backward, dof_backward)?,
+        stat_forward,
+        dof_forward,
+        stat_backward,
+        dof_backward,
+    })
+}

@@ -1,0 +1,302 @@
+//! Memory development on synthetic dynamics with known sign flips; persistence and crash safety.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
+use super::*;
+use crate::model::{Dataset, ModelConfig};
+use crate::{Error, Result};
+
+/// Transitions of s' - s = [0.3 s2 + 0.5 sign u, -0.3 s1 + 0.4 sign u] + noise (sd 0.05), with
+/// s uniform on [-1, 1]^2 and u on [-1, 1]: the action's effect flips with `sign`.
+pub(crate) fn flip_data(sign: f64, n: usize, seed: u64) -> Dataset {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (mut xs, mut ys) = (Vec::new(), Vec::new());
+    for _ in 0..n {
+        let (s1, s2, u): (f64, f64, f64) = (
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        );
+        let e: [f64; 2] = [rng.sample(StandardNormal), rng.sample(StandardNormal)];
+        xs.extend([s1, s2, u]);
+        ys.extend([
+            0.3 * s2 + 0.5 * sign * u + 0.05 * e[0],
+            -0.3 * s1 + 0.4 * sign * u + 0.05 * e[1],
+        ]);
+    }
+    Dataset::new(xs, ys, 3, 2).unwrap_or_else(|e| panic!("{e}"))
+}
+
+pub(crate) fn small_config() -> MemoryConfig {
+    let mut model = ModelConfig::default();
+    model.network.hidden_layers = 2;
+    model.network.hidden_width = 32;
+    model.train.max_epochs = 60;
+    MemoryConfig {
+        model,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn selection_finds_the_remembered_dynamics_within_two_steps() -> Result<()> {
+    let mut memory = Memory::new(small_config())?;
+    let plus = memory.insert(flip_data(1.0, 400, 1), 0, 1)?;
+    let minus = memory.insert(flip_data(-1.0, 400, 2), 1, 2)?;
+    let mut switched_within = Vec::new();
+    for (trial, (truth, start)) in [(plus, minus), (minus, plus), (plus, minus), (minus, plus)]
+        .into_iter()
+        .enumerate()
+    {
+        memory.mark_used(start, 2)?;
+        let mut selector = Selector::new(&memory)?;
+        assert_eq!(selector.selected(), start);
+        let sign = if truth == plus { 1.0 } else { -1.0 };
+        let episode = flip_data(sign, 10, 100 + trial as u64);
+        let mut first = None;
+        for t in 0..10 {
+            let x = &episode.inputs()[3 * t..3 * t + 3];
+            let y = &episode.targets()[2 * t..2 * t + 2];
+            let lls = selector.observe(&memory, x, y)?;
+            assert_eq!(lls.len(), 2);
+            if selector.selected() == truth && first.is_none() {
+                first = Some(t + 1);
+            }
+        }
+        assert_eq!(
+            selector.selected(),
+            truth,
+            "trial {trial}: ends on the right block"
+        );
+        switched_within.push(first.unwrap_or(usize::MAX));
+    }
+    assert!(
+        switched_within.iter().all(|&t| t <= 2),
+        "steps to switch: {switched_within:?}"
+    );
+    Ok(())
+}
+
+#[test]
+fn chi_square_statistic_matches_dense_computation() -> Result<()> {
+    let cfg = small_config();
+    let (a, b) = (flip_data(1.0, 60, 3), flip_data(1.0, 40, 4));
+    let (ma, _) = crate::model::WorldModel::fit(&cfg.model, &a)?;
+    let (mb, _) = crate::model::WorldModel::fit(&cfg.model, &b)?;
+    let test = chi_square_test(&mb, &b, 0, &ma, &a, MergeTest::Literal)?;
+    // Dense: r^T C^-1 r with C the joint predictive covariance of `ma` on a's inputs.
+    let joint = ma.joint_predictive(a.inputs())?;
+    let (n, p) = (a.rows(), 2);
+    let r: Vec<f64> = mb
+        .predict_mean(a.inputs())?
+        .iter()
+        .zip(&joint.mean)
+        .map(|(x, y)| x - y)
+        .collect();
+    let brute = dense_quadratic(&joint.cov, &r);
+    assert!(
+        (test.stat_forward - brute).abs() < 1e-8 * brute,
+        "{} vs {brute}",
+        test.stat_forward
+    );
+    // With the candidate's epistemic covariance added.
+    let both = chi_square_test(&mb, &b, 0, &ma, &a, MergeTest::BothEpistemic)?;
+    let cand = mb.joint_predictive(a.inputs())?;
+    let cand_aleatoric = mb.predict(a.inputs())?.aleatoric;
+    let mut cov = joint.cov.clone();
+    for i in 0..n * p {
+        for j in 0..n * p {
+            let mut e = cand.cov[i * n * p + j];
+            if i / p == j / p {
+                e -= cand_aleatoric[(i / p) * p * p + (i % p) * p + j % p];
+            }
+            cov[i * n * p + j] += e;
+        }
+    }
+    let brute_both = dense_quadratic(&cov, &r);
+    assert!(
+        (both.stat_forward - brute_both).abs() < 1e-8 * brute_both,
+        "{} vs {brute_both}",
+        both.stat_forward
+    );
+    assert!(both.stat_forward < test.stat_forward);
+    assert_eq!(test.dof_forward, n * p);
+    Ok(())
+}
+
+/// Candidates from the same dynamics merge, candidates from the flipped dynamics are inserted,
+/// for both variants of the test, over 20 seeds with 300-row blocks and 100-row candidates (one
+/// episode). Measured on this synthetic system (noise sd 0.05): both variants 0/20 false merges
+/// and 0/20 false inserts (same-dynamics p-values are ~1: the statistic compares two models'
+/// means, whose difference is far below the aleatoric noise the predictive covariance holds).
+/// The bounds allow one error in twenty either way.
+#[test]
+fn merge_and_insert_rates_over_seeds() -> Result<()> {
+    let seeds = 20;
+    for test in [MergeTest::BothEpistemic, MergeTest::Literal] {
+        let cfg = MemoryConfig {
+            merge_test: test,
+            ..small_config()
+        };
+        let (mut false_insert, mut false_merge) = (0, 0);
+        for seed in 0..seeds {
+            let mut memory = Memory::new(cfg.clone())?;
+            memory.insert(flip_data(1.0, 300, 10 + seed), 0, seed)?;
+            let same = memory
+                .clone()
+                .end_episode(flip_data(1.0, 100, 50 + seed), 1, 100 + seed)?;
+            let other = memory.end_episode(flip_data(-1.0, 100, 80 + seed), 1, 200 + seed)?;
+            false_insert += usize::from(same.action == DecisionKind::Inserted);
+            false_merge += usize::from(other.action == DecisionKind::Merged);
+        }
+        eprintln!(
+            "{test:?}: false-insert rate {false_insert}/{seeds}, false-merge rate {false_merge}/{seeds}"
+        );
+        assert!(
+            false_merge <= 1,
+            "{test:?}: false merges {false_merge}/{seeds}"
+        );
+        assert!(
+            false_insert <= 1,
+            "{test:?}: false inserts {false_insert}/{seeds}"
+        );
+    }
+    Ok(())
+}
+
+/// r^T C^-1 r by Gaussian elimination with partial pivoting (C dense, row-major).
+fn dense_quadratic(c: &[f64], r: &[f64]) -> f64 {
+    let n = r.len();
+    let mut a: Vec<Vec<f64>> = (0..n)
+        .map(|i| {
+            let mut row = c[i * n..(i + 1) * n].to_vec();
+            row.push(r[i]);
+            row
+        })
+        .collect();
+    for col in 0..n {
+        let piv = (col..n)
+            .max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))
+            .unwrap_or(col);
+        a.swap(col, piv);
+        for row in col + 1..n {
+            let f = a[row][col] / a[col][col];
+            let pivot_row = a[col].clone();
+            for (v, pv) in a[row].iter_mut().zip(&pivot_row).skip(col) {
+                *v -= f * pv;
+            }
+        }
+    }
+    let mut z = vec![0.0; n];
+    for i in (0..n).rev() {
+        let s: f64 = (i + 1..n).map(|j| a[i][j] * z[j]).sum();
+        z[i] = (a[i][n] - s) / a[i][i];
+    }
+    r.iter().zip(&z).map(|(x, y)| x * y).sum()
+}
+
+fn assert_same_memory(a: &Memory, b: &Memory) -> Result<()> {
+    assert_eq!(a.blocks().len(), b.blocks().len());
+    assert_eq!((a.last_used(), a.next_id()), (b.last_used(), b.next_id()));
+    assert_eq!(a.config(), b.config());
+    let probe = flip_data(1.0, 20, 999);
+    for (x, y) in a.blocks().iter().zip(b.blocks()) {
+        assert_eq!(x.id, y.id);
+        assert_eq!(x.data, y.data);
+        assert_eq!(x.history, y.history);
+        assert_eq!(x.train_loss.to_bits(), y.train_loss.to_bits());
+        assert_eq!(x.last_used_episode, y.last_used_episode);
+        assert_eq!(
+            x.model.predict(probe.inputs())?,
+            y.model.predict(probe.inputs())?
+        );
+    }
+    Ok(())
+}
+
+#[test]
+fn persistence_round_trip_is_exact_and_interrupted_saves_lose_nothing() -> Result<()> {
+    let dir = tempfile::tempdir().map_err(|e| Error::io("tempdir", e))?;
+    let mut memory = Memory::new(small_config())?;
+    memory.insert(flip_data(1.0, 120, 1), 0, 1)?;
+    memory.mark_used(0, 3)?;
+    memory.save(dir.path())?;
+    let saved = Memory::load(dir.path())?;
+    assert_same_memory(&memory, &saved)?;
+    // A bigger memory whose save fails before each file in turn.
+    let mut bigger = memory.clone();
+    bigger.insert(flip_data(-1.0, 120, 2), 1, 2)?;
+    let mut calls = 0;
+    bigger.save_with_hook(
+        &tempfile::tempdir()
+            .map_err(|e| Error::io("tempdir", e))?
+            .path()
+            .join("m"),
+        &mut |_| {
+            calls += 1;
+            Ok(())
+        },
+    )?;
+    for fail_at in 0..calls {
+        let mut k = 0;
+        let result = bigger.save_with_hook(dir.path(), &mut |path| {
+            k += 1;
+            if k == fail_at + 1 {
+                Err(Error::io(path, std::io::Error::other("simulated crash")))
+            } else {
+                Ok(())
+            }
+        });
+        assert!(result.is_err(), "save should fail at file {fail_at}");
+        assert_same_memory(&memory, &Memory::load(dir.path())?)?;
+    }
+    bigger.save(dir.path())?;
+    assert_same_memory(&bigger, &Memory::load(dir.path())?)?;
+    let generations = std::fs::read_dir(dir.path())
+        .map_err(|e| Error::io(dir.path(), e))?
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with("gen-"))
+        .count();
+    assert_eq!(
+        generations, 1,
+        "old generations are removed after a successful save"
+    );
+    Ok(())
+}
+
+#[test]
+fn corrupt_truncated_and_foreign_directories_are_refused() -> Result<()> {
+    let dir = tempfile::tempdir().map_err(|e| Error::io("tempdir", e))?;
+    let mut memory = Memory::new(small_config())?;
+    memory.insert(flip_data(1.0, 80, 1), 0, 1)?;
+    memory.save(dir.path())?;
+    let manifest = read_manifest(dir.path())?;
+    let npy = dir.path().join(&manifest.blocks[0].dir).join("inputs.npy");
+    let original = std::fs::read(&npy).map_err(|e| Error::io(&npy, e))?;
+    let mut flipped = original.clone();
+    let last = flipped.len() - 1;
+    flipped[last] ^= 1;
+    std::fs::write(&npy, &flipped).map_err(|e| Error::io(&npy, e))?;
+    match Memory::load(dir.path()) {
+        Err(Error::Corrupt { path, reason }) => {
+            assert_eq!(path, npy);
+            assert!(reason.contains("checksum"), "{reason}");
+        }
+        other => panic!("a corrupted block loaded: {other:?}"),
+    }
+    std::fs::write(&npy, &original).map_err(|e| Error::io(&npy, e))?;
+    let mpath = dir.path().join(MANIFEST_FILE);
+    let text = std::fs::read(&mpath).map_err(|e| Error::io(&mpath, e))?;
+    std::fs::write(&mpath, &text[..text.len() / 2]).map_err(|e| Error::io(&mpath, e))?;
+    assert!(matches!(Memory::load(dir.path()), Err(Error::Corrupt { path, .. }) if path == mpath));
+    let foreign = String::from_utf8_lossy(&text).replace(MEMORY_FORMAT_NAME, "something-else");
+    std::fs::write(&mpath, foreign.as_bytes()).map_err(|e| Error::io(&mpath, e))?;
+    assert!(matches!(Memory::load(dir.path()), Err(Error::Corrupt { path, .. }) if path == mpath));
+    let empty = tempfile::tempdir().map_err(|e| Error::io("tempdir", e))?;
+    assert!(
+        matches!(Memory::load(empty.path()), Err(Error::Io { path, .. }) if path.ends_with(MANIFEST_FILE))
+    );
+    Ok(())
+}
