@@ -1,13 +1,27 @@
-//! The one audited wrapper around the f32 GEMM kernel, and the GEMM rate probe.
+//! The one audited wrapper around the f32 GEMM kernel (matrixmultiply), and the GEMM rate probe.
 //!
-//! Why matrixmultiply and not faer: on this machine both run single-core f32 GEMM at the same
-//! ~130-150 GFLOP/s at our shapes (DESIGN.md §7; `mneme bench --suite network` re-measures it as
-//! `gemm_gflops_1core`), matrixmultiply takes general row/column strides (we multiply by
-//! transposes and by the feature block of the `[h, 1]` matrix without copying) and it compiles in
-//! seconds with no dependencies, where faer pulls in a large generic stack. faer stays the choice
-//! for the f64 Cholesky of the Bayesian last layer, where it is 7x faster than the alternatives.
-//! matrixmultiply runs on the calling thread only (its `threading` feature is off), so results are
-//! bitwise reproducible.
+//! matrixmultiply vs faer, measured on this machine, single core, f32, row-major operands at the
+//! network's shapes (`m x k x n`, GFLOP/s, best of 7, two runs, `target-cpu=x86-64-v3`):
+//!
+//! | shape           | matrixmultiply 0.3.11 | faer 0.24.4 (`Par::Seq`) |
+//! | --------------- | --------------------- | ------------------------ |
+//! | 1 x 64 x 64     |   4-6                 |  28-29                   |
+//! | 100 x 64 x 64   | 103-105               | 147-157                  |
+//! | 1000 x 64 x 64  | 119-123               | 159-161                  |
+//! | 10000 x 64 x 64 | 100-113               | 135-158                  |
+//! | 1000 x 12 x 64  |  97-100               | 124-130                  |
+//! | 1000 x 65 x 27  |  79-85                | 109-118                  |
+//!
+//! faer is 30-45% faster, and we tried it: but inside this workspace's build (dependencies at
+//! opt-level 3 with debug assertions, `x86-64-v3`) its small-matrix kernel
+//! (`nano_gemm_f32::x86::f32::avx::matmul_1_1_7`, nano-gemm 0.2.2) wrote one f32 past the end of a
+//! row-major 8 x 9 destination (valgrind: "0 bytes after a block of size 288"), corrupting the
+//! heap; the same call in a standalone crate ran clean. Until that is understood we keep
+//! matrixmultiply: memory-safe here (checked by the same tests), dependency-free, fast to
+//! compile, general strides (transposes and the feature block of `[h, 1]` without copies). GEMM
+//! is under half of the forward time (activations and the covariance transform are the rest),
+//! so faer's edge would be ~15% end to end. matrixmultiply runs on the calling thread only (its
+//! `threading` feature is off), so results are bitwise reproducible.
 
 use std::time::Instant;
 
