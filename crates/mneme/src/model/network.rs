@@ -204,7 +204,9 @@ impl Network {
 
     /// Batched forward pass on `n = x.len() / D` rows of raw (original-unit) inputs, row-major.
     /// Allocates only when `ws` has never held this many rows. A non-finite input is an error
-    /// naming its row and column.
+    /// naming its row and column. Deterministic; a row's outputs do not depend on the other rows,
+    /// but batches of at most 4 rows take a different GEMM loop, so they can differ from the same
+    /// row in a larger batch in the last bits (never more than f32 rounding).
     pub fn forward<'w>(&self, x: &[f32], ws: &'w mut Workspace) -> Result<Forward<'w>> {
         let dim = self.input_dim;
         if x.len() % dim != 0 {

@@ -146,6 +146,11 @@ fn forward_reuses_the_workspace_and_rows_are_independent() -> crate::Result<()> 
     let few = net.forward(&x[..20], &mut ws)?;
     assert_eq!(few.precision_chol, &all[..10 * 6]);
     assert_eq!(ws.phi.as_ptr(), ptr, "no reallocation");
+    // One row takes the small-batch GEMM loop: equal to f32 rounding.
+    let one = net.forward(&x[..2], &mut ws)?;
+    for (a, b) in one.precision_chol.iter().zip(&all[..6]) {
+        assert!((a - b).abs() <= 1e-5 * (1.0 + b.abs()), "{a} vs {b}");
+    }
     Ok(())
 }
 
