@@ -12,15 +12,17 @@
 //! | 1000 x 12 x 64  |  97-100               | 124-130                  |
 //! | 1000 x 65 x 27  |  79-85                | 109-118                  |
 //!
-//! faer is 30-45% faster, and we tried it: but inside this workspace's build (dependencies at
-//! opt-level 3 with debug assertions, `x86-64-v3`) its small-matrix kernel
-//! (`nano_gemm_f32::x86::f32::avx::matmul_1_1_7`, nano-gemm 0.2.2) wrote one f32 past the end of a
-//! row-major 8 x 9 destination (valgrind: "0 bytes after a block of size 288"), corrupting the
-//! heap; the same call in a standalone crate ran clean. Until that is understood we keep
+//! faer is 30-45% faster, and we tried it: but its small-matrix kernel
+//! (`nano_gemm_f32::x86::f32::avx::matmul_1_1_7`, nano-gemm 0.2.2) wrote past the end of a
+//! row-major 8 x 9 destination built with `MatMut::from_row_major_slice_with_stride_mut`
+//! (valgrind: "0 bytes after a block of size 288"), corrupting the heap. A standalone crate
+//! reproduces it (8 x 7 x 9, `Accum::Add`, `Par::Seq`, `x86-64-v3`) in dev and release builds,
+//! for f32 and for f64 (an invalid `__m256d` write); with the unstrided `from_row_major_slice`
+//! constructors the same product ran clean. Until that is fixed upstream we keep
 //! matrixmultiply: memory-safe here (checked by the same tests), dependency-free, fast to
 //! compile, general strides (transposes and the feature block of `[h, 1]` without copies). GEMM
 //! is under half of the forward time (activations and the covariance transform are the rest),
-//! so faer's edge would be ~15% end to end. matrixmultiply runs on the calling thread only (its
+//! so faer's edge would be ~10-15% end to end. matrixmultiply runs on the calling thread only (its
 //! `threading` feature is off), so results are bitwise reproducible.
 
 use std::time::Instant;
