@@ -53,6 +53,12 @@ pub struct NetworkConfig {
     pub log_precision_bounds: [f32; 2],
 }
 
+// Defaults measured on the synthetic calibration problem (`model/synthetic.rs`: 2 inputs, 2
+// correlated heteroskedastic outputs, 4000 training rows), means over seeds 0-3 of held-out NLL
+// gap to the true model / mean KL of the covariance: 3x64 soft-bounded 0.034 / 0.012; 2x64
+// 0.037 / 0.010; softplus diagonal 0.039 / 0.013; 20 epochs of MSE warm start 0.033 / 0.010
+// (a tie, so off by default). Earlier single-seed runs: patience 25 -> 50 took the gap from 0.058
+// to 0.040, batch 64 -> 128 to 0.035; beta-NLL 0.5 lowered the mean RMSE but raised the KL.
 impl Default for NetworkConfig {
     fn default() -> Self {
         Self {
