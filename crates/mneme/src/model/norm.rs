@@ -139,6 +139,17 @@ impl Normalizer {
         }
     }
 
+    /// Maps row-major z-scored targets (`n x p`, e.g. [`super::Forward::mean`] copied out) back to
+    /// original units in place, in f32 (the planner's rollouts).
+    pub fn denormalize_targets_f32(&self, y_z: &mut [f32]) {
+        let p = self.output_dim().max(1);
+        for row in y_z.chunks_exact_mut(p) {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = (self.y_mean[j] + self.y_std[j] * *v as f64) as f32;
+            }
+        }
+    }
+
     /// Converts one packed precision factor from z-scored to original units in place:
     /// `P = D^-1 C C^T D^-1` with `D = diag(y_std)`, so row `j` of `C` is divided by `y_std_j`.
     pub fn precision_chol_to_original(&self, chol: &mut [f64]) {
@@ -168,5 +179,11 @@ mod tests {
         n.normalize_input(&[3.0, 5.0], &mut out);
         assert_eq!(out, [0.0, 0.0]);
         assert!(n.validate().is_ok());
+        let mut y = [0.5f32, -1.0, 0.0];
+        n.denormalize_targets_f32(&mut y);
+        let want = [4.0 + 0.5 * n.y_std[0], 4.0 - n.y_std[0], 4.0];
+        for (a, b) in y.iter().zip(want) {
+            assert_eq!(*a, b as f32, "computed in f64, rounded once");
+        }
     }
 }
