@@ -265,9 +265,6 @@ impl Network {
         for (l, &(wo, bo, fan_in)) in self.layout.hidden.iter().enumerate() {
             let bias = &self.params[bo..bo + w];
             let pre_l = &mut pre[l][..n * w];
-            for row in pre_l.chunks_exact_mut(w) {
-                row.copy_from_slice(bias);
-            }
             let h = if l == 0 {
                 &xz[..n * fan_in]
             } else {
@@ -278,7 +275,7 @@ impl Network {
                 1.0,
                 Mat::new(h, n, fan_in),
                 weight,
-                1.0,
+                0.0,
                 MatMut::new(pre_l, n, w),
             );
             let out: &mut [f32] = if l + 1 < layers {
@@ -287,8 +284,10 @@ impl Network {
                 &mut phi[..n * d]
             };
             let stride = if l + 1 < layers { w } else { d };
-            for (src, dst) in pre_l.chunks_exact(w).zip(out.chunks_exact_mut(stride)) {
-                for (o, v) in dst.iter_mut().zip(src) {
+            // Bias and activation in one pass; `pre` keeps the biased pre-activation for backward.
+            for (src, dst) in pre_l.chunks_exact_mut(w).zip(out.chunks_exact_mut(stride)) {
+                for ((o, v), b) in dst.iter_mut().zip(src.iter_mut()).zip(bias) {
+                    *v += b;
                     *o = act.apply(*v);
                 }
             }
