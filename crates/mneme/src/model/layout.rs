@@ -20,7 +20,7 @@ pub struct TensorInfo {
     pub name: String,
     /// Shape, row-major.
     pub shape: Vec<usize>,
-    /// Offset in [`Network::params`].
+    /// Offset in [`Network::params`](super::Network::params).
     pub offset: usize,
     /// Decoupled weight decay applies to it (weight matrices only).
     pub decay: bool,

@@ -16,7 +16,7 @@ pub struct Forward<'w> {
     pub features: &'w [f32],
     /// Mean-head predictions `Z^T phi(x)`: `n x p`.
     pub mean: &'w [f32],
-    /// Per row, the packed lower-triangular precision factor `C(x)` (see [`tri_index`]):
+    /// Per row, the packed lower-triangular precision factor `C(x)` (see [`tri_index`](super::tri_index)):
     /// `n x p(p+1)/2`, with `Sigma(x)^-1 = C C^T` and positive diagonal.
     pub precision_chol: &'w [f32],
     /// Per row, `log C_jj`: `n x p` (more accurate than the log of the diagonal).
