@@ -204,7 +204,9 @@ impl Network {
 
     /// Batched forward pass on `n = x.len() / D` rows of raw (original-unit) inputs, row-major.
     /// Allocates only when `ws` has never held this many rows. A non-finite input is an error
-    /// naming its row and column.
+    /// naming its row and column. Deterministic; a row's outputs do not depend on the other rows,
+    /// but batches of at most 4 rows take a different GEMM loop, so they can differ from the same
+    /// row in a larger batch in the last bits (never more than f32 rounding).
     pub fn forward<'w>(&self, x: &[f32], ws: &'w mut Workspace) -> Result<Forward<'w>> {
         let dim = self.input_dim;
         if x.len() % dim != 0 {
@@ -263,9 +265,6 @@ impl Network {
         for (l, &(wo, bo, fan_in)) in self.layout.hidden.iter().enumerate() {
             let bias = &self.params[bo..bo + w];
             let pre_l = &mut pre[l][..n * w];
-            for row in pre_l.chunks_exact_mut(w) {
-                row.copy_from_slice(bias);
-            }
             let h = if l == 0 {
                 &xz[..n * fan_in]
             } else {
@@ -276,7 +275,7 @@ impl Network {
                 1.0,
                 Mat::new(h, n, fan_in),
                 weight,
-                1.0,
+                0.0,
                 MatMut::new(pre_l, n, w),
             );
             let out: &mut [f32] = if l + 1 < layers {
@@ -285,8 +284,10 @@ impl Network {
                 &mut phi[..n * d]
             };
             let stride = if l + 1 < layers { w } else { d };
-            for (src, dst) in pre_l.chunks_exact(w).zip(out.chunks_exact_mut(stride)) {
-                for (o, v) in dst.iter_mut().zip(src) {
+            // Bias and activation in one pass; `pre` keeps the biased pre-activation for backward.
+            for (src, dst) in pre_l.chunks_exact_mut(w).zip(out.chunks_exact_mut(stride)) {
+                for ((o, v), b) in dst.iter_mut().zip(src.iter_mut()).zip(bias) {
+                    *v += b;
                     *o = act.apply(*v);
                 }
             }
