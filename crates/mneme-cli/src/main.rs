@@ -23,6 +23,8 @@ enum Command {
     Env(cmd::env::EnvCommand),
     /// Simulate an action sequence on the arm and write the trajectory as CSV.
     Rollout(cmd::rollout::RolloutArgs),
+    /// Re-render figure.svg, figure.png and report.html from a run folder.
+    Report(cmd::report::ReportArgs),
 }
 
 fn main() -> ExitCode {
@@ -37,6 +39,7 @@ fn main() -> ExitCode {
         Command::Run(args) => cmd::run::run(args),
         Command::Env(command) => cmd::env::run(command),
         Command::Rollout(args) => cmd::rollout::run(args),
+        Command::Report(args) => cmd::report::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

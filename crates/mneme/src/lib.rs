@@ -6,8 +6,8 @@
 //! trajectory sampling) over the recognised model.
 //!
 //! Modules by concept: [`env`] (environments and tasks), [`plan`] (iCEM MPC over any dynamics
-//! model), [`model`] (world models: the Bayesian last layer), [`io`] (files), [`bench`] (timing
-//! harness).
+//! model), [`model`] (world models: the Bayesian last layer), [`report`] (the run record, the
+//! figure and the HTML report), [`io`] (files), [`bench`] (timing harness).
 
 pub mod bench;
 pub mod env;
@@ -15,5 +15,6 @@ pub mod error;
 pub mod io;
 pub mod model;
 pub mod plan;
+pub mod report;
 
 pub use error::{Error, Result};

@@ -1,0 +1,320 @@
+//! `report.html`: one self-contained page (inline CSS and SVG, no external resources).
+
+use std::fmt::Write as _;
+
+use super::charts::{likelihood_chart, timeline_svg};
+use super::figure::{ALL_EPISODES_UP_TO, MAX_PANELS, select_episodes};
+use super::record::{EpisodeKind, EpisodeSummary, RunData};
+use super::style::{EnvColours, escape, num, prob};
+
+const CSS: &str = r#"
+body { font-family: "DejaVu Sans", "Helvetica Neue", Arial, sans-serif; color: #222; margin: 24px auto; max-width: 1180px; padding: 0 16px; line-height: 1.4; }
+h1 { font-size: 24px; margin-bottom: 4px; }
+h2 { font-size: 18px; margin-top: 32px; border-bottom: 1px solid #ddd; padding-bottom: 4px; }
+.meta { color: #555; margin-top: 0; }
+table { border-collapse: collapse; margin: 8px 0; font-size: 13px; }
+th, td { border: 1px solid #ddd; padding: 3px 8px; text-align: left; vertical-align: top; }
+th { background: #f3f3f3; }
+tr:nth-child(even) td { background: #fafafa; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; }
+.ok { color: #1a7f37; font-weight: bold; }
+.bad { color: #b42318; font-weight: bold; }
+.caption { color: #555; font-size: 13px; max-width: 900px; }
+.scroll { overflow-x: auto; }
+.charts { display: flex; flex-wrap: wrap; gap: 8px; }
+details summary { cursor: pointer; color: #0b57d0; }
+footer { margin-top: 40px; color: #888; font-size: 12px; }
+"#;
+
+/// The inline script's only job is a visible self-check: it counts what the browser rendered.
+/// The page reads the same without it.
+const SCRIPT: &str = r#"
+(function () {
+  var svgs = document.querySelectorAll('svg');
+  var panels = document.querySelectorAll('svg.figure g.panel');
+  var figure = document.querySelector('svg.figure');
+  var width = figure ? Math.round(figure.getBoundingClientRect().width) : 0;
+  var el = document.getElementById('render-check');
+  el.setAttribute('data-svg-count', String(svgs.length));
+  el.setAttribute('data-panel-count', String(panels.length));
+  el.setAttribute('data-figure-width', String(width));
+  el.textContent = 'Rendered in this browser: ' + svgs.length + ' charts, ' + panels.length +
+    ' figure panels, figure ' + width + ' px wide.';
+})();
+"#;
+
+/// The whole page; `figure_svg` is embedded as is (it must be markup mneme made).
+pub fn report_html(run: &RunData, figure_svg: &str) -> String {
+    let s = &run.summary;
+    let envs = EnvColours::new(s);
+    let mut h = String::new();
+    h.push_str("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n");
+    h.push_str("<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n");
+    let _ = writeln!(h, "<title>mneme run report · seed {}</title>", s.seed);
+    let _ = writeln!(h, "<style>{CSS}</style>\n</head>\n<body>");
+    h.push_str("<h1>mneme run report</h1>\n");
+    let _ = writeln!(
+        h,
+        "<p class=\"meta\">seed {} · {} episodes · schedule {} · runtime {} s</p>",
+        s.seed,
+        s.episodes.len(),
+        escape(&s.schedule.join(" ")),
+        num(s.runtime_s, 1)
+    );
+    metrics(&mut h, run, &envs);
+    figure(&mut h, run, figure_svg);
+    h.push_str(
+        "<section id=\"timeline\">\n<h2>Timeline: true environment vs selected block</h2>\n",
+    );
+    h.push_str(
+        "<p class=\"caption\">Per episode, the upper strip is the true environment (hidden \
+         from the agent), the lower one the block whose model chose each step's action; a black \
+         tick marks the step the target was reached.</p>\n<div class=\"scroll\">",
+    );
+    h.push_str(&timeline_svg(run, &envs));
+    h.push_str("</div>\n</section>\n");
+    likelihoods(&mut h, run, &envs);
+    decisions(&mut h, run);
+    episodes(&mut h, run);
+    h.push_str(
+        "<footer><p id=\"render-check\" data-svg-count=\"0\" data-panel-count=\"0\" \
+         data-figure-width=\"0\">Static page (scripts off).</p>\
+         <p>Written by <code>mneme report</code>.</p></footer>\n",
+    );
+    let _ = writeln!(h, "<script>{SCRIPT}</script>\n</body>\n</html>");
+    h
+}
+
+fn metrics(h: &mut String, run: &RunData, envs: &EnvColours) {
+    let s = &run.summary;
+    let m = &s.metrics;
+    let mpc = s
+        .episodes
+        .iter()
+        .filter(|e| e.kind == EpisodeKind::Mpc)
+        .count();
+    h.push_str("<section id=\"metrics\">\n<h2>Metrics</h2>\n<table class=\"metrics\">\n");
+    let rows = [
+        (
+            "MPC success rate",
+            if m.success_rate.is_finite() {
+                format!("{:.1} % of {mpc} episodes", 100.0 * m.success_rate)
+            } else {
+                "n/a (no MPC episodes)".into()
+            },
+        ),
+        ("memory blocks", s.memory.blocks.to_string()),
+        ("distinct environments", envs.names().len().to_string()),
+        ("redundant blocks", m.redundant_blocks.to_string()),
+        (
+            "switch detection, median steps",
+            m.switch_detection_steps
+                .median
+                .map_or("n/a".into(), |v| num(v, 1)),
+        ),
+        ("runtime", format!("{} s", num(s.runtime_s, 1))),
+    ];
+    for (name, value) in rows {
+        let _ = writeln!(
+            h,
+            "<tr><th>{}</th><td class=\"num\">{}</td></tr>",
+            escape(name),
+            escape(&value)
+        );
+    }
+    h.push_str("</table>\n<h3>Blocks</h3>\n<table class=\"blocks\"><tr><th>block</th><th>majority env</th><th>purity</th></tr>\n");
+    for b in &s.memory.block_envs {
+        let _ = writeln!(
+            h,
+            "<tr><td class=\"num\">{}</td><td>{}</td><td class=\"num\">{}</td></tr>",
+            b.block,
+            escape(&b.env),
+            if b.purity.is_finite() {
+                format!("{:.1} %", 100.0 * b.purity)
+            } else {
+                "n/a".into()
+            }
+        );
+    }
+    h.push_str("</table>\n<h3>Switch detection</h3>\n");
+    let sw = &m.switch_detection_steps.episodes;
+    if sw.is_empty() {
+        h.push_str("<p>No episode followed a change into a remembered environment.</p>\n");
+    } else {
+        h.push_str("<table class=\"switches\"><tr><th>episode</th><th>env</th><th>its block</th><th>re-engaged from step</th></tr>\n");
+        for e in sw {
+            let _ = writeln!(
+                h,
+                "<tr><td class=\"num\">{}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
+                e.episode,
+                escape(&e.env),
+                e.block.map_or("none".into(), |b| b.to_string()),
+                e.step.map_or("never".into(), |t| t.to_string()),
+            );
+        }
+        h.push_str("</table>\n");
+    }
+    h.push_str("</section>\n");
+}
+
+fn figure(h: &mut String, run: &RunData, figure_svg: &str) {
+    let chosen = select_episodes(&run.summary);
+    h.push_str("<section id=\"figure\">\n<h2>Fig. 1: memory development on the arm</h2>\n<div class=\"scroll\">");
+    // Inline SVG in HTML needs no namespace; dropping it keeps the page free of any URL.
+    h.push_str(&figure_svg.replacen(r#" xmlns="http://www.w3.org/2000/svg""#, "", 1));
+    h.push_str("</div>\n");
+    let _ = writeln!(
+        h,
+        "<p class=\"caption\">Showing {} of {} episodes. A run of at most {ALL_EPISODES_UP_TO} \
+         episodes shows them all; a longer one shows the first two MPC episodes of every visit \
+         to an environment (the first visit, and every one after a switch, revisits included), \
+         at most {MAX_PANELS}. Grey lines: the arm every 10 steps (at most 15 per episode), \
+         lighter early, darker late; white dot: the end effector's start; square: the base.</p>",
+        chosen.len(),
+        run.summary.episodes.len()
+    );
+    h.push_str("</section>\n");
+}
+
+fn likelihoods(h: &mut String, run: &RunData, envs: &EnvColours) {
+    h.push_str("<section id=\"likelihoods\">\n<h2>Window log-likelihood per block</h2>\n");
+    h.push_str(
+        "<p class=\"caption\">One chart per MPC episode, a line per block; the strip below is \
+         the block selected at each step. The y axis is symmetric-log \
+         (sign(y)·log10(1+|y|)) so a wrong model's very negative values do not flatten the \
+         others; tick labels are in nats.</p>\n<div class=\"charts\">\n",
+    );
+    let mut any = false;
+    for e in &run.summary.episodes {
+        let steps: Vec<_> = run.episode_steps(e.index).collect();
+        if let Some(svg) = likelihood_chart(e, &steps, envs) {
+            h.push_str(&svg);
+            any = true;
+        }
+    }
+    if !any {
+        h.push_str("<p>No step has a log-likelihood (exploration only).</p>");
+    }
+    h.push_str("</div>\n</section>\n");
+}
+
+fn decisions(h: &mut String, run: &RunData) {
+    h.push_str("<section id=\"decisions\">\n<h2>Memory decisions</h2>\n");
+    h.push_str(
+        "<p class=\"caption\">After every episode a candidate model is trained on its data and \
+         tested both ways against every block (chi² test); p-values are against the chosen \
+         block.</p>\n",
+    );
+    h.push_str("<table class=\"decisions\"><tr><th>episode</th><th>env</th><th>decision</th><th>block</th><th>p forward</th><th>p backward</th><th>reason</th><th>all tests</th></tr>\n");
+    for e in &run.summary.episodes {
+        let d = &e.memory_decision;
+        let _ = write!(
+            h,
+            "<tr><td class=\"num\">{}</td><td>{}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td>{}</td><td>",
+            e.index,
+            escape(&e.env),
+            d.action.name(),
+            d.block,
+            prob(d.p_forward),
+            prob(d.p_backward),
+            escape(&d.reason)
+        );
+        if d.tests.is_empty() {
+            h.push_str("none");
+        } else {
+            let _ = write!(
+                h,
+                "<details><summary>{} test{}</summary><table><tr><th>block</th><th>T fwd</th><th>dof</th><th>p fwd</th><th>T bwd</th><th>dof</th><th>p bwd</th></tr>",
+                d.tests.len(),
+                if d.tests.len() == 1 { "" } else { "s" }
+            );
+            for t in &d.tests {
+                let _ = write!(
+                    h,
+                    "<tr><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
+                    t.block,
+                    num(t.stat_forward, 1),
+                    t.dof_forward,
+                    prob(Some(t.p_forward)),
+                    num(t.stat_backward, 1),
+                    t.dof_backward,
+                    prob(Some(t.p_backward)),
+                );
+            }
+            h.push_str("</table></details>");
+        }
+        h.push_str("</td></tr>\n");
+    }
+    h.push_str("</table>\n</section>\n");
+}
+
+/// `0×3, 1×57`: block ids in runs.
+fn runs(blocks: &[usize]) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    let mut i = 0;
+    while i < blocks.len() {
+        let mut j = i;
+        while j + 1 < blocks.len() && blocks[j + 1] == blocks[i] {
+            j += 1;
+        }
+        parts.push(format!("{}×{}", blocks[i], j - i + 1));
+        i = j + 1;
+    }
+    if parts.is_empty() {
+        "none".into()
+    } else {
+        parts.join(", ")
+    }
+}
+
+/// Fixed decimals (a distance of 3e-15 cm reads 0.0).
+fn fixed(v: f64, digits: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.digits$}")
+    } else {
+        "n/a".into()
+    }
+}
+
+fn outcome(e: &EpisodeSummary) -> String {
+    match (e.kind, e.success, e.time_to_target_s) {
+        (EpisodeKind::Explore, _, _) => "<td>exploration</td>".into(),
+        (_, true, Some(t)) => format!("<td class=\"ok\">reached in {t:.2} s</td>"),
+        (_, true, None) => "<td class=\"ok\">reached</td>".into(),
+        (_, false, _) => "<td class=\"bad\">missed</td>".into(),
+    }
+}
+
+fn episodes(h: &mut String, run: &RunData) {
+    h.push_str("<section id=\"episodes\">\n<h2>Episodes</h2>\n");
+    h.push_str("<table class=\"episodes\"><tr><th>episode</th><th>env</th><th>kind</th><th>target (m)</th><th>outcome</th><th>final distance (cm)</th><th>blocks used (block×steps)</th><th>memory</th></tr>\n");
+    for e in &run.summary.episodes {
+        let d = &e.memory_decision;
+        let _ = writeln!(
+            h,
+            "<tr><td class=\"num\">{}</td><td>{}</td><td>{}</td><td class=\"num\">({}, {})</td>{}<td class=\"num\">{}</td><td>{}</td><td>{} {}</td></tr>",
+            e.index,
+            escape(&e.env),
+            e.kind.name(),
+            num(e.target[0], 3),
+            num(e.target[1], 3),
+            outcome(e),
+            fixed(100.0 * e.final_distance_m, 1),
+            escape(&runs(&e.blocks_used)),
+            d.action.name(),
+            d.block
+        );
+    }
+    h.push_str("</table>\n</section>\n");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn block_runs_are_counted() {
+        assert_eq!(runs(&[1, 1, 0, 0, 0, 2]), "1×2, 0×3, 2×1");
+        assert_eq!(runs(&[]), "none");
+    }
+}

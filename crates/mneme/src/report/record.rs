@@ -1,0 +1,321 @@
+//! The run record: what an experiment run writes (`summary.json`, `steps.csv`) and the report
+//! reads back.
+//!
+//! The types are plain serde structs with public fields; the experiment runner fills them, the
+//! report renders them. Unknown JSON keys are ignored when reading, so a newer writer's extra
+//! fields do not break an older report.
+
+use std::fs;
+use std::path::Path;
+
+use serde::{Deserialize, Deserializer, Serialize};
+
+use super::steps::{StepRecord, read_steps_csv, write_steps_csv};
+use crate::io::atomic_write;
+use crate::{Error, Result};
+
+/// File name of the run summary inside a run folder.
+pub const SUMMARY_FILE: &str = "summary.json";
+/// File name of the per-step table inside a run folder.
+pub const STEPS_FILE: &str = "steps.csv";
+
+/// `summary.json`: the whole run at episode granularity.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// The run's seed.
+    pub seed: u64,
+    /// Environment name of every episode, in order (episode 0 first), e.g. `["e1", "e1", "e2"]`.
+    pub schedule: Vec<String>,
+    /// Arm link lengths in metres (used to draw postures).
+    pub link_lengths: [f64; 3],
+    /// Control period in seconds (one step of `steps.csv`); 0.01 when absent from the file.
+    #[serde(default = "default_dt_s")]
+    pub dt_s: f64,
+    /// One entry per episode, in order.
+    pub episodes: Vec<EpisodeSummary>,
+    /// The memory at the end of the run.
+    pub memory: MemorySummary,
+    /// Headline metrics.
+    pub metrics: Metrics,
+    /// Wall-clock time of the whole run in seconds.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub runtime_s: f64,
+}
+
+/// What kind of control an episode used.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EpisodeKind {
+    /// Random exploration (episode 0): no model exists yet.
+    Explore,
+    /// MPC over the model selected at each step.
+    Mpc,
+}
+
+impl EpisodeKind {
+    /// `explore` or `mpc`, as in the JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            EpisodeKind::Explore => "explore",
+            EpisodeKind::Mpc => "mpc",
+        }
+    }
+}
+
+/// One episode of the run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeSummary {
+    /// Episode index (0 = exploration).
+    pub index: usize,
+    /// The true environment (never shown to the agent), e.g. `e2`.
+    pub env: String,
+    /// Exploration or MPC.
+    pub kind: EpisodeKind,
+    /// Target position of the end effector in metres.
+    pub target: [f64; 2],
+    /// Whether the end effector came within the success radius of the target.
+    pub success: bool,
+    /// Time from the episode's start until the target was first reached; `None` if never.
+    pub time_to_target_s: Option<f64>,
+    /// Distance from end effector to target at the end of the episode, in metres.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub final_distance_m: f64,
+    /// The block id that chose each step's action (for exploration: the block being created).
+    pub blocks_used: Vec<usize>,
+    /// What the memory did with this episode's data.
+    pub memory_decision: MemoryDecision,
+}
+
+/// Merge or insert.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MemoryAction {
+    /// The episode's data joined an existing block, which was retrained.
+    Merged,
+    /// The episode's candidate model became a new block.
+    Inserted,
+}
+
+impl MemoryAction {
+    /// `merged` or `inserted`, as in the JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            MemoryAction::Merged => "merged",
+            MemoryAction::Inserted => "inserted",
+        }
+    }
+}
+
+/// The end-of-episode memory update.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MemoryDecision {
+    /// Merged into an existing block or inserted as a new one.
+    pub action: MemoryAction,
+    /// The block merged into, or the id of the inserted block.
+    pub block: usize,
+    /// Forward p-value (candidate's means vs the block's joint predictive, on the block's
+    /// inputs) against the chosen block: the one merged into or, for an insert, the block that
+    /// came closest to passing. `None` when inserted into an empty memory (no test was run).
+    pub p_forward: Option<f64>,
+    /// Backward p-value (roles swapped) against the same block; `None` as for `p_forward`.
+    pub p_backward: Option<f64>,
+    /// The bidirectional chi^2 test against every block that existed, in block order.
+    pub tests: Vec<ChiSquareTest>,
+    /// Why: a sentence a person can read, e.g. "both p-values above 0.05 for block 1".
+    pub reason: String,
+}
+
+/// One bidirectional chi^2 test of the candidate model against one block.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ChiSquareTest {
+    /// The block tested against.
+    pub block: usize,
+    /// Forward statistic T = r^T C^-1 r on the block's inputs.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub stat_forward: f64,
+    /// Backward statistic on the candidate's inputs.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub stat_backward: f64,
+    /// Degrees of freedom of the forward test (n_j p).
+    pub dof_forward: usize,
+    /// Degrees of freedom of the backward test (n_c p).
+    pub dof_backward: usize,
+    /// Forward p-value (chi^2 survival function).
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub p_forward: f64,
+    /// Backward p-value.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub p_backward: f64,
+}
+
+/// The memory at the end of the run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MemorySummary {
+    /// Number of blocks.
+    pub blocks: usize,
+    /// Per block: the majority environment of its data and that majority's share.
+    pub block_envs: Vec<BlockEnv>,
+}
+
+/// Which environment a block's data came from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BlockEnv {
+    /// Block id.
+    pub block: usize,
+    /// Majority environment of the block's transitions.
+    pub env: String,
+    /// Fraction of the block's transitions from `env`, in [0, 1].
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub purity: f64,
+}
+
+/// Headline metrics of the run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    /// Fraction of MPC episodes that reached the target (NaN, written `null`, when there are none).
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub success_rate: f64,
+    /// Blocks minus distinct environments seen (0 is ideal; negative means environments share
+    /// a block).
+    pub redundant_blocks: i64,
+    /// How fast a remembered environment's block is re-engaged.
+    pub switch_detection_steps: SwitchDetection,
+}
+
+/// Switch detection over the episodes that follow a change into a remembered environment.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SwitchDetection {
+    /// One entry per such episode.
+    pub episodes: Vec<SwitchEpisode>,
+    /// Median of the detected steps; `None` when no episode qualifies or none detected.
+    pub median: Option<f64>,
+}
+
+/// One episode after an environment change into a remembered environment.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SwitchEpisode {
+    /// Episode index.
+    pub episode: usize,
+    /// Its environment.
+    pub env: String,
+    /// The block of that environment (majority env), if any.
+    pub block: Option<usize>,
+    /// First step from which that block is selected (for the rest of the episode); `None` if
+    /// never.
+    pub step: Option<usize>,
+}
+
+/// A whole run folder in memory: the summary and every step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunData {
+    /// `summary.json`.
+    pub summary: Summary,
+    /// `steps.csv`, in file order.
+    pub steps: Vec<StepRecord>,
+}
+
+impl RunData {
+    /// The steps of episode `episode`, in file order.
+    pub fn episode_steps(&self, episode: usize) -> impl Iterator<Item = &StepRecord> {
+        self.steps.iter().filter(move |s| s.episode == episode)
+    }
+
+    /// Number of block columns: the most log-likelihood entries in any step, or the memory's
+    /// block count if larger.
+    pub fn num_blocks(&self) -> usize {
+        let from_steps = self
+            .steps
+            .iter()
+            .map(|s| s.log_likelihoods.len().max(s.block + 1))
+            .max()
+            .unwrap_or(0);
+        from_steps.max(self.summary.memory.blocks)
+    }
+}
+
+fn default_dt_s() -> f64 {
+    0.01
+}
+
+/// Deserialises `null` (how serde_json writes NaN and infinities) back as NaN.
+fn f64_or_nan<'de, D: Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// Writes `summary.json` (pretty-printed) atomically.
+pub fn write_summary(path: &Path, summary: &Summary) -> Result<()> {
+    let mut text = serde_json::to_string_pretty(summary).map_err(|e| Error::Corrupt {
+        path: path.to_path_buf(),
+        reason: format!("cannot serialise the summary: {e}"),
+    })?;
+    text.push('\n');
+    atomic_write(path, text.as_bytes())
+}
+
+/// Reads `summary.json`; a missing file is an I/O error naming it, bad JSON a
+/// [`Error::Corrupt`] naming the file, line and column.
+pub fn read_summary(path: &Path) -> Result<Summary> {
+    let text = fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    serde_json::from_str(&text).map_err(|e| Error::Corrupt {
+        path: path.to_path_buf(),
+        reason: format!("not a mneme run summary: {e}"),
+    })
+}
+
+/// Writes `summary.json` and `steps.csv` into `dir` (which must exist).
+pub fn save_run(dir: &Path, run: &RunData) -> Result<()> {
+    write_summary(&dir.join(SUMMARY_FILE), &run.summary)?;
+    write_steps_csv(&dir.join(STEPS_FILE), &run.steps)
+}
+
+/// Loads a run folder: `summary.json` and `steps.csv`, checked against each other.
+pub fn load_run(dir: &Path) -> Result<RunData> {
+    if !dir.is_dir() {
+        return Err(Error::io(
+            dir,
+            std::io::Error::new(
+                std::io::ErrorKind::NotFound,
+                "not a run folder (no such directory)",
+            ),
+        ));
+    }
+    let summary_path = dir.join(SUMMARY_FILE);
+    let steps_path = dir.join(STEPS_FILE);
+    let summary = read_summary(&summary_path)?;
+    let steps = read_steps_csv(&steps_path)?;
+    check_consistent(&summary, &steps, &summary_path, &steps_path)?;
+    Ok(RunData { summary, steps })
+}
+
+/// The checks the report relies on: episodes numbered 0..n in order, every step's episode
+/// present in the summary.
+fn check_consistent(
+    summary: &Summary,
+    steps: &[StepRecord],
+    summary_path: &Path,
+    steps_path: &Path,
+) -> Result<()> {
+    if let Some((i, e)) = summary
+        .episodes
+        .iter()
+        .enumerate()
+        .find(|(i, e)| e.index != *i)
+    {
+        return Err(Error::Corrupt {
+            path: summary_path.to_path_buf(),
+            reason: format!("episodes[{i}] has index {}, expected {i}", e.index),
+        });
+    }
+    if let Some(s) = steps.iter().find(|s| s.episode >= summary.episodes.len()) {
+        return Err(Error::Corrupt {
+            path: steps_path.to_path_buf(),
+            reason: format!(
+                "step {} of episode {} but the summary has {} episodes",
+                s.step,
+                s.episode,
+                summary.episodes.len()
+            ),
+        });
+    }
+    Ok(())
+}
