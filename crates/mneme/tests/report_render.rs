@@ -60,7 +60,7 @@ fn figure_has_one_panel_per_episode_and_the_legend() {
     assert!(svg.contains("ep 0 · env e1 · exploration"));
     // Episode 6 starts on block 1 and re-engages block 0: its path has both colours.
     let ep6 = svg.split(r#"data-episode="6""#).nth(1).unwrap();
-    let ep6 = ep6.split("</g></g>").next().unwrap();
+    let ep6 = ep6.split(r#"<g class="panel""#).next().unwrap();
     assert!(ep6.contains(block_colour(1)) && ep6.contains(block_colour(0)));
 }
 

@@ -239,8 +239,10 @@ fn panel(
         px(cx - 3.0),
         px(cy - 3.0)
     );
-    let (tx, ty) = to_px(episode.target);
-    s.push_str(&target_marker(tx, ty, envs.colour(&episode.env)));
+    if episode.target.iter().all(|v| v.is_finite()) {
+        let (tx, ty) = to_px(episode.target);
+        s.push_str(&target_marker(tx, ty, envs.colour(&episode.env)));
+    }
     s.push_str("</g>");
 }
 
@@ -313,4 +315,43 @@ fn path_by_block(s: &mut String, steps: &[&StepRecord], to_px: &impl Fn([f64; 2]
         start = end + 1;
     }
     s.push_str("</g>");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::sample::sample_run;
+    use super::*;
+
+    #[test]
+    fn long_episodes_draw_at_most_sixteen_postures() {
+        let mut run = sample_run();
+        // Stretch episode 1 to 300 steps.
+        let proto = run.steps.iter().find(|s| s.episode == 1).cloned();
+        run.steps.retain(|s| s.episode != 1);
+        if let Some(proto) = proto {
+            for t in 0..300 {
+                let mut s = proto.clone();
+                s.step = t;
+                run.steps.push(s);
+            }
+        }
+        let svg = figure_svg(&run);
+        let panel = svg
+            .split(r#"data-episode="1""#)
+            .nth(1)
+            .and_then(|p| p.split(r#"class="ee-path""#).next())
+            .unwrap_or_default();
+        let postures = panel.matches("<polyline points=").count();
+        // Every 20th step (300 / 15) plus the last one.
+        assert_eq!(postures, 16);
+    }
+
+    #[test]
+    fn a_missing_target_draws_no_marker() {
+        let mut run = sample_run();
+        let with = figure_svg(&run).matches("r=\"6\"").count();
+        run.summary.episodes[0].target = [f64::NAN, f64::NAN];
+        let without = figure_svg(&run).matches("r=\"6\"").count();
+        assert_eq!(without + 1, with);
+    }
 }
