@@ -29,6 +29,8 @@ enum Command {
     Eval(cmd::eval::EvalArgs),
     /// Run a benchmark suite.
     Bench(cmd::BenchArgs),
+    /// Re-render figure.svg, figure.png and report.html from a run folder.
+    Report(cmd::report::ReportArgs),
 }
 
 fn main() -> ExitCode {
@@ -46,6 +48,7 @@ fn main() -> ExitCode {
         Command::Train(args) => cmd::train::run(&args),
         Command::Eval(args) => cmd::eval::run(&args),
         Command::Bench(args) => cmd::bench(&args),
+        Command::Report(args) => cmd::report::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -7,8 +7,8 @@
 //!
 //! Modules by concept: [`env`] (environments and tasks), [`model`] (world models: the
 //! probabilistic network and its Bayesian last layer), [`memory`] (blocks, window selection,
-//! merging), [`plan`] (iCEM MPC over any dynamics model), [`io`] (files), [`bench`] (timing
-//! harness).
+//! merging), [`plan`] (iCEM MPC over any dynamics model), [`report`] (the run record, the figure
+//! and the HTML report), [`io`] (files), [`bench`] (timing harness).
 
 pub mod bench;
 pub mod env;
@@ -17,5 +17,6 @@ pub mod io;
 pub mod memory;
 pub mod model;
 pub mod plan;
+pub mod report;
 
 pub use error::{Error, Result};

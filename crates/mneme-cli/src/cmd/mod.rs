@@ -3,6 +3,7 @@
 pub mod bench_network;
 pub mod env;
 pub mod eval;
+pub mod report;
 pub mod rollout;
 pub mod run;
 pub mod train;
