@@ -16,7 +16,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run the main experiment (for now: the arm demo with the PD baseline).
+    /// Run the paper's experiment: memory development on the arm with switching polarities.
     Run(cmd::run::RunArgs),
     /// Inspect the simulated arm.
     #[command(subcommand)]

@@ -13,6 +13,7 @@
 pub mod bench;
 pub mod env;
 pub mod error;
+pub mod experiment;
 pub mod io;
 pub mod memory;
 pub mod model;

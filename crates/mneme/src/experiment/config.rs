@@ -1,0 +1,205 @@
+//! The experiment's configuration: one TOML file (every table optional), validated once.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::env::arm::reach::ReachConfig;
+use crate::env::arm::{ArmConfig, Variant};
+use crate::memory::MemoryConfig;
+use crate::model::RolloutNoise;
+use crate::plan::MpcSettings;
+use crate::{Error, Result};
+
+/// How the environment changes from episode to episode.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScheduleKind {
+    /// The seed paper's Fig. 1 sequence extended to all four variants with revisits:
+    /// `e1 e1 e1 e2 e2 e2 e1 e3 e3 e3 e1 e4 e4 e4 e2 e3 e4 e1` (episode 0 explores e1; e1 is
+    /// learnt in episodes 1-2, the switch to e2 makes a new block in 3-5, e1 returns in 6, then
+    /// e3 and e4 the same way, and every variant is revisited at the end).
+    #[default]
+    Paper,
+    /// Stays of `min_stay..=max_stay` episodes in variants drawn uniformly (never the same twice
+    /// in a row), `episodes` long, from the experiment seed.
+    Random,
+    /// Exactly `envs`.
+    Explicit,
+}
+
+/// `[schedule]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ScheduleConfig {
+    /// Which schedule.
+    pub kind: ScheduleKind,
+    /// The episodes' environments when `kind = "explicit"` (episode 0 uses the first).
+    pub envs: Vec<Variant>,
+    /// Episodes of a random schedule.
+    pub episodes: usize,
+    /// Shortest stay in one variant of a random schedule.
+    pub min_stay: usize,
+    /// Longest stay in one variant of a random schedule.
+    pub max_stay: usize,
+}
+
+impl Default for ScheduleConfig {
+    fn default() -> Self {
+        Self {
+            kind: ScheduleKind::Paper,
+            envs: Vec::new(),
+            episodes: 20,
+            min_stay: 2,
+            max_stay: 4,
+        }
+    }
+}
+
+/// The default schedule (see [`ScheduleKind::Paper`]).
+pub const PAPER_SCHEDULE: [Variant; 18] = {
+    use Variant::{E1, E2, E3, E4};
+    [
+        E1, E1, E1, E2, E2, E2, E1, E3, E3, E3, E1, E4, E4, E4, E2, E3, E4, E1,
+    ]
+};
+
+impl ScheduleConfig {
+    /// The environment of every episode.
+    pub fn resolve(&self, seed: u64) -> Result<Vec<Variant>> {
+        let envs = match self.kind {
+            ScheduleKind::Paper => PAPER_SCHEDULE.to_vec(),
+            ScheduleKind::Explicit => self.envs.clone(),
+            ScheduleKind::Random => {
+                if self.min_stay == 0 || self.max_stay < self.min_stay {
+                    return Err(Error::config(
+                        "schedule.min_stay",
+                        "need 1 <= min_stay <= max_stay",
+                    ));
+                }
+                let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5c4e_d01e);
+                let mut out: Vec<Variant> = Vec::with_capacity(self.episodes);
+                while out.len() < self.episodes {
+                    let choices: Vec<Variant> = Variant::ALL
+                        .into_iter()
+                        .filter(|v| Some(v) != out.last())
+                        .collect();
+                    let v = choices[rng.random_range(0..choices.len())];
+                    let stay = rng.random_range(self.min_stay..=self.max_stay);
+                    out.extend(std::iter::repeat_n(v, stay));
+                }
+                out.truncate(self.episodes);
+                out
+            }
+        };
+        if envs.len() < 2 {
+            return Err(Error::config(
+                "schedule",
+                format!(
+                    "needs at least 2 episodes (exploration + one MPC episode), got {}",
+                    envs.len()
+                ),
+            ));
+        }
+        Ok(envs)
+    }
+}
+
+/// `[exploration]`: episode 0, before any model exists.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ExplorationConfig {
+    /// Control steps of random exploration (100 = 1 s, as in the paper).
+    pub steps: usize,
+    /// Power-law exponent of the colored-noise actions along time (0 white, 2 smooth), so that
+    /// the arm actually moves rather than jittering in place.
+    pub colored_noise_exponent: f64,
+    /// Scale of the unit-variance noise before clipping to [-1, 1].
+    pub amplitude: f64,
+}
+
+impl Default for ExplorationConfig {
+    fn default() -> Self {
+        Self {
+            steps: 100,
+            colored_noise_exponent: 2.0,
+            amplitude: 0.6,
+        }
+    }
+}
+
+/// The whole experiment.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ExperimentConfig {
+    /// The one seed; every random stream of the run is derived from it.
+    pub seed: u64,
+    /// Episode schedule.
+    pub schedule: ScheduleConfig,
+    /// The arm (its `variant` is ignored: the schedule sets it each episode).
+    pub arm: ArmConfig,
+    /// The reaching task (targets, cost, success radius, episode length).
+    pub task: ReachConfig,
+    /// Episode 0.
+    pub exploration: ExplorationConfig,
+    /// iCEM and rollouts.
+    pub mpc: MpcSettings,
+    /// What the world model samples in rollouts.
+    pub rollout_noise: RolloutNoise,
+    /// Memory development and the models' architecture and training.
+    pub memory: MemoryConfig,
+}
+
+impl ExperimentConfig {
+    /// Parses TOML (unknown keys are errors naming them) and validates.
+    pub fn from_toml(text: &str, source_name: &str) -> Result<Self> {
+        let cfg: Self = toml::from_str(text).map_err(|e| {
+            let line = e.span().map_or(1, |s| {
+                text[..s.start.min(text.len())].matches('\n').count() + 1
+            });
+            let quoted = text
+                .lines()
+                .nth(line - 1)
+                .map(str::trim)
+                .unwrap_or_default();
+            Error::Parse {
+                source_name: source_name.to_string(),
+                line,
+                reason: format!("`{quoted}`: {}", e.message()),
+            }
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The resolved configuration as TOML (what a run folder keeps to rerun it exactly).
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string(self)
+            .map_err(|e| Error::config("experiment", format!("cannot write TOML: {e}")))
+    }
+
+    /// Validates every part.
+    pub fn validate(&self) -> Result<()> {
+        self.arm.validate()?;
+        crate::env::arm::reach::ReachingTask::new(self.task.clone(), &self.arm.effective_params())?;
+        if self.exploration.steps == 0 {
+            return Err(Error::config("exploration.steps", "must be at least 1"));
+        }
+        let a = self.exploration.amplitude;
+        if !(a.is_finite() && a > 0.0) {
+            return Err(Error::config(
+                "exploration.amplitude",
+                format!("must be positive, got {a}"),
+            ));
+        }
+        crate::plan::ColoredNoise::new(
+            self.exploration.colored_noise_exponent,
+            self.exploration.steps,
+        )
+        .map_err(|e| Error::config("exploration.colored_noise_exponent", e.to_string()))?;
+        let arm = crate::env::arm::Arm3::new(self.arm.clone())?;
+        crate::plan::Mpc::new(&self.mpc, crate::env::Env::spec(&arm))?;
+        self.memory.validate()?;
+        self.schedule.resolve(self.seed).map(|_| ())
+    }
+}

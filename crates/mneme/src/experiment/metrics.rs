@@ -1,0 +1,196 @@
+//! From episode logs to the run record: per-episode summaries, block purity and the headline
+//! metrics (success rate, redundant blocks, switch detection).
+
+use std::collections::BTreeMap;
+
+use super::config::ExperimentConfig;
+use super::runner::EpisodeLog;
+use crate::env::Env;
+use crate::env::arm::{Arm3, Variant};
+use crate::memory::{Decision, DecisionKind};
+use crate::report::{
+    BlockEnv, ChiSquareTest, EpisodeKind, EpisodeSummary, MemoryAction, MemoryDecision,
+    MemorySummary, Metrics, RunData, Summary, SwitchDetection, SwitchEpisode,
+};
+
+/// Transitions per environment in each block, after the first `episodes` episodes.
+fn composition(logs: &[EpisodeLog], episodes: usize) -> BTreeMap<usize, BTreeMap<Variant, usize>> {
+    let mut out: BTreeMap<usize, BTreeMap<Variant, usize>> = BTreeMap::new();
+    for log in &logs[..episodes] {
+        *out.entry(log.decision.block)
+            .or_default()
+            .entry(log.env)
+            .or_default() += log.steps.len();
+    }
+    out
+}
+
+/// Majority environment and its share of a block's transitions.
+fn majority(counts: &BTreeMap<Variant, usize>) -> Option<(Variant, f64)> {
+    let total: usize = counts.values().sum();
+    counts
+        .iter()
+        .max_by_key(|(_, c)| **c)
+        .map(|(v, c)| (*v, *c as f64 / total.max(1) as f64))
+}
+
+fn decision_record(d: &Decision) -> MemoryDecision {
+    let tests: Vec<ChiSquareTest> = d
+        .tests
+        .iter()
+        .map(|t| ChiSquareTest {
+            block: t.block,
+            stat_forward: t.stat_forward,
+            stat_backward: t.stat_backward,
+            dof_forward: t.dof_forward,
+            dof_backward: t.dof_backward,
+            p_forward: t.p_forward,
+            p_backward: t.p_backward,
+        })
+        .collect();
+    let chosen = match d.action {
+        DecisionKind::Merged => d.tests.iter().find(|t| t.block == d.block),
+        DecisionKind::Inserted => d
+            .tests
+            .iter()
+            .max_by(|a, b| a.min_p().total_cmp(&b.min_p())),
+    };
+    MemoryDecision {
+        action: match d.action {
+            DecisionKind::Merged => MemoryAction::Merged,
+            DecisionKind::Inserted => MemoryAction::Inserted,
+        },
+        block: d.block,
+        p_forward: chosen.map(|t| t.p_forward),
+        p_backward: chosen.map(|t| t.p_backward),
+        tests,
+        reason: d.reason.clone(),
+    }
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
+}
+
+/// Episodes that follow a change into an environment seen before, with the first step from
+/// which that environment's block (majority env among the blocks existing then) drives every
+/// remaining step.
+fn switch_detection(logs: &[EpisodeLog]) -> SwitchDetection {
+    let mut episodes = Vec::new();
+    for e in 1..logs.len() {
+        let env = logs[e].env;
+        let changed = logs[e - 1].env != env;
+        let remembered = logs[..e].iter().any(|l| l.env == env);
+        if !(changed && remembered && logs[e].kind == EpisodeKind::Mpc) {
+            continue;
+        }
+        let block = composition(logs, e)
+            .into_iter()
+            .filter_map(|(b, counts)| {
+                majority(&counts)
+                    .filter(|(v, _)| *v == env)
+                    .map(|(_, share)| (b, share, counts.values().sum::<usize>()))
+            })
+            .max_by(|a, b| a.2.cmp(&b.2).then(a.1.total_cmp(&b.1)))
+            .map(|(b, _, _)| b);
+        let used: Vec<usize> = logs[e].steps.iter().map(|s| s.block).collect();
+        let step = block.and_then(|b| {
+            let first_other = used.iter().rposition(|&u| u != b);
+            match first_other {
+                None => Some(0),
+                Some(i) if i + 1 < used.len() => Some(i + 1),
+                Some(_) => None,
+            }
+        });
+        episodes.push(SwitchEpisode {
+            episode: e,
+            env: env.to_string(),
+            block,
+            step,
+        });
+    }
+    let median = median(
+        episodes
+            .iter()
+            .filter_map(|s| s.step.map(|t| t as f64))
+            .collect(),
+    );
+    SwitchDetection { episodes, median }
+}
+
+/// Assembles the run record.
+pub(crate) fn summarise(
+    config: &ExperimentConfig,
+    probe: &Arm3,
+    schedule: &[Variant],
+    logs: Vec<EpisodeLog>,
+    runtime_s: f64,
+) -> RunData {
+    let final_blocks = composition(&logs, logs.len());
+    let block_envs: Vec<BlockEnv> = final_blocks
+        .iter()
+        .filter_map(|(b, counts)| {
+            majority(counts).map(|(v, purity)| BlockEnv {
+                block: *b,
+                env: v.to_string(),
+                purity,
+            })
+        })
+        .collect();
+    let distinct_envs = {
+        let mut v: Vec<Variant> = logs.iter().map(|l| l.env).collect();
+        v.sort();
+        v.dedup();
+        v.len()
+    };
+    let mpc: Vec<&EpisodeLog> = logs.iter().filter(|l| l.kind == EpisodeKind::Mpc).collect();
+    let success_rate = if mpc.is_empty() {
+        f64::NAN
+    } else {
+        mpc.iter().filter(|l| l.time_to_target_s.is_some()).count() as f64 / mpc.len() as f64
+    };
+    let metrics = Metrics {
+        success_rate,
+        redundant_blocks: final_blocks.len() as i64 - distinct_envs as i64,
+        switch_detection_steps: switch_detection(&logs),
+    };
+    let episodes = logs
+        .iter()
+        .enumerate()
+        .map(|(index, l)| EpisodeSummary {
+            index,
+            env: l.env.to_string(),
+            kind: l.kind,
+            target: l.target,
+            success: l.time_to_target_s.is_some(),
+            time_to_target_s: l.time_to_target_s,
+            final_distance_m: l.final_distance_m,
+            blocks_used: l.steps.iter().map(|s| s.block).collect(),
+            memory_decision: decision_record(&l.decision),
+        })
+        .collect();
+    let summary = Summary {
+        seed: config.seed,
+        schedule: schedule.iter().map(|v| v.to_string()).collect(),
+        link_lengths: probe.params().link_lengths,
+        dt_s: probe.spec().dt,
+        episodes,
+        memory: MemorySummary {
+            blocks: final_blocks.len(),
+            block_envs,
+        },
+        metrics,
+        runtime_s,
+    };
+    let steps = logs.into_iter().flat_map(|l| l.steps).collect();
+    RunData { summary, steps }
+}

@@ -1,0 +1,16 @@
+//! The paper's experiment end to end (DESIGN.md §1, §6): the agent meets the arm in a sequence
+//! of episodes whose environment changes without notice, develops its memory and controls the
+//! arm with MPC over the selected model.
+
+mod config;
+mod folder;
+mod metrics;
+mod runner;
+
+pub use config::{
+    ExperimentConfig, ExplorationConfig, PAPER_SCHEDULE, ScheduleConfig, ScheduleKind,
+};
+pub use folder::{default_run_dir, write_run_folder};
+pub use runner::{Progress, RunOutput, run};
+#[cfg(test)]
+mod tests;

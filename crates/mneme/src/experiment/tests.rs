@@ -1,0 +1,126 @@
+//! The experiment runner: configuration errors, the run folder rules, and determinism of a
+//! short seeded run.
+
+use super::*;
+use crate::env::arm::Variant;
+use crate::plan::{IcemSettings, PlannerSettings};
+use crate::{Error, Result};
+
+/// A run small enough for a unit test: 3 episodes of 20 steps, a tiny model and planner.
+fn tiny_config(seed: u64) -> ExperimentConfig {
+    let mut c = ExperimentConfig {
+        seed,
+        ..Default::default()
+    };
+    c.schedule.kind = ScheduleKind::Explicit;
+    c.schedule.envs = vec![Variant::E1, Variant::E1, Variant::E2];
+    c.exploration.steps = 50;
+    c.task.episode_steps = 20;
+    c.memory.model.network.hidden_layers = 1;
+    c.memory.model.network.hidden_width = 16;
+    c.memory.model.train.max_epochs = 10;
+    c.mpc.planner = PlannerSettings::Icem(IcemSettings {
+        population_size: 20,
+        num_elites: 4,
+        horizon: 8,
+        ..Default::default()
+    });
+    c.mpc.rollout.num_particles = 2;
+    c.mpc.rollout.threads = 1;
+    c
+}
+
+#[test]
+fn same_seed_gives_the_same_run() -> Result<()> {
+    let run_once = |seed| -> Result<RunOutput> { run(&tiny_config(seed), &mut |_| {}) };
+    let (mut a, mut b) = (run_once(7)?, run_once(7)?);
+    assert_eq!(a.record.summary.episodes.len(), 3);
+    assert_eq!(a.record.steps.len(), 50 + 20 + 20);
+    assert!(
+        a.record.summary.episodes[1..]
+            .iter()
+            .all(|e| e.blocks_used.len() == 20)
+    );
+    // Wall-clock fields are the only ones allowed to differ.
+    for out in [&mut a, &mut b] {
+        out.record.summary.runtime_s = 0.0;
+        for s in &mut out.record.steps {
+            s.plan_ms = 0.0;
+        }
+    }
+    assert_eq!(a.record, b.record);
+    let c = run_once(8)?;
+    assert_ne!(
+        a.record.summary.episodes[0].target,
+        c.record.summary.episodes[0].target
+    );
+    Ok(())
+}
+
+#[test]
+fn bad_configs_name_what_is_wrong() {
+    let err = |text: &str| {
+        ExperimentConfig::from_toml(text, "x.toml")
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default()
+    };
+    assert!(err("sead = 3").contains("sead"), "{}", err("sead = 3"));
+    assert!(err("[schedule]\nkind = \"explicit\"\nenvs = [\"e1\", \"e9\"]").contains("e9"));
+    assert!(err("[memory]\nwindow = -2").contains("window"));
+    let zero = err("[memory]\nwindow = 0\nmin_window = 0");
+    assert!(
+        zero.contains("memory.window") || zero.contains("memory.min_window"),
+        "{zero}"
+    );
+    assert!(
+        err("[schedule]\nkind = \"explicit\"\nenvs = [\"e1\"]").contains("at least 2 episodes")
+    );
+    assert!(
+        ExperimentConfig::from_toml("", "empty.toml").is_ok(),
+        "defaults need no file"
+    );
+}
+
+#[test]
+fn resolved_config_round_trips_through_toml() -> Result<()> {
+    let c = tiny_config(3);
+    let back = ExperimentConfig::from_toml(&c.to_toml()?, "config.toml")?;
+    assert_eq!(back, c);
+    Ok(())
+}
+
+#[test]
+fn schedules_resolve_as_documented() -> Result<()> {
+    let paper = ScheduleConfig::default().resolve(0)?;
+    assert_eq!(paper, PAPER_SCHEDULE.to_vec());
+    let random = ScheduleConfig {
+        kind: ScheduleKind::Random,
+        episodes: 30,
+        ..Default::default()
+    };
+    let (r1, r2) = (random.resolve(5)?, random.resolve(5)?);
+    assert_eq!(r1, r2);
+    assert_eq!(r1.len(), 30);
+    assert_ne!(r1, random.resolve(6)?);
+    Ok(())
+}
+
+#[test]
+fn a_run_folder_is_never_overwritten() -> Result<()> {
+    let root = tempfile::tempdir().map_err(|e| Error::io("tempdir", e))?;
+    let dir = root.path().join("run");
+    std::fs::create_dir(&dir).map_err(|e| Error::io(&dir, e))?;
+    std::fs::write(dir.join("keep.txt"), "x").map_err(|e| Error::io(&dir, e))?;
+    let config = tiny_config(1);
+    let output = RunOutput {
+        record: crate::report::sample_run(),
+        memory: crate::memory::Memory::new(config.memory.clone())?,
+    };
+    assert!(matches!(
+        write_run_folder(&dir, &config, &output),
+        Err(Error::Io { .. })
+    ));
+    assert!(dir.join("keep.txt").exists());
+    Ok(())
+}
