@@ -99,6 +99,10 @@ pub trait DynamicsModel {
 ///
 /// A row whose state is already non-finite (a diverged rollout) gets a NaN next state instead of
 /// an error, so that the planner can rank that sequence last.
+///
+/// Because it is deterministic, particle blocks whose states and actions equal those of block 0
+/// (as in every rollout, where all particles start from the same state) are copied from block 0
+/// instead of being simulated again: the result is bitwise the same, at the cost of one particle.
 #[derive(Clone, Debug)]
 pub struct Oracle<E> {
     env: E,
@@ -137,7 +141,7 @@ impl<E: Env> DynamicsModel for Oracle<E> {
         &self,
         states: &[f32],
         actions: &[f32],
-        _num_particles: usize,
+        num_particles: usize,
         next: &mut [f32],
         scratch: &mut Scratch,
         _rng: &mut dyn RngCore,
@@ -145,6 +149,39 @@ impl<E: Env> DynamicsModel for Oracle<E> {
         let (p, a) = (self.state_dim, self.action_dim);
         let n = states.len() / p;
         check_batch(p, a, n, states.len(), actions.len(), next.len())?;
+        // Blocks identical to block 0 (bitwise) get block 0's next states.
+        let np = num_particles.max(1);
+        let m = n / np;
+        if np > 1 && m * np == n {
+            let same = |k: usize| {
+                let eq =
+                    |x: &[f32], y: &[f32]| x.iter().zip(y).all(|(u, v)| u.to_bits() == v.to_bits());
+                eq(&states[k * m * p..(k + 1) * m * p], &states[..m * p])
+                    && eq(&actions[k * m * a..(k + 1) * m * a], &actions[..m * a])
+            };
+            if (1..np).all(same) {
+                let (first, rest) = next.split_at_mut(m * p);
+                self.simulate(&states[..m * p], &actions[..m * a], first, scratch)?;
+                for block in rest.chunks_exact_mut(m * p) {
+                    block.copy_from_slice(first);
+                }
+                return Ok(());
+            }
+        }
+        self.simulate(states, actions, next, scratch)
+    }
+}
+
+impl<E: Env> Oracle<E> {
+    /// Steps every row through the true transition.
+    fn simulate(
+        &self,
+        states: &[f32],
+        actions: &[f32],
+        next: &mut [f32],
+        scratch: &mut Scratch,
+    ) -> Result<()> {
+        let (p, a) = (self.state_dim, self.action_dim);
         scratch.f64.resize(2 * p + a, 0.0);
         let (s64, rest) = scratch.f64.split_at_mut(p);
         let (a64, n64) = rest.split_at_mut(a);
@@ -224,6 +261,30 @@ mod tests {
             &mut rng,
         );
         assert!(matches!(bad, Err(Error::DimensionMismatch { .. })));
+        Ok(())
+    }
+
+    #[test]
+    fn identical_particle_blocks_give_the_same_next_states_as_simulating_each() -> Result<()> {
+        let env = PointMass::new(PointMassParams::default())?;
+        let oracle = Oracle::new(env);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let mut scratch = Scratch::default();
+        // Two sequences x three particles, all particles alike (as in a rollout) ...
+        let block = [0.1f32, 0.2, -0.3, 0.0];
+        let states: Vec<f32> = block.iter().copied().cycle().take(12).collect();
+        let actions: Vec<f32> = [0.5f32, -1.0].iter().copied().cycle().take(6).collect();
+        let (mut shared, mut each) = (vec![0.0f32; 12], vec![0.0f32; 12]);
+        oracle.step(&states, &actions, 3, &mut shared, &mut scratch, &mut rng)?;
+        oracle.step(&states, &actions, 1, &mut each, &mut scratch, &mut rng)?;
+        assert_eq!(shared, each);
+        // ... and with one particle's state different, that block is simulated on its own.
+        let mut states = states;
+        states[8] = 0.7;
+        oracle.step(&states, &actions, 3, &mut shared, &mut scratch, &mut rng)?;
+        oracle.step(&states, &actions, 1, &mut each, &mut scratch, &mut rng)?;
+        assert_eq!(shared, each);
+        assert_ne!(shared[8], shared[0]);
         Ok(())
     }
 }
