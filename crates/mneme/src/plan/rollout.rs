@@ -1,6 +1,8 @@
 //! Trajectory sampling: a dynamics model plus a task cost, as an [`Objective`] over action
 //! sequences, split over worker threads deterministically.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -62,6 +64,8 @@ struct Worker {
     terminal: Vec<f32>,
     /// Sequence costs of this worker's chunks, indexed by sequence.
     out: Vec<f32>,
+    /// The chunks this worker ran in the current call.
+    done: Vec<usize>,
     scratch: Scratch,
     error: Option<Error>,
 }
@@ -176,19 +180,19 @@ where
             seed,
             chunk: n.div_ceil(self.rollout.s.num_chunks.min(n)),
             n,
+            next_chunk: AtomicUsize::new(0),
         };
         let workers = &mut self.rollout.workers;
-        let stride = workers.len();
-        if stride == 1 {
-            job.run(&mut workers[0], 0, 1);
+        if workers.len() == 1 {
+            job.run(&mut workers[0]);
         } else {
             std::thread::scope(|scope| {
                 let (first, rest) = workers.split_at_mut(1);
-                for (w, worker) in rest.iter_mut().enumerate() {
+                for worker in rest.iter_mut() {
                     let job = &job;
-                    scope.spawn(move || job.run(worker, w + 1, stride));
+                    scope.spawn(move || job.run(worker));
                 }
-                job.run(&mut first[0], 0, stride);
+                job.run(&mut first[0]);
             });
         }
         // Clear every worker's error (not just the first) so none leaks into the next call.
@@ -201,8 +205,8 @@ where
         if let Some(e) = error {
             return Err(e);
         }
-        for (w, worker) in workers.iter().enumerate() {
-            for c in (w..n.div_ceil(job.chunk)).step_by(stride) {
+        for worker in workers.iter() {
+            for &c in &worker.done {
                 let r = c * job.chunk..((c + 1) * job.chunk).min(n);
                 costs[r.clone()].copy_from_slice(&worker.out[r]);
             }
@@ -226,13 +230,27 @@ struct Job<'a, M: ?Sized, T: ?Sized> {
     /// Sequences per chunk.
     chunk: usize,
     n: usize,
+    /// The next chunk to hand out: workers take chunks as they become free, so a worker slowed
+    /// down by other processes on its core does not hold the others up. Which worker runs a chunk
+    /// never changes its result (its random stream is derived from the chunk index).
+    next_chunk: AtomicUsize,
 }
 
 impl<M: DynamicsModel + ?Sized, T: Task + ?Sized> Job<'_, M, T> {
-    /// Runs chunks `first, first + stride, ...` on `worker`, recording the first error.
-    fn run(&self, worker: &mut Worker, first: usize, stride: usize) {
+    /// Runs chunks on `worker` until none is left, recording the first error.
+    fn run(&self, worker: &mut Worker) {
         grow(&mut worker.out, self.n);
-        for c in (first..self.n.div_ceil(self.chunk)).step_by(stride) {
+        worker.done.clear();
+        let chunks = self.n.div_ceil(self.chunk);
+        if worker.done.capacity() < chunks {
+            worker.done.reserve(chunks);
+        }
+        loop {
+            let c = self.next_chunk.fetch_add(1, Ordering::Relaxed);
+            if c >= chunks {
+                return;
+            }
+            worker.done.push(c);
             let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
             rng.set_stream(c as u64);
             let seqs = c * self.chunk..((c + 1) * self.chunk).min(self.n);
