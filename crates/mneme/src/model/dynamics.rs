@@ -1,18 +1,28 @@
 //! The world model as the planner's dynamics model: trajectory sampling with one posterior
 //! weight sample per particle held for the whole horizon (PETS TS-infinity), plus aleatoric
-//! noise from the covariance head. The hot path is f32: one network forward pass for all rows,
-//! one head GEMM per particle, and a p x p triangular solve per row for the noise.
+//! noise from the covariance head. The hot path is f32 and allocation-free once warm: the
+//! network's feature map re-laid out for rollouts ([`RolloutNet`]: input z-scoring as one pass,
+//! layer widths padded to the kernel's column block, a register-blocked GEMM with the bias and
+//! activation fused), one head GEMM per particle over `[B^(k) | W_c]` (the sampled mean head and
+//! the covariance head together; the network's own trained mean head is skipped), the precision
+//! diagonal transformed column-wise, and a p x p triangular solve per row for the noise, whose
+//! standard normals come from one concrete ChaCha8 stream per call seeded from the caller's `rng`.
 
-use rand::{Rng, RngCore};
+use rand::{Rng, RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use super::WorldModel;
-use super::gemm::{Mat, MatMut, gemm};
 use super::layout::{tri_index, tri_len};
+use super::math::{exp_f32, ln_f32, softplus};
 use crate::env::InputTransform;
 use crate::plan::{DynamicsModel, Scratch};
 use crate::{Error, Result};
+
+mod net;
+
+use net::{RolloutNet, dense, pad};
 
 /// Largest state dimension a rollout supports (the noise solve uses a stack buffer).
 pub const MAX_OUTPUTS: usize = 32;
@@ -68,8 +78,10 @@ pub struct WorldDynamics<'m> {
     model: &'m WorldModel,
     transform: InputTransform,
     noise: RolloutNoise,
-    /// Per-particle head weights B^(k) (d x p, row-major), z-scored units.
-    weights: Vec<f32>,
+    net: RolloutNet,
+    /// Per-particle fused heads `[B^(k) | W_c | 0]`: `(k_in + 1) x cols` each, bias row last.
+    heads: Vec<f32>,
+    num_particles: usize,
     mean_weights: Vec<f32>,
     y_mean: Vec<f32>,
     y_std: Vec<f32>,
@@ -103,13 +115,44 @@ impl<'m> WorldDynamics<'m> {
         let norm = model.network().normalizer();
         Ok(Self {
             mean_weights: model.posterior().mean().iter().map(|&v| v as f32).collect(),
-            weights: Vec::new(),
+            net: RolloutNet::new(model.network()),
+            heads: Vec::new(),
+            num_particles: 0,
             y_mean: norm.y_mean.iter().map(|&v| v as f32).collect(),
             y_std: norm.y_std.iter().map(|&v| v as f32).collect(),
             model,
             transform,
             noise,
         })
+    }
+
+    /// Columns of a fused head: the p mean outputs, then (with aleatoric noise) the q entries of
+    /// the precision factor, padded to the dense kernel's column block.
+    fn head_cols(&self) -> usize {
+        let p = self.state_dim();
+        match self.noise {
+            RolloutNoise::Full => pad(p + tri_len(p)),
+            _ => pad(p),
+        }
+    }
+
+    /// Builds particle `k`'s fused head from its weights `b` (`d x p`, z-scored, bias row last).
+    fn push_head(&mut self, b: &[f32]) {
+        let (p, cols) = (self.state_dim(), self.head_cols());
+        let q = tri_len(p);
+        let (k_in, k_real) = (self.net.k_in, self.net.k_real);
+        let start = self.heads.len();
+        self.heads.resize(start + (k_in + 1) * cols, 0.0);
+        let h = &mut self.heads[start..];
+        for l in 0..=k_real {
+            // Feature l of the network is input row l of the head; the constant is the bias row.
+            let row = if l == k_real { k_in } else { l };
+            let dst = &mut h[row * cols..(row + 1) * cols];
+            dst[..p].copy_from_slice(&b[l * p..(l + 1) * p]);
+            if self.noise == RolloutNoise::Full {
+                dst[p..p + q].copy_from_slice(&self.net.cov[l * q..(l + 1) * q]);
+            }
+        }
     }
 }
 
@@ -123,12 +166,15 @@ impl DynamicsModel for WorldDynamics<'_> {
     }
 
     fn begin_rollout(&mut self, num_particles: usize, rng: &mut dyn RngCore) -> Result<()> {
-        self.weights.clear();
+        self.heads.clear();
+        self.num_particles = num_particles;
         match self.noise {
             RolloutNoise::MeanOnly => {
+                let mean = std::mem::take(&mut self.mean_weights);
                 for _ in 0..num_particles {
-                    self.weights.extend_from_slice(&self.mean_weights);
+                    self.push_head(&mean);
                 }
+                self.mean_weights = mean;
             }
             RolloutNoise::Full | RolloutNoise::NoAleatoric => {
                 let mut rng = rng;
@@ -136,7 +182,11 @@ impl DynamicsModel for WorldDynamics<'_> {
                     .model
                     .posterior()
                     .sample_weights(num_particles, &mut rng);
-                self.weights.extend(samples.iter().map(|&v| v as f32));
+                let samples: Vec<f32> = samples.iter().map(|&v| v as f32).collect();
+                let dp = self.model.network().feature_dim() * self.state_dim();
+                for k in 0..num_particles {
+                    self.push_head(&samples[k * dp..(k + 1) * dp]);
+                }
             }
         }
         Ok(())
@@ -151,14 +201,39 @@ impl DynamicsModel for WorldDynamics<'_> {
         scratch: &mut Scratch,
         rng: &mut dyn RngCore,
     ) -> Result<()> {
+        self.step_timed(states, actions, num_particles, next, scratch, rng, None)
+    }
+}
+
+impl WorldDynamics<'_> {
+    /// [`DynamicsModel::step`], timing its parts when `times` is given: adds the seconds spent
+    /// in the input transform and feature map, in the heads, and in the noise and the output to
+    /// `times[0]`, `[1]`, `[2]`.
+    #[allow(clippy::too_many_arguments)]
+    fn step_timed(
+        &self,
+        states: &[f32],
+        actions: &[f32],
+        num_particles: usize,
+        next: &mut [f32],
+        scratch: &mut Scratch,
+        rng: &mut dyn RngCore,
+        mut times: Option<&mut [f64; 3]>,
+    ) -> Result<()> {
+        let mut clock = times.as_ref().map(|_| std::time::Instant::now());
+        let mut lap = |times: &mut Option<&mut [f64; 3]>, part: usize| {
+            if let (Some(t), Some(c)) = (times.as_deref_mut(), clock.as_mut()) {
+                let now = std::time::Instant::now();
+                t[part] += (now - *c).as_secs_f64();
+                *c = now;
+            }
+        };
         let (p, a) = (self.state_dim(), self.action_dim());
         let n = states.len() / p;
         if states.len() != n * p || actions.len() != n * a || next.len() != n * p {
             return Err(Error::dims("world-model step rows", n * p, next.len()));
         }
-        let dp = self.model.network().feature_dim() * p;
-        if num_particles == 0 || n % num_particles != 0 || self.weights.len() != num_particles * dp
-        {
+        if num_particles == 0 || n % num_particles != 0 || self.num_particles != num_particles {
             return Err(Error::config(
                 "rollout",
                 format!(
@@ -168,12 +243,18 @@ impl DynamicsModel for WorldDynamics<'_> {
             ));
         }
         let dim = self.transform.input_dim();
-        let Scratch { f32: buf, net, .. } = scratch;
-        if buf.len() < n * (dim + p) {
-            buf.resize(n * (dim + p), 0.0);
+        let (w, cols) = (self.net.max_width(), self.head_cols());
+        let m = n / num_particles;
+        let full = self.noise == RolloutNoise::Full;
+        let need = n * (dim + 2 * w + cols) + if full { 2 * m + n * p } else { 0 };
+        let buf = &mut scratch.f32;
+        if buf.len() < need {
+            buf.resize(need, 0.0);
         }
-        let (x, y_z) = buf.split_at_mut(n * dim);
-        let y_z = &mut y_z[..n * p];
+        let (x, rest) = buf.split_at_mut(n * dim);
+        let (h0, rest) = rest.split_at_mut(n * w);
+        let (h1, rest) = rest.split_at_mut(n * w);
+        let (out, rest) = rest.split_at_mut(n * cols);
         self.transform.apply_batch(states, actions, x);
         // A diverged state gives non-finite inputs: such rows get a NaN next state (ranked last
         // by the planner) instead of failing the whole batch.
@@ -183,53 +264,139 @@ impl DynamicsModel for WorldDynamics<'_> {
                 row.fill(0.0);
             }
         }
-        let f = self.model.network().forward(x, net)?;
-        let (d, m) = (f.feature_dim, n / num_particles);
+        let features = self.net.features(x, h0, h1);
+        lap(&mut times, 0);
+        let k_in = self.net.k_in;
+        let head_len = (k_in + 1) * cols;
         for k in 0..num_particles {
-            gemm(
-                1.0,
-                Mat::new(&f.features[k * m * d..(k + 1) * m * d], m, d),
-                Mat::new(&self.weights[k * dp..(k + 1) * dp], d, p),
-                0.0,
-                MatMut::new(&mut y_z[k * m * p..(k + 1) * m * p], m, p),
+            let head = &self.heads[k * head_len..(k + 1) * head_len];
+            let (weight, bias) = head.split_at(k_in * cols);
+            dense(
+                &features[k * m * k_in..(k + 1) * m * k_in],
+                k_in,
+                weight,
+                cols,
+                bias,
+                &mut out[k * m * cols..(k + 1) * m * cols],
+                None,
             );
         }
-        if self.noise == RolloutNoise::Full {
-            let q = tri_len(p);
+        lap(&mut times, 1);
+        if full {
+            let (diag, rest) = rest.split_at_mut(2 * m);
+            let z = &mut rest[..n * p];
+            let mut local = ChaCha8Rng::seed_from_u64(rng.next_u64());
+            z.iter_mut()
+                .for_each(|v| *v = local.sample::<f32, _>(StandardNormal));
+            for block in out.chunks_exact_mut(m * cols) {
+                self.invert_diagonal(block, cols, diag);
+            }
             let mut eps = [0.0f32; MAX_OUTPUTS];
-            for (i, row) in y_z.chunks_exact_mut(p).enumerate() {
-                let c = &f.precision_chol[i * q..(i + 1) * q];
-                // e = C^-T eps: back substitution with the packed lower factor.
+            for (row, zr) in out.chunks_exact_mut(cols).zip(z.chunks_exact(p)) {
+                let (y, c) = row.split_at_mut(p);
+                // e = C^-T z: back substitution with the packed lower factor, whose diagonal
+                // now holds 1 / C_jj.
                 for j in (0..p).rev() {
-                    let z: f32 = rng.sample(StandardNormal);
                     let s: f32 = (j + 1..p).map(|k| c[tri_index(k, j)] * eps[k]).sum();
-                    eps[j] = (z - s) / c[tri_index(j, j)];
+                    eps[j] = (zr[j] - s) * c[tri_index(j, j)];
                 }
-                for (v, e) in row.iter_mut().zip(&eps) {
+                for (v, e) in y.iter_mut().zip(&eps) {
                     *v += e;
                 }
             }
         }
-        for (i, (out, s)) in next
+        for ((o, s), y) in next
             .chunks_exact_mut(p)
             .zip(states.chunks_exact(p))
-            .enumerate()
+            .zip(out.chunks_exact(cols))
         {
             if diverged(s) {
-                out.fill(f32::NAN);
+                o.fill(f32::NAN);
                 continue;
             }
             for j in 0..p {
-                out[j] = s[j] + self.y_mean[j] + self.y_std[j] * y_z[i * p + j];
+                o[j] = s[j] + self.y_mean[j] + self.y_std[j] * y[j];
             }
         }
+        lap(&mut times, 2);
         Ok(())
+    }
+
+    /// Where a step's time goes: median seconds per row, over `samples` timed calls of
+    /// [`DynamicsModel::step`] on this batch (after one untimed call), of the input transform
+    /// and feature map, the per-particle heads, and the noise and output. For `mneme bench`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn profile_step(
+        &self,
+        states: &[f32],
+        actions: &[f32],
+        num_particles: usize,
+        next: &mut [f32],
+        scratch: &mut Scratch,
+        rng: &mut dyn RngCore,
+        samples: usize,
+    ) -> Result<[f64; 3]> {
+        self.step(states, actions, num_particles, next, scratch, rng)?;
+        let mut parts: [Vec<f64>; 3] = Default::default();
+        for _ in 0..samples {
+            let mut t = [0.0; 3];
+            self.step_timed(
+                states,
+                actions,
+                num_particles,
+                next,
+                scratch,
+                rng,
+                Some(&mut t),
+            )?;
+            for (v, x) in parts.iter_mut().zip(t) {
+                v.push(x);
+            }
+        }
+        let rows = (states.len() / self.state_dim().max(1)).max(1) as f64;
+        Ok(parts.map(|mut v| {
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(f64::NAN) / rows
+        }))
+    }
+}
+
+impl WorldDynamics<'_> {
+    /// Replaces the raw diagonal entries of the precision factors in `block` (rows of `cols`
+    /// columns, the factor from column p on) by `1 / C_jj`, with the network's diagonal
+    /// transform, column by column so that exp/log vectorise over rows.
+    fn invert_diagonal(&self, block: &mut [f32], cols: usize, buf: &mut [f32]) {
+        let p = self.state_dim();
+        let m = block.len() / cols;
+        let s = &mut buf[..m];
+        for j in 0..p {
+            let col = p + tri_index(j, j);
+            for (v, row) in s.iter_mut().zip(block.chunks_exact(cols)) {
+                *v = row[col];
+            }
+            match &self.net.bounds {
+                None => {
+                    let floor = self.net.floor;
+                    s.iter_mut()
+                        .for_each(|v| *v = exp_f32(-ln_f32(softplus(*v) + floor)));
+                }
+                Some(b) => {
+                    let (lo, hi) = (b[j], b[p + j]);
+                    s.iter_mut().for_each(|v| {
+                        let t = hi - softplus(hi - *v);
+                        *v = exp_f32(-(lo + softplus(t - lo)));
+                    });
+                }
+            }
+            for (v, row) in s.iter().zip(block.chunks_exact_mut(cols)) {
+                row[col] = *v;
+            }
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
     use super::*;
@@ -378,5 +545,82 @@ mod tests {
         assert!(next[0].is_nan() && next[1].is_nan());
         assert!(next[2].is_finite() && next[3].is_finite());
         Ok(())
+    }
+
+    /// The rollout's re-laid-out forward pass, fused heads, diagonal transform and noise solve
+    /// against the network's own forward pass with the same weight sample and the same normals,
+    /// for hidden widths that are and are not multiples of the kernel block, and no hidden layer.
+    #[test]
+    fn full_step_matches_the_network_forward_pass() -> Result<()> {
+        let data = sample(400, 82);
+        for (layers, width) in [(3, 64), (2, 20), (0, 0)] {
+            let mut cfg = ModelConfig::default();
+            cfg.network.hidden_layers = layers;
+            cfg.network.hidden_width = width;
+            cfg.train.max_epochs = 5;
+            let (model, _) = WorldModel::fit(&cfg, &data)?;
+            let transform = fixture_transform();
+            let mut dynamics = WorldDynamics::new(&model, transform, RolloutNoise::Full)?;
+            let (n, np, p) = (6, 2, 2);
+            let states: Vec<f32> = (0..n * p).map(|i| (i as f32 * 0.37).sin()).collect();
+            let mut rng = ChaCha8Rng::seed_from_u64(4);
+            dynamics.begin_rollout(np, &mut rng)?;
+            let mut next = vec![0.0f32; n * p];
+            dynamics.step(
+                &states,
+                &[],
+                np,
+                &mut next,
+                &mut Scratch::default(),
+                &mut rng,
+            )?;
+
+            let mut r = ChaCha8Rng::seed_from_u64(4);
+            let weights = model.posterior().sample_weights(np, &mut r);
+            let mut local = ChaCha8Rng::seed_from_u64(r.next_u64());
+            let z: Vec<f32> = (0..n * p).map(|_| local.sample(StandardNormal)).collect();
+            let mut ws = super::super::Workspace::default();
+            let f = model.network().forward(&states, &mut ws)?;
+            let (d, q, m) = (f.feature_dim, tri_len(p), n / np);
+            let norm = model.network().normalizer();
+            for i in 0..n {
+                let w = &weights[(i / m) * d * p..(i / m + 1) * d * p];
+                let c = &f.precision_chol[i * q..(i + 1) * q];
+                let mut e = [0.0f64; 2];
+                for j in (0..p).rev() {
+                    let s: f64 = (j + 1..p)
+                        .map(|k| f64::from(c[tri_index(k, j)]) * e[k])
+                        .sum();
+                    e[j] = (f64::from(z[i * p + j]) - s) / f64::from(c[tri_index(j, j)]);
+                }
+                for j in 0..p {
+                    let mean: f64 = (0..d)
+                        .map(|l| f64::from(f.features[i * d + l]) * w[l * p + j])
+                        .sum();
+                    let want = f64::from(states[i * p + j])
+                        + norm.y_mean[j]
+                        + norm.y_std[j] * (mean + e[j]);
+                    let got = f64::from(next[i * p + j]);
+                    assert!(
+                        (got - want).abs() < 1e-4 * (1.0 + want.abs()),
+                        "{layers}x{width} row {i} output {j}: {got} vs {want}"
+                    );
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn fixture_transform() -> InputTransform {
+        let spec = EnvSpec {
+            name: "synthetic".into(),
+            state_dim: 2,
+            action_dim: 0,
+            action_low: vec![],
+            action_high: vec![],
+            dt: 1.0,
+            angle_dims: vec![],
+        };
+        InputTransform::new(&spec)
     }
 }
