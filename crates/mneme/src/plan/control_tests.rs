@@ -260,3 +260,70 @@ fn mpc_with_an_uncertain_particle_model_still_reaches_the_goal() -> Result<()> {
     }
     Ok(())
 }
+
+/// The world model (posterior weight samples per particle, aleatoric noise from the per-chunk
+/// streams) gives the same actions for the same seed with 1, 2 and 3 threads.
+#[test]
+fn world_model_mpc_same_seed_same_actions_with_one_and_two_threads() -> Result<()> {
+    use crate::env::InputTransform;
+    use crate::env::arm::reach::{ReachConfig, ReachingTask};
+    use crate::env::arm::{Arm3, ArmConfig};
+    use crate::model::{Dataset, ModelConfig, RolloutNoise, WorldDynamics, WorldModel};
+
+    let mut arm = Arm3::new(ArmConfig::default())?;
+    let transform = InputTransform::new(arm.spec());
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let (mut xs, mut ys) = (Vec::new(), Vec::new());
+    let mut x = vec![0.0f32; transform.input_dim()];
+    let mut state = arm.reset(&mut rng);
+    for _ in 0..300 {
+        let u: Vec<f64> = (0..3).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let s32: Vec<f32> = state.iter().map(|&v| v as f32).collect();
+        let u32: Vec<f32> = u.iter().map(|&v| v as f32).collect();
+        transform.apply(&s32, &u32, &mut x);
+        let next = arm.step(&u)?;
+        xs.extend(x.iter().map(|&v| f64::from(v)));
+        ys.extend(next.iter().zip(&state).map(|(a, b)| a - b));
+        state = next;
+    }
+    let mut cfg = ModelConfig::default();
+    cfg.network.hidden_width = 20; // not a multiple of the kernel's column block
+    cfg.train.max_epochs = 3;
+    let (model, _) = WorldModel::fit(&cfg, &Dataset::new(xs, ys, transform.input_dim(), 6)?)?;
+    let task = ReachingTask::new(ReachConfig::default(), arm.params())?;
+    let run = |threads: usize| -> Result<Vec<f32>> {
+        let settings = MpcSettings {
+            planner: PlannerSettings::Icem(IcemSettings {
+                population_size: 30,
+                horizon: 8,
+                ..Default::default()
+            }),
+            rollout: RolloutSettings {
+                threads,
+                num_particles: 3,
+                ..Default::default()
+            },
+        };
+        let mut dynamics = WorldDynamics::new(&model, transform.clone(), RolloutNoise::Full)?;
+        let mut env = Arm3::new(ArmConfig::default())?;
+        let mut mpc = Mpc::new(&settings, env.spec())?;
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let goal = task.sample_goal(&mut rng);
+        env.reset(&mut rng);
+        mpc.reset();
+        let mut actions = Vec::new();
+        for _ in 0..4 {
+            let s = env.state().to_vec();
+            let u = mpc.act(&mut dynamics, &task, &s, &goal, &mut rng)?.to_vec();
+            actions.extend(u.iter().map(|&v| v as f32));
+            actions.extend_from_slice(mpc.planner().sequence());
+            env.step(&u)?;
+        }
+        Ok(actions)
+    };
+    let one = run(1)?;
+    assert!(one.iter().all(|v| v.is_finite()));
+    assert_eq!(one, run(2)?);
+    assert_eq!(one, run(3)?);
+    Ok(())
+}
