@@ -1,5 +1,6 @@
 //! One module per subcommand.
 
+pub mod bench_control;
 pub mod bench_network;
 pub mod env;
 pub mod eval;
@@ -12,6 +13,8 @@ use clap::{Args, ValueEnum};
 /// Which benchmark suite `mneme bench` runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Suite {
+    /// Control: MPC step latency over the world model, rollout rate vs GEMM, oracle success.
+    Control,
     /// The probabilistic network: training time and batched inference rate vs GEMM peak.
     Network,
 }
@@ -20,16 +23,20 @@ pub enum Suite {
 #[derive(Args, Debug)]
 pub struct BenchArgs {
     /// Suite to run.
-    #[arg(long, value_enum, default_value = "network")]
+    #[arg(long, value_enum, default_value = "control")]
     pub suite: Suite,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Flags of the control suite.
+    #[command(flatten)]
+    pub control: bench_control::ControlArgs,
 }
 
 /// Runs `mneme bench`.
 pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
     match args.suite {
+        Suite::Control => bench_control::run(&args.control, args.json),
         Suite::Network => bench_network::run(args.json),
     }
 }
