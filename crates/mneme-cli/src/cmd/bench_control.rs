@@ -458,7 +458,9 @@ pub fn run(args: &ControlArgs, json: bool) -> anyhow::Result<()> {
     let load_average = std::fs::read_to_string("/proc/loadavg")
         .ok()
         .map(|s| s.trim().to_string());
-    let peak = gemm_gflops_1core();
+    // Best of three probes: on a shared machine one probe can land while another process has
+    // the core, which would understate the peak and overstate the fraction.
+    let peak = (0..3).map(|_| gemm_gflops_1core()).fold(0.0, f64::max);
     let data = exploration(args.transitions, args.seed).context("random exploration")?;
     let mut cfg = ModelConfig::default();
     cfg.train.max_epochs = args.epochs;
