@@ -89,7 +89,7 @@ struct Settings {
 }
 
 /// Milliseconds of one single-thread control step spent in each part of the model step,
-/// timed alone (medians) on a batch of the rollout's shape and scaled by the rows per control
+/// timed alone (fastest of many calls) on a batch of the rollout's shape and scaled by the rows per control
 /// step; the rest of the step's CPU time is the planner, the task cost and the rollout's
 /// bookkeeping.
 #[derive(Serialize)]
@@ -129,7 +129,7 @@ struct Report {
     rollout_rows_per_s_wall: f64,
     /// The same over the default-threads wall-clock median.
     rollout_rows_per_s_default_threads: f64,
-    /// Row-steps per second of the model step alone (median of its parts, one thread).
+    /// Row-steps per second of the model step alone (fastest calls of its parts, one thread).
     model_step_rows_per_s: f64,
     /// See [`flop_per_row_step`].
     flop_per_row_step: f64,

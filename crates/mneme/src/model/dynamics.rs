@@ -322,7 +322,8 @@ impl WorldDynamics<'_> {
         Ok(())
     }
 
-    /// Where a step's time goes: median seconds per row, over `samples` timed calls of
+    /// Where a step's time goes: the fastest (least disturbed by other processes on a shared
+    /// machine) seconds per row, over `samples` timed calls of
     /// [`DynamicsModel::step`] on this batch (after one untimed call), of the input transform
     /// and feature map, the per-particle heads, and the noise and output. For `mneme bench`.
     #[allow(clippy::too_many_arguments)]
@@ -354,10 +355,7 @@ impl WorldDynamics<'_> {
             }
         }
         let rows = (states.len() / self.state_dim().max(1)).max(1) as f64;
-        Ok(parts.map(|mut v| {
-            v.sort_by(f64::total_cmp);
-            v.get(v.len() / 2).copied().unwrap_or(f64::NAN) / rows
-        }))
+        Ok(parts.map(|v| v.into_iter().fold(f64::INFINITY, f64::min) / rows))
     }
 }
 
