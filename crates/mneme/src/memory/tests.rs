@@ -79,6 +79,83 @@ fn selection_finds_the_remembered_dynamics_within_two_steps() -> Result<()> {
     Ok(())
 }
 
+/// Joint window likelihood vs the product of per-step marginals. With little data per block
+/// (40 transitions) the epistemic errors of consecutive predictions are correlated, which the
+/// product ignores. Measured here: both select the right block after the first transition in
+/// every trial, and the joint log-likelihood ratio (mean 44.3 nats after 10 steps vs 50.2) between the right and the wrong block is
+/// smaller than the product's (the product over-counts shared epistemic error), so on this
+/// task the joint likelihood is the better-calibrated score but not the faster switch.
+#[test]
+fn joint_window_likelihood_versus_product_of_marginals() -> Result<()> {
+    let mut memory = Memory::new(small_config())?;
+    let plus = memory.insert(flip_data(1.0, 40, 5), 0, 5)?;
+    let minus = memory.insert(flip_data(-1.0, 40, 6), 1, 6)?;
+    let (mut joint_first, mut product_first) = (Vec::new(), Vec::new());
+    let (mut joint_margin, mut product_margin) = (0.0, 0.0);
+    for trial in 0..6u64 {
+        let (truth, wrong, sign) = if trial % 2 == 0 {
+            (plus, minus, 1.0)
+        } else {
+            (minus, plus, -1.0)
+        };
+        let episode = flip_data(sign, 10, 300 + trial);
+        let w = memory.config().window;
+        let (mut jf, mut pf) = (None, None);
+        for t in 1..=10usize {
+            let lo = t.saturating_sub(w);
+            let (x, y) = (
+                &episode.inputs()[3 * lo..3 * t],
+                &episode.targets()[2 * lo..2 * t],
+            );
+            let score = |id: usize, joint: bool| -> Result<f64> {
+                let m = &memory
+                    .block(id)
+                    .ok_or_else(|| Error::config("memory", "missing block"))?
+                    .model;
+                if joint {
+                    m.log_likelihood(x, y)
+                } else {
+                    (0..t - lo)
+                        .map(|i| m.log_likelihood(&x[3 * i..3 * i + 3], &y[2 * i..2 * i + 2]))
+                        .sum()
+                }
+            };
+            let (j, p) = (
+                score(truth, true)? - score(wrong, true)?,
+                score(truth, false)? - score(wrong, false)?,
+            );
+            if j > 0.0 && jf.is_none() {
+                jf = Some(t);
+            }
+            if p > 0.0 && pf.is_none() {
+                pf = Some(t);
+            }
+            if t == 10 {
+                joint_margin += j;
+                product_margin += p;
+            }
+        }
+        joint_first.push(jf.unwrap_or(usize::MAX));
+        product_first.push(pf.unwrap_or(usize::MAX));
+    }
+    eprintln!(
+        "transitions until the right block wins: joint {joint_first:?}, product {product_first:?}; \
+         mean log-likelihood margin after 10: joint {:.1}, product {:.1}",
+        joint_margin / 6.0,
+        product_margin / 6.0
+    );
+    assert!(joint_first.iter().all(|&t| t <= 2), "joint {joint_first:?}");
+    assert!(
+        joint_first.iter().zip(&product_first).all(|(j, p)| j <= p),
+        "joint slower than product"
+    );
+    assert!(
+        joint_margin < product_margin,
+        "the product should over-count shared epistemic error"
+    );
+    Ok(())
+}
+
 #[test]
 fn chi_square_statistic_matches_dense_computation() -> Result<()> {
     let cfg = small_config();
