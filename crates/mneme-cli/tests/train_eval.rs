@@ -39,7 +39,10 @@ fn csv(rows: usize, seed: u64, scale: f64) -> String {
     s
 }
 
-const CONFIG: &str = "[network]\nhidden_width = 16\n[train]\nmax_epochs = 60\nseed = 5\n";
+// Trained to convergence (early stopping): an under-trained covariance head fitted to a worse
+// mean head over-covers once the Bayesian layer supplies a better mean (measured at 60 epochs:
+// 50% coverage 0.69).
+const CONFIG: &str = "[network]\nhidden_width = 16\n[train]\nmax_epochs = 300\nseed = 5\n";
 
 fn write(path: &Path, text: &str) -> Result<()> {
     std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
@@ -75,6 +78,8 @@ fn train_and_eval(dir: &Path, tag: &str, scale: f64) -> Result<serde_json::Value
         "model.json",
         "config.toml",
         "train_report.json",
+        "posterior.safetensors",
+        "posterior.json",
     ] {
         ensure!(model.join(f).is_file(), "{f} missing");
     }
@@ -91,12 +96,21 @@ fn train_and_eval(dir: &Path, tag: &str, scale: f64) -> Result<serde_json::Value
 fn train_then_eval_json_has_the_documented_keys_in_original_units() -> Result<()> {
     let dir = tempfile::tempdir()?;
     let e = train_and_eval(dir.path(), "", 1.0)?;
+    eprintln!("eval: {e}");
     let obj = e.as_object().context("eval JSON is an object")?;
     let mut keys: Vec<&str> = obj.keys().map(String::as_str).collect();
     keys.sort();
     assert_eq!(
         keys,
-        ["coverage", "mahalanobis_coverage_90", "nll", "rmse", "rows"]
+        [
+            "coverage",
+            "mahalanobis_coverage_90",
+            "mean_aleatoric_var",
+            "mean_epistemic_var",
+            "nll",
+            "rmse",
+            "rows"
+        ]
     );
     assert_eq!(e["rows"], 400);
     let cov = e["coverage"].as_object().context("coverage object")?;
@@ -119,6 +133,16 @@ fn train_then_eval_json_has_the_documented_keys_in_original_units() -> Result<()
         assert!(r > 0.05 && r < 0.3, "rmse {r}");
     }
 
+    // The full predictive has both parts; with 600 rows from the training distribution the
+    // model's uncertainty about its weights is well below the noise (sd 0.1-0.2: var 0.01-0.04).
+    let alea = e["mean_aleatoric_var"].as_f64().context("number")?;
+    let epi = e["mean_epistemic_var"].as_f64().context("number")?;
+    assert!((0.003..0.1).contains(&alea), "aleatoric {alea}");
+    assert!(
+        epi > 0.0 && epi < alea,
+        "epistemic {epi} vs aleatoric {alea}"
+    );
+
     // Targets scaled by 1024 (exact in binary): the same z-scored problem, so RMSE scales by
     // 1024 and the NLL in original units grows by exactly p ln 1024.
     let s = train_and_eval(dir.path(), "_scaled", 1024.0)?;
@@ -133,6 +157,11 @@ fn train_then_eval_json_has_the_documented_keys_in_original_units() -> Result<()
     }
     let shift = s["nll"].as_f64().context("n")? - e["nll"].as_f64().context("n")?;
     assert!((shift - 2.0 * 1024f64.ln()).abs() < 1e-6, "{shift}");
+    // Variances scale by 1024^2.
+    for key in ["mean_aleatoric_var", "mean_epistemic_var"] {
+        let (a, b) = (e[key].as_f64().context("n")?, s[key].as_f64().context("n")?);
+        assert!((b / a / 1048576.0 - 1.0).abs() < 1e-6, "{key}: {a} {b}");
+    }
     // Same seed, same data: bitwise identical weights.
     let again = dir.path().join("again");
     let out = mneme(&[
@@ -215,6 +244,25 @@ fn bad_inputs_fail_with_messages_that_say_where() -> Result<()> {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         !out.status.success() && err.contains("weights.safetensors") && err.contains("corrupt"),
+        "{err}"
+    );
+
+    // A network-only directory (no Bayesian last layer) is refused, naming the missing file.
+    let out = mneme(&[
+        "train",
+        "--data",
+        &p("ok.csv"),
+        "--out",
+        &p("m2"),
+        "--config",
+        &p("tiny.toml"),
+    ])?;
+    ensure!(out.status.success());
+    std::fs::remove_file(d.join("m2").join("posterior.json"))?;
+    let out = mneme(&["eval", "--model", &p("m2"), "--data", &p("ok.csv")])?;
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("posterior.json"),
         "{err}"
     );
     Ok(())

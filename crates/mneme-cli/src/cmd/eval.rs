@@ -1,10 +1,11 @@
-//! `mneme eval`: NLL, RMSE and coverage of a trained model on a labelled CSV, in original units.
+//! `mneme eval`: NLL, RMSE and coverage of a trained world model on a labelled CSV, in original
+//! units, under the full predictive (aleatoric + epistemic per row).
 
 use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::Args;
-use mneme::model::{Network, evaluate};
+use mneme::model::WorldModel;
 
 use super::train::load_transitions;
 
@@ -17,27 +18,28 @@ pub struct EvalArgs {
     /// CSV with the same `x1..xD,y1..yp` columns as the training data.
     #[arg(long)]
     pub data: PathBuf,
-    /// Print one JSON object (`rows`, `nll`, `rmse`, `coverage`, `mahalanobis_coverage_90`).
+    /// Print one JSON object (`rows`, `nll`, `rmse`, `coverage`, `mahalanobis_coverage_90`,
+    /// `mean_aleatoric_var`, `mean_epistemic_var`).
     #[arg(long)]
     pub json: bool,
 }
 
 /// Runs `mneme eval`.
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
-    let net = Network::load(&args.model)?;
+    let model = WorldModel::load(&args.model)?;
     let data = load_transitions(&args.data)?;
-    if data.input_dim() != net.input_dim() || data.output_dim() != net.output_dim() {
+    if data.input_dim() != model.input_dim() || data.output_dim() != model.output_dim() {
         bail!(
             "{} has {} inputs and {} outputs, the model in {} expects {} and {}",
             args.data.display(),
             data.input_dim(),
             data.output_dim(),
             args.model.display(),
-            net.input_dim(),
-            net.output_dim()
+            model.input_dim(),
+            model.output_dim()
         );
     }
-    let e = evaluate(&net, &data)?;
+    let e = model.evaluate(&data)?;
     if args.json {
         println!(
             "{}",
@@ -46,9 +48,12 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     println!("rows: {}", e.rows);
-    println!("mean NLL per row (nats, original units): {:.4}", e.nll);
+    println!(
+        "mean NLL per row (nats, original units, full predictive): {:.4}",
+        e.nll
+    );
     println!("output      rmse   cov50   cov90   cov95");
-    for j in 0..net.output_dim() {
+    for j in 0..model.output_dim() {
         let cov = |k: &str| {
             e.coverage
                 .get(k)
@@ -68,6 +73,10 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     println!(
         "90% Mahalanobis ellipsoid coverage: {:.3}",
         e.mahalanobis_coverage_90
+    );
+    println!(
+        "mean variance per output (trace / p): aleatoric {:.4e}, epistemic {:.4e}",
+        e.mean_aleatoric_var, e.mean_epistemic_var
     );
     Ok(())
 }

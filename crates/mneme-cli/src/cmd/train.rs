@@ -1,4 +1,5 @@
-//! `mneme train`: fit the probabilistic network to a user's transitions CSV.
+//! `mneme train`: fit the world model (probabilistic network + Bayesian last layer) to a user's
+//! transitions CSV.
 
 use std::path::{Path, PathBuf};
 
@@ -6,7 +7,7 @@ use anyhow::{Context, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use mneme::io::{Header, atomic_write, read_numeric_csv};
-use mneme::model::{Dataset, ModelConfig, train};
+use mneme::model::{Dataset, ModelConfig, WorldModel, train};
 
 /// `mneme train --data transitions.csv --out model_dir [--config model.toml]`.
 #[derive(Args, Debug)]
@@ -17,7 +18,7 @@ pub struct TrainArgs {
     /// Directory to write the model into (created if missing).
     #[arg(long)]
     pub out: PathBuf,
-    /// TOML with `[network]` and `[train]` tables (defaults otherwise).
+    /// TOML with `[network]`, `[train]` and `[blr]` tables (defaults otherwise).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Overrides `train.seed`.
@@ -90,6 +91,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     if let Some(seed) = args.seed {
         config.train.seed = seed;
     }
+    config.validate()?;
     let data = load_transitions(&args.data)?;
     let bar = ProgressBar::new(config.train.max_epochs as u64);
     bar.set_style(
@@ -103,14 +105,17 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         }
     })?;
     bar.finish_and_clear();
-    net.save(&args.out)?;
+    // The same steps as `WorldModel::fit`, with the training loop reporting progress.
+    let model = WorldModel::from_network(net, &data, &config.blr)?;
+    model.save(&args.out)?;
     let toml = toml::to_string(&config).context("serialising the resolved config")?;
     atomic_write(&args.out.join("config.toml"), toml.as_bytes())?;
     let report_json =
         serde_json::to_vec_pretty(&report).context("serialising the training report")?;
     atomic_write(&args.out.join("train_report.json"), &report_json)?;
+    let post = model.posterior();
     println!(
-        "trained on {} rows ({} held out): {} inputs, {} outputs; {} epochs, kept epoch {}{}; wrote {}",
+        "trained on {} rows ({} held out): {} inputs, {} outputs; {} epochs, kept epoch {}{}; Bayesian last layer: d = {}, alpha = {:.3e}, log evidence {:.2}; wrote {}",
         report.train_rows,
         report.holdout_rows,
         data.input_dim(),
@@ -121,6 +126,9 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             .best_holdout_nll
             .map(|h| format!(", hold-out NLL {h:.4} (z-scored)"))
             .unwrap_or_default(),
+        post.feature_dim(),
+        post.alpha(),
+        post.log_evidence(),
         args.out.display()
     );
     Ok(())

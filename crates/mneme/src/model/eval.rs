@@ -3,11 +3,13 @@
 use std::collections::BTreeMap;
 
 use serde::Serialize;
+use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 use super::layout::{tri_index, tri_len};
 use super::network::Network;
 use super::train::Dataset;
 use super::workspace::Workspace;
+use super::world::WorldModel;
 use crate::Result;
 
 /// Gaussian predictions for `rows` inputs, in original units (f64, row-major).
@@ -94,13 +96,13 @@ pub fn covariance_from_precision_chol(c: &[f64], p: usize, sigma: &mut [f64]) {
     }
 }
 
-/// Evaluation of a network on labelled data, in original units; serialises to the keys
+/// Evaluation of Gaussian predictions on labelled data, in original units; serialises to the keys
 /// `mneme eval --json` prints.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Evaluation {
     /// Number of rows.
     pub rows: usize,
-    /// Mean negative log-likelihood per row (nats, original units).
+    /// Mean negative log-likelihood per row (nats, original units) under the full predictive.
     pub nll: f64,
     /// Root-mean-square error of the mean, per output.
     pub rmse: Vec<f64>,
@@ -109,6 +111,10 @@ pub struct Evaluation {
     pub coverage: BTreeMap<String, Vec<f64>>,
     /// Fraction of rows inside the 90% Mahalanobis ellipsoid (chi^2 with p degrees of freedom).
     pub mahalanobis_coverage_90: f64,
+    /// Mean over rows of trace(aleatoric covariance) / p (original units).
+    pub mean_aleatoric_var: f64,
+    /// Mean over rows of trace(epistemic covariance) / p (original units; 0 for a network alone).
+    pub mean_epistemic_var: f64,
 }
 
 /// Central-interval levels and their standard-normal half-widths.
@@ -134,134 +140,182 @@ pub fn gaussian_nll_precision_chol(y: &[f64], mean: &[f64], c: &[f64]) -> (f64, 
     )
 }
 
-/// Evaluates `net` on `data` (original units).
-pub fn evaluate(net: &Network, data: &Dataset) -> Result<Evaluation> {
+/// Negative log-density of `r = y - mean` under `N(0, cov)` (p x p, row-major) and the
+/// Mahalanobis statistic `r^T cov^-1 r`, through a Cholesky factor of `cov`; `None` when `cov`
+/// is not positive definite. `l` (p x p) and `u` (p) are scratch.
+fn gaussian_nll_cov(r: &[f64], cov: &[f64], l: &mut [f64], u: &mut [f64]) -> Option<(f64, f64)> {
+    let p = r.len();
+    let mut log_det = 0.0;
+    for i in 0..p {
+        for j in 0..=i {
+            let s = cov[i * p + j] - (0..j).map(|k| l[i * p + k] * l[j * p + k]).sum::<f64>();
+            if i == j {
+                if s.is_nan() || s <= 0.0 {
+                    return None;
+                }
+                l[i * p + i] = s.sqrt();
+                log_det += 2.0 * s.sqrt().ln();
+            } else {
+                l[i * p + j] = s / l[j * p + j];
+            }
+        }
+    }
+    // Forward substitution L u = r; quad = |u|^2.
+    let mut quad = 0.0;
+    for i in 0..p {
+        let v = (r[i] - (0..i).map(|k| l[i * p + k] * u[k]).sum::<f64>()) / l[i * p + i];
+        u[i] = v;
+        quad += v * v;
+    }
+    let nll = 0.5 * (p as f64 * (2.0 * std::f64::consts::PI).ln() + log_det + quad);
+    Some((nll, quad))
+}
+
+impl Evaluation {
+    /// Evaluates Gaussian predictions against `targets` (all in original units, row-major):
+    /// `mean` (n x p), `aleatoric` and optionally `epistemic` covariances (n x p x p each). The
+    /// NLL, coverage and Mahalanobis statistic use their sum, the full predictive.
+    ///
+    /// ```
+    /// use mneme::model::Evaluation;
+    /// // Two rows of one output: N(0, 1) and N(0, 0.5 + 0.5).
+    /// let e = Evaluation::from_gaussian(&[0.0, 0.0], &[1.0, 0.5], Some(&[0.0, 0.5]), &[0.1, 3.0], 1)?;
+    /// assert_eq!(e.coverage["95"], vec![0.5]); // 3.0 is outside +-1.96
+    /// assert!((e.mean_epistemic_var - 0.25).abs() < 1e-12);
+    /// # Ok::<(), mneme::Error>(())
+    /// ```
+    pub fn from_gaussian(
+        mean: &[f64],
+        aleatoric: &[f64],
+        epistemic: Option<&[f64]>,
+        targets: &[f64],
+        p: usize,
+    ) -> Result<Self> {
+        if p == 0 {
+            return Err(crate::Error::config("evaluation", "no outputs"));
+        }
+        let n = targets.len() / p;
+        crate::error::check_len("evaluation targets (n x p)", n * p, targets.len())?;
+        crate::error::check_len("evaluation means (n x p)", n * p, mean.len())?;
+        crate::error::check_len(
+            "aleatoric covariances (n x p x p)",
+            n * p * p,
+            aleatoric.len(),
+        )?;
+        if let Some(e) = epistemic {
+            crate::error::check_len("epistemic covariances (n x p x p)", n * p * p, e.len())?;
+        }
+        if n == 0 {
+            return Err(crate::Error::config("evaluation data", "has no rows"));
+        }
+        let chi2_90 = chi2_quantile(0.9, p);
+        let (mut nll, mut inside) = (0.0, 0usize);
+        let (mut tr_alea, mut tr_epi) = (0.0, 0.0);
+        let mut sq = vec![0.0; p];
+        let mut hits = vec![vec![0usize; p]; LEVELS.len()];
+        let (mut cov, mut l) = (vec![0.0; p * p], vec![0.0; p * p]);
+        let (mut r, mut u) = (vec![0.0; p], vec![0.0; p]);
+        for i in 0..n {
+            let y = &targets[i * p..(i + 1) * p];
+            let m = &mean[i * p..(i + 1) * p];
+            cov.copy_from_slice(&aleatoric[i * p * p..(i + 1) * p * p]);
+            tr_alea += (0..p).map(|j| cov[j * p + j]).sum::<f64>();
+            if let Some(e) = epistemic {
+                let e = &e[i * p * p..(i + 1) * p * p];
+                tr_epi += (0..p).map(|j| e[j * p + j]).sum::<f64>();
+                for (c, v) in cov.iter_mut().zip(e) {
+                    *c += v;
+                }
+            }
+            for ((r, a), b) in r.iter_mut().zip(y).zip(m) {
+                *r = a - b;
+            }
+            let (l_i, quad) = gaussian_nll_cov(&r, &cov, &mut l, &mut u).ok_or_else(|| {
+                crate::Error::non_finite(format!(
+                    "predictive covariance of evaluation row {i} (not positive definite)"
+                ))
+            })?;
+            nll += l_i;
+            inside += usize::from(quad <= chi2_90);
+            for j in 0..p {
+                sq[j] += r[j] * r[j];
+                let sd = cov[j * p + j].sqrt();
+                for (h, (_, z)) in hits.iter_mut().zip(LEVELS) {
+                    h[j] += usize::from(r[j].abs() <= z * sd);
+                }
+            }
+        }
+        let nf = n as f64;
+        let coverage = LEVELS
+            .iter()
+            .zip(&hits)
+            .map(|((k, _), h)| (k.to_string(), h.iter().map(|c| *c as f64 / nf).collect()))
+            .collect();
+        Ok(Self {
+            rows: n,
+            nll: nll / nf,
+            rmse: sq.iter().map(|s| (s / nf).sqrt()).collect(),
+            coverage,
+            mahalanobis_coverage_90: inside as f64 / nf,
+            mean_aleatoric_var: tr_alea / (nf * p as f64),
+            mean_epistemic_var: tr_epi / (nf * p as f64),
+        })
+    }
+}
+
+fn check_data(input_dim: usize, output_dim: usize, data: &Dataset) -> Result<()> {
     crate::error::check_len(
         "evaluation data input dimension",
-        net.input_dim(),
+        input_dim,
         data.input_dim(),
     )?;
     crate::error::check_len(
         "evaluation data output dimension",
-        net.output_dim(),
+        output_dim,
         data.output_dim(),
     )?;
     if data.rows() == 0 {
         return Err(crate::Error::config("evaluation data", "has no rows"));
     }
-    let p = net.output_dim();
-    let q = tri_len(p);
+    Ok(())
+}
+
+/// Evaluates the network alone (its covariance head as the whole predictive) on `data`
+/// (original units).
+pub fn evaluate(net: &Network, data: &Dataset) -> Result<Evaluation> {
+    check_data(net.input_dim(), net.output_dim(), data)?;
     let pred = predict(net, data.inputs(), &mut Workspace::default())?;
-    let n = pred.rows;
-    let chi2_90 = chi2_quantile(0.9, p);
-    let (mut nll, mut inside) = (0.0, 0usize);
-    let mut sq = vec![0.0; p];
-    let mut hits = vec![vec![0usize; p]; LEVELS.len()];
-    for i in 0..n {
-        let y = &data.targets()[i * p..(i + 1) * p];
-        let m = &pred.mean[i * p..(i + 1) * p];
-        let (l, quad) = gaussian_nll_precision_chol(y, m, &pred.precision_chol[i * q..(i + 1) * q]);
-        nll += l;
-        inside += usize::from(quad <= chi2_90);
-        for j in 0..p {
-            let r = y[j] - m[j];
-            sq[j] += r * r;
-            let sd = pred.covariance[i * p * p + j * p + j].sqrt();
-            for (h, (_, z)) in hits.iter_mut().zip(LEVELS) {
-                h[j] += usize::from(r.abs() <= z * sd);
-            }
-        }
-    }
-    let nf = n.max(1) as f64;
-    let coverage = LEVELS
-        .iter()
-        .zip(&hits)
-        .map(|((k, _), h)| (k.to_string(), h.iter().map(|c| *c as f64 / nf).collect()))
-        .collect();
-    Ok(Evaluation {
-        rows: n,
-        nll: nll / nf,
-        rmse: sq.iter().map(|s| (s / nf).sqrt()).collect(),
-        coverage,
-        mahalanobis_coverage_90: inside as f64 / nf,
-    })
+    Evaluation::from_gaussian(
+        &pred.mean,
+        &pred.covariance,
+        None,
+        data.targets(),
+        net.output_dim(),
+    )
 }
 
-/// Regularised lower incomplete gamma function `P(a, x)` (series / continued fraction).
-fn gamma_p(a: f64, x: f64) -> f64 {
-    if x <= 0.0 {
-        return 0.0;
-    }
-    let ln_pre = a * x.ln() - x - ln_gamma(a);
-    if x < a + 1.0 {
-        let (mut term, mut sum, mut ap) = (1.0 / a, 1.0 / a, a);
-        for _ in 0..500 {
-            ap += 1.0;
-            term *= x / ap;
-            sum += term;
-            if term.abs() < sum.abs() * 1e-15 {
-                break;
-            }
-        }
-        sum * ln_pre.exp()
-    } else {
-        // Lentz's continued fraction for Q(a, x).
-        let tiny = 1e-300;
-        let mut b = x + 1.0 - a;
-        let mut c = 1.0 / tiny;
-        let mut d = 1.0 / b;
-        let mut h = d;
-        for i in 1..500 {
-            let an = -(i as f64) * (i as f64 - a);
-            b += 2.0;
-            d = an * d + b;
-            d = if d.abs() < tiny { tiny } else { d };
-            c = b + an / c;
-            c = if c.abs() < tiny { tiny } else { c };
-            d = 1.0 / d;
-            let del = d * c;
-            h *= del;
-            if (del - 1.0).abs() < 1e-15 {
-                break;
-            }
-        }
-        1.0 - ln_pre.exp() * h
+impl WorldModel {
+    /// Evaluates the full predictive (aleatoric + epistemic, per row) on `data`, original units.
+    pub fn evaluate(&self, data: &Dataset) -> Result<Evaluation> {
+        check_data(self.input_dim(), self.output_dim(), data)?;
+        let pred = self.predict(data.inputs())?;
+        Evaluation::from_gaussian(
+            &pred.mean,
+            &pred.aleatoric,
+            Some(&pred.epistemic),
+            data.targets(),
+            self.output_dim(),
+        )
     }
 }
 
-/// Lanczos approximation of `ln Gamma(a)`, `a > 0`.
-fn ln_gamma(a: f64) -> f64 {
-    const G: [f64; 6] = [
-        76.18009172947146,
-        -86.50532032941677,
-        24.01409824083091,
-        -1.231739572450155,
-        0.1208650973866179e-2,
-        -0.5395239384953e-5,
-    ];
-    let mut y = a;
-    let tmp = a + 5.5 - (a + 0.5) * (a + 5.5).ln();
-    let mut ser = 1.000000000190015;
-    for g in G {
-        y += 1.0;
-        ser += g / y;
-    }
-    -tmp + (2.5066282746310005 * ser / a).ln()
-}
-
-/// Quantile of the chi-squared distribution with `dof` degrees of freedom (bisection on the CDF).
+/// Quantile of the chi-squared distribution with `dof` degrees of freedom (statrs); NaN for
+/// `dof = 0` or `prob` outside [0, 1].
 pub fn chi2_quantile(prob: f64, dof: usize) -> f64 {
-    let a = dof as f64 / 2.0;
-    let (mut lo, mut hi) = (0.0, dof as f64 + 40.0 * (dof as f64).sqrt() + 40.0);
-    for _ in 0..200 {
-        let mid = 0.5 * (lo + hi);
-        if gamma_p(a, mid / 2.0) < prob {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
+    match ChiSquared::new(dof as f64) {
+        Ok(d) if (0.0..=1.0).contains(&prob) => d.inverse_cdf(prob),
+        _ => f64::NAN,
     }
-    0.5 * (lo + hi)
 }
 
 #[cfg(test)]
@@ -303,5 +357,50 @@ mod tests {
                 assert!((v - if a == b { 1.0 } else { 0.0 }).abs() < 1e-12);
             }
         }
+    }
+
+    #[test]
+    fn covariance_nll_equals_precision_factor_nll() {
+        // The network-only evaluation goes through the covariance; it must agree with the
+        // precision-factor density it replaced.
+        let c = [2.0, -0.5, 1.5, 0.3, 0.2, 0.8];
+        let mut sigma = vec![0.0; 9];
+        covariance_from_precision_chol(&c, 3, &mut sigma);
+        let (y, m) = ([0.3, -1.0, 2.0], [0.1, 0.2, -0.4]);
+        let (want, want_quad) = gaussian_nll_precision_chol(&y, &m, &c);
+        let r: Vec<f64> = y.iter().zip(&m).map(|(a, b)| a - b).collect();
+        let (got, quad) = gaussian_nll_cov(&r, &sigma, &mut [0.0; 9], &mut [0.0; 3])
+            .unwrap_or((f64::NAN, f64::NAN));
+        assert!((got - want).abs() < 1e-12, "{got} vs {want}");
+        assert!((quad - want_quad).abs() < 1e-12);
+        let e = Evaluation::from_gaussian(&m, &sigma, None, &y, 3).map(|e| e.nll);
+        assert!(matches!(e, Ok(v) if (v - want).abs() < 1e-12));
+        assert!(
+            gaussian_nll_cov(
+                &r,
+                &[1.0, 2.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+                &mut [0.0; 9],
+                &mut [0.0; 3]
+            )
+            .is_none()
+        );
+    }
+
+    #[test]
+    fn epistemic_part_widens_the_predictive() {
+        // One output, residual 1.5: inside the 90% interval of N(0, 1 + 0.5) but not of N(0, 1).
+        let alone = Evaluation::from_gaussian(&[0.0], &[1.0], None, &[1.7], 1);
+        let full = Evaluation::from_gaussian(&[0.0], &[1.0], Some(&[0.5]), &[1.7], 1);
+        let (Ok(alone), Ok(full)) = (alone, full) else {
+            panic!("evaluation failed");
+        };
+        assert_eq!(alone.coverage["90"], vec![0.0]);
+        assert_eq!(full.coverage["90"], vec![1.0]);
+        let want = 0.5 * ((2.0 * std::f64::consts::PI * 1.5).ln() + 1.7 * 1.7 / 1.5);
+        assert!((full.nll - want).abs() < 1e-12);
+        assert_eq!(
+            (full.mean_aleatoric_var, full.mean_epistemic_var),
+            (1.0, 0.5)
+        );
     }
 }
