@@ -23,12 +23,15 @@ enum Command {
     Env(cmd::env::EnvCommand),
     /// Simulate an action sequence on the arm and write the trajectory as CSV.
     Rollout(cmd::rollout::RolloutArgs),
-    /// Train the probabilistic network on a transitions CSV (`x1..xD,y1..yp`).
+    /// Train the world model (network + Bayesian last layer) on a transitions CSV (`x1..xD,y1..yp`).
     Train(cmd::train::TrainArgs),
-    /// Evaluate a trained model on a labelled CSV: NLL, RMSE, coverage (original units).
+    /// Evaluate a trained world model on a labelled CSV: NLL, RMSE, coverage, variance parts.
     Eval(cmd::eval::EvalArgs),
     /// Run a benchmark suite.
     Bench(cmd::BenchArgs),
+    /// Inspect a saved memory of world models.
+    #[command(subcommand)]
+    Memory(cmd::memory::MemoryCommand),
 }
 
 fn main() -> ExitCode {
@@ -46,6 +49,7 @@ fn main() -> ExitCode {
         Command::Train(args) => cmd::train::run(&args),
         Command::Eval(args) => cmd::eval::run(&args),
         Command::Bench(args) => cmd::bench(&args),
+        Command::Memory(command) => cmd::memory::run(&command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

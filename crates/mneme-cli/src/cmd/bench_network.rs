@@ -12,8 +12,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 /// Model input and target sizes of the 3-dof arm (cos q, sin q, qdot, u -> dq, dqdot).
-const INPUT_DIM: usize = 12;
-const OUTPUT_DIM: usize = 6;
+pub(crate) const INPUT_DIM: usize = 12;
+pub(crate) const OUTPUT_DIM: usize = 6;
 
 #[derive(Serialize)]
 struct TrainRow {
@@ -45,7 +45,7 @@ struct Report {
 }
 
 /// A smooth random function with input-dependent noise, so training does real work.
-fn synthetic(rows: usize, seed: u64) -> anyhow::Result<Dataset> {
+pub(crate) fn synthetic(rows: usize, seed: u64) -> anyhow::Result<Dataset> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let w: Vec<f64> = (0..INPUT_DIM * OUTPUT_DIM)
         .map(|_| rng.random_range(-1.0..1.0))

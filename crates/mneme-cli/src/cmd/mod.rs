@@ -1,8 +1,11 @@
 //! One module per subcommand.
 
+pub mod bench_blr;
+pub mod bench_memory;
 pub mod bench_network;
 pub mod env;
 pub mod eval;
+pub mod memory;
 pub mod rollout;
 pub mod run;
 pub mod train;
@@ -14,6 +17,10 @@ use clap::{Args, ValueEnum};
 pub enum Suite {
     /// The probabilistic network: training time and batched inference rate vs GEMM peak.
     Network,
+    /// The Bayesian last layer: posterior build, window log-likelihood, batched sampling step.
+    Blr,
+    /// The memory: per-step selection cost and the end-of-episode chi^2 test.
+    Memory,
 }
 
 /// `mneme bench`.
@@ -31,5 +38,7 @@ pub struct BenchArgs {
 pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
     match args.suite {
         Suite::Network => bench_network::run(args.json),
+        Suite::Blr => bench_blr::run(args.json),
+        Suite::Memory => bench_memory::run(args.json),
     }
 }

@@ -1,0 +1,174 @@
+//! `mneme bench --suite memory`: per-step selection cost (`Selector::observe`) for 1/4/16/64
+//! blocks at W = 10 and 50, split into the steps that fill the window (t <= W) and the steps
+//! after (t > W), and the end-of-episode chi^2 test (`chi_square_test`, both variants) for
+//! n = 100/1000/10000 transitions per block. Models have the default architecture but are
+//! trained for a few epochs on synthetic data: the cost depends on sizes, not on quality.
+
+use std::time::Instant;
+
+use anyhow::Context;
+use mneme::bench::Timing;
+use mneme::memory::{Memory, MemoryConfig, MergeTest, Selector, chi_square_test};
+use mneme::model::{ModelConfig, WorldModel};
+use serde::Serialize;
+
+use super::bench_blr::time_budget;
+use super::bench_network::{INPUT_DIM, OUTPUT_DIM, synthetic};
+
+#[derive(Serialize)]
+struct SelectRow {
+    blocks: usize,
+    window: usize,
+    /// `observe` during steps 1..=W (the window filling).
+    filling_ms: Timing,
+    /// `observe` during steps W+1..=3W (a full, sliding window).
+    full_ms: Timing,
+    /// `full_ms.median / blocks`.
+    per_block_ms: f64,
+}
+
+#[derive(Serialize)]
+struct TestRow {
+    n: usize,
+    test: MergeTest,
+    timing_ms: Timing,
+}
+
+#[derive(Serialize)]
+struct Report {
+    hidden_layers: usize,
+    hidden_width: usize,
+    input_dim: usize,
+    output_dim: usize,
+    selection: Vec<SelectRow>,
+    chi_square: Vec<TestRow>,
+}
+
+fn quick_model_config(epochs: usize) -> ModelConfig {
+    let mut cfg = ModelConfig::default();
+    cfg.train.max_epochs = epochs;
+    cfg
+}
+
+fn memory_of(blocks: usize, window: usize) -> anyhow::Result<Memory> {
+    let mut memory = Memory::new(MemoryConfig {
+        window,
+        min_window: 1,
+        model: quick_model_config(2),
+        ..MemoryConfig::default()
+    })?;
+    for b in 0..blocks {
+        memory
+            .insert(synthetic(200, 100 + b as u64)?, b, b as u64)
+            .with_context(|| format!("inserting block {b}"))?;
+    }
+    Ok(memory)
+}
+
+fn bench_selection() -> anyhow::Result<Vec<SelectRow>> {
+    let stream = synthetic(1000, 7)?;
+    let mut out = Vec::new();
+    for window in [10, 50] {
+        for blocks in [1, 4, 16, 64] {
+            let memory = memory_of(blocks, window)?;
+            let (mut filling, mut full) = (Vec::new(), Vec::new());
+            // Enough episodes for ~30 samples of each phase on the small cases.
+            let episodes = (30 / window).max(1) * if blocks <= 4 { 3 } else { 1 };
+            for e in 0..episodes {
+                let mut selector = Selector::new(&memory)?;
+                for t in 0..3 * window {
+                    let r = (e * 3 * window + t) % stream.rows();
+                    let x = &stream.inputs()[r * INPUT_DIM..(r + 1) * INPUT_DIM];
+                    let y = &stream.targets()[r * OUTPUT_DIM..(r + 1) * OUTPUT_DIM];
+                    let start = Instant::now();
+                    let lls = selector.observe(&memory, x, y)?;
+                    let ms = start.elapsed().as_secs_f64() * 1e3;
+                    std::hint::black_box(lls);
+                    if t < window {
+                        filling.push(ms);
+                    } else {
+                        full.push(ms);
+                    }
+                }
+            }
+            let full_ms = Timing::from_samples(full);
+            out.push(SelectRow {
+                blocks,
+                window,
+                filling_ms: Timing::from_samples(filling),
+                per_block_ms: full_ms.median / blocks as f64,
+                full_ms,
+            });
+        }
+    }
+    Ok(out)
+}
+
+fn bench_chi_square() -> anyhow::Result<Vec<TestRow>> {
+    let cfg = quick_model_config(1);
+    let mut out = Vec::new();
+    for n in [100, 1000, 10000] {
+        let (cand_data, block_data) = (synthetic(n, 31)?, synthetic(n, 32)?);
+        let (cand, _) = WorldModel::fit(&cfg, &cand_data).context("training the candidate")?;
+        let (block, _) = WorldModel::fit(&cfg, &block_data).context("training the block")?;
+        for test in [MergeTest::Literal, MergeTest::BothEpistemic] {
+            let mut failed = None;
+            let timing_ms = time_budget(4000.0, || {
+                if let Err(e) = chi_square_test(&cand, &cand_data, 0, &block, &block_data, test) {
+                    failed = Some(e);
+                }
+            });
+            if let Some(e) = failed {
+                return Err(anyhow::Error::new(e).context(format!("chi-square test n = {n}")));
+            }
+            out.push(TestRow { n, test, timing_ms });
+        }
+    }
+    Ok(out)
+}
+
+/// Runs the suite and prints a table or JSON.
+pub fn run(json: bool) -> anyhow::Result<()> {
+    let cfg = ModelConfig::default();
+    let report = Report {
+        hidden_layers: cfg.network.hidden_layers,
+        hidden_width: cfg.network.hidden_width,
+        input_dim: INPUT_DIM,
+        output_dim: OUTPUT_DIM,
+        selection: bench_selection()?,
+        chi_square: bench_chi_square()?,
+    };
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    println!(
+        "per-step selection (Selector::observe), {}x{} network, D = {INPUT_DIM}, p = {OUTPUT_DIM} (ms):",
+        report.hidden_layers, report.hidden_width
+    );
+    println!("      W  blocks  t<=W median    p95   t>W median    p95   per block");
+    for r in &report.selection {
+        println!(
+            "  {:>5} {:>7} {:>12.3} {:>6.3} {:>12.3} {:>6.3} {:>11.4}",
+            r.window,
+            r.blocks,
+            r.filling_ms.median,
+            r.filling_ms.p95,
+            r.full_ms.median,
+            r.full_ms.p95,
+            r.per_block_ms
+        );
+    }
+    println!("end-of-episode chi^2 test (chi_square_test, both directions), n per block (ms):");
+    for r in &report.chi_square {
+        println!(
+            "  n = {:>5} {:<15} median {:>9.2}  p95 {:>9.2}  ({} samples)",
+            r.n,
+            format!("{:?}", r.test),
+            r.timing_ms.median,
+            r.timing_ms.p95,
+            r.timing_ms.samples
+        );
+    }
+    Ok(())
+}
