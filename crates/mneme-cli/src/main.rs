@@ -23,14 +23,17 @@ enum Command {
     Env(cmd::env::EnvCommand),
     /// Simulate an action sequence on the arm and write the trajectory as CSV.
     Rollout(cmd::rollout::RolloutArgs),
-    /// Train the probabilistic network on a transitions CSV (`x1..xD,y1..yp`).
+    /// Train the world model (network + Bayesian last layer) on a transitions CSV (`x1..xD,y1..yp`).
     Train(cmd::train::TrainArgs),
-    /// Evaluate a trained model on a labelled CSV: NLL, RMSE, coverage (original units).
+    /// Evaluate a trained world model on a labelled CSV: NLL, RMSE, coverage, variance parts.
     Eval(cmd::eval::EvalArgs),
     /// Run a benchmark suite.
     Bench(cmd::BenchArgs),
     /// Re-render figure.svg, figure.png and report.html from a run folder.
     Report(cmd::report::ReportArgs),
+    /// Inspect a saved memory of world models.
+    #[command(subcommand)]
+    Memory(cmd::memory::MemoryCommand),
 }
 
 fn main() -> ExitCode {
@@ -49,6 +52,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => cmd::eval::run(&args),
         Command::Bench(args) => cmd::bench(&args),
         Command::Report(args) => cmd::report::run(args),
+        Command::Memory(command) => cmd::memory::run(&command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,9 +1,12 @@
 //! One module per subcommand.
 
+pub mod bench_blr;
 pub mod bench_control;
+pub mod bench_memory;
 pub mod bench_network;
 pub mod env;
 pub mod eval;
+pub mod memory;
 pub mod report;
 pub mod rollout;
 pub mod run;
@@ -18,6 +21,10 @@ pub enum Suite {
     Control,
     /// The probabilistic network: training time and batched inference rate vs GEMM peak.
     Network,
+    /// The Bayesian last layer: posterior build, window log-likelihood, batched sampling step.
+    Blr,
+    /// The memory: per-step selection cost and the end-of-episode chi^2 test.
+    Memory,
 }
 
 /// `mneme bench`.
@@ -39,5 +46,7 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
     match args.suite {
         Suite::Control => bench_control::run(&args.control, args.json),
         Suite::Network => bench_network::run(args.json),
+        Suite::Blr => bench_blr::run(args.json),
+        Suite::Memory => bench_memory::run(args.json),
     }
 }
