@@ -466,6 +466,19 @@ mod tests {
         Ok(())
     }
 
+    /// Each entry of an empirical 2 x 2 covariance within 10% of the scale of `want`.
+    fn assert_cov_close(c: &[f64; 4], want: &[f64], what: &str) {
+        let scale = (want[0] * want[3]).sqrt();
+        for t in [0, 1, 3] {
+            assert!(
+                (c[t] - want[t]).abs() < 0.1 * scale,
+                "{what}[{t}]: {} vs {}",
+                c[t],
+                want[t]
+            );
+        }
+    }
+
     /// With one weight sample for all rows, the spread of the next state is the aleatoric
     /// covariance; with one particle per row and no aleatoric noise, it is the epistemic one.
     /// 20000 draws: relative standard error of a variance about 1%, so 10% tolerances.
@@ -489,15 +502,7 @@ mod tests {
             &mut rng,
         )?;
         let (_, c) = moments(&next);
-        for t in [0, 1, 3] {
-            let want = pred.aleatoric[t];
-            let scale = (pred.aleatoric[0] * pred.aleatoric[3]).sqrt();
-            assert!(
-                (c[t] - want).abs() < 0.1 * scale,
-                "aleatoric[{t}]: {} vs {want}",
-                c[t]
-            );
-        }
+        assert_cov_close(&c, &pred.aleatoric, "aleatoric");
         let mut epi = WorldDynamics::new(&model, transform, RolloutNoise::NoAleatoric)?;
         epi.begin_rollout(n, &mut rng)?;
         epi.step(
@@ -509,15 +514,7 @@ mod tests {
             &mut rng,
         )?;
         let (m, c) = moments(&next);
-        for t in [0, 1, 3] {
-            let want = pred.epistemic[t];
-            let scale = (pred.epistemic[0] * pred.epistemic[3]).sqrt();
-            assert!(
-                (c[t] - want).abs() < 0.1 * scale,
-                "epistemic[{t}]: {} vs {want}",
-                c[t]
-            );
-        }
+        assert_cov_close(&c, &pred.epistemic, "epistemic");
         for j in 0..2 {
             let want = f64::from(x[j]) + pred.mean[j];
             assert!((m[j] - want).abs() < 4.0 * (pred.epistemic[3 * j] / n as f64).sqrt() + 1e-5);
