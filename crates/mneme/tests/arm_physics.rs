@@ -5,7 +5,7 @@ use mneme::Error;
 use mneme::env::arm::dynamics::ArmDynamics;
 use mneme::env::arm::pd::{JacobianPd, evaluate};
 use mneme::env::arm::reach::{ReachConfig, ReachingTask};
-use mneme::env::arm::{Arm3, ArmConfig, ArmParams, Variant};
+use mneme::env::arm::{ActuatorNoise, Arm3, ArmConfig, ArmParams, Variant};
 use mneme::env::{Env, Task};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -323,6 +323,16 @@ fn invalid_parameters_are_named() {
             },
             "arm.payload_mass",
         ),
+        (
+            ArmConfig {
+                actuator_noise: ActuatorNoise {
+                    floor: 0.02,
+                    gain: -0.1,
+                },
+                ..Default::default()
+            },
+            "arm.actuator_noise.gain",
+        ),
     ];
     for (config, field) in cases {
         match Arm3::new(config) {
@@ -389,5 +399,50 @@ fn pd_baseline_reaches_95_percent_of_targets_within_0_8_s() -> R {
         }
     }
     assert!(reached < 25, "a mismatched controller reached {reached}/50");
+    Ok(())
+}
+
+/// Actuator noise: none (the default) gives `step == transition` bitwise; the motor level's spread of the joint
+/// rates after one step grows with |u| as (floor + gain |u|)^2 (6^2 = 36 from u = 0 to |u| = 1:
+/// the noise enters linearly through M^-1 over one 10 ms period); a seed fixes it.
+#[test]
+fn actuator_noise_is_signal_dependent_and_seeded() -> R {
+    let quiet = Arm3::new(ArmConfig::default())?;
+    let mut env = quiet.clone();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let s0 = env.reset(&mut rng);
+    let mut expected = vec![0.0; 6];
+    quiet.transition(&s0, &[0.4, -0.7, 0.2], &mut expected)?;
+    assert_eq!(env.step(&[0.4, -0.7, 0.2])?, expected);
+
+    let noisy = Arm3::new(ArmConfig {
+        actuator_noise: ActuatorNoise::MOTOR,
+        ..Default::default()
+    })?;
+    let start = [0.1, 0.8, 0.8, 0.5, -0.5, 1.0];
+    let spread = |u: f64| -> anyhow::Result<f64> {
+        let mut env = noisy.clone();
+        env.reset(&mut ChaCha8Rng::seed_from_u64(7));
+        let mut mean = vec![0.0; 6];
+        noisy.transition(&start, &[u, u, -u], &mut mean)?;
+        let n = 4000;
+        let mut total = 0.0;
+        for _ in 0..n {
+            env.set_state(&start)?;
+            let next = env.step(&[u, u, -u])?;
+            total += (3..6).map(|i| (next[i] - mean[i]).powi(2)).sum::<f64>();
+        }
+        Ok(total / n as f64)
+    };
+    let ratio = spread(1.0)? / spread(0.0)?;
+    assert!((30.0..43.0).contains(&ratio), "variance ratio {ratio}");
+
+    let run = |seed: u64| -> anyhow::Result<Vec<f64>> {
+        let mut env = noisy.clone();
+        env.reset(&mut ChaCha8Rng::seed_from_u64(seed));
+        (0..20).try_fold(Vec::new(), |_, _| Ok(env.step(&[0.5, 0.5, 0.5])?))
+    };
+    assert_eq!(run(1)?, run(1)?);
+    assert_ne!(run(1)?, run(2)?);
     Ok(())
 }

@@ -35,8 +35,9 @@ pub struct EnvSpec {
 
 /// A simulated system driven one control period at a time.
 ///
-/// The state is a plain `f64` vector; [`Env::transition`] is the pure dynamics (it is what an
-/// oracle model steps), and [`Env::step`] applies it to the environment's own state.
+/// The state is a plain `f64` vector; [`Env::transition`] is the pure, noise-free dynamics (it
+/// is what an oracle model steps), and [`Env::step`] applies it to the environment's own state,
+/// with the environment's transition noise if it has any (drawn from a stream seeded at reset).
 ///
 /// ```
 /// use mneme::env::{Env, point_mass::PointMass};
@@ -68,7 +69,8 @@ pub trait Env {
     /// errors.
     fn transition(&self, state: &[f64], action: &[f64], next: &mut [f64]) -> Result<()>;
 
-    /// Advances the environment by one control period and returns the new state.
+    /// Advances the environment by one control period and returns the new state (the default
+    /// is noise-free: [`Env::transition`] applied to the current state).
     fn step(&mut self, action: &[f64]) -> Result<Vec<f64>> {
         let mut next = vec![0.0; self.spec().state_dim];
         self.transition(self.state(), action, &mut next)?;

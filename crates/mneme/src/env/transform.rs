@@ -42,6 +42,29 @@ impl InputTransform {
         }
     }
 
+    /// The same transform without the state components `dims`: for a symmetry of the
+    /// environment (dynamics that do not depend on those components, e.g. the base angle of an
+    /// arm moving in the horizontal plane) the model need not learn the invariance from data.
+    ///
+    /// ```
+    /// use mneme::env::{InputTransform, EnvSpec};
+    ///
+    /// let spec = EnvSpec {
+    ///     name: "two links".into(), state_dim: 4, action_dim: 1,
+    ///     action_low: vec![-1.0], action_high: vec![1.0], dt: 0.01, angle_dims: vec![0, 1],
+    /// };
+    /// let t = InputTransform::new(&spec).without(&[0]);
+    /// assert_eq!(t.input_dim(), 5); // cos q2, sin q2, qd1, qd2, u
+    /// let mut x = [0.0f32; 5];
+    /// t.apply(&[1.0, 0.0, 2.0, 3.0], &[0.5], &mut x);
+    /// assert_eq!(x, [1.0, 0.0, 2.0, 3.0, 0.5]);
+    /// ```
+    pub fn without(mut self, dims: &[usize]) -> Self {
+        self.angle_dims.retain(|i| !dims.contains(i));
+        self.other_dims.retain(|i| !dims.contains(i));
+        self
+    }
+
     /// Dimension D of the model input.
     pub fn input_dim(&self) -> usize {
         2 * self.angle_dims.len() + self.other_dims.len() + self.action_dim

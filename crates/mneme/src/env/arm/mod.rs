@@ -3,7 +3,8 @@
 //! State s = (q1, q2, q3, qd1, qd2, qd3) (relative joint angles in rad and their rates), action
 //! u in [-1, 1]^3, joint torques tau = P_e diag(tau_max) clip(u, -1, 1) held over each control
 //! period dt and integrated with RK4 sub-steps. Actions outside [-1, 1] are clipped; non-finite
-//! actions are errors. The variant's actuation matrix P_e is what changes "behind the agent's back".
+//! actions are errors. [`Env::step`] adds signal-dependent actuator noise ([`ActuatorNoise`]);
+//! [`Env::transition`] is the noise-free dynamics. The variant's actuation matrix P_e is what changes "behind the agent's back".
 
 pub mod dynamics;
 pub mod kinematics;
@@ -11,9 +12,11 @@ mod params;
 pub mod pd;
 pub mod reach;
 
-pub use params::{ArmConfig, ArmParams, Variant};
+pub use params::{ActuatorNoise, ArmConfig, ArmParams, Variant};
 
-use rand::{Rng, RngCore};
+use rand::{Rng, RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 
 use super::{Env, EnvSpec, clip_action};
 use crate::Result;
@@ -45,6 +48,8 @@ pub struct Arm3 {
     actuation: [[f64; DOF]; DOF],
     spec: EnvSpec,
     state: [f64; STATE_DIM],
+    /// Stream of the actuator noise, re-seeded from the caller's RNG on every reset.
+    noise_rng: ChaCha8Rng,
 }
 
 impl Arm3 {
@@ -70,6 +75,7 @@ impl Arm3 {
             config,
             spec,
             state,
+            noise_rng: ChaCha8Rng::seed_from_u64(0),
         })
     }
 
@@ -98,9 +104,39 @@ impl Arm3 {
         let mut u = [0.0; DOF];
         clip_action(&self.spec, action, &mut u)?;
         let scaled: [f64; DOF] = std::array::from_fn(|j| self.params.torque_limits[j] * u[j]);
-        Ok(std::array::from_fn(|i| {
-            (0..DOF).map(|j| self.actuation[i][j] * scaled[j]).sum()
-        }))
+        Ok(self.actuate(&scaled))
+    }
+
+    /// Joint torques P_e a for actuator torques `a`.
+    fn actuate(&self, actuator: &[f64; DOF]) -> [f64; DOF] {
+        std::array::from_fn(|i| (0..DOF).map(|j| self.actuation[i][j] * actuator[j]).sum())
+    }
+
+    /// Joint torques with one draw of the actuator noise (see [`ActuatorNoise`]).
+    fn noisy_torques(&mut self, action: &[f64]) -> Result<[f64; DOF]> {
+        let mut u = [0.0; DOF];
+        clip_action(&self.spec, action, &mut u)?;
+        let noise = self.config.actuator_noise;
+        let limits = self.params.torque_limits;
+        let mut actuator = [0.0; DOF];
+        for j in 0..DOF {
+            let eps: f64 = self.noise_rng.sample(StandardNormal);
+            actuator[j] = limits[j] * (u[j] + (noise.floor + noise.gain * u[j].abs()) * eps);
+        }
+        Ok(self.actuate(&actuator))
+    }
+
+    /// Integrates one control period from `state` under joint torques `tau` into `next`.
+    fn integrate(&self, state: &[f64], tau: &[f64; DOF], next: &mut [f64]) -> Result<()> {
+        check_len("arm3 state", STATE_DIM, state.len())?;
+        check_len("arm3 next state", STATE_DIM, next.len())?;
+        check_finite("arm3 state", state)?;
+        let (q, qd) = self
+            .dynamics
+            .rk4(split(state), tau, self.params.dt, self.params.substeps);
+        next[..DOF].copy_from_slice(&q);
+        next[DOF..].copy_from_slice(&qd);
+        check_finite("arm3 next state", next)
     }
 
     /// Every physical parameter in force, for `mneme env show` and for cross-checks with other
@@ -122,7 +158,16 @@ impl Arm3 {
             payload_mass: self.config.payload_mass,
             damping_scale: self.config.damping_scale,
             initial_q: self.config.initial_q,
+            actuator_noise: self.config.actuator_noise,
         }
+    }
+
+    /// State components the dynamics do not depend on: the base angle q1 (the arm moves in the
+    /// horizontal plane without gravity, so M(q) and the Coriolis terms depend on q2 and q3
+    /// only). The experiment leaves them out of the model input
+    /// ([`InputTransform::without`](crate::env::InputTransform::without)).
+    pub fn invariant_dims(&self) -> &'static [usize] {
+        &[0]
     }
 
     /// End-effector position of a state.
@@ -163,6 +208,10 @@ pub struct ArmDescription {
     pub damping_scale: f64,
     /// Nominal initial joint angles (rad).
     pub initial_q: [f64; DOF],
+    /// Actuator noise drawn by [`Env::step`] (not by the noise-free [`Env::transition`]);
+    /// absent in descriptions written before it existed, which were noise-free.
+    #[serde(default)]
+    pub actuator_noise: ActuatorNoise,
 }
 
 /// Splits a state slice (length checked by callers) into (q, qdot).
@@ -185,6 +234,7 @@ impl Env for Arm3 {
     }
 
     fn reset(&mut self, rng: &mut dyn RngCore) -> Vec<f64> {
+        self.noise_rng = ChaCha8Rng::seed_from_u64(rng.next_u64());
         let noise = self.config.initial_q_noise;
         self.state = [0.0; STATE_DIM];
         for i in 0..DOF {
@@ -205,16 +255,18 @@ impl Env for Arm3 {
         Ok(())
     }
 
+    /// The noise-free dynamics (what the oracle plans with).
     fn transition(&self, state: &[f64], action: &[f64], next: &mut [f64]) -> Result<()> {
-        check_len("arm3 state", STATE_DIM, state.len())?;
-        check_len("arm3 next state", STATE_DIM, next.len())?;
-        check_finite("arm3 state", state)?;
         let tau = self.torques(action)?;
-        let (q, qd) = self
-            .dynamics
-            .rk4(split(state), &tau, self.params.dt, self.params.substeps);
-        next[..DOF].copy_from_slice(&q);
-        next[DOF..].copy_from_slice(&qd);
-        check_finite("arm3 next state", next)
+        self.integrate(state, &tau, next)
+    }
+
+    /// One control period with the actuator noise drawn from the stream seeded at reset.
+    fn step(&mut self, action: &[f64]) -> Result<Vec<f64>> {
+        let tau = self.noisy_torques(action)?;
+        let mut next = vec![0.0; STATE_DIM];
+        self.integrate(&self.state, &tau, &mut next)?;
+        self.state.copy_from_slice(&next);
+        Ok(next)
     }
 }

@@ -193,6 +193,42 @@ pub struct ArmConfig {
     pub initial_q: [f64; DOF],
     /// Half-width (rad) of the uniform noise added to `initial_q` on reset.
     pub initial_q_noise: f64,
+    /// Actuator noise: Gaussian torque noise drawn once per control period, with standard
+    /// deviation `tau_max (floor + gain |u|)` per actuator (see [`ActuatorNoise`]).
+    pub actuator_noise: ActuatorNoise,
+}
+
+/// Signal-dependent actuator noise (Harris and Wolpert 1998): each actuator's torque gets
+/// Gaussian noise with standard deviation `tau_max (floor + gain |u|)`, held over the control
+/// period. Through M(q)^-1 this makes the transition noise of the joint rates heteroskedastic
+/// and correlated across joints, the noise model the seed paper assumes
+/// (y = f_e(x) + n_e(x), n_e(x) ~ N(0, Sigma_e(x))). Both zero gives the deterministic arm.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ActuatorNoise {
+    /// Noise at zero action, as a fraction of the torque limit.
+    pub floor: f64,
+    /// Noise growth per unit |u|, as a fraction of the torque limit.
+    pub gain: f64,
+}
+
+impl ActuatorNoise {
+    /// No noise: the deterministic arm (the default).
+    pub const NONE: Self = Self {
+        floor: 0.0,
+        gain: 0.0,
+    };
+
+    /// A motor-like level: 2% of the torque limit at rest, growing by 10% of it per unit |u|.
+    pub const MOTOR: Self = Self {
+        floor: 0.02,
+        gain: 0.1,
+    };
+
+    /// Whether any noise is drawn.
+    pub fn is_active(&self) -> bool {
+        self.floor > 0.0 || self.gain > 0.0
+    }
 }
 
 impl Default for ArmConfig {
@@ -204,6 +240,7 @@ impl Default for ArmConfig {
             damping_scale: 1.0,
             initial_q: [0.0, 0.8, 0.8],
             initial_q_noise: 0.05,
+            actuator_noise: ActuatorNoise::NONE,
         }
     }
 }
@@ -216,6 +253,8 @@ impl ArmConfig {
             ("arm.payload_mass", self.payload_mass),
             ("arm.damping_scale", self.damping_scale),
             ("arm.initial_q_noise", self.initial_q_noise),
+            ("arm.actuator_noise.floor", self.actuator_noise.floor),
+            ("arm.actuator_noise.gain", self.actuator_noise.gain),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(Error::config(
