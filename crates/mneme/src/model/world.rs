@@ -223,6 +223,19 @@ impl WorldModel {
             .0)
     }
 
+    /// Per-row leverage at `inputs` (see [`Posterior::leverage`]): epistemic variance in units
+    /// of the noise; unit-free, so it needs no rescaling from z-scored units.
+    pub fn leverage(&self, inputs: &[f64]) -> Result<Vec<f64>> {
+        let rows = z_rows(&self.net, inputs, &mut Workspace::default())?;
+        let batch = Batch::new(
+            self.net.feature_dim(),
+            self.output_dim(),
+            &rows.phi,
+            &rows.chol,
+        )?;
+        self.posterior.leverage(&batch)
+    }
+
     /// Features (n x d, z-scored model) and per-row noise precisions in original units
     /// (n x p x p) at `inputs`: the parts of an [`EpistemicTerm`](super::blr::EpistemicTerm).
     pub fn features_and_noise_precision(&self, inputs: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {

@@ -92,6 +92,44 @@ impl Posterior {
         Ok((0..p * dp).map(|t| g[(t % dp, t / dp)]).collect())
     }
 
+    /// Per-row leverage h(x) = tr(Sigma(x)^-1 E(x)) / p: the epistemic covariance E(x) in units
+    /// of the noise, averaged over the outputs. It generalises the hat-matrix diagonal of linear
+    /// regression (where it is x^T (X^T X)^-1 x); inputs with a leverage above the largest over
+    /// the training inputs lie outside the data's hull ("hidden extrapolation").
+    pub fn leverage(&self, batch: &Batch<'_>) -> Result<Vec<f64>> {
+        self.check_batch(batch)?;
+        let p = self.p;
+        // Chunks bound the whitened design's memory (d p x chunk p).
+        const CHUNK: usize = 256;
+        let mut out = Vec::with_capacity(batch.n);
+        let mut prec = vec![0.0; p * p];
+        for start in (0..batch.n).step_by(CHUNK) {
+            let rows = CHUNK.min(batch.n - start);
+            let pp = p * p;
+            let part = Batch {
+                n: rows,
+                d: self.d,
+                p,
+                phi: &batch.phi[start * self.d..(start + rows) * self.d],
+                prec_chol: &batch.prec_chol[start * pp..(start + rows) * pp],
+            };
+            let g = self.whitened_design(&part);
+            for i in 0..rows {
+                part.precision_row(i, &mut prec);
+                let mut trace = 0.0;
+                for j in 0..p {
+                    for m in 0..p {
+                        let (cj, cm) = (g.col(i * p + j), g.col(i * p + m));
+                        let e: f64 = cj.iter().zip(cm.iter()).map(|(a, b)| a * b).sum();
+                        trace += prec[j * p + m] * e;
+                    }
+                }
+                out.push(trace / p as f64);
+            }
+        }
+        Ok(out)
+    }
+
     /// Per-row predictive mean, aleatoric and epistemic covariance.
     pub fn predict(&self, batch: &Batch<'_>) -> Result<Vec<Predictive>> {
         let mean = self.predict_mean(batch)?;

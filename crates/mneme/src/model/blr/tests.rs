@@ -567,3 +567,40 @@ fn low_rank_mahalanobis_equals_dense_computation() -> Result<()> {
     }
     Ok(())
 }
+
+/// Leverages are the epistemic variance in noise units, and they add up to the effective number
+/// of parameters: sum_i p h_i = tr(Lambda^-1 sum_i A_i^T P_i A_i) = d p - tr(Lambda^-1 Lambda_0).
+#[test]
+fn leverages_sum_to_the_effective_number_of_parameters() -> Result<()> {
+    let pr = problem(11, 40, 5, 3);
+    let post = fit(&pr, &BlrConfig::default())?;
+    assert_eq!(post.jitter(), 0.0, "the identity needs the exact posterior");
+    let batch = Batch::new(pr.d, pr.p, &pr.phi, &pr.chol)?;
+    let h = post.leverage(&batch)?;
+    let (_, cov) = dense_posterior(&pr, &post);
+    let prior = prior_cov(pr.d, &post.prior_output_cov(), pr.p, post.alpha());
+    let (prior_prec, _) = inverse_logdet(&prior);
+    let dp = pr.d * pr.p;
+    let prior_part: f64 = (0..dp)
+        .map(|i| (0..dp).map(|j| cov[i][j] * prior_prec[j][i]).sum::<f64>())
+        .sum();
+    let total: f64 = h.iter().map(|v| v * pr.p as f64).sum();
+    assert!(
+        (total + prior_part - dp as f64).abs() < 1e-8 * dp as f64,
+        "sum p h = {total}, prior part {prior_part}, d p = {dp}"
+    );
+    // Per row, h = tr(P E) / p with E the epistemic covariance of `predict`.
+    for (i, part) in post.predict(&batch)?.iter().enumerate() {
+        let mut prec = vec![0.0; pr.p * pr.p];
+        batch.precision_row(i, &mut prec);
+        let trace: f64 = (0..pr.p * pr.p).map(|t| prec[t] * part.epistemic[t]).sum();
+        assert!((h[i] - trace / pr.p as f64).abs() < 1e-10 * (1.0 + h[i]));
+    }
+    // Far from the data the leverage is far above every training row's.
+    let far: Vec<f64> = pr.phi[..pr.d].iter().map(|v| 50.0 * v).collect();
+    let far_batch = Batch::new(pr.d, pr.p, &far, &pr.chol[..pr.p * pr.p])?;
+    let h_far = post.leverage(&far_batch)?[0];
+    let h_max = h.iter().copied().fold(0.0, f64::max);
+    assert!(h_far > 10.0 * h_max, "far {h_far} vs training max {h_max}");
+    Ok(())
+}
