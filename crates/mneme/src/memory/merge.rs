@@ -22,8 +22,17 @@ pub enum MergeTest {
     Literal,
     /// C also includes the other model's epistemic covariance on the same inputs: a candidate
     /// trained on one short episode is not penalised for extrapolating where it has no data.
-    #[default]
     BothEpistemic,
+    /// [`MergeTest::BothEpistemic`] on the inputs inside both models' data only: a row of one
+    /// model's data counts when the other model's leverage there
+    /// ([`WorldModel::leverage`]) is at most the largest over that model's own training inputs.
+    /// Outside that hull a model's means are extrapolations that its own uncertainty does not
+    /// cover (measured: the epistemic variance of a 100-transition model falls short of its
+    /// error on another episode of the same arm by an order of magnitude), so comparing them
+    /// there splits one environment into several blocks. A direction with no shared rows has
+    /// no evidence of sameness: its p-value is 0.
+    #[default]
+    Supported,
 }
 
 /// Both directions of the test against one block.
@@ -33,7 +42,7 @@ pub struct ChiSquareTest {
     pub block: usize,
     /// T of the candidate's means on the block's inputs under the block's joint predictive.
     pub stat_forward: f64,
-    /// Degrees of freedom n_block p.
+    /// Degrees of freedom n_block p (only the rows compared: see [`MergeTest::Supported`]).
     pub dof_forward: usize,
     /// Survival function of chi^2(dof_forward) at stat_forward.
     pub p_forward: f64,
@@ -68,21 +77,49 @@ pub fn chi2_sf(t: f64, dof: usize) -> Result<f64> {
     Ok(dist.sf(t.max(0.0)))
 }
 
+/// The inputs of `data` (n x D) inside the hull of `other`'s training data `other_data`.
+fn supported_inputs(data: &Dataset, other: &WorldModel, other_data: &Dataset) -> Result<Vec<f64>> {
+    let bound = other
+        .leverage(other_data.inputs())?
+        .into_iter()
+        .fold(0.0f64, f64::max);
+    let lev = other.leverage(data.inputs())?;
+    let dim = data.input_dim();
+    Ok(data
+        .inputs()
+        .chunks_exact(dim)
+        .zip(lev)
+        .filter(|(_, h)| *h <= bound)
+        .flat_map(|(x, _)| x.iter().copied())
+        .collect())
+}
+
 /// One direction: the Mahalanobis statistic of `other`'s mean predictions at `data`'s inputs
-/// under `model`'s joint predictive there.
+/// under `model`'s joint predictive there, and its degrees of freedom (0: no rows compared).
 fn one_way(
     model: &WorldModel,
     data: &Dataset,
     other: &WorldModel,
+    other_data: &Dataset,
     test: MergeTest,
 ) -> Result<(f64, usize)> {
-    let x = data.inputs();
+    let supported;
+    let x = match test {
+        MergeTest::Supported => {
+            supported = supported_inputs(data, other, other_data)?;
+            if supported.is_empty() {
+                return Ok((0.0, 0));
+            }
+            &supported
+        }
+        MergeTest::Literal | MergeTest::BothEpistemic => data.inputs(),
+    };
     let own = model.predict_mean(x)?;
     let theirs = other.predict_mean(x)?;
     let r: Vec<f64> = theirs.iter().zip(&own).map(|(a, b)| a - b).collect();
     let stat = match test {
         MergeTest::Literal => model.mahalanobis(x, &r)?,
-        MergeTest::BothEpistemic => {
+        MergeTest::BothEpistemic | MergeTest::Supported => {
             let (phi_own, noise_precision) = model.features_and_noise_precision(x)?;
             let (phi_other, _) = other.features_and_noise_precision(x)?;
             let terms = [
@@ -113,12 +150,20 @@ pub fn chi_square_test(
     block_data: &Dataset,
     test: MergeTest,
 ) -> Result<ChiSquareTest> {
-    let (stat_forward, dof_forward) = one_way(block, block_data, candidate, test)?;
-    let (stat_backward, dof_backward) = one_way(candidate, candidate_data, block, test)?;
+    let (stat_forward, dof_forward) = one_way(block, block_data, candidate, candidate_data, test)?;
+    let (stat_backward, dof_backward) =
+        one_way(candidate, candidate_data, block, block_data, test)?;
+    let p = |stat, dof| {
+        if dof == 0 {
+            Ok(0.0)
+        } else {
+            chi2_sf(stat, dof)
+        }
+    };
     Ok(ChiSquareTest {
         block: block_id,
-        p_forward: chi2_sf(stat_forward, dof_forward)?,
-        p_backward: chi2_sf(stat_backward, dof_backward)?,
+        p_forward: p(stat_forward, dof_forward)?,
+        p_backward: p(stat_backward, dof_backward)?,
         stat_forward,
         dof_forward,
         stat_backward,

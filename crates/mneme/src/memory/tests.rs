@@ -204,7 +204,7 @@ fn chi_square_statistic_matches_dense_computation() -> Result<()> {
 }
 
 /// Candidates from the same dynamics merge, candidates from the flipped dynamics are inserted,
-/// for both variants of the test, over 20 seeds with 300-row blocks and 100-row candidates (one
+/// for every variant of the test, over 20 seeds with 300-row blocks and 100-row candidates (one
 /// episode). Measured on this synthetic system (noise sd 0.05): both variants 0/20 false merges
 /// and 0/20 false inserts (same-dynamics p-values are ~1: the statistic compares two models'
 /// means, whose difference is far below the aleatoric noise the predictive covariance holds).
@@ -212,7 +212,11 @@ fn chi_square_statistic_matches_dense_computation() -> Result<()> {
 #[test]
 fn merge_and_insert_rates_over_seeds() -> Result<()> {
     let seeds = 20;
-    for test in [MergeTest::BothEpistemic, MergeTest::Literal] {
+    for test in [
+        MergeTest::Supported,
+        MergeTest::BothEpistemic,
+        MergeTest::Literal,
+    ] {
         let cfg = MemoryConfig {
             merge_test: test,
             ..small_config()
@@ -375,5 +379,34 @@ fn corrupt_truncated_and_foreign_directories_are_refused() -> Result<()> {
     assert!(
         matches!(Memory::load(empty.path()), Err(Error::Io { path, .. }) if path.ends_with(MANIFEST_FILE))
     );
+    Ok(())
+}
+
+/// The supported test compares two models only where both have data: on samples of the same
+/// input distribution it keeps most rows; on disjoint inputs it keeps none and cannot merge.
+#[test]
+fn supported_test_compares_only_inside_both_data_hulls() -> Result<()> {
+    let cfg = small_config();
+    let a = flip_data(1.0, 200, 1);
+    let b = flip_data(1.0, 100, 2);
+    let shifted = {
+        let mut x = b.inputs().to_vec();
+        for row in x.chunks_exact_mut(3) {
+            row[0] += 20.0;
+            row[1] += 20.0;
+        }
+        Dataset::new(x, b.targets().to_vec(), 3, 2)?
+    };
+    let (ma, _) = crate::model::WorldModel::fit(&cfg.model, &a)?;
+    let (mb, _) = crate::model::WorldModel::fit(&cfg.model, &b)?;
+    let (ms, _) = crate::model::WorldModel::fit(&cfg.model, &shifted)?;
+    let same = chi_square_test(&mb, &b, 0, &ma, &a, MergeTest::Supported)?;
+    assert!(
+        same.dof_forward >= a.rows() && same.dof_backward >= b.rows(),
+        "same inputs keep at least half of the rows: {same:?}"
+    );
+    let apart = chi_square_test(&ms, &shifted, 0, &ma, &a, MergeTest::Supported)?;
+    assert_eq!((apart.dof_forward, apart.dof_backward), (0, 0), "{apart:?}");
+    assert_eq!(apart.min_p(), 0.0);
     Ok(())
 }
