@@ -128,6 +128,19 @@ impl Default for ExplorationConfig {
     }
 }
 
+/// How the end-of-episode memory update decides between merging and inserting.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MergeBy {
+    /// The bidirectional chi^2 test (DESIGN.md §4; `memory.merge_test` picks the variant).
+    #[default]
+    Test,
+    /// Baseline: merge into the block of the episode's true environment, insert on a first
+    /// visit. It reads the label the agent is never given, so it bounds what memory development
+    /// can achieve (every test is still run and recorded, to show what it would have decided).
+    KnownEnv,
+}
+
 /// The whole experiment.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -148,6 +161,8 @@ pub struct ExperimentConfig {
     pub rollout_noise: RolloutNoise,
     /// Memory development and the models' architecture and training.
     pub memory: MemoryConfig,
+    /// Merge decisions by the test (the method) or by the true environment (a baseline).
+    pub merge_by: MergeBy,
 }
 
 impl ExperimentConfig {

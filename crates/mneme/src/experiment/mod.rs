@@ -8,7 +8,7 @@ mod metrics;
 mod runner;
 
 pub use config::{
-    ExperimentConfig, ExplorationConfig, PAPER_SCHEDULE, ScheduleConfig, ScheduleKind,
+    ExperimentConfig, ExplorationConfig, MergeBy, PAPER_SCHEDULE, ScheduleConfig, ScheduleKind,
 };
 pub use folder::{default_run_dir, write_run_folder};
 pub use runner::{Progress, RunOutput, run};

@@ -6,7 +6,7 @@ use std::time::Instant;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::config::ExperimentConfig;
+use super::config::{ExperimentConfig, MergeBy};
 use super::metrics::summarise;
 use crate::Result;
 use crate::env::arm::reach::ReachingTask;
@@ -99,6 +99,8 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
         stream(config.seed, 3),
     );
     let mut logs: Vec<EpisodeLog> = Vec::with_capacity(schedule.len());
+    // The block of each environment, for the known-environment baseline only.
+    let mut env_blocks: Vec<(Variant, usize)> = Vec::new();
     for (episode, &variant) in schedule.iter().enumerate() {
         let mut env = arm_for(variant)?;
         let goal = task.sample_goal(&mut task_rng);
@@ -206,9 +208,15 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
                 tests: Vec::new(),
                 reason: "the memory was empty".into(),
             }
+        } else if config.merge_by == MergeBy::KnownEnv {
+            let same_as = env_blocks.iter().find(|(v, _)| *v == variant).map(|e| e.1);
+            memory.end_episode_known(data, episode, seed, same_as)?
         } else {
             memory.end_episode(data, episode, seed)?
         };
+        if !env_blocks.iter().any(|(v, _)| *v == variant) {
+            env_blocks.push((variant, decision.block));
+        }
         let final_distance_m = task.distance(&state, &goal);
         progress(Progress {
             done: episode + 1,

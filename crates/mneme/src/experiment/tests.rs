@@ -4,6 +4,7 @@
 use super::*;
 use crate::env::arm::Variant;
 use crate::plan::{IcemSettings, PlannerSettings};
+use crate::report::MemoryAction;
 use crate::{Error, Result};
 
 /// A run small enough for a unit test: 3 episodes of 20 steps, a tiny model and planner.
@@ -122,5 +123,36 @@ fn a_run_folder_is_never_overwritten() -> Result<()> {
         Err(Error::Io { .. })
     ));
     assert!(dir.join("keep.txt").exists());
+    Ok(())
+}
+
+/// The known-environment baseline keeps exactly one pure block per environment met, whatever
+/// the tests say, and still records every test.
+#[test]
+fn known_environment_baseline_keeps_one_block_per_environment() -> Result<()> {
+    let mut config = tiny_config(4);
+    config.merge_by = MergeBy::KnownEnv;
+    config.schedule.envs = vec![Variant::E1, Variant::E1, Variant::E2, Variant::E1];
+    let out = run(&config, &mut |_| {})?;
+    let memory = &out.record.summary.memory;
+    assert_eq!(memory.blocks, 2);
+    assert!(memory.block_envs.iter().all(|b| b.purity == 1.0));
+    let decisions: Vec<_> = out.record.summary.episodes[1..]
+        .iter()
+        .map(|e| (e.memory_decision.action, e.memory_decision.block))
+        .collect();
+    assert_eq!(
+        decisions,
+        [
+            (MemoryAction::Merged, 0),
+            (MemoryAction::Inserted, 1),
+            (MemoryAction::Merged, 0)
+        ]
+    );
+    assert!(
+        out.record.summary.episodes[1..]
+            .iter()
+            .all(|e| !e.memory_decision.tests.is_empty())
+    );
     Ok(())
 }

@@ -250,6 +250,31 @@ impl Memory {
     /// both ways against every block, merges it into the block with the largest smaller p-value
     /// when both exceed the threshold (retraining that block on the union), otherwise inserts it.
     pub fn end_episode(&mut self, data: Dataset, episode: usize, seed: u64) -> Result<Decision> {
+        self.update(data, episode, seed, None)
+    }
+
+    /// The known-environment baseline of [`Memory::end_episode`]: the tests are run and recorded
+    /// as usual, but the candidate merges into `same_as` (the block of the episode's true
+    /// environment) or, when that is `None`, is inserted. An upper bound for memory development,
+    /// for comparison only: it reads a label the agent is never given.
+    pub fn end_episode_known(
+        &mut self,
+        data: Dataset,
+        episode: usize,
+        seed: u64,
+        same_as: Option<usize>,
+    ) -> Result<Decision> {
+        self.update(data, episode, seed, Some(same_as))
+    }
+
+    /// [`Memory::end_episode`] (`known` = `None`) or [`Memory::end_episode_known`].
+    fn update(
+        &mut self,
+        data: Dataset,
+        episode: usize,
+        seed: u64,
+        known: Option<Option<usize>>,
+    ) -> Result<Decision> {
         if data.rows() == 0 {
             return Err(Error::config(
                 "memory",
@@ -269,18 +294,29 @@ impl Memory {
             )?);
         }
         let threshold = self.config.p_value_threshold;
-        let best = tests
-            .iter()
-            .filter(|t| t.min_p() > threshold)
-            .max_by(|a, b| a.min_p().total_cmp(&b.min_p()))
-            .cloned();
+        let best = match known {
+            Some(same_as) => same_as.map(|id| (id, "known environment: its block".to_string())),
+            None => tests
+                .iter()
+                .filter(|t| t.min_p() > threshold)
+                .max_by(|a, b| a.min_p().total_cmp(&b.min_p()))
+                .map(|t| {
+                    (
+                        t.block,
+                        format!(
+                            "both p-values against block {} exceed {threshold} (forward {:.3}, backward {:.3})",
+                            t.block, t.p_forward, t.p_backward
+                        ),
+                    )
+                }),
+        };
         match best {
-            Some(t) => {
+            Some((target, reason)) => {
                 let index = self
                     .blocks
                     .iter()
-                    .position(|b| b.id == t.block)
-                    .ok_or_else(|| Error::config("memory", "tested block vanished"))?;
+                    .position(|b| b.id == target)
+                    .ok_or_else(|| Error::config("memory", format!("no block {target}")))?;
                 let merged = union(&self.blocks[index].data, &data)?;
                 let (model, loss) = self.train(&merged, seed)?;
                 let block = &mut self.blocks[index];
@@ -292,19 +328,18 @@ impl Memory {
                 block.model = model;
                 block.data = merged;
                 block.train_loss = loss;
-                self.last_used = Some(t.block);
+                self.last_used = Some(target);
                 Ok(Decision {
                     action: DecisionKind::Merged,
-                    block: t.block,
-                    reason: format!(
-                        "both p-values against block {} exceed {threshold} (forward {:.3}, backward {:.3})",
-                        t.block, t.p_forward, t.p_backward
-                    ),
+                    block: target,
+                    reason,
                     tests,
                 })
             }
             None => {
-                let reason = if tests.is_empty() {
+                let reason = if known.is_some() {
+                    "known environment: not met before".to_string()
+                } else if tests.is_empty() {
                     "the memory was empty".to_string()
                 } else {
                     let best = tests
