@@ -54,7 +54,6 @@ fn summary_json_has_the_agreed_keys() -> anyhow::Result<()> {
         "episodes",
         "memory",
         "metrics",
-        "runtime_s",
     ] {
         assert!(v.get(key).is_some(), "summary.json lacks `{key}`");
     }

@@ -9,7 +9,7 @@ use mneme::env::arm::Variant;
 use mneme::experiment::{
     ExperimentConfig, ScheduleKind, default_run_dir, run as run_experiment, write_run_folder,
 };
-use mneme::report::Summary;
+use mneme::report::{RunTiming, Summary};
 
 /// Arguments of `mneme run`.
 #[derive(Args)]
@@ -67,7 +67,7 @@ fn resolve(args: &RunArgs) -> Result<ExperimentConfig> {
 }
 
 /// Prints the per-episode table and the headline metrics.
-pub fn print_summary(s: &Summary) {
+fn print_summary(s: &Summary, timing: Option<&RunTiming>) {
     println!("episode  env  kind     reached   final dist  blocks used            memory");
     for e in &s.episodes {
         let mut used: Vec<usize> = e.blocks_used.clone();
@@ -88,14 +88,14 @@ pub fn print_summary(s: &Summary) {
     }
     let m = &s.metrics;
     println!(
-        "success rate {:.0}% | blocks {} (redundant {}) | switch detection median {} | {:.1} s",
+        "success rate {:.0}% | blocks {} (redundant {}) | switch detection median {} | {}",
         100.0 * m.success_rate,
         s.memory.blocks,
         m.redundant_blocks,
         m.switch_detection_steps
             .median
             .map_or("-".into(), |v| format!("{v} steps")),
-        s.runtime_s
+        timing.map_or("-".into(), |t| format!("{:.1} s", t.runtime_s))
     );
     for b in &s.memory.block_envs {
         println!(
@@ -130,7 +130,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     })?;
     bar.finish_and_clear();
     write_run_folder(&dir, &config, &output)?;
-    print_summary(&output.record.summary);
+    print_summary(&output.record.summary, output.record.timing.as_ref());
     println!("run folder: {}", dir.display());
     Ok(())
 }

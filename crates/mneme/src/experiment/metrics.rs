@@ -10,7 +10,7 @@ use crate::env::arm::{Arm3, Variant};
 use crate::memory::{Decision, DecisionKind};
 use crate::report::{
     BlockEnv, ChiSquareTest, EpisodeKind, EpisodeSummary, MemoryAction, MemoryDecision,
-    MemorySummary, Metrics, RunData, Summary, SwitchDetection, SwitchEpisode,
+    MemorySummary, Metrics, RunData, RunTiming, Summary, SwitchDetection, SwitchEpisode,
 };
 
 /// Transitions per environment in each block, after the first `episodes` episodes.
@@ -189,8 +189,11 @@ pub(crate) fn summarise(
             block_envs,
         },
         metrics,
-        runtime_s,
     };
     let steps = logs.into_iter().flat_map(|l| l.steps).collect();
-    RunData { summary, steps }
+    RunData {
+        summary,
+        steps,
+        timing: Some(RunTiming { runtime_s }),
+    }
 }

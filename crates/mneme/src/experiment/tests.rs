@@ -42,9 +42,12 @@ fn same_seed_gives_the_same_run() -> Result<()> {
             .iter()
             .all(|e| e.blocks_used.len() == 20)
     );
-    // Wall-clock fields are the only ones allowed to differ.
+    // summary.json is identical byte for byte; wall-clock fields (timing.json, each step's
+    // planning time) are the only ones allowed to differ.
+    let json = |o: &RunOutput| serde_json::to_string(&o.record.summary).unwrap_or_default();
+    assert_eq!(json(&a), json(&b));
     for out in [&mut a, &mut b] {
-        out.record.summary.runtime_s = 0.0;
+        out.record.timing = None;
         for s in &mut out.record.steps {
             s.plan_ms = 0.0;
         }

@@ -7,6 +7,13 @@ use super::figure::{ALL_EPISODES_UP_TO, MAX_PANELS, select_episodes};
 use super::record::{EpisodeKind, EpisodeSummary, RunData};
 use super::style::{EnvColours, escape, num, prob};
 
+/// The run's wall-clock time, when its folder recorded one.
+fn runtime(run: &RunData) -> String {
+    run.timing
+        .as_ref()
+        .map_or("n/a".into(), |t| format!("{} s", num(t.runtime_s, 1)))
+}
+
 const CSS: &str = r#"
 body { font-family: "DejaVu Sans", "Helvetica Neue", Arial, sans-serif; color: #222; margin: 24px auto; max-width: 1180px; padding: 0 16px; line-height: 1.4; }
 h1 { font-size: 24px; margin-bottom: 4px; }
@@ -55,11 +62,11 @@ pub fn report_html(run: &RunData, figure_svg: &str) -> String {
     h.push_str("<h1>mneme run report</h1>\n");
     let _ = writeln!(
         h,
-        "<p class=\"meta\">seed {} · {} episodes · schedule {} · runtime {} s</p>",
+        "<p class=\"meta\">seed {} · {} episodes · schedule {} · runtime {}</p>",
         s.seed,
         s.episodes.len(),
         escape(&s.schedule.join(" ")),
-        num(s.runtime_s, 1)
+        runtime(run)
     );
     metrics(&mut h, run, &envs);
     figure(&mut h, run, figure_svg);
@@ -112,7 +119,7 @@ fn metrics(h: &mut String, run: &RunData, envs: &EnvColours) {
                 .median
                 .map_or("n/a".into(), |v| num(v, 1)),
         ),
-        ("runtime", format!("{} s", num(s.runtime_s, 1))),
+        ("runtime", runtime(run)),
     ];
     for (name, value) in rows {
         let _ = writeln!(

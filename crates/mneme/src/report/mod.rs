@@ -1,8 +1,9 @@
 //! The run record and what is made from it: the paper's Fig. 1 (SVG and PNG) and a
 //! self-contained HTML report.
 //!
-//! A run folder holds `summary.json` ([`Summary`]) and `steps.csv` ([`StepRecord`] rows); the
-//! experiment runner writes them with [`save_run`], and [`render_run`] turns a folder into
+//! A run folder holds `summary.json` ([`Summary`]), `steps.csv` ([`StepRecord`] rows) and
+//! `timing.json` ([`RunTiming`]); the experiment runner writes them with [`save_run`], and
+//! [`render_run`] turns a folder into
 //! `figure.svg`, `figure.png` and `report.html` (what `mneme report RUN_DIR` does).
 //!
 //! ```
@@ -31,8 +32,8 @@ pub use html::report_html;
 pub use png::svg_to_png;
 pub use record::{
     BlockEnv, ChiSquareTest, EpisodeKind, EpisodeSummary, MemoryAction, MemoryDecision,
-    MemorySummary, Metrics, RunData, STEPS_FILE, SUMMARY_FILE, Summary, SwitchDetection,
-    SwitchEpisode, load_run, read_summary, save_run, write_summary,
+    MemorySummary, Metrics, RunData, RunTiming, STEPS_FILE, SUMMARY_FILE, Summary, SwitchDetection,
+    SwitchEpisode, TIMING_FILE, load_run, read_summary, save_run, write_summary,
 };
 pub use sample::sample_run;
 pub use steps::{

@@ -18,6 +18,9 @@ use crate::{Error, Result};
 pub const SUMMARY_FILE: &str = "summary.json";
 /// File name of the per-step table inside a run folder.
 pub const STEPS_FILE: &str = "steps.csv";
+/// File name of the run's wall-clock timing inside a run folder (kept out of `summary.json`,
+/// so that the same seed gives a byte-identical summary).
+pub const TIMING_FILE: &str = "timing.json";
 
 /// `summary.json`: the whole run at episode granularity.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -37,6 +40,11 @@ pub struct Summary {
     pub memory: MemorySummary,
     /// Headline metrics.
     pub metrics: Metrics,
+}
+
+/// `timing.json`: how long the run took (varies from run to run, unlike everything else).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunTiming {
     /// Wall-clock time of the whole run in seconds.
     #[serde(deserialize_with = "f64_or_nan")]
     pub runtime_s: f64,
@@ -212,6 +220,8 @@ pub struct RunData {
     pub summary: Summary,
     /// `steps.csv`, in file order.
     pub steps: Vec<StepRecord>,
+    /// `timing.json`, when the folder has one.
+    pub timing: Option<RunTiming>,
 }
 
 impl RunData {
@@ -262,10 +272,20 @@ pub fn read_summary(path: &Path) -> Result<Summary> {
     })
 }
 
-/// Writes `summary.json` and `steps.csv` into `dir` (which must exist).
+/// Writes `summary.json`, `steps.csv` and (when known) `timing.json` into `dir` (which must
+/// exist).
 pub fn save_run(dir: &Path, run: &RunData) -> Result<()> {
     write_summary(&dir.join(SUMMARY_FILE), &run.summary)?;
-    write_steps_csv(&dir.join(STEPS_FILE), &run.steps)
+    write_steps_csv(&dir.join(STEPS_FILE), &run.steps)?;
+    if let Some(timing) = &run.timing {
+        let path = dir.join(TIMING_FILE);
+        let text = serde_json::to_string_pretty(timing).map_err(|e| Error::Corrupt {
+            path: path.clone(),
+            reason: format!("cannot serialise the timing: {e}"),
+        })?;
+        atomic_write(&path, format!("{text}\n").as_bytes())?;
+    }
+    Ok(())
 }
 
 /// Loads a run folder: `summary.json` and `steps.csv`, checked against each other.
@@ -284,7 +304,21 @@ pub fn load_run(dir: &Path) -> Result<RunData> {
     let summary = read_summary(&summary_path)?;
     let steps = read_steps_csv(&steps_path)?;
     check_consistent(&summary, &steps, &summary_path, &steps_path)?;
-    Ok(RunData { summary, steps })
+    let timing_path = dir.join(TIMING_FILE);
+    let timing = if timing_path.exists() {
+        let text = fs::read_to_string(&timing_path).map_err(|e| Error::io(&timing_path, e))?;
+        Some(serde_json::from_str(&text).map_err(|e| Error::Corrupt {
+            path: timing_path.clone(),
+            reason: format!("not a mneme run timing: {e}"),
+        })?)
+    } else {
+        None
+    };
+    Ok(RunData {
+        summary,
+        steps,
+        timing,
+    })
 }
 
 /// The checks the report relies on: episodes numbered 0..n in order, every step's episode

@@ -5,7 +5,7 @@
 
 use super::record::{
     BlockEnv, ChiSquareTest, EpisodeKind, EpisodeSummary, MemoryAction, MemoryDecision,
-    MemorySummary, Metrics, RunData, Summary, SwitchDetection, SwitchEpisode,
+    MemorySummary, Metrics, RunData, RunTiming, Summary, SwitchDetection, SwitchEpisode,
 };
 use super::steps::StepRecord;
 use crate::env::arm::kinematics::end_effector;
@@ -80,9 +80,12 @@ pub fn sample_run() -> RunData {
                 median: Some(2.0),
             },
         },
-        runtime_s: 12.5,
     };
-    RunData { summary, steps }
+    RunData {
+        summary,
+        steps,
+        timing: Some(RunTiming { runtime_s: 12.5 }),
+    }
 }
 
 fn plan(
