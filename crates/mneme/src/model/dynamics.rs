@@ -6,16 +6,18 @@
 //! activation fused), one head GEMM per particle over `[B^(k) | W_c]` (the sampled mean head and
 //! the covariance head together; the network's own trained mean head is skipped), the precision
 //! diagonal transformed column-wise, and a p x p triangular solve per row for the noise, whose
-//! standard normals come from one concrete ChaCha8 stream per call seeded from the caller's `rng`.
+//! standard normals come in bulk (vectorised Box-Muller) from one concrete ChaCha8 stream per
+//! call seeded from the caller's `rng`. The whole step runs compiled for AVX-512 where the CPU
+//! has it (see [`super::gemm::Kernel`]).
 
-use rand::{Rng, RngCore, SeedableRng};
+use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use super::WorldModel;
+use super::gemm::{Kernel, dispatch};
 use super::layout::{tri_index, tri_len};
-use super::math::{exp_f32, ln_f32, softplus};
+use super::math::{exp_f32, fill_standard_normals, softplus};
 use crate::env::InputTransform;
 use crate::plan::{DynamicsModel, Scratch};
 use crate::{Error, Result};
@@ -208,9 +210,34 @@ impl DynamicsModel for WorldDynamics<'_> {
 impl WorldDynamics<'_> {
     /// [`DynamicsModel::step`], timing its parts when `times` is given: adds the seconds spent
     /// in the input transform and feature map, in the heads, and in the noise and the output to
-    /// `times[0]`, `[1]`, `[2]`.
+    /// `times[0]`, `[1]`, `[2]`. Runs compiled for AVX-512 where the CPU has it.
     #[allow(clippy::too_many_arguments)]
     fn step_timed(
+        &self,
+        states: &[f32],
+        actions: &[f32],
+        num_particles: usize,
+        next: &mut [f32],
+        scratch: &mut Scratch,
+        rng: &mut dyn RngCore,
+        times: Option<&mut [f64; 3]>,
+    ) -> Result<()> {
+        dispatch(StepKernel {
+            dynamics: self,
+            states,
+            actions,
+            num_particles,
+            next,
+            scratch,
+            rng,
+            times,
+        })
+    }
+
+    /// The body of [`Self::step_timed`]; `WIDE`: see [`Kernel`].
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn step_impl<const WIDE: bool>(
         &self,
         states: &[f32],
         actions: &[f32],
@@ -264,14 +291,14 @@ impl WorldDynamics<'_> {
                 row.fill(0.0);
             }
         }
-        let features = self.net.features(x, h0, h1);
+        let features = self.net.features::<WIDE>(x, h0, h1);
         lap(&mut times, 0);
         let k_in = self.net.k_in;
         let head_len = (k_in + 1) * cols;
         for k in 0..num_particles {
             let head = &self.heads[k * head_len..(k + 1) * head_len];
             let (weight, bias) = head.split_at(k_in * cols);
-            dense(
+            dense::<WIDE>(
                 &features[k * m * k_in..(k + 1) * m * k_in],
                 k_in,
                 weight,
@@ -286,8 +313,7 @@ impl WorldDynamics<'_> {
             let (diag, rest) = rest.split_at_mut(2 * m);
             let z = &mut rest[..n * p];
             let mut local = ChaCha8Rng::seed_from_u64(rng.next_u64());
-            z.iter_mut()
-                .for_each(|v| *v = local.sample::<f32, _>(StandardNormal));
+            fill_standard_normals(&mut local, z);
             for block in out.chunks_exact_mut(m * cols) {
                 self.invert_diagonal(block, cols, diag);
             }
@@ -359,10 +385,40 @@ impl WorldDynamics<'_> {
     }
 }
 
+/// The arguments of one [`WorldDynamics::step_timed`], as a [`Kernel`].
+struct StepKernel<'a, 'm> {
+    dynamics: &'a WorldDynamics<'m>,
+    states: &'a [f32],
+    actions: &'a [f32],
+    num_particles: usize,
+    next: &'a mut [f32],
+    scratch: &'a mut Scratch,
+    rng: &'a mut dyn RngCore,
+    times: Option<&'a mut [f64; 3]>,
+}
+
+impl Kernel for StepKernel<'_, '_> {
+    type Output = Result<()>;
+
+    #[inline(always)]
+    fn run<const WIDE: bool>(self) -> Result<()> {
+        self.dynamics.step_impl::<WIDE>(
+            self.states,
+            self.actions,
+            self.num_particles,
+            self.next,
+            self.scratch,
+            self.rng,
+            self.times,
+        )
+    }
+}
+
 impl WorldDynamics<'_> {
     /// Replaces the raw diagonal entries of the precision factors in `block` (rows of `cols`
     /// columns, the factor from column p on) by `1 / C_jj`, with the network's diagonal
     /// transform, column by column so that exp/log vectorise over rows.
+    #[inline(always)]
     fn invert_diagonal(&self, block: &mut [f32], cols: usize, buf: &mut [f32]) {
         let p = self.state_dim();
         let m = block.len() / cols;
@@ -372,18 +428,22 @@ impl WorldDynamics<'_> {
             for (v, row) in s.iter_mut().zip(block.chunks_exact(cols)) {
                 *v = row[col];
             }
+            // Plain `for` loops (not `for_each`, a call that may stay out of line) so that they
+            // are inlined into the AVX-512 instantiation of the step.
             match &self.net.bounds {
                 None => {
+                    // 1 / C_jj with C_jj = softplus(a) + floor.
                     let floor = self.net.floor;
-                    s.iter_mut()
-                        .for_each(|v| *v = exp_f32(-ln_f32(softplus(*v) + floor)));
+                    for v in s.iter_mut() {
+                        *v = 1.0 / (softplus(*v) + floor);
+                    }
                 }
                 Some(b) => {
                     let (lo, hi) = (b[j], b[p + j]);
-                    s.iter_mut().for_each(|v| {
+                    for v in s.iter_mut() {
                         let t = hi - softplus(hi - *v);
                         *v = exp_f32(-(lo + softplus(t - lo)));
-                    });
+                    }
                 }
             }
             for (v, row) in s.iter().zip(block.chunks_exact_mut(cols)) {
@@ -573,7 +633,8 @@ mod tests {
             let mut r = ChaCha8Rng::seed_from_u64(4);
             let weights = model.posterior().sample_weights(np, &mut r);
             let mut local = ChaCha8Rng::seed_from_u64(r.next_u64());
-            let z: Vec<f32> = (0..n * p).map(|_| local.sample(StandardNormal)).collect();
+            let mut z = vec![0.0f32; n * p];
+            fill_standard_normals(&mut local, &mut z);
             let mut ws = super::super::Workspace::default();
             let f = model.network().forward(&states, &mut ws)?;
             let (d, q, m) = (f.feature_dim, tri_len(p), n / np);
@@ -602,6 +663,50 @@ mod tests {
                     );
                 }
             }
+        }
+        Ok(())
+    }
+
+    /// The step compiled for AVX-512 (where this CPU has it) and as built, and the wide and
+    /// narrow register blocks, give bitwise the same next states.
+    #[test]
+    fn every_instantiation_of_the_step_gives_the_same_bits() -> Result<()> {
+        let data = sample(400, 83);
+        for (layers, width) in [(3, 64), (2, 20)] {
+            let mut cfg = ModelConfig::default();
+            cfg.network.hidden_layers = layers;
+            cfg.network.hidden_width = width;
+            cfg.train.max_epochs = 3;
+            let (model, _) = WorldModel::fit(&cfg, &data)?;
+            let mut dynamics = WorldDynamics::new(&model, fixture_transform(), RolloutNoise::Full)?;
+            let (n, np) = (45, 3);
+            let states: Vec<f32> = (0..2 * n).map(|i| (i as f32 * 0.29).cos()).collect();
+            dynamics.begin_rollout(np, &mut ChaCha8Rng::seed_from_u64(5))?;
+            let run = |how: u8| -> Result<Vec<f32>> {
+                let mut next = vec![0.0f32; 2 * n];
+                let mut scratch = Scratch::default();
+                let mut rng = ChaCha8Rng::seed_from_u64(6);
+                let kernel = StepKernel {
+                    dynamics: &dynamics,
+                    states: &states,
+                    actions: &[],
+                    num_particles: np,
+                    next: &mut next,
+                    scratch: &mut scratch,
+                    rng: &mut rng,
+                    times: None,
+                };
+                match how {
+                    0 => kernel.run::<false>(),
+                    1 => kernel.run::<true>(),
+                    _ => dispatch(kernel),
+                }?;
+                Ok(next)
+            };
+            let narrow = run(0)?;
+            assert!(narrow.iter().all(|v| v.is_finite()));
+            assert_eq!(narrow, run(1)?, "{layers}x{width} wide blocks");
+            assert_eq!(narrow, run(2)?, "{layers}x{width} dispatched");
         }
         Ok(())
     }

@@ -1,4 +1,6 @@
-//! The one audited wrapper around the f32 GEMM kernel (matrixmultiply), and the GEMM rate probe.
+//! The audited unsafe code of the f32 kernels: the wrapper around the network's GEMM
+//! (matrixmultiply), the dispatch that runs the rollout's kernels compiled for AVX-512 where the
+//! CPU has it ([`dispatch`]), and the GEMM rate probe.
 //!
 //! matrixmultiply vs faer, measured on this machine, single core, f32, row-major operands at the
 //! network's shapes (`m x k x n`, GFLOP/s, best of 7, two runs, `target-cpu=x86-64-v3`):
@@ -186,6 +188,59 @@ fn small_m(alpha: f32, a: Mat<'_>, b: Mat<'_>, beta: f32, c: MatMut<'_>) {
             }
         }
     }
+}
+
+/// Code that [`dispatch`] runs compiled for the widest vector instruction set this CPU has.
+///
+/// The build targets x86-64-v3 (AVX2 + FMA, 8 f32 lanes); this machine's cores also run AVX-512
+/// (16 lanes, twice the FMA throughput: 170 vs 88 GFLOP/s peak measured on one core), which
+/// matrixmultiply already uses at run time. A kernel is written once, in safe portable code that
+/// auto-vectorises, with its register blocks chosen by `WIDE` (true when compiled for
+/// AVX-512). Only code inlined into [`Kernel::run`] (`#[inline(always)]` all the way down) is
+/// compiled for AVX-512; anything it calls out of line runs as built.
+///
+/// Both instantiations do the same IEEE operations per element in the same order (vector width
+/// does not change a lane's arithmetic), so they give bitwise the same results.
+pub(crate) trait Kernel {
+    /// What the kernel returns.
+    type Output;
+    /// Runs the kernel; `WIDE`: compiled for AVX-512 (16-lane registers, 32 of them).
+    fn run<const WIDE: bool>(self) -> Self::Output;
+}
+
+/// Whether this CPU has the AVX-512 subsets [`dispatch`] compiles for (cached by std).
+pub(crate) fn has_avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx512f")
+            && std::is_x86_feature_detected!("avx512vl")
+            && std::is_x86_feature_detected!("avx512bw")
+            && std::is_x86_feature_detected!("avx512dq")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Runs `kernel` compiled for AVX-512 when the CPU has it, else as built.
+#[inline(always)]
+pub(crate) fn dispatch<K: Kernel>(kernel: K) -> K::Output {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx512() {
+        #[allow(unsafe_code)]
+        // SAFETY: `run_avx512` only enables target features, and `has_avx512` just checked that
+        // this CPU supports every one of them; the kernel itself is safe code.
+        return unsafe { run_avx512(kernel) };
+    }
+    kernel.run::<false>()
+}
+
+/// [`Kernel::run`] compiled with AVX-512 enabled.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq")]
+fn run_avx512<K: Kernel>(kernel: K) -> K::Output {
+    kernel.run::<true>()
 }
 
 /// Measures the single-core f32 GEMM rate in GFLOP/s with the kernel the network uses, at the

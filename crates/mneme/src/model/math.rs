@@ -9,7 +9,8 @@ pub(crate) fn softplus(x: f32) -> f32 {
 }
 
 /// Natural logarithm of a positive normal f32 without a libm call (Cephes `logf`: exponent split,
-/// mantissa in `[sqrt(1/2), sqrt(2))`, degree-9 polynomial; relative error below 2e-7).
+/// mantissa in `[sqrt(1/2), sqrt(2))`, degree-9 polynomial; relative error below 2e-7), with
+/// explicit fused multiply-adds (see [`exp_f32`]).
 #[inline(always)]
 pub(crate) fn ln_f32(x: f32) -> f32 {
     const C: [f32; 9] = [
@@ -30,18 +31,18 @@ pub(crate) fn ln_f32(x: f32) -> f32 {
     let e = (if small { e - 1 } else { e }) as f32;
     let m = if small { m + m - 1.0 } else { m - 1.0 };
     let z = m * m;
-    let mut poly = C[0];
-    for c in &C[1..] {
-        poly = poly * m + c;
-    }
-    let y = poly * m * z - 2.121_944_4e-4 * e - 0.5 * z;
-    m + y + 0.693_359_4 * e
+    let poly = C[1..].iter().fold(C[0], |p, &c| p.mul_add(m, c));
+    let y = e.mul_add(-2.121_944_4e-4, (poly * m).mul_add(z, -0.5 * z));
+    e.mul_add(0.693_359_4, m + y)
 }
 
 /// `e^x` in f32 without a libm call, so loops over activations vectorise: Cody-Waite range
 /// reduction `x = k ln2 + r`, a degree-6 Taylor polynomial on `|r| <= ln2 / 2` (relative error
 /// below 2e-7, about the f32 rounding), and `2^k` built from the exponent bits. Inputs are
 /// clamped to `[-87, 88]`, where `e^x` is a normal f32.
+///
+/// Written with explicit fused multiply-adds: Rust never contracts `a * b + c`, and the FMA form
+/// halves the instructions (the SiLU of a 125 x 64 block went from 3.2 to 2.1 us with AVX-512).
 #[inline(always)]
 pub(crate) fn exp_f32(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
@@ -50,16 +51,23 @@ pub(crate) fn exp_f32(x: f32) -> f32 {
     // 1.5 * 2^23: adding it rounds to an integer held in the low mantissa bits, which gives k
     // as an integer by a bit cast (a float-to-int `as` cast is saturating and does not vectorise).
     const MAGIC: f32 = 12_582_912.0;
+    // Taylor coefficients 1/6! .. 1/0!, highest first (Horner).
+    const C: [f32; 7] = [
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ];
     #[allow(clippy::manual_clamp)] // plain max/min: maps to vmaxps/vminps in vectorised loops
     let x = x.max(-87.0).min(88.0);
-    let t = x * LOG2E + MAGIC;
+    let t = x.mul_add(LOG2E, MAGIC);
     let k = t - MAGIC;
     let ki = t.to_bits().wrapping_sub(MAGIC.to_bits());
-    let r = x - k * LN2_HI - k * LN2_LO;
-    let p = 1.0
-        + r * (1.0
-            + r * (0.5
-                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    let r = k.mul_add(-LN2_LO, k.mul_add(-LN2_HI, x));
+    let p = C[1..].iter().fold(C[0], |p, &c| p.mul_add(r, c));
     f32::from_bits(ki.wrapping_add(127) << 23) * p
 }
 
@@ -69,10 +77,70 @@ pub(crate) fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + exp_f32(-x))
 }
 
+/// SiLU `x sigmoid(x)`, as `x / (1 + e^-x)` with one division (a division-free reciprocal, by
+/// Newton steps from a bit-trick estimate, was measured 1.4x slower than `vdivps` here).
+#[inline(always)]
+pub(crate) fn silu(x: f32) -> f32 {
+    x / (1.0 + exp_f32(-x))
+}
+
+/// `(sin, cos)` of the angle `2 pi t / 2^24` for `t < 2^24`, without a libm call: the nearest
+/// quarter turn is split off exactly in integers, then odd/even Taylor polynomials of degree
+/// 9/8 on `|x| <= pi / 4` (absolute error below 1e-7, the f32 rounding), then the quadrant's
+/// swap and signs as selects, so that loops over it vectorise.
+#[inline(always)]
+pub(crate) fn sin_cos_turns(t: u32) -> (f32, f32) {
+    // Quarter turns q (0..=4; 4 is a full turn, which the signs below treat as 0).
+    let q = (t + (1 << 21)) >> 22;
+    let f = (t as i32) - ((q << 22) as i32);
+    let x = f as f32 * (std::f32::consts::TAU / 16_777_216.0);
+    let x2 = x * x;
+    let sin_p = [1.0 / 362_880.0, -1.0 / 5040.0, 1.0 / 120.0, -1.0 / 6.0, 1.0]
+        .iter()
+        .fold(0.0f32, |p, &c| p.mul_add(x2, c));
+    let s = x * sin_p;
+    let c = [1.0 / 40_320.0, -1.0 / 720.0, 1.0 / 24.0, -0.5, 1.0]
+        .iter()
+        .fold(0.0f32, |p, &c| p.mul_add(x2, c));
+    let (s, c) = if q & 1 == 1 { (c, s) } else { (s, c) };
+    // sin(q pi/2 + x) is negative-signed for q = 2, 3; cos(q pi/2 + x) for q = 1, 2.
+    let sin = f32::from_bits(s.to_bits() ^ ((q & 2) << 30));
+    let cos = f32::from_bits(c.to_bits() ^ (((q + 1) & 2) << 30));
+    (sin, cos)
+}
+
+/// Fills `out` with independent standard normal samples from `rng`.
+///
+/// The Box-Muller transform of pairs of uniforms, 16 pairs at a time from one bulk draw of random
+/// bits, with [`ln_f32`] and [`sin_cos_turns`] so that it vectorises: about 10x faster than
+/// rand_distr's ziggurat drawn one at a time (which cost a fifth of a world-model rollout
+/// step). The radius uses a 23-bit uniform in (0, 1) (odd multiples of 2^-24), so samples are
+/// bounded by sqrt(48 ln 2) = 5.77 (probability 8e-9 beyond); the angle is a 24-bit uniform.
+/// Deterministic for a given `rng` state; it consumes 32 random u32 per 32 outputs (a partial
+/// last block still consumes a whole one).
+pub(crate) fn fill_standard_normals<R: rand::Rng + ?Sized>(rng: &mut R, out: &mut [f32]) {
+    const PAIRS: usize = 16;
+    let mut bits = [0u32; 2 * PAIRS];
+    let mut z = [0.0f32; 2 * PAIRS];
+    for chunk in out.chunks_mut(2 * PAIRS) {
+        rng.fill(&mut bits);
+        let (radius, angle) = bits.split_at(PAIRS);
+        let (zc, zs) = z.split_at_mut(PAIRS);
+        for i in 0..PAIRS {
+            let u = ((radius[i] >> 9) as i32 as f32 + 0.5) * (1.0 / 8_388_608.0);
+            let r = (-2.0 * ln_f32(u)).sqrt();
+            let (s, c) = sin_cos_turns(angle[i] >> 8);
+            zc[i] = r * c;
+            zs[i] = r * s;
+        }
+        chunk.copy_from_slice(&z[..chunk.len()]);
+    }
+}
+
 impl Activation {
     pub(crate) fn apply(self, x: f32) -> f32 {
         match self {
-            Activation::Silu => x * sigmoid(x),
+            Activation::Silu => silu(x),
             Activation::Tanh => x.tanh(),
             Activation::Relu => x.max(0.0),
         }
@@ -97,5 +165,90 @@ impl Activation {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Against the f64 formula over the whole useful range (beyond it the result is 0 or x to
+    /// f32 rounding): within 1e-6 relative, or 1e-30 absolute where it underflows.
+    #[test]
+    fn silu_matches_the_exact_function() {
+        let mut worst = 0.0f64;
+        for i in 0..=400_000 {
+            let x = -100.0 + 200.0 * i as f32 / 400_000.0;
+            let want = f64::from(x) / (1.0 + (-f64::from(x)).exp());
+            let got = f64::from(silu(x));
+            worst = worst.max((got - want).abs() / want.abs().max(1e-30));
+        }
+        assert!(worst < 1e-6, "worst relative error {worst:e}");
+        assert_eq!(silu(0.0), 0.0);
+        assert!(silu(f32::NAN).is_nan());
+    }
+
+    /// Every 97th of the 2^24 angles (all quadrant boundaries included) against f64 libm.
+    #[test]
+    fn sin_cos_turns_matches_libm() {
+        let mut worst = 0.0f64;
+        let ts = (0..1u32 << 24)
+            .step_by(97)
+            .chain((0..=4).map(|q| (q << 22).min((1 << 24) - 1)));
+        for t in ts {
+            let angle = std::f64::consts::TAU * f64::from(t) / 16_777_216.0;
+            let (s, c) = sin_cos_turns(t);
+            worst = worst
+                .max((f64::from(s) - angle.sin()).abs())
+                .max((f64::from(c) - angle.cos()).abs());
+        }
+        assert!(worst < 2e-7, "worst absolute error {worst:e}");
+    }
+
+    /// One million samples: mean, variance, skewness and kurtosis within 5 standard errors of
+    /// 0, 1, 0 and 3 (standard errors 1e-3, 1.4e-3, 2.4e-3, 4.9e-3), lag-1 correlation of the
+    /// stream (it interleaves the two outputs of each pair in blocks) within 5e-3, and the
+    /// Kolmogorov-Smirnov distance to the normal CDF below 1.63 / sqrt(n) (the 1% critical value).
+    #[test]
+    fn fill_standard_normals_is_standard_normal() {
+        use rand::SeedableRng;
+        use statrs::distribution::{ContinuousCDF, Normal};
+
+        let n = 1_000_000;
+        let mut z = vec![0.0f32; n];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        fill_standard_normals(&mut rng, &mut z);
+        let x: Vec<f64> = z.iter().map(|&v| f64::from(v)).collect();
+        let moment = |k: i32| x.iter().map(|v| v.powi(k)).sum::<f64>() / n as f64;
+        let (m1, m2, m3, m4) = (moment(1), moment(2), moment(3), moment(4));
+        assert!(m1.abs() < 5e-3, "mean {m1}");
+        assert!((m2 - 1.0).abs() < 7e-3, "variance {m2}");
+        assert!(m3.abs() < 1.2e-2, "skewness {m3}");
+        assert!((m4 - 3.0).abs() < 2.5e-2, "kurtosis {m4}");
+        for lag in [1, 16] {
+            let r = x.windows(lag + 1).map(|w| w[0] * w[lag]).sum::<f64>() / n as f64;
+            assert!(r.abs() < 5e-3, "lag-{lag} correlation {r}");
+        }
+        let mut sorted = x.clone();
+        sorted.sort_by(f64::total_cmp);
+        let normal = Normal::standard();
+        let ks = sorted
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| {
+                let f = normal.cdf(v);
+                (f - i as f64 / n as f64)
+                    .abs()
+                    .max(((i + 1) as f64 / n as f64 - f).abs())
+            })
+            .fold(0.0, f64::max);
+        assert!(ks < 1.63 / (n as f64).sqrt(), "KS distance {ks}");
+        // Same seed, same samples, also when drawn in pieces of whole blocks.
+        let mut again = vec![0.0f32; n];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for piece in again.chunks_mut(320) {
+            fill_standard_normals(&mut rng, piece);
+        }
+        assert_eq!(z, again);
     }
 }

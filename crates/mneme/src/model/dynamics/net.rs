@@ -4,12 +4,11 @@
 use super::super::Network;
 use super::super::config::Activation;
 use super::super::layout::tri_len;
-use super::super::math::sigmoid;
+use super::super::math::silu;
 
-/// Output columns per block of the GEMM kernel (two 8-lane vectors).
+/// Layer widths are padded to a multiple of this many columns (two 8-lane or one 16-lane
+/// vector), the narrowest register block of [`dense`].
 pub(super) const NB: usize = 16;
-/// Rows per block of the GEMM kernel.
-const MB: usize = 4;
 
 pub(super) fn pad(n: usize) -> usize {
     n.div_ceil(NB) * NB
@@ -84,8 +83,9 @@ impl RolloutNet {
     }
 
     /// Features of `n` rows of raw inputs `x` (`n x D`, z-scored in place) into `h0`/`h1`;
-    /// returns the features (`n x k_in`, without the constant).
-    pub(super) fn features<'b>(
+    /// returns the features (`n x k_in`, without the constant). `WIDE`: see [`dense`].
+    #[inline(always)]
+    pub(super) fn features<'b, const WIDE: bool>(
         &self,
         x: &'b mut [f32],
         h0: &'b mut [f32],
@@ -106,7 +106,7 @@ impl RolloutNet {
             };
             let out = &mut dst[..n * layer.n];
             let a = &src[..n * layer.k];
-            dense(
+            dense::<WIDE>(
                 a,
                 layer.k,
                 &layer.weight,
@@ -125,33 +125,24 @@ impl RolloutNet {
 }
 
 /// `c = act(a b + bias)` (bias broadcast over rows; no activation for `None`), `a` is `m x k`,
-/// `b` is `k x n` with `n` a multiple of [`NB`], `c` is `m x n`, all row-major.
+/// `b` is `k x n` with `n` a multiple of [`NB`], `c` is `m x n`, all row-major; `WIDE`: compiled
+/// for AVX-512 (see [`crate::model::gemm::Kernel`]).
 ///
 /// Why not matrixmultiply (the network's GEMM): it allocates and packs both operands on every
 /// call, which at a rollout's shapes (a few dozen rows times 64 or 32 columns) cost as much as
-/// the multiply, and allocating in the rollout's inner loop is what we avoid. An AVX-512 build of
-/// this kernel (runtime-dispatched) was measured 15% slower than this AVX2 one on this machine's
-/// cores, so there is none.
-pub(super) fn dense(
-    a: &[f32],
-    k: usize,
-    b: &[f32],
-    n: usize,
-    bias: &[f32],
-    c: &mut [f32],
-    act: Option<Activation>,
-) {
-    assert!(
-        n % NB == 0 && b.len() >= k * n && bias.len() == n && c.len() >= a.len() / k.max(1) * n,
-        "dense layer shapes"
-    );
-    dense_kernel::<MB>(a, k, b, n, bias, c, act);
-}
-
-/// Register-blocked `R x NB` kernel of [`dense`]: the accumulators stay in vector registers,
-/// fused multiply-adds over k, and the activation is applied before the block is stored.
+/// the multiply, and allocating in the rollout's inner loop is what we avoid.
+///
+/// Register blocks, measured at 125 x 64 x 64 (a rollout chunk's hidden layer) on one core of
+/// this machine, GFLOP/s without the activation: AVX2 4 x 16 80-86 (6 x 16 the same, 4 x 32 and
+/// 2 x 64 slower, out of registers); AVX-512 4 x 64 (16 accumulators) 118-143, 4 x 16 98 (4
+/// accumulators cannot hide the FMA latency). matrixmultiply's AVX-512 kernel reaches 120-139
+/// at 4096 x 64 x 64. Columns past the last multiple of 64 (the 32-wide heads) take 4 x 16
+/// blocks: 4 x 32 and 8 x 32 blocks, fast alone, were compiled to scalar code inside the
+/// step (12x slower heads), and 8 x 16 was 1.6x slower than 4 x 16. The activation runs as one
+/// pass over the output, which vectorises reliably; fused into the register block it was no
+/// faster with AVX-512 and scalarised by the compiler with AVX2 (25x slower).
 #[inline(always)]
-fn dense_kernel<const R: usize>(
+pub(super) fn dense<const WIDE: bool>(
     a: &[f32],
     k: usize,
     b: &[f32],
@@ -161,58 +152,150 @@ fn dense_kernel<const R: usize>(
     act: Option<Activation>,
 ) {
     let m = a.len() / k.max(1);
+    assert!(
+        n % NB == 0 && b.len() >= k * n && bias.len() == n && c.len() >= m * n,
+        "dense layer shapes"
+    );
     let b = &b[..k * n];
+    let c = &mut c[..m * n];
+    if WIDE {
+        let w64 = n / 64 * 64;
+        dense_cols::<4, 64>(a, k, b, bias, c, 0..w64);
+        dense_cols::<4, NB>(a, k, b, bias, c, w64..n);
+    } else {
+        dense_cols::<4, NB>(a, k, b, bias, c, 0..n);
+    }
+    if let Some(act) = act {
+        activate(act, c);
+    }
+}
+
+/// Columns `cols` (a multiple of `NB` wide) of `c = a b + bias`, in register blocks of `R` rows
+/// by `NB` columns (the last rows one at a time).
+#[inline(always)]
+fn dense_cols<const R: usize, const NB: usize>(
+    a: &[f32],
+    k: usize,
+    b: &[f32],
+    bias: &[f32],
+    c: &mut [f32],
+    cols: std::ops::Range<usize>,
+) {
+    if cols.is_empty() {
+        return;
+    }
+    let m = a.len() / k.max(1);
     let mut i = 0;
     while i + R <= m {
-        let rows: [&[f32]; R] = std::array::from_fn(|r| &a[(i + r) * k..(i + r + 1) * k]);
-        for jb in (0..n).step_by(NB) {
-            let bias_b = &bias[jb..jb + NB];
-            let mut acc = [[0.0f32; NB]; R];
-            for r in acc.iter_mut() {
-                r.copy_from_slice(bias_b);
-            }
-            for (l, brow) in b.chunks_exact(n).enumerate() {
-                let bv = &brow[jb..jb + NB];
-                for r in 0..R {
-                    let av = rows[r][l];
-                    for (acc, &bb) in acc[r].iter_mut().zip(bv) {
-                        *acc = av.mul_add(bb, *acc);
-                    }
-                }
-            }
-            for (r, accr) in acc.iter_mut().enumerate() {
-                if let Some(act) = act {
-                    activate(act, accr);
-                }
-                c[(i + r) * n + jb..(i + r) * n + jb + NB].copy_from_slice(accr);
-            }
-        }
+        tile::<R, NB>(a, k, b, bias, c, i, cols.clone());
         i += R;
     }
     for i in i..m {
-        let row = &a[i * k..(i + 1) * k];
-        for jb in (0..n).step_by(NB) {
-            let mut acc = [0.0f32; NB];
-            acc.copy_from_slice(&bias[jb..jb + NB]);
-            for (&av, brow) in row.iter().zip(b.chunks_exact(n)) {
-                for (acc, &bb) in acc.iter_mut().zip(&brow[jb..jb + NB]) {
-                    *acc = av.mul_add(bb, *acc);
+        tile::<1, NB>(a, k, b, bias, c, i, cols.clone());
+    }
+}
+
+/// Rows `i..i + R`, columns `cols` of [`dense_cols`]: per `NB`-column block, `R x NB`
+/// accumulators stay in vector registers over the fused multiply-adds along k.
+#[inline(always)]
+fn tile<const R: usize, const NB: usize>(
+    a: &[f32],
+    k: usize,
+    b: &[f32],
+    bias: &[f32],
+    c: &mut [f32],
+    i: usize,
+    cols: std::ops::Range<usize>,
+) {
+    let n = bias.len();
+    let rows: [&[f32]; R] = std::array::from_fn(|r| &a[(i + r) * k..(i + r + 1) * k]);
+    for jb in cols.step_by(NB) {
+        let mut acc = [[0.0f32; NB]; R];
+        for accr in acc.iter_mut() {
+            accr.copy_from_slice(&bias[jb..jb + NB]);
+        }
+        for (l, brow) in b.chunks_exact(n).enumerate() {
+            let bv = &brow[jb..jb + NB];
+            for (accr, row) in acc.iter_mut().zip(&rows) {
+                let av = row[l];
+                for (x, &y) in accr.iter_mut().zip(bv) {
+                    *x = av.mul_add(y, *x);
                 }
             }
-            if let Some(act) = act {
-                activate(act, &mut acc);
-            }
-            c[i * n + jb..i * n + jb + NB].copy_from_slice(&acc);
+        }
+        for (r, accr) in acc.iter().enumerate() {
+            c[(i + r) * n + jb..(i + r) * n + jb + NB].copy_from_slice(accr);
         }
     }
 }
 
-/// The hidden non-linearity in place, one tight loop per kind so that it vectorises.
+/// The hidden non-linearity in place, one tight loop per kind so that it vectorises (plain `for`
+/// loops: `for_each` is a call that may stay out of line, outside the AVX-512 instantiation).
 #[inline(always)]
 fn activate(act: Activation, v: &mut [f32]) {
     match act {
-        Activation::Silu => v.iter_mut().for_each(|x| *x *= sigmoid(*x)),
-        Activation::Tanh => v.iter_mut().for_each(|x| *x = x.tanh()),
-        Activation::Relu => v.iter_mut().for_each(|x| *x = x.max(0.0)),
+        Activation::Silu => {
+            for x in v {
+                *x = silu(*x);
+            }
+        }
+        Activation::Tanh => {
+            for x in v {
+                *x = x.tanh();
+            }
+        }
+        Activation::Relu => {
+            for x in v {
+                *x = x.max(0.0);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Both blockings against a naive f64 product, for row counts around the register block and
+    /// widths with and without a 64-column part.
+    #[test]
+    fn dense_matches_a_naive_product() {
+        for (m, k, n) in [
+            (1, 3, 16),
+            (7, 12, 64),
+            (9, 64, 32),
+            (13, 20, 80),
+            (5, 65, 128),
+        ] {
+            let a: Vec<f32> = (0..m * k).map(|i| (i as f32 * 0.37).sin()).collect();
+            let b: Vec<f32> = (0..k * n).map(|i| (i as f32 * 0.11).cos()).collect();
+            let bias: Vec<f32> = (0..n).map(|j| j as f32 * 0.01 - 0.2).collect();
+            let naive = |i: usize, j: usize| {
+                let dot: f64 = (0..k)
+                    .map(|l| f64::from(a[i * k + l]) * f64::from(b[l * n + j]))
+                    .sum();
+                dot + f64::from(bias[j])
+            };
+            let (mut narrow, mut wide) = (vec![0.0f32; m * n], vec![0.0f32; m * n]);
+            dense::<false>(&a, k, &b, n, &bias, &mut narrow, None);
+            dense::<true>(&a, k, &b, n, &bias, &mut wide, None);
+            for i in 0..m {
+                for j in 0..n {
+                    let want = naive(i, j);
+                    let got = f64::from(narrow[i * n + j]);
+                    assert!(
+                        (got - want).abs() < 1e-4,
+                        "{m}x{k}x{n} ({i}, {j}): {got} vs {want}"
+                    );
+                }
+            }
+            // Same FMAs per element in the same order: bitwise equal.
+            assert_eq!(narrow, wide, "{m}x{k}x{n}");
+            let mut act = narrow.clone();
+            dense::<true>(&a, k, &b, n, &bias, &mut act, Some(Activation::Silu));
+            for (x, y) in act.iter().zip(&narrow) {
+                assert_eq!(*x, silu(*y));
+            }
+        }
     }
 }
