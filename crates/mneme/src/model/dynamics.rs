@@ -26,8 +26,11 @@ mod net;
 
 use net::{RolloutNet, dense, pad};
 
-/// Largest state dimension a rollout supports (the noise solve uses a stack buffer).
+/// Largest state dimension a rollout supports.
 pub const MAX_OUTPUTS: usize = 32;
+
+/// Rows the noise of a step is computed for at a time (one 16-lane vector per quantity).
+const NOISE_ROWS: usize = 16;
 
 /// What a rollout samples.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -273,7 +276,8 @@ impl WorldDynamics<'_> {
         let (w, cols) = (self.net.max_width(), self.head_cols());
         let m = n / num_particles;
         let full = self.noise == RolloutNoise::Full;
-        let need = n * (dim + 2 * w + cols) + if full { 2 * m + n * p } else { 0 };
+        let noise = n * p + (tri_len(p) + 2 * p) * NOISE_ROWS;
+        let need = n * (dim + 2 * w + cols) + if full { noise } else { 0 };
         let buf = &mut scratch.f32;
         if buf.len() < need {
             buf.resize(need, 0.0);
@@ -310,26 +314,10 @@ impl WorldDynamics<'_> {
         }
         lap(&mut times, 1);
         if full {
-            let (diag, rest) = rest.split_at_mut(2 * m);
-            let z = &mut rest[..n * p];
+            let (z, work) = rest.split_at_mut(n * p);
             let mut local = ChaCha8Rng::seed_from_u64(rng.next_u64());
             fill_standard_normals(&mut local, z);
-            for block in out.chunks_exact_mut(m * cols) {
-                self.invert_diagonal(block, cols, diag);
-            }
-            let mut eps = [0.0f32; MAX_OUTPUTS];
-            for (row, zr) in out.chunks_exact_mut(cols).zip(z.chunks_exact(p)) {
-                let (y, c) = row.split_at_mut(p);
-                // e = C^-T z: back substitution with the packed lower factor, whose diagonal
-                // now holds 1 / C_jj.
-                for j in (0..p).rev() {
-                    let s: f32 = (j + 1..p).map(|k| c[tri_index(k, j)] * eps[k]).sum();
-                    eps[j] = (zr[j] - s) * c[tri_index(j, j)];
-                }
-                for (v, e) in y.iter_mut().zip(&eps) {
-                    *v += e;
-                }
-            }
+            self.add_noise(out, cols, z, &mut work[..(tri_len(p) + 2 * p) * NOISE_ROWS]);
         }
         for ((o, s), y) in next
             .chunks_exact_mut(p)
@@ -415,39 +403,81 @@ impl Kernel for StepKernel<'_, '_> {
 }
 
 impl WorldDynamics<'_> {
-    /// Replaces the raw diagonal entries of the precision factors in `block` (rows of `cols`
-    /// columns, the factor from column p on) by `1 / C_jj`, with the network's diagonal
-    /// transform, column by column so that exp/log vectorise over rows.
+    /// Adds the aleatoric noise `e = C^-T z` to the p mean outputs of each row of `out` (rows
+    /// of `cols`: the means, then the raw packed lower factor C of the precision, whose
+    /// diagonal gets the network's transform here); `z` holds p standard normals per row.
+    ///
+    /// Rows go [`NOISE_ROWS`] at a time, transposed into `work` (one vector of rows per factor
+    /// entry, lanes past the last row zero), so that the diagonal transform and the back
+    /// substitution vectorise across rows: row by row, with blocks of a particle's 16-25 rows
+    /// per column, they cost 3.9 ms of a 16 ms control step (the transcendental functions
+    /// mostly in scalar remainder loops).
     #[inline(always)]
-    fn invert_diagonal(&self, block: &mut [f32], cols: usize, buf: &mut [f32]) {
+    fn add_noise(&self, out: &mut [f32], cols: usize, z: &[f32], work: &mut [f32]) {
+        const G: usize = NOISE_ROWS;
         let p = self.state_dim();
-        let m = block.len() / cols;
-        let s = &mut buf[..m];
-        for j in 0..p {
-            let col = p + tri_index(j, j);
-            for (v, row) in s.iter_mut().zip(block.chunks_exact(cols)) {
-                *v = row[col];
-            }
-            // Plain `for` loops (not `for_each`, a call that may stay out of line) so that they
-            // are inlined into the AVX-512 instantiation of the step.
-            match &self.net.bounds {
-                None => {
-                    // 1 / C_jj with C_jj = softplus(a) + floor.
-                    let floor = self.net.floor;
-                    for v in s.iter_mut() {
-                        *v = 1.0 / (softplus(*v) + floor);
-                    }
-                }
-                Some(b) => {
-                    let (lo, hi) = (b[j], b[p + j]);
-                    for v in s.iter_mut() {
-                        let t = hi - softplus(hi - *v);
-                        *v = exp_f32(-(lo + softplus(t - lo)));
-                    }
+        let (ct, rest) = work.split_at_mut(tri_len(p) * G);
+        let (zt, eps) = rest.split_at_mut(p * G);
+        for (rows, zr) in out.chunks_mut(G * cols).zip(z.chunks(G * p)) {
+            let g = rows.len() / cols;
+            for (e, v) in ct.chunks_exact_mut(G).enumerate() {
+                for (r, x) in v.iter_mut().enumerate() {
+                    *x = if r < g { rows[r * cols + p + e] } else { 0.0 };
                 }
             }
-            for (v, row) in s.iter().zip(block.chunks_exact_mut(cols)) {
-                row[col] = *v;
+            for (j, v) in zt.chunks_exact_mut(G).enumerate() {
+                for (r, x) in v.iter_mut().enumerate() {
+                    *x = if r < g { zr[r * p + j] } else { 0.0 };
+                }
+            }
+            for j in 0..p {
+                let d = tri_index(j, j) * G;
+                self.inverse_diagonal(j, &mut ct[d..d + G]);
+            }
+            // Back substitution with the packed lower factor, whose diagonal holds 1 / C_jj.
+            for j in (0..p).rev() {
+                let (done, later) = eps.split_at_mut((j + 1) * G);
+                let ej = &mut done[j * G..];
+                ej.copy_from_slice(&zt[j * G..(j + 1) * G]);
+                for (k, ek) in (j + 1..p).zip(later.chunks_exact(G)) {
+                    let c = &ct[tri_index(k, j) * G..(tri_index(k, j) + 1) * G];
+                    for ((x, &c), &e) in ej.iter_mut().zip(c).zip(ek) {
+                        *x = (-c).mul_add(e, *x);
+                    }
+                }
+                let d = &ct[tri_index(j, j) * G..(tri_index(j, j) + 1) * G];
+                for (x, &d) in ej.iter_mut().zip(d) {
+                    *x *= d;
+                }
+            }
+            for (r, row) in rows.chunks_exact_mut(cols).enumerate() {
+                for (j, y) in row[..p].iter_mut().enumerate() {
+                    *y += eps[j * G + r];
+                }
+            }
+        }
+    }
+
+    /// Replaces raw diagonal entries `v` of output j's precision factor by `1 / C_jj`, with the
+    /// network's diagonal transform (plain `for` loops, not `for_each`, a call that may stay out
+    /// of line, outside the AVX-512 instantiation).
+    #[inline(always)]
+    fn inverse_diagonal(&self, j: usize, v: &mut [f32]) {
+        match &self.net.bounds {
+            None => {
+                // C_jj = softplus(a) + floor.
+                let floor = self.net.floor;
+                for x in v {
+                    *x = 1.0 / (softplus(*x) + floor);
+                }
+            }
+            Some(b) => {
+                // C_jj = exp(lo + softplus(hi - softplus(hi - a) - lo)).
+                let (lo, hi) = (b[j], b[self.state_dim() + j]);
+                for x in v {
+                    let t = hi - softplus(hi - *x);
+                    *x = exp_f32(-(lo + softplus(t - lo)));
+                }
             }
         }
     }
