@@ -286,7 +286,21 @@ impl WorldDynamics<'_> {
         let (h0, rest) = rest.split_at_mut(n * w);
         let (h1, rest) = rest.split_at_mut(n * w);
         let (out, rest) = rest.split_at_mut(n * cols);
-        self.transform.apply_batch(states, actions, x);
+        // When every particle block has block 0's states and actions (the first step of every
+        // rollout), their features are block 0's: computed once, bitwise the same (a row's
+        // arithmetic does not depend on the other rows of the batch).
+        let same = |u: &[f32], w: usize| {
+            let (first, others) = u.split_at(m * w);
+            w == 0
+                || others
+                    .chunks_exact(m * w)
+                    .all(|b| b.iter().zip(first).all(|(x, y)| x.to_bits() == y.to_bits()))
+        };
+        let shared = num_particles > 1 && same(states, p) && same(actions, a);
+        let rows = if shared { m } else { n };
+        let x = &mut x[..rows * dim];
+        self.transform
+            .apply_batch(&states[..rows * p], &actions[..rows * a], x);
         // A diverged state gives non-finite inputs: such rows get a NaN next state (ranked last
         // by the planner) instead of failing the whole batch.
         let diverged = |s: &[f32]| s.iter().any(|v| !v.is_finite());
@@ -302,8 +316,9 @@ impl WorldDynamics<'_> {
         for k in 0..num_particles {
             let head = &self.heads[k * head_len..(k + 1) * head_len];
             let (weight, bias) = head.split_at(k_in * cols);
+            let block = if shared { 0 } else { k };
             dense::<WIDE>(
-                &features[k * m * k_in..(k + 1) * m * k_in],
+                &features[block * m * k_in..(block + 1) * m * k_in],
                 k_in,
                 weight,
                 cols,
@@ -738,6 +753,30 @@ mod tests {
             assert_eq!(narrow, run(1)?, "{layers}x{width} wide blocks");
             assert_eq!(narrow, run(2)?, "{layers}x{width} dispatched");
         }
+        Ok(())
+    }
+
+    /// Particle blocks with the same states (the first step of a rollout) share their
+    /// features: the next states are bitwise those of a batch whose blocks differ elsewhere.
+    #[test]
+    fn identical_particle_blocks_share_features_bit_for_bit() -> Result<()> {
+        let (model, transform) = fixture()?;
+        let mut dynamics = WorldDynamics::new(&model, transform, RolloutNoise::Full)?;
+        dynamics.begin_rollout(3, &mut ChaCha8Rng::seed_from_u64(7))?;
+        let block: Vec<f32> = (0..2 * 5).map(|i| (i as f32 * 0.41).sin()).collect();
+        let mut states: Vec<f32> = block.repeat(3);
+        let step = |states: &[f32]| -> Result<Vec<f32>> {
+            let mut next = vec![0.0f32; states.len()];
+            let mut rng = ChaCha8Rng::seed_from_u64(8);
+            dynamics.step(states, &[], 3, &mut next, &mut Scratch::default(), &mut rng)?;
+            Ok(next)
+        };
+        let shared = step(&states)?;
+        // One more row in block 2 differs: no sharing, and the other rows must not change.
+        states[2 * 14] += 0.5;
+        let separate = step(&states)?;
+        assert_eq!(shared[..2 * 14], separate[..2 * 14]);
+        assert_ne!(shared[2 * 14], separate[2 * 14]);
         Ok(())
     }
 
