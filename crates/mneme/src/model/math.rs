@@ -37,9 +37,11 @@ pub(crate) fn ln_f32(x: f32) -> f32 {
 }
 
 /// `e^x` in f32 without a libm call, so loops over activations vectorise: Cody-Waite range
-/// reduction `x = k ln2 + r`, a degree-6 Taylor polynomial on `|r| <= ln2 / 2` (relative error
-/// below 2e-7, about the f32 rounding), and `2^k` built from the exponent bits. Inputs are
-/// clamped to `[-87, 88]`, where `e^x` is a normal f32.
+/// reduction `x = k ln2 + r`, a degree-5 polynomial on `|r| <= ln2 / 2` (a near-minimax
+/// relative-error fit by Lawson iterations: 7.5e-8 before f32 rounding, 2.0e-7 after, measured
+/// over `[-87, 88]`; the degree-6 Taylor polynomial it replaces had 2.3e-7 with one FMA more),
+/// and `2^k` built from the exponent bits. Inputs are clamped to `[-87, 88]`, where `e^x` is a
+/// normal f32.
 ///
 /// Written with explicit fused multiply-adds: Rust never contracts `a * b + c`, and the FMA form
 /// halves the instructions (the SiLU of a 125 x 64 block went from 3.2 to 2.1 us with AVX-512).
@@ -51,15 +53,14 @@ pub(crate) fn exp_f32(x: f32) -> f32 {
     // 1.5 * 2^23: adding it rounds to an integer held in the low mantissa bits, which gives k
     // as an integer by a bit cast (a float-to-int `as` cast is saturating and does not vectorise).
     const MAGIC: f32 = 12_582_912.0;
-    // Taylor coefficients 1/6! .. 1/0!, highest first (Horner).
-    const C: [f32; 7] = [
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
-        0.5,
-        1.0,
-        1.0,
+    // Coefficients of r^5 .. r^0 (Horner).
+    const C: [f32; 6] = [
+        8.297_65e-3,
+        4.191_538e-2,
+        1.666_757_5e-1,
+        4.999_889_5e-1,
+        9.999_997e-1,
+        1.000_000_1,
     ];
     #[allow(clippy::manual_clamp)] // plain max/min: maps to vmaxps/vminps in vectorised loops
     let x = x.max(-87.0).min(88.0);
