@@ -279,10 +279,14 @@ impl<M: DynamicsModel + ?Sized, T: Task + ?Sized> Job<'_, M, T> {
         grow(&mut w.row_costs, rows).fill(0.0);
         let my_seqs = &self.sequences[seqs.start * d..seqs.end * d];
         for t in 0..self.horizon {
-            for block in w.actions[..rows * a].chunks_exact_mut(m * a) {
-                for (dst, seq) in block.chunks_exact_mut(a).zip(my_seqs.chunks_exact(d)) {
-                    dst.copy_from_slice(&seq[t * a..(t + 1) * a]);
-                }
+            // Every particle block gets the same actions: gather block 0 from the sequences
+            // (one short copy per sequence), then copy it whole into the other blocks.
+            let (first, others) = w.actions[..rows * a].split_at_mut(m * a);
+            for (dst, seq) in first.chunks_exact_mut(a).zip(my_seqs.chunks_exact(d)) {
+                dst.copy_from_slice(&seq[t * a..(t + 1) * a]);
+            }
+            for block in others.chunks_exact_mut(m * a) {
+                block.copy_from_slice(first);
             }
             let (s, u) = (&w.states[..rows * p], &w.actions[..rows * a]);
             let next = &mut w.next[..rows * p];
