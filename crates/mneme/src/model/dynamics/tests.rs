@@ -1,0 +1,294 @@
+//! Tests of the world model as a dynamics model: against the network's own forward pass, the
+//! sampled covariances, diverged rows, and bitwise agreement of every instantiation.
+
+use rand_chacha::ChaCha8Rng;
+
+use super::*;
+use crate::env::EnvSpec;
+use crate::model::synthetic::sample;
+use crate::model::{ModelConfig, WorldModel};
+
+/// The synthetic data as a 2-state, 0-action system: next = x + y.
+fn fixture() -> Result<(WorldModel, InputTransform)> {
+    let mut cfg = ModelConfig::default();
+    cfg.train.max_epochs = 40;
+    let (model, _) = WorldModel::fit(&cfg, &sample(1000, 81))?;
+    let spec = EnvSpec {
+        name: "synthetic".into(),
+        state_dim: 2,
+        action_dim: 0,
+        action_low: vec![],
+        action_high: vec![],
+        dt: 1.0,
+        angle_dims: vec![],
+    };
+    Ok((model, InputTransform::new(&spec)))
+}
+
+/// Empirical mean and covariance (2 x 2) of rows of `v` (n x 2).
+fn moments(v: &[f32]) -> ([f64; 2], [f64; 4]) {
+    let n = v.len() / 2;
+    let mut m = [0.0; 2];
+    for r in v.chunks_exact(2) {
+        m[0] += f64::from(r[0]) / n as f64;
+        m[1] += f64::from(r[1]) / n as f64;
+    }
+    let mut c = [0.0; 4];
+    for r in v.chunks_exact(2) {
+        let d = [f64::from(r[0]) - m[0], f64::from(r[1]) - m[1]];
+        for t in 0..4 {
+            c[t] += d[t / 2] * d[t % 2] / (n - 1) as f64;
+        }
+    }
+    (m, c)
+}
+
+#[test]
+fn mean_only_step_is_the_posterior_mean_prediction() -> Result<()> {
+    let (model, transform) = fixture()?;
+    let mut dynamics = WorldDynamics::new(&model, transform, RolloutNoise::MeanOnly)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    dynamics.begin_rollout(3, &mut rng)?;
+    let states: Vec<f32> = vec![0.3, -0.2, 1.0, 0.5, -1.5, 0.1];
+    let mut next = vec![0.0f32; 6];
+    dynamics.step(
+        &states,
+        &[],
+        3,
+        &mut next,
+        &mut Scratch::default(),
+        &mut rng,
+    )?;
+    let inputs: Vec<f64> = states.iter().map(|&v| f64::from(v)).collect();
+    let mean = model.predict_mean(&inputs)?;
+    for i in 0..6 {
+        let expected = inputs[i] + mean[i];
+        assert!(
+            (f64::from(next[i]) - expected).abs() < 1e-4,
+            "{i}: {} vs {expected}",
+            next[i]
+        );
+    }
+    Ok(())
+}
+
+/// Each entry of an empirical 2 x 2 covariance within 10% of the scale of `want`.
+fn assert_cov_close(c: &[f64; 4], want: &[f64], what: &str) {
+    let scale = (want[0] * want[3]).sqrt();
+    for t in [0, 1, 3] {
+        assert!(
+            (c[t] - want[t]).abs() < 0.1 * scale,
+            "{what}[{t}]: {} vs {}",
+            c[t],
+            want[t]
+        );
+    }
+}
+
+/// With one weight sample for all rows, the spread of the next state is the aleatoric
+/// covariance; with one particle per row and no aleatoric noise, it is the epistemic one.
+/// 20000 draws: relative standard error of a variance about 1%, so 10% tolerances.
+#[test]
+fn sampled_steps_have_the_aleatoric_and_epistemic_covariances() -> Result<()> {
+    let (model, transform) = fixture()?;
+    let x = [0.4f32, -0.7];
+    let pred = model.predict(&[0.4, -0.7])?;
+    let n = 20000;
+    let states: Vec<f32> = (0..n).flat_map(|_| x).collect();
+    let mut next = vec![0.0f32; 2 * n];
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut full = WorldDynamics::new(&model, transform.clone(), RolloutNoise::Full)?;
+    full.begin_rollout(1, &mut rng)?;
+    full.step(
+        &states,
+        &[],
+        1,
+        &mut next,
+        &mut Scratch::default(),
+        &mut rng,
+    )?;
+    let (_, c) = moments(&next);
+    assert_cov_close(&c, &pred.aleatoric, "aleatoric");
+    let mut epi = WorldDynamics::new(&model, transform, RolloutNoise::NoAleatoric)?;
+    epi.begin_rollout(n, &mut rng)?;
+    epi.step(
+        &states,
+        &[],
+        n,
+        &mut next,
+        &mut Scratch::default(),
+        &mut rng,
+    )?;
+    let (m, c) = moments(&next);
+    assert_cov_close(&c, &pred.epistemic, "epistemic");
+    for j in 0..2 {
+        let want = f64::from(x[j]) + pred.mean[j];
+        assert!((m[j] - want).abs() < 4.0 * (pred.epistemic[3 * j] / n as f64).sqrt() + 1e-5);
+    }
+    Ok(())
+}
+
+#[test]
+fn diverged_rows_give_nan_and_do_not_fail_the_batch() -> Result<()> {
+    let (model, transform) = fixture()?;
+    let mut dynamics = WorldDynamics::new(&model, transform, RolloutNoise::Full)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    dynamics.begin_rollout(1, &mut rng)?;
+    let mut next = vec![0.0f32; 4];
+    dynamics.step(
+        &[f32::NAN, 0.0, 0.1, 0.2],
+        &[],
+        1,
+        &mut next,
+        &mut Scratch::default(),
+        &mut rng,
+    )?;
+    assert!(next[0].is_nan() && next[1].is_nan());
+    assert!(next[2].is_finite() && next[3].is_finite());
+    Ok(())
+}
+
+/// The rollout's re-laid-out forward pass, fused heads, diagonal transform and noise solve
+/// against the network's own forward pass with the same weight sample and the same normals,
+/// for hidden widths that are and are not multiples of the kernel block, and no hidden layer.
+#[test]
+fn full_step_matches_the_network_forward_pass() -> Result<()> {
+    let data = sample(400, 82);
+    for (layers, width) in [(3, 64), (2, 20), (0, 0)] {
+        let mut cfg = ModelConfig::default();
+        cfg.network.hidden_layers = layers;
+        cfg.network.hidden_width = width;
+        cfg.train.max_epochs = 5;
+        let (model, _) = WorldModel::fit(&cfg, &data)?;
+        let transform = fixture_transform();
+        let mut dynamics = WorldDynamics::new(&model, transform, RolloutNoise::Full)?;
+        let (n, np, p) = (6, 2, 2);
+        let states: Vec<f32> = (0..n * p).map(|i| (i as f32 * 0.37).sin()).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        dynamics.begin_rollout(np, &mut rng)?;
+        let mut next = vec![0.0f32; n * p];
+        dynamics.step(
+            &states,
+            &[],
+            np,
+            &mut next,
+            &mut Scratch::default(),
+            &mut rng,
+        )?;
+
+        let mut r = ChaCha8Rng::seed_from_u64(4);
+        let weights = model.posterior().sample_weights(np, &mut r);
+        let mut local = ChaCha8Rng::seed_from_u64(r.next_u64());
+        let mut z = vec![0.0f32; n * p];
+        fill_standard_normals(&mut local, &mut z);
+        let mut ws = super::super::Workspace::default();
+        let f = model.network().forward(&states, &mut ws)?;
+        let (d, q, m) = (f.feature_dim, tri_len(p), n / np);
+        let norm = model.network().normalizer();
+        for i in 0..n {
+            let w = &weights[(i / m) * d * p..(i / m + 1) * d * p];
+            let c = &f.precision_chol[i * q..(i + 1) * q];
+            let mut e = [0.0f64; 2];
+            for j in (0..p).rev() {
+                let s: f64 = (j + 1..p)
+                    .map(|k| f64::from(c[tri_index(k, j)]) * e[k])
+                    .sum();
+                e[j] = (f64::from(z[i * p + j]) - s) / f64::from(c[tri_index(j, j)]);
+            }
+            for j in 0..p {
+                let mean: f64 = (0..d)
+                    .map(|l| f64::from(f.features[i * d + l]) * w[l * p + j])
+                    .sum();
+                let want =
+                    f64::from(states[i * p + j]) + norm.y_mean[j] + norm.y_std[j] * (mean + e[j]);
+                let got = f64::from(next[i * p + j]);
+                assert!(
+                    (got - want).abs() < 1e-4 * (1.0 + want.abs()),
+                    "{layers}x{width} row {i} output {j}: {got} vs {want}"
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The step compiled for AVX-512 (where this CPU has it) and as built, and the wide and
+/// narrow register blocks, give bitwise the same next states.
+#[test]
+fn every_instantiation_of_the_step_gives_the_same_bits() -> Result<()> {
+    let data = sample(400, 83);
+    for (layers, width) in [(3, 64), (2, 20)] {
+        let mut cfg = ModelConfig::default();
+        cfg.network.hidden_layers = layers;
+        cfg.network.hidden_width = width;
+        cfg.train.max_epochs = 3;
+        let (model, _) = WorldModel::fit(&cfg, &data)?;
+        let mut dynamics = WorldDynamics::new(&model, fixture_transform(), RolloutNoise::Full)?;
+        let (n, np) = (45, 3);
+        let states: Vec<f32> = (0..2 * n).map(|i| (i as f32 * 0.29).cos()).collect();
+        dynamics.begin_rollout(np, &mut ChaCha8Rng::seed_from_u64(5))?;
+        let run = |how: u8| -> Result<Vec<f32>> {
+            let mut next = vec![0.0f32; 2 * n];
+            let mut scratch = Scratch::default();
+            let mut rng = ChaCha8Rng::seed_from_u64(6);
+            let kernel = StepKernel {
+                dynamics: &dynamics,
+                states: &states,
+                actions: &[],
+                num_particles: np,
+                next: &mut next,
+                scratch: &mut scratch,
+                rng: &mut rng,
+                times: None,
+            };
+            match how {
+                0 => kernel.run::<false>(),
+                1 => kernel.run::<true>(),
+                _ => dispatch(kernel),
+            }?;
+            Ok(next)
+        };
+        let narrow = run(0)?;
+        assert!(narrow.iter().all(|v| v.is_finite()));
+        assert_eq!(narrow, run(1)?, "{layers}x{width} wide blocks");
+        assert_eq!(narrow, run(2)?, "{layers}x{width} dispatched");
+    }
+    Ok(())
+}
+
+/// Particle blocks with the same states (the first step of a rollout) share their
+/// features: the next states are bitwise those of a batch whose blocks differ elsewhere.
+#[test]
+fn identical_particle_blocks_share_features_bit_for_bit() -> Result<()> {
+    let (model, transform) = fixture()?;
+    let mut dynamics = WorldDynamics::new(&model, transform, RolloutNoise::Full)?;
+    dynamics.begin_rollout(3, &mut ChaCha8Rng::seed_from_u64(7))?;
+    let block: Vec<f32> = (0..2 * 5).map(|i| (i as f32 * 0.41).sin()).collect();
+    let mut states: Vec<f32> = block.repeat(3);
+    let step = |states: &[f32]| -> Result<Vec<f32>> {
+        let mut next = vec![0.0f32; states.len()];
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        dynamics.step(states, &[], 3, &mut next, &mut Scratch::default(), &mut rng)?;
+        Ok(next)
+    };
+    let shared = step(&states)?;
+    // One more row in block 2 differs: no sharing, and the other rows must not change.
+    states[2 * 14] += 0.5;
+    let separate = step(&states)?;
+    assert_eq!(shared[..2 * 14], separate[..2 * 14]);
+    assert_ne!(shared[2 * 14], separate[2 * 14]);
+    Ok(())
+}
+
+fn fixture_transform() -> InputTransform {
+    let spec = EnvSpec {
+        name: "synthetic".into(),
+        state_dim: 2,
+        action_dim: 0,
+        action_low: vec![],
+        action_high: vec![],
+        dt: 1.0,
+        angle_dims: vec![],
+    };
+    InputTransform::new(&spec)
+}
