@@ -118,7 +118,9 @@ pub(crate) fn sin_cos_turns(t: u32) -> (f32, f32) {
 /// step). The radius uses a 23-bit uniform in (0, 1) (odd multiples of 2^-24), so samples are
 /// bounded by sqrt(48 ln 2) = 5.77 (probability 8e-9 beyond); the angle is a 24-bit uniform.
 /// Deterministic for a given `rng` state; it consumes 32 random u32 per 32 outputs (a partial
-/// last block still consumes a whole one).
+/// last block still consumes a whole one). Inlined, so that it runs in the AVX-512
+/// instantiation of the rollout step (16 pairs: one 16-lane vector per quantity).
+#[inline(always)]
 pub(crate) fn fill_standard_normals<R: rand::Rng + ?Sized>(rng: &mut R, out: &mut [f32]) {
     const PAIRS: usize = 16;
     let mut bits = [0u32; 2 * PAIRS];
