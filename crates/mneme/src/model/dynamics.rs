@@ -276,7 +276,7 @@ impl WorldDynamics<'_> {
         let (w, cols) = (self.net.max_width(), self.head_cols());
         let m = n / num_particles;
         let full = self.noise == RolloutNoise::Full;
-        let noise = n * p + (tri_len(p) + 2 * p) * NOISE_ROWS;
+        let noise = (tri_len(p) + 2 * p) * NOISE_ROWS;
         let need = n * (dim + 2 * w + cols) + if full { noise } else { 0 };
         let buf = &mut scratch.f32;
         if buf.len() < need {
@@ -329,10 +329,8 @@ impl WorldDynamics<'_> {
         }
         lap(&mut times, 1);
         if full {
-            let (z, work) = rest.split_at_mut(n * p);
             let mut local = ChaCha8Rng::seed_from_u64(rng.next_u64());
-            fill_standard_normals(&mut local, z);
-            self.add_noise(out, cols, z, &mut work[..(tri_len(p) + 2 * p) * NOISE_ROWS]);
+            self.add_noise(out, cols, &mut local, &mut rest[..noise]);
         }
         for ((o, s), y) in next
             .chunks_exact_mut(p)
@@ -420,31 +418,32 @@ impl Kernel for StepKernel<'_, '_> {
 impl WorldDynamics<'_> {
     /// Adds the aleatoric noise `e = C^-T z` to the p mean outputs of each row of `out` (rows
     /// of `cols`: the means, then the raw packed lower factor C of the precision, whose
-    /// diagonal gets the network's transform here); `z` holds p standard normals per row.
+    /// diagonal gets the network's transform here), with standard normals z from `rng`.
     ///
     /// Rows go [`NOISE_ROWS`] at a time, transposed into `work` (one vector of rows per factor
     /// entry, lanes past the last row zero), so that the diagonal transform and the back
     /// substitution vectorise across rows: row by row, with blocks of a particle's 16-25 rows
     /// per column, they cost 3.9 ms of a 16 ms control step (the transcendental functions
-    /// mostly in scalar remainder loops).
+    /// mostly in scalar remainder loops). The normals are drawn in that layout, `p x`
+    /// [`NOISE_ROWS`] per group of rows (`z[j][r]` for output j of row r), padding lanes
+    /// included.
     #[inline(always)]
-    fn add_noise(&self, out: &mut [f32], cols: usize, z: &[f32], work: &mut [f32]) {
+    fn add_noise(&self, out: &mut [f32], cols: usize, rng: &mut ChaCha8Rng, work: &mut [f32]) {
         const G: usize = NOISE_ROWS;
         let p = self.state_dim();
         let (ct, rest) = work.split_at_mut(tri_len(p) * G);
         let (zt, eps) = rest.split_at_mut(p * G);
-        for (rows, zr) in out.chunks_mut(G * cols).zip(z.chunks(G * p)) {
+        for rows in out.chunks_mut(G * cols) {
             let g = rows.len() / cols;
-            for (e, v) in ct.chunks_exact_mut(G).enumerate() {
-                for (r, x) in v.iter_mut().enumerate() {
-                    *x = if r < g { rows[r * cols + p + e] } else { 0.0 };
+            if g < G {
+                ct.fill(0.0);
+            }
+            for (r, row) in rows.chunks_exact(cols).enumerate() {
+                for (v, &x) in ct.chunks_exact_mut(G).zip(&row[p..]) {
+                    v[r] = x;
                 }
             }
-            for (j, v) in zt.chunks_exact_mut(G).enumerate() {
-                for (r, x) in v.iter_mut().enumerate() {
-                    *x = if r < g { zr[r * p + j] } else { 0.0 };
-                }
-            }
+            fill_standard_normals(rng, zt);
             for j in 0..p {
                 let d = tri_index(j, j) * G;
                 self.inverse_diagonal(j, &mut ct[d..d + G]);

@@ -178,9 +178,15 @@ fn full_step_matches_the_network_forward_pass() -> Result<()> {
 
         let mut r = ChaCha8Rng::seed_from_u64(4);
         let weights = model.posterior().sample_weights(np, &mut r);
+        // The normals as the step draws them: p x NOISE_ROWS per group of rows, output-major.
         let mut local = ChaCha8Rng::seed_from_u64(r.next_u64());
-        let mut z = vec![0.0f32; n * p];
-        fill_standard_normals(&mut local, &mut z);
+        let mut z = vec![0.0f32; n.div_ceil(NOISE_ROWS) * p * NOISE_ROWS];
+        for group in z.chunks_mut(p * NOISE_ROWS) {
+            fill_standard_normals(&mut local, group);
+        }
+        let z_at = |i: usize, j: usize| {
+            z[(i / NOISE_ROWS) * p * NOISE_ROWS + j * NOISE_ROWS + i % NOISE_ROWS]
+        };
         let mut ws = super::super::Workspace::default();
         let f = model.network().forward(&states, &mut ws)?;
         let (d, q, m) = (f.feature_dim, tri_len(p), n / np);
@@ -193,7 +199,7 @@ fn full_step_matches_the_network_forward_pass() -> Result<()> {
                 let s: f64 = (j + 1..p)
                     .map(|k| f64::from(c[tri_index(k, j)]) * e[k])
                     .sum();
-                e[j] = (f64::from(z[i * p + j]) - s) / f64::from(c[tri_index(j, j)]);
+                e[j] = (f64::from(z_at(i, j)) - s) / f64::from(c[tri_index(j, j)]);
             }
             for j in 0..p {
                 let mean: f64 = (0..d)
