@@ -134,13 +134,13 @@ impl RolloutNet {
 ///
 /// Register blocks, measured at 125 x 64 x 64 (a rollout chunk's hidden layer) on one core of
 /// this machine, GFLOP/s without the activation: AVX2 4 x 16 80-86 (6 x 16 the same, 4 x 32 and
-/// 2 x 64 slower, out of registers); AVX-512 4 x 64 (16 accumulators) 118-143, 4 x 16 98 (4
-/// accumulators cannot hide the FMA latency). matrixmultiply's AVX-512 kernel reaches 120-139
-/// at 4096 x 64 x 64. Columns past the last multiple of 64 (the 32-wide heads) take 4 x 16
-/// blocks: 4 x 32 and 8 x 32 blocks, fast alone, were compiled to scalar code inside the
-/// step (12x slower heads), and 8 x 16 was 1.6x slower than 4 x 16. The activation runs as one
-/// pass over the output, which vectorises reliably; fused into the register block it was no
-/// faster with AVX-512 and scalarised by the compiler with AVX2 (25x slower).
+/// 2 x 64 slower, out of registers); AVX-512 4 x 64 (16 accumulators) 118-143, 4 x 32 124,
+/// 4 x 16 98 (4 accumulators cannot hide the FMA latency). matrixmultiply's AVX-512 kernel
+/// reaches 120-139 at 4096 x 64 x 64. With AVX-512, 64-column blocks take 4 x 64, the rest
+/// (the 32-wide heads) 4 x 32 (heads 1.5 -> 1.15 ms per control step against 4 x 16), the rest
+/// 4 x 16. The activation runs as one pass over the output, which vectorises reliably; fused
+/// into the register block it was no faster with AVX-512 and scalarised by the compiler with
+/// AVX2 (25x slower).
 #[inline(always)]
 pub(super) fn dense<const WIDE: bool>(
     a: &[f32],
@@ -160,8 +160,10 @@ pub(super) fn dense<const WIDE: bool>(
     let c = &mut c[..m * n];
     if WIDE {
         let w64 = n / 64 * 64;
+        let w32 = w64 + (n - w64) / 32 * 32;
         dense_cols::<4, 64>(a, k, b, bias, c, 0..w64);
-        dense_cols::<4, NB>(a, k, b, bias, c, w64..n);
+        dense_cols::<4, 32>(a, k, b, bias, c, w64..w32);
+        dense_cols::<4, NB>(a, k, b, bias, c, w32..n);
     } else {
         dense_cols::<4, NB>(a, k, b, bias, c, 0..n);
     }
@@ -215,11 +217,26 @@ fn tile<const R: usize, const NB: usize>(
             accr.copy_from_slice(&bias[jb..jb + NB]);
         }
         for (l, brow) in b.chunks_exact(n).enumerate() {
-            let bv = &brow[jb..jb + NB];
-            for (accr, row) in acc.iter_mut().zip(&rows) {
-                let av = row[l];
-                for (x, &y) in accr.iter_mut().zip(bv) {
-                    *x = av.mul_add(y, *x);
+            // Two spellings of the same FMAs, each where it was measured faster: with the rows
+            // zipped, 4 x 32 blocks were compiled to scalar code (12x slower heads); with the
+            // B row as an array and indexed rows, 4 x 64 blocks ran 3% slower.
+            if NB >= 64 {
+                let bv = &brow[jb..jb + NB];
+                for (accr, row) in acc.iter_mut().zip(&rows) {
+                    let av = row[l];
+                    for (x, &y) in accr.iter_mut().zip(bv) {
+                        *x = av.mul_add(y, *x);
+                    }
+                }
+            } else {
+                let Some(bv) = brow[jb..].first_chunk::<NB>() else {
+                    return;
+                };
+                for r in 0..R {
+                    let av = rows[r][l];
+                    for (x, &y) in acc[r].iter_mut().zip(bv) {
+                        *x = av.mul_add(y, *x);
+                    }
                 }
             }
         }
