@@ -2,13 +2,16 @@
 //! weight sample per particle held for the whole horizon (PETS TS-infinity), plus aleatoric
 //! noise from the covariance head. The hot path is f32 and allocation-free once warm: the
 //! network's feature map re-laid out for rollouts ([`RolloutNet`]: input z-scoring as one pass,
-//! layer widths padded to the kernel's column block, a register-blocked GEMM with the bias and
-//! activation fused), one head GEMM per particle over `[B^(k) | W_c]` (the sampled mean head and
-//! the covariance head together; the network's own trained mean head is skipped), the precision
-//! diagonal transformed column-wise, and a p x p triangular solve per row for the noise, whose
-//! standard normals come in bulk (vectorised Box-Muller) from one concrete ChaCha8 stream per
-//! call seeded from the caller's `rng`. The whole step runs compiled for AVX-512 where the CPU
-//! has it (see [`super::gemm::Kernel`]).
+//! layer widths padded to the kernel's column block, a register-blocked GEMM with the bias
+//! fused and the activation as one pass over its output), one feature pass for particle blocks
+//! with identical inputs (the first step), one head GEMM per particle over `[B^(k) | W_c]` (the
+//! sampled mean head and the covariance head together; the network's own trained mean head is
+//! skipped), then the noise 16 rows at a time, transposed so that the precision diagonal's
+//! transform and the p x p back substitution vectorise across rows, with standard normals in
+//! bulk (vectorised Box-Muller) from one concrete ChaCha8 stream per call seeded from the
+//! caller's `rng`. The whole step runs compiled for AVX-512 where the CPU has it (see
+//! [`super::gemm::Kernel`]): one control step of the default planner and model went from 24 to
+//! 15 ms of CPU on one core of this machine.
 
 use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -1,5 +1,6 @@
 //! The network's feature map re-laid out for rollouts, and the register-blocked dense kernel
-//! the rollout's layers and heads run on.
+//! the rollout's layers and heads run on (hand-written: see [`dense`] for why and what it
+//! measured).
 
 use super::super::Network;
 use super::super::config::Activation;
@@ -136,11 +137,11 @@ impl RolloutNet {
 /// this machine, GFLOP/s without the activation: AVX2 4 x 16 80-86 (6 x 16 the same, 4 x 32 and
 /// 2 x 64 slower, out of registers); AVX-512 4 x 64 (16 accumulators) 118-143, 4 x 32 124,
 /// 4 x 16 98 (4 accumulators cannot hide the FMA latency). matrixmultiply's AVX-512 kernel
-/// reaches 120-139 at 4096 x 64 x 64. With AVX-512, 64-column blocks take 4 x 64, the rest
-/// (the 32-wide heads) 4 x 32 (heads 1.5 -> 1.15 ms per control step against 4 x 16), the rest
-/// 4 x 16. The activation runs as one pass over the output, which vectorises reliably; fused
-/// into the register block it was no faster with AVX-512 and scalarised by the compiler with
-/// AVX2 (25x slower).
+/// reaches 120-139 at 4096 x 64 x 64. With AVX-512, 64-column blocks take 4 x 64, then a
+/// 32-column block (the heads) 4 x 32 (heads 1.5 -> 1.15 ms per control step against 4 x 16),
+/// then a last 16 columns 4 x 16. The activation runs as one pass over the output, which
+/// vectorises reliably; fused into the register block it was no faster with AVX-512 and
+/// scalarised by the compiler with AVX2 (25x slower).
 #[inline(always)]
 pub(super) fn dense<const WIDE: bool>(
     a: &[f32],
