@@ -23,7 +23,11 @@ pub struct RolloutSettings {
     /// Worker threads; 0 = the available parallelism.
     pub threads: usize,
     /// The population is cut into this many chunks, each with its own random stream derived from
-    /// the planner's; results depend on it but never on `threads`.
+    /// the planner's; results depend on it but never on `threads`. Workers take chunks as they
+    /// become free, so more chunks balance better when another process holds a core; the
+    /// default 8 (12-13 sequences each at population 100) gave a median default-threads control
+    /// step of 14.6 ms against 16.3 ms with 4, interleaved runs with the machine's load at 5,
+    /// at the same single-thread cost.
     pub num_chunks: usize,
 }
 
@@ -33,7 +37,7 @@ impl Default for RolloutSettings {
             num_particles: 5,
             terminal_weight: 0.0,
             threads: 0,
-            num_chunks: 4,
+            num_chunks: 8,
         }
     }
 }
