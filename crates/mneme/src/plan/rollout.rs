@@ -26,8 +26,8 @@ pub struct RolloutSettings {
     /// the planner's; results depend on it but never on `threads`. Workers take chunks as they
     /// become free, so more chunks balance better when another process holds a core; the
     /// default 8 (12-13 sequences each at population 100) gave a median default-threads control
-    /// step of 14.6 ms against 16.3 ms with 4, interleaved runs with the machine's load at 5,
-    /// at the same single-thread cost.
+    /// step of 14.6 ms against 16.3 ms with 4 (p95 20 against 24), interleaved runs with the
+    /// machine's load at 5, for about 0.2 ms more single-thread CPU (smaller batches).
     pub num_chunks: usize,
 }
 
