@@ -2,20 +2,25 @@
 //! weight sample per particle held for the whole horizon (PETS TS-infinity), plus aleatoric
 //! noise from the covariance head. The hot path is f32 and allocation-free once warm: the
 //! network's feature map re-laid out for rollouts ([`RolloutNet`]: input z-scoring as one pass,
-//! layer widths padded to the kernel's column block, a register-blocked GEMM with the bias and
-//! activation fused), one head GEMM per particle over `[B^(k) | W_c]` (the sampled mean head and
-//! the covariance head together; the network's own trained mean head is skipped), the precision
-//! diagonal transformed column-wise, and a p x p triangular solve per row for the noise, whose
-//! standard normals come from one concrete ChaCha8 stream per call seeded from the caller's `rng`.
+//! layer widths padded to the kernel's column block, a register-blocked GEMM with the bias
+//! fused and the activation as one pass over its output), one feature pass for particle blocks
+//! with identical inputs (the first step), one head GEMM per particle over `[B^(k) | W_c]` (the
+//! sampled mean head and the covariance head together; the network's own trained mean head is
+//! skipped), then the noise 16 rows at a time, transposed so that the precision diagonal's
+//! transform and the p x p back substitution vectorise across rows, with standard normals in
+//! bulk (vectorised Box-Muller) from one concrete ChaCha8 stream per call seeded from the
+//! caller's `rng`. The whole step runs compiled for AVX-512 where the CPU has it (see
+//! [`super::gemm::Kernel`]): one control step of the default planner and model went from 24 to
+//! 15 ms of CPU on one core of this machine.
 
-use rand::{Rng, RngCore, SeedableRng};
+use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use super::WorldModel;
+use super::gemm::{Kernel, dispatch};
 use super::layout::{tri_index, tri_len};
-use super::math::{exp_f32, ln_f32, softplus};
+use super::math::{exp_f32, fill_standard_normals, softplus};
 use crate::env::InputTransform;
 use crate::plan::{DynamicsModel, Scratch};
 use crate::{Error, Result};
@@ -24,8 +29,11 @@ mod net;
 
 use net::{RolloutNet, dense, pad};
 
-/// Largest state dimension a rollout supports (the noise solve uses a stack buffer).
+/// Largest state dimension a rollout supports.
 pub const MAX_OUTPUTS: usize = 32;
+
+/// Rows the noise of a step is computed for at a time (one 16-lane vector per quantity).
+const NOISE_ROWS: usize = 16;
 
 /// What a rollout samples.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -208,9 +216,34 @@ impl DynamicsModel for WorldDynamics<'_> {
 impl WorldDynamics<'_> {
     /// [`DynamicsModel::step`], timing its parts when `times` is given: adds the seconds spent
     /// in the input transform and feature map, in the heads, and in the noise and the output to
-    /// `times[0]`, `[1]`, `[2]`.
+    /// `times[0]`, `[1]`, `[2]`. Runs compiled for AVX-512 where the CPU has it.
     #[allow(clippy::too_many_arguments)]
     fn step_timed(
+        &self,
+        states: &[f32],
+        actions: &[f32],
+        num_particles: usize,
+        next: &mut [f32],
+        scratch: &mut Scratch,
+        rng: &mut dyn RngCore,
+        times: Option<&mut [f64; 3]>,
+    ) -> Result<()> {
+        dispatch(StepKernel {
+            dynamics: self,
+            states,
+            actions,
+            num_particles,
+            next,
+            scratch,
+            rng,
+            times,
+        })
+    }
+
+    /// The body of [`Self::step_timed`]; `WIDE`: see [`Kernel`].
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn step_impl<const WIDE: bool>(
         &self,
         states: &[f32],
         actions: &[f32],
@@ -246,7 +279,8 @@ impl WorldDynamics<'_> {
         let (w, cols) = (self.net.max_width(), self.head_cols());
         let m = n / num_particles;
         let full = self.noise == RolloutNoise::Full;
-        let need = n * (dim + 2 * w + cols) + if full { 2 * m + n * p } else { 0 };
+        let noise = (tri_len(p) + 2 * p) * NOISE_ROWS;
+        let need = n * (dim + 2 * w + cols) + if full { noise } else { 0 };
         let buf = &mut scratch.f32;
         if buf.len() < need {
             buf.resize(need, 0.0);
@@ -255,7 +289,21 @@ impl WorldDynamics<'_> {
         let (h0, rest) = rest.split_at_mut(n * w);
         let (h1, rest) = rest.split_at_mut(n * w);
         let (out, rest) = rest.split_at_mut(n * cols);
-        self.transform.apply_batch(states, actions, x);
+        // When every particle block has block 0's states and actions (the first step of every
+        // rollout), their features are block 0's: computed once, bitwise the same (a row's
+        // arithmetic does not depend on the other rows of the batch).
+        let same = |u: &[f32], w: usize| {
+            let (first, others) = u.split_at(m * w);
+            w == 0
+                || others
+                    .chunks_exact(m * w)
+                    .all(|b| b.iter().zip(first).all(|(x, y)| x.to_bits() == y.to_bits()))
+        };
+        let shared = num_particles > 1 && same(states, p) && same(actions, a);
+        let rows = if shared { m } else { n };
+        let x = &mut x[..rows * dim];
+        self.transform
+            .apply_batch(&states[..rows * p], &actions[..rows * a], x);
         // A diverged state gives non-finite inputs: such rows get a NaN next state (ranked last
         // by the planner) instead of failing the whole batch.
         let diverged = |s: &[f32]| s.iter().any(|v| !v.is_finite());
@@ -264,15 +312,16 @@ impl WorldDynamics<'_> {
                 row.fill(0.0);
             }
         }
-        let features = self.net.features(x, h0, h1);
+        let features = self.net.features::<WIDE>(x, h0, h1);
         lap(&mut times, 0);
         let k_in = self.net.k_in;
         let head_len = (k_in + 1) * cols;
         for k in 0..num_particles {
             let head = &self.heads[k * head_len..(k + 1) * head_len];
             let (weight, bias) = head.split_at(k_in * cols);
-            dense(
-                &features[k * m * k_in..(k + 1) * m * k_in],
+            let block = if shared { 0 } else { k };
+            dense::<WIDE>(
+                &features[block * m * k_in..(block + 1) * m * k_in],
                 k_in,
                 weight,
                 cols,
@@ -283,27 +332,8 @@ impl WorldDynamics<'_> {
         }
         lap(&mut times, 1);
         if full {
-            let (diag, rest) = rest.split_at_mut(2 * m);
-            let z = &mut rest[..n * p];
             let mut local = ChaCha8Rng::seed_from_u64(rng.next_u64());
-            z.iter_mut()
-                .for_each(|v| *v = local.sample::<f32, _>(StandardNormal));
-            for block in out.chunks_exact_mut(m * cols) {
-                self.invert_diagonal(block, cols, diag);
-            }
-            let mut eps = [0.0f32; MAX_OUTPUTS];
-            for (row, zr) in out.chunks_exact_mut(cols).zip(z.chunks_exact(p)) {
-                let (y, c) = row.split_at_mut(p);
-                // e = C^-T z: back substitution with the packed lower factor, whose diagonal
-                // now holds 1 / C_jj.
-                for j in (0..p).rev() {
-                    let s: f32 = (j + 1..p).map(|k| c[tri_index(k, j)] * eps[k]).sum();
-                    eps[j] = (zr[j] - s) * c[tri_index(j, j)];
-                }
-                for (v, e) in y.iter_mut().zip(&eps) {
-                    *v += e;
-                }
-            }
+            self.add_noise(out, cols, &mut local, &mut rest[..noise]);
         }
         for ((o, s), y) in next
             .chunks_exact_mut(p)
@@ -359,263 +389,116 @@ impl WorldDynamics<'_> {
     }
 }
 
+/// The arguments of one [`WorldDynamics::step_timed`], as a [`Kernel`].
+struct StepKernel<'a, 'm> {
+    dynamics: &'a WorldDynamics<'m>,
+    states: &'a [f32],
+    actions: &'a [f32],
+    num_particles: usize,
+    next: &'a mut [f32],
+    scratch: &'a mut Scratch,
+    rng: &'a mut dyn RngCore,
+    times: Option<&'a mut [f64; 3]>,
+}
+
+impl Kernel for StepKernel<'_, '_> {
+    type Output = Result<()>;
+
+    #[inline(always)]
+    fn run<const WIDE: bool>(self) -> Result<()> {
+        self.dynamics.step_impl::<WIDE>(
+            self.states,
+            self.actions,
+            self.num_particles,
+            self.next,
+            self.scratch,
+            self.rng,
+            self.times,
+        )
+    }
+}
+
 impl WorldDynamics<'_> {
-    /// Replaces the raw diagonal entries of the precision factors in `block` (rows of `cols`
-    /// columns, the factor from column p on) by `1 / C_jj`, with the network's diagonal
-    /// transform, column by column so that exp/log vectorise over rows.
-    fn invert_diagonal(&self, block: &mut [f32], cols: usize, buf: &mut [f32]) {
+    /// Adds the aleatoric noise `e = C^-T z` to the p mean outputs of each row of `out` (rows
+    /// of `cols`: the means, then the raw packed lower factor C of the precision, whose
+    /// diagonal gets the network's transform here), with standard normals z from `rng`.
+    ///
+    /// Rows go [`NOISE_ROWS`] at a time, transposed into `work` (one vector of rows per factor
+    /// entry, lanes past the last row zero), so that the diagonal transform and the back
+    /// substitution vectorise across rows: row by row, with blocks of a particle's 16-25 rows
+    /// per column, they cost 3.9 ms of a 16 ms control step (the transcendental functions
+    /// mostly in scalar remainder loops). The normals are drawn in that layout, `p x`
+    /// [`NOISE_ROWS`] per group of rows (`z[j][r]` for output j of row r), padding lanes
+    /// included.
+    #[inline(always)]
+    fn add_noise(&self, out: &mut [f32], cols: usize, rng: &mut ChaCha8Rng, work: &mut [f32]) {
+        const G: usize = NOISE_ROWS;
         let p = self.state_dim();
-        let m = block.len() / cols;
-        let s = &mut buf[..m];
-        for j in 0..p {
-            let col = p + tri_index(j, j);
-            for (v, row) in s.iter_mut().zip(block.chunks_exact(cols)) {
-                *v = row[col];
+        let (ct, rest) = work.split_at_mut(tri_len(p) * G);
+        let (zt, eps) = rest.split_at_mut(p * G);
+        for rows in out.chunks_mut(G * cols) {
+            let g = rows.len() / cols;
+            if g < G {
+                ct.fill(0.0);
             }
-            match &self.net.bounds {
-                None => {
-                    let floor = self.net.floor;
-                    s.iter_mut()
-                        .for_each(|v| *v = exp_f32(-ln_f32(softplus(*v) + floor)));
-                }
-                Some(b) => {
-                    let (lo, hi) = (b[j], b[p + j]);
-                    s.iter_mut().for_each(|v| {
-                        let t = hi - softplus(hi - *v);
-                        *v = exp_f32(-(lo + softplus(t - lo)));
-                    });
+            for (r, row) in rows.chunks_exact(cols).enumerate() {
+                for (v, &x) in ct.chunks_exact_mut(G).zip(&row[p..]) {
+                    v[r] = x;
                 }
             }
-            for (v, row) in s.iter().zip(block.chunks_exact_mut(cols)) {
-                row[col] = *v;
+            fill_standard_normals(rng, zt);
+            for j in 0..p {
+                let d = tri_index(j, j) * G;
+                self.inverse_diagonal(j, &mut ct[d..d + G]);
+            }
+            // Back substitution with the packed lower factor, whose diagonal holds 1 / C_jj.
+            for j in (0..p).rev() {
+                let (done, later) = eps.split_at_mut((j + 1) * G);
+                let ej = &mut done[j * G..];
+                ej.copy_from_slice(&zt[j * G..(j + 1) * G]);
+                for (k, ek) in (j + 1..p).zip(later.chunks_exact(G)) {
+                    let c = &ct[tri_index(k, j) * G..(tri_index(k, j) + 1) * G];
+                    for ((x, &c), &e) in ej.iter_mut().zip(c).zip(ek) {
+                        *x = (-c).mul_add(e, *x);
+                    }
+                }
+                let d = &ct[tri_index(j, j) * G..(tri_index(j, j) + 1) * G];
+                for (x, &d) in ej.iter_mut().zip(d) {
+                    *x *= d;
+                }
+            }
+            for (r, row) in rows.chunks_exact_mut(cols).enumerate() {
+                for (j, y) in row[..p].iter_mut().enumerate() {
+                    *y += eps[j * G + r];
+                }
+            }
+        }
+    }
+
+    /// Replaces raw diagonal entries `v` of output j's precision factor by `1 / C_jj`, with the
+    /// network's diagonal transform (plain `for` loops, not `for_each`, a call that may stay out
+    /// of line, outside the AVX-512 instantiation).
+    #[inline(always)]
+    fn inverse_diagonal(&self, j: usize, v: &mut [f32]) {
+        match &self.net.bounds {
+            None => {
+                // C_jj = softplus(a) + floor.
+                let floor = self.net.floor;
+                for x in v {
+                    *x = 1.0 / (softplus(*x) + floor);
+                }
+            }
+            Some(b) => {
+                // C_jj = exp(lo + softplus(hi - softplus(hi - a) - lo)).
+                let (lo, hi) = (b[j], b[self.state_dim() + j]);
+                for x in v {
+                    let t = hi - softplus(hi - *x);
+                    *x = exp_f32(-(lo + softplus(t - lo)));
+                }
             }
         }
     }
 }
 
 #[cfg(test)]
-mod tests {
-    use rand_chacha::ChaCha8Rng;
-
-    use super::*;
-    use crate::env::EnvSpec;
-    use crate::model::synthetic::sample;
-    use crate::model::{ModelConfig, WorldModel};
-
-    /// The synthetic data as a 2-state, 0-action system: next = x + y.
-    fn fixture() -> Result<(WorldModel, InputTransform)> {
-        let mut cfg = ModelConfig::default();
-        cfg.train.max_epochs = 40;
-        let (model, _) = WorldModel::fit(&cfg, &sample(1000, 81))?;
-        let spec = EnvSpec {
-            name: "synthetic".into(),
-            state_dim: 2,
-            action_dim: 0,
-            action_low: vec![],
-            action_high: vec![],
-            dt: 1.0,
-            angle_dims: vec![],
-        };
-        Ok((model, InputTransform::new(&spec)))
-    }
-
-    /// Empirical mean and covariance (2 x 2) of rows of `v` (n x 2).
-    fn moments(v: &[f32]) -> ([f64; 2], [f64; 4]) {
-        let n = v.len() / 2;
-        let mut m = [0.0; 2];
-        for r in v.chunks_exact(2) {
-            m[0] += f64::from(r[0]) / n as f64;
-            m[1] += f64::from(r[1]) / n as f64;
-        }
-        let mut c = [0.0; 4];
-        for r in v.chunks_exact(2) {
-            let d = [f64::from(r[0]) - m[0], f64::from(r[1]) - m[1]];
-            for t in 0..4 {
-                c[t] += d[t / 2] * d[t % 2] / (n - 1) as f64;
-            }
-        }
-        (m, c)
-    }
-
-    #[test]
-    fn mean_only_step_is_the_posterior_mean_prediction() -> Result<()> {
-        let (model, transform) = fixture()?;
-        let mut dynamics = WorldDynamics::new(&model, transform, RolloutNoise::MeanOnly)?;
-        let mut rng = ChaCha8Rng::seed_from_u64(0);
-        dynamics.begin_rollout(3, &mut rng)?;
-        let states: Vec<f32> = vec![0.3, -0.2, 1.0, 0.5, -1.5, 0.1];
-        let mut next = vec![0.0f32; 6];
-        dynamics.step(
-            &states,
-            &[],
-            3,
-            &mut next,
-            &mut Scratch::default(),
-            &mut rng,
-        )?;
-        let inputs: Vec<f64> = states.iter().map(|&v| f64::from(v)).collect();
-        let mean = model.predict_mean(&inputs)?;
-        for i in 0..6 {
-            let expected = inputs[i] + mean[i];
-            assert!(
-                (f64::from(next[i]) - expected).abs() < 1e-4,
-                "{i}: {} vs {expected}",
-                next[i]
-            );
-        }
-        Ok(())
-    }
-
-    /// Each entry of an empirical 2 x 2 covariance within 10% of the scale of `want`.
-    fn assert_cov_close(c: &[f64; 4], want: &[f64], what: &str) {
-        let scale = (want[0] * want[3]).sqrt();
-        for t in [0, 1, 3] {
-            assert!(
-                (c[t] - want[t]).abs() < 0.1 * scale,
-                "{what}[{t}]: {} vs {}",
-                c[t],
-                want[t]
-            );
-        }
-    }
-
-    /// With one weight sample for all rows, the spread of the next state is the aleatoric
-    /// covariance; with one particle per row and no aleatoric noise, it is the epistemic one.
-    /// 20000 draws: relative standard error of a variance about 1%, so 10% tolerances.
-    #[test]
-    fn sampled_steps_have_the_aleatoric_and_epistemic_covariances() -> Result<()> {
-        let (model, transform) = fixture()?;
-        let x = [0.4f32, -0.7];
-        let pred = model.predict(&[0.4, -0.7])?;
-        let n = 20000;
-        let states: Vec<f32> = (0..n).flat_map(|_| x).collect();
-        let mut next = vec![0.0f32; 2 * n];
-        let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let mut full = WorldDynamics::new(&model, transform.clone(), RolloutNoise::Full)?;
-        full.begin_rollout(1, &mut rng)?;
-        full.step(
-            &states,
-            &[],
-            1,
-            &mut next,
-            &mut Scratch::default(),
-            &mut rng,
-        )?;
-        let (_, c) = moments(&next);
-        assert_cov_close(&c, &pred.aleatoric, "aleatoric");
-        let mut epi = WorldDynamics::new(&model, transform, RolloutNoise::NoAleatoric)?;
-        epi.begin_rollout(n, &mut rng)?;
-        epi.step(
-            &states,
-            &[],
-            n,
-            &mut next,
-            &mut Scratch::default(),
-            &mut rng,
-        )?;
-        let (m, c) = moments(&next);
-        assert_cov_close(&c, &pred.epistemic, "epistemic");
-        for j in 0..2 {
-            let want = f64::from(x[j]) + pred.mean[j];
-            assert!((m[j] - want).abs() < 4.0 * (pred.epistemic[3 * j] / n as f64).sqrt() + 1e-5);
-        }
-        Ok(())
-    }
-
-    #[test]
-    fn diverged_rows_give_nan_and_do_not_fail_the_batch() -> Result<()> {
-        let (model, transform) = fixture()?;
-        let mut dynamics = WorldDynamics::new(&model, transform, RolloutNoise::Full)?;
-        let mut rng = ChaCha8Rng::seed_from_u64(2);
-        dynamics.begin_rollout(1, &mut rng)?;
-        let mut next = vec![0.0f32; 4];
-        dynamics.step(
-            &[f32::NAN, 0.0, 0.1, 0.2],
-            &[],
-            1,
-            &mut next,
-            &mut Scratch::default(),
-            &mut rng,
-        )?;
-        assert!(next[0].is_nan() && next[1].is_nan());
-        assert!(next[2].is_finite() && next[3].is_finite());
-        Ok(())
-    }
-
-    /// The rollout's re-laid-out forward pass, fused heads, diagonal transform and noise solve
-    /// against the network's own forward pass with the same weight sample and the same normals,
-    /// for hidden widths that are and are not multiples of the kernel block, and no hidden layer.
-    #[test]
-    fn full_step_matches_the_network_forward_pass() -> Result<()> {
-        let data = sample(400, 82);
-        for (layers, width) in [(3, 64), (2, 20), (0, 0)] {
-            let mut cfg = ModelConfig::default();
-            cfg.network.hidden_layers = layers;
-            cfg.network.hidden_width = width;
-            cfg.train.max_epochs = 5;
-            let (model, _) = WorldModel::fit(&cfg, &data)?;
-            let transform = fixture_transform();
-            let mut dynamics = WorldDynamics::new(&model, transform, RolloutNoise::Full)?;
-            let (n, np, p) = (6, 2, 2);
-            let states: Vec<f32> = (0..n * p).map(|i| (i as f32 * 0.37).sin()).collect();
-            let mut rng = ChaCha8Rng::seed_from_u64(4);
-            dynamics.begin_rollout(np, &mut rng)?;
-            let mut next = vec![0.0f32; n * p];
-            dynamics.step(
-                &states,
-                &[],
-                np,
-                &mut next,
-                &mut Scratch::default(),
-                &mut rng,
-            )?;
-
-            let mut r = ChaCha8Rng::seed_from_u64(4);
-            let weights = model.posterior().sample_weights(np, &mut r);
-            let mut local = ChaCha8Rng::seed_from_u64(r.next_u64());
-            let z: Vec<f32> = (0..n * p).map(|_| local.sample(StandardNormal)).collect();
-            let mut ws = super::super::Workspace::default();
-            let f = model.network().forward(&states, &mut ws)?;
-            let (d, q, m) = (f.feature_dim, tri_len(p), n / np);
-            let norm = model.network().normalizer();
-            for i in 0..n {
-                let w = &weights[(i / m) * d * p..(i / m + 1) * d * p];
-                let c = &f.precision_chol[i * q..(i + 1) * q];
-                let mut e = [0.0f64; 2];
-                for j in (0..p).rev() {
-                    let s: f64 = (j + 1..p)
-                        .map(|k| f64::from(c[tri_index(k, j)]) * e[k])
-                        .sum();
-                    e[j] = (f64::from(z[i * p + j]) - s) / f64::from(c[tri_index(j, j)]);
-                }
-                for j in 0..p {
-                    let mean: f64 = (0..d)
-                        .map(|l| f64::from(f.features[i * d + l]) * w[l * p + j])
-                        .sum();
-                    let want = f64::from(states[i * p + j])
-                        + norm.y_mean[j]
-                        + norm.y_std[j] * (mean + e[j]);
-                    let got = f64::from(next[i * p + j]);
-                    assert!(
-                        (got - want).abs() < 1e-4 * (1.0 + want.abs()),
-                        "{layers}x{width} row {i} output {j}: {got} vs {want}"
-                    );
-                }
-            }
-        }
-        Ok(())
-    }
-
-    fn fixture_transform() -> InputTransform {
-        let spec = EnvSpec {
-            name: "synthetic".into(),
-            state_dim: 2,
-            action_dim: 0,
-            action_low: vec![],
-            action_high: vec![],
-            dt: 1.0,
-            angle_dims: vec![],
-        };
-        InputTransform::new(&spec)
-    }
-}
+mod tests;
