@@ -7,7 +7,7 @@
 use anyhow::Context;
 use mneme::bench::{Timing, time};
 use mneme::env::arm::{Arm3, ArmConfig};
-use mneme::env::{Env, InputTransform};
+
 use mneme::model::blr::{Batch, BlrConfig, Method, Posterior};
 use mneme::model::{ModelConfig, RolloutNoise, WorldDynamics, WorldModel};
 use mneme::plan::{DynamicsModel, Scratch};
@@ -216,7 +216,7 @@ fn bench_step() -> anyhow::Result<Vec<StepRow>> {
     cfg.train.max_epochs = 5;
     let (model, _) = WorldModel::fit(&cfg, &synthetic(2000, 21)?).context("training")?;
     let arm = Arm3::new(ArmConfig::default())?;
-    let transform = InputTransform::new(arm.spec());
+    let transform = arm.input_transform();
     anyhow::ensure!(
         transform.input_dim() == INPUT_DIM && transform.state_dim() == OUTPUT_DIM,
         "the arm's model sizes changed"

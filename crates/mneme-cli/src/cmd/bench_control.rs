@@ -15,7 +15,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use mneme::bench::Timing;
 use mneme::env::arm::reach::{ReachConfig, ReachingTask};
 use mneme::env::arm::{Arm3, ArmConfig, Variant};
-use mneme::env::{Env, InputTransform, Task};
+use mneme::env::{Env, Task};
 use mneme::model::{
     Dataset, ModelConfig, RolloutNoise, WorldDynamics, WorldModel, gemm_gflops_1core, tri_len,
 };
@@ -201,7 +201,7 @@ impl<M: DynamicsModel> DynamicsModel for Counting<M> {
 /// seeded resets: model inputs through the arm's input transform, targets `s' - s`.
 fn exploration(count: usize, seed: u64) -> anyhow::Result<Dataset> {
     let mut arm = Arm3::new(ArmConfig::default())?;
-    let transform = InputTransform::new(arm.spec());
+    let transform = arm.input_transform();
     let (dim, p) = (transform.input_dim(), arm.spec().state_dim);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut xs, mut ys) = (
@@ -273,7 +273,7 @@ fn time_control(
 ) -> anyhow::Result<(Timing, Option<f64>, usize)> {
     let mut arm = Arm3::new(ArmConfig::default())?;
     let task = ReachingTask::new(ReachConfig::default(), arm.params())?;
-    let dynamics = WorldDynamics::new(model, InputTransform::new(arm.spec()), RolloutNoise::Full)?;
+    let dynamics = WorldDynamics::new(model, arm.input_transform(), RolloutNoise::Full)?;
     let mut counting = Counting {
         inner: dynamics,
         rows: AtomicUsize::new(0),
@@ -324,7 +324,7 @@ fn time_control(
 /// particles, from states along random action sequences.
 fn time_parts(model: &WorldModel, rows: usize, particles: usize) -> anyhow::Result<[f64; 3]> {
     let arm = Arm3::new(ArmConfig::default())?;
-    let transform = InputTransform::new(arm.spec());
+    let transform = arm.input_transform();
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     let rows = rows.div_ceil(particles) * particles;
     let states: Vec<f32> = (0..rows * 6).map(|_| rng.random_range(-1.0..1.0)).collect();

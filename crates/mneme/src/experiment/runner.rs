@@ -90,7 +90,7 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
     };
     let probe = arm_for(Variant::E1)?;
     let task = ReachingTask::new(config.task.clone(), probe.params())?;
-    let transform = InputTransform::new(probe.spec()).without(probe.invariant_dims());
+    let transform = probe.input_transform();
     let mut memory = Memory::new(config.memory.clone())?;
     let mut mpc = Mpc::new(&config.mpc, probe.spec())?;
     let (mut env_rng, mut task_rng, mut plan_rng) = (

@@ -170,6 +170,12 @@ impl Arm3 {
         &[0]
     }
 
+    /// The model-input transform the experiment uses: (cos, sin) of q2 and q3, the joint rates
+    /// and the action, without the invariant base angle ([`Arm3::invariant_dims`]).
+    pub fn input_transform(&self) -> crate::env::InputTransform {
+        crate::env::InputTransform::new(&self.spec).without(self.invariant_dims())
+    }
+
     /// End-effector position of a state.
     pub fn end_effector(&self, state: &[f64]) -> [f64; 2] {
         kinematics::end_effector(&self.params.link_lengths, &split(state).0)
