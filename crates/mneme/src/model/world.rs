@@ -129,12 +129,21 @@ impl WorldModel {
         self.net.output_dim()
     }
 
+    /// Runs `f` on the z-scored features and precision factors of `inputs` (n x D).
+    fn with_batch<T>(&self, inputs: &[f64], f: impl FnOnce(&Batch<'_>) -> Result<T>) -> Result<T> {
+        let rows = z_rows(&self.net, inputs, &mut Workspace::default())?;
+        f(&Batch::new(
+            self.net.feature_dim(),
+            self.output_dim(),
+            &rows.phi,
+            &rows.chol,
+        )?)
+    }
+
     /// Per-row predictive mean and the aleatoric and epistemic covariances, original units.
     pub fn predict(&self, inputs: &[f64]) -> Result<WorldPredictions> {
         let p = self.output_dim();
-        let rows = z_rows(&self.net, inputs, &mut Workspace::default())?;
-        let batch = Batch::new(self.net.feature_dim(), p, &rows.phi, &rows.chol)?;
-        let parts = self.posterior.predict(&batch)?;
+        let parts = self.with_batch(inputs, |batch| self.posterior.predict(batch))?;
         let norm = self.net.normalizer();
         let n = parts.len();
         let mut out = WorldPredictions {
@@ -161,9 +170,7 @@ impl WorldModel {
     /// for windows, tests and inspection; large n goes through [`WorldModel::log_likelihood`]).
     pub fn joint_predictive(&self, inputs: &[f64]) -> Result<super::blr::JointPredictive> {
         let p = self.output_dim();
-        let rows = z_rows(&self.net, inputs, &mut Workspace::default())?;
-        let batch = Batch::new(self.net.feature_dim(), p, &rows.phi, &rows.chol)?;
-        let z = self.posterior.joint_predictive(&batch)?;
+        let z = self.with_batch(inputs, |batch| self.posterior.joint_predictive(batch))?;
         let std = &self.net.normalizer().y_std;
         let np = z.mean.len();
         Ok(super::blr::JointPredictive {
@@ -176,14 +183,7 @@ impl WorldModel {
 
     /// Posterior-mean predictions (n x p, original units).
     pub fn predict_mean(&self, inputs: &[f64]) -> Result<Vec<f64>> {
-        let rows = z_rows(&self.net, inputs, &mut Workspace::default())?;
-        let batch = Batch::new(
-            self.net.feature_dim(),
-            self.output_dim(),
-            &rows.phi,
-            &rows.chol,
-        )?;
-        let mean_z = self.posterior.predict_mean(&batch)?;
+        let mean_z = self.with_batch(inputs, |batch| self.posterior.predict_mean(batch))?;
         Ok(self.denormalize(&mean_z))
     }
 
@@ -199,41 +199,30 @@ impl WorldModel {
     /// one n p-dimensional Gaussian whose epistemic part couples the rows.
     pub fn log_likelihood(&self, inputs: &[f64], targets: &[f64]) -> Result<f64> {
         let p = self.output_dim();
-        let rows = z_rows(&self.net, inputs, &mut Workspace::default())?;
-        let n = rows.phi.len() / self.net.feature_dim();
-        check_len("targets (n x p)", n * p, targets.len())?;
-        let batch = Batch::new(self.net.feature_dim(), p, &rows.phi, &rows.chol)?;
-        let y_z = normalize_targets(&self.net, targets);
-        let ll = self.posterior.log_likelihood(&batch, &y_z, Method::Auto)?;
-        Ok(ll - n as f64 * self.net.normalizer().log_jacobian())
+        self.with_batch(inputs, |batch| {
+            check_len("targets (n x p)", batch.len() * p, targets.len())?;
+            let y_z = normalize_targets(&self.net, targets);
+            let ll = self.posterior.log_likelihood(batch, &y_z, Method::Auto)?;
+            Ok(ll - batch.len() as f64 * self.net.normalizer().log_jacobian())
+        })
     }
 
     /// For residuals `r` (n x p, original units) at `inputs`, the Mahalanobis statistic
     /// r^T C^-1 r under this model's joint predictive covariance C (unit-free).
     pub fn mahalanobis(&self, inputs: &[f64], r: &[f64]) -> Result<f64> {
         let p = self.output_dim();
-        let rows = z_rows(&self.net, inputs, &mut Workspace::default())?;
-        let batch = Batch::new(self.net.feature_dim(), p, &rows.phi, &rows.chol)?;
-        check_len("residuals (n x p)", batch.len() * p, r.len())?;
-        let std = &self.net.normalizer().y_std;
-        let r_z: Vec<f64> = r.iter().enumerate().map(|(t, v)| v / std[t % p]).collect();
-        Ok(self
-            .posterior
-            .joint_quadratic(&batch, &r_z, Method::Auto)?
-            .0)
+        self.with_batch(inputs, |batch| {
+            check_len("residuals (n x p)", batch.len() * p, r.len())?;
+            let std = &self.net.normalizer().y_std;
+            let r_z: Vec<f64> = r.iter().enumerate().map(|(t, v)| v / std[t % p]).collect();
+            Ok(self.posterior.joint_quadratic(batch, &r_z, Method::Auto)?.0)
+        })
     }
 
     /// Per-row leverage at `inputs` (see [`Posterior::leverage`]): epistemic variance in units
     /// of the noise; unit-free, so it needs no rescaling from z-scored units.
     pub fn leverage(&self, inputs: &[f64]) -> Result<Vec<f64>> {
-        let rows = z_rows(&self.net, inputs, &mut Workspace::default())?;
-        let batch = Batch::new(
-            self.net.feature_dim(),
-            self.output_dim(),
-            &rows.phi,
-            &rows.chol,
-        )?;
-        self.posterior.leverage(&batch)
+        self.with_batch(inputs, |batch| self.posterior.leverage(batch))
     }
 
     /// Features (n x d, z-scored model) and per-row noise precisions in original units
