@@ -159,3 +159,12 @@ fn known_environment_baseline_keeps_one_block_per_environment() -> Result<()> {
     );
     Ok(())
 }
+
+/// `configs/experiment.toml` documents the defaults: it must parse to exactly them.
+#[test]
+fn documented_config_file_equals_the_defaults() -> Result<()> {
+    let text = include_str!("../../../../configs/experiment.toml");
+    let parsed = ExperimentConfig::from_toml(text, "configs/experiment.toml")?;
+    assert_eq!(parsed, ExperimentConfig::default());
+    Ok(())
+}
