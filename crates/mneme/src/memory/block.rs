@@ -132,6 +132,15 @@ pub struct Memory {
     next_id: usize,
 }
 
+/// How the end-of-episode update picks the block a candidate merges into.
+#[derive(Clone, Copy)]
+enum Target {
+    /// The block with the best passing chi^2 test, if any.
+    ByTest,
+    /// The given block (the known-environment baseline); `None`: insert.
+    Known(Option<usize>),
+}
+
 fn union(a: &Dataset, b: &Dataset) -> Result<Dataset> {
     let mut inputs = a.inputs().to_vec();
     inputs.extend_from_slice(b.inputs());
@@ -250,7 +259,7 @@ impl Memory {
     /// both ways against every block, merges it into the block with the largest smaller p-value
     /// when both exceed the threshold (retraining that block on the union), otherwise inserts it.
     pub fn end_episode(&mut self, data: Dataset, episode: usize, seed: u64) -> Result<Decision> {
-        self.update(data, episode, seed, None)
+        self.update(data, episode, seed, Target::ByTest)
     }
 
     /// The known-environment baseline of [`Memory::end_episode`]: the tests are run and recorded
@@ -264,16 +273,16 @@ impl Memory {
         seed: u64,
         same_as: Option<usize>,
     ) -> Result<Decision> {
-        self.update(data, episode, seed, Some(same_as))
+        self.update(data, episode, seed, Target::Known(same_as))
     }
 
-    /// [`Memory::end_episode`] (`known` = `None`) or [`Memory::end_episode_known`].
+    /// [`Memory::end_episode`] or [`Memory::end_episode_known`], as `target` says.
     fn update(
         &mut self,
         data: Dataset,
         episode: usize,
         seed: u64,
-        known: Option<Option<usize>>,
+        target: Target,
     ) -> Result<Decision> {
         if data.rows() == 0 {
             return Err(Error::config(
@@ -294,9 +303,11 @@ impl Memory {
             )?);
         }
         let threshold = self.config.p_value_threshold;
-        let best = match known {
-            Some(same_as) => same_as.map(|id| (id, "known environment: its block".to_string())),
-            None => tests
+        let best = match target {
+            Target::Known(same_as) => {
+                same_as.map(|id| (id, "known environment: its block".to_string()))
+            }
+            Target::ByTest => tests
                 .iter()
                 .filter(|t| t.min_p() > threshold)
                 .max_by(|a, b| a.min_p().total_cmp(&b.min_p()))
@@ -337,7 +348,7 @@ impl Memory {
                 })
             }
             None => {
-                let reason = if known.is_some() {
+                let reason = if matches!(target, Target::Known(_)) {
                     "known environment: not met before".to_string()
                 } else if tests.is_empty() {
                     "the memory was empty".to_string()

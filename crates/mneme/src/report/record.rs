@@ -252,24 +252,35 @@ fn f64_or_nan<'de, D: Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Er
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
-/// Writes `summary.json` (pretty-printed) atomically.
-pub fn write_summary(path: &Path, summary: &Summary) -> Result<()> {
-    let mut text = serde_json::to_string_pretty(summary).map_err(|e| Error::Corrupt {
+/// Writes `value` as pretty-printed JSON atomically; `what` names it in errors.
+fn write_json<T: Serialize>(path: &Path, value: &T, what: &str) -> Result<()> {
+    let mut text = serde_json::to_string_pretty(value).map_err(|e| Error::Corrupt {
         path: path.to_path_buf(),
-        reason: format!("cannot serialise the summary: {e}"),
+        reason: format!("cannot serialise the {what}: {e}"),
     })?;
     text.push('\n');
     atomic_write(path, text.as_bytes())
 }
 
-/// Reads `summary.json`; a missing file is an I/O error naming it, bad JSON a
-/// [`Error::Corrupt`] naming the file, line and column.
-pub fn read_summary(path: &Path) -> Result<Summary> {
+/// Reads JSON; a missing file is an I/O error naming it, bad JSON an [`Error::Corrupt`] naming
+/// the file, line and column and `what` was expected.
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<T> {
     let text = fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     serde_json::from_str(&text).map_err(|e| Error::Corrupt {
         path: path.to_path_buf(),
-        reason: format!("not a mneme run summary: {e}"),
+        reason: format!("not a mneme {what}: {e}"),
     })
+}
+
+/// Writes `summary.json` (pretty-printed) atomically.
+pub fn write_summary(path: &Path, summary: &Summary) -> Result<()> {
+    write_json(path, summary, "summary")
+}
+
+/// Reads `summary.json`; a missing file is an I/O error naming it, bad JSON a
+/// [`Error::Corrupt`] naming the file, line and column.
+pub fn read_summary(path: &Path) -> Result<Summary> {
+    read_json(path, "run summary")
 }
 
 /// Writes `summary.json`, `steps.csv` and (when known) `timing.json` into `dir` (which must
@@ -277,15 +288,10 @@ pub fn read_summary(path: &Path) -> Result<Summary> {
 pub fn save_run(dir: &Path, run: &RunData) -> Result<()> {
     write_summary(&dir.join(SUMMARY_FILE), &run.summary)?;
     write_steps_csv(&dir.join(STEPS_FILE), &run.steps)?;
-    if let Some(timing) = &run.timing {
-        let path = dir.join(TIMING_FILE);
-        let text = serde_json::to_string_pretty(timing).map_err(|e| Error::Corrupt {
-            path: path.clone(),
-            reason: format!("cannot serialise the timing: {e}"),
-        })?;
-        atomic_write(&path, format!("{text}\n").as_bytes())?;
+    match &run.timing {
+        Some(timing) => write_json(&dir.join(TIMING_FILE), timing, "timing"),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 /// Loads a run folder: `summary.json` and `steps.csv`, checked against each other.
@@ -306,11 +312,7 @@ pub fn load_run(dir: &Path) -> Result<RunData> {
     check_consistent(&summary, &steps, &summary_path, &steps_path)?;
     let timing_path = dir.join(TIMING_FILE);
     let timing = if timing_path.exists() {
-        let text = fs::read_to_string(&timing_path).map_err(|e| Error::io(&timing_path, e))?;
-        Some(serde_json::from_str(&text).map_err(|e| Error::Corrupt {
-            path: timing_path.clone(),
-            reason: format!("not a mneme run timing: {e}"),
-        })?)
+        Some(read_json(&timing_path, "run timing")?)
     } else {
         None
     };

@@ -101,10 +101,16 @@ impl Arm3 {
 
     /// Joint torques tau = P_e diag(tau_max) clip(u) for an action; errors on non-finite input.
     pub fn torques(&self, action: &[f64]) -> Result<[f64; DOF]> {
-        let mut u = [0.0; DOF];
-        clip_action(&self.spec, action, &mut u)?;
+        let u = self.clipped(action)?;
         let scaled: [f64; DOF] = std::array::from_fn(|j| self.params.torque_limits[j] * u[j]);
         Ok(self.actuate(&scaled))
+    }
+
+    /// The action checked and clipped into [-1, 1].
+    fn clipped(&self, action: &[f64]) -> Result<[f64; DOF]> {
+        let mut u = [0.0; DOF];
+        clip_action(&self.spec, action, &mut u)?;
+        Ok(u)
     }
 
     /// Joint torques P_e a for actuator torques `a`.
@@ -112,11 +118,14 @@ impl Arm3 {
         std::array::from_fn(|i| (0..DOF).map(|j| self.actuation[i][j] * actuator[j]).sum())
     }
 
-    /// Joint torques with one draw of the actuator noise (see [`ActuatorNoise`]).
+    /// Joint torques with one draw of the actuator noise (see [`ActuatorNoise`]); without
+    /// noise, [`Arm3::torques`] (no draw).
     fn noisy_torques(&mut self, action: &[f64]) -> Result<[f64; DOF]> {
-        let mut u = [0.0; DOF];
-        clip_action(&self.spec, action, &mut u)?;
         let noise = self.config.actuator_noise;
+        if !noise.is_active() {
+            return self.torques(action);
+        }
+        let u = self.clipped(action)?;
         let limits = self.params.torque_limits;
         let mut actuator = [0.0; DOF];
         for j in 0..DOF {
