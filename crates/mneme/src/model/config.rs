@@ -39,8 +39,13 @@ pub enum PrecisionDiag {
 pub struct NetworkConfig {
     /// Number of hidden layers of the feature map (0 gives features `[x, 1]`).
     pub hidden_layers: usize,
-    /// Width of every hidden layer; the feature dimension is `hidden_width + 1`.
+    /// Width of every hidden layer; the feature dimension is `hidden_width + 1`, plus the input
+    /// dimension with [`NetworkConfig::input_skip`].
     pub hidden_width: usize,
+    /// Append the z-scored input to the learned features, `phi = [h_L(x), x, 1]`, so the last
+    /// layer (and its Bayesian posterior) holds an exact linear model of the inputs besides the
+    /// learned non-linear part. Ignored without hidden layers (the features are `[x, 1]` then).
+    pub input_skip: bool,
     /// Hidden-layer non-linearity.
     pub activation: Activation,
     /// Parameterisation of the diagonal of the precision Cholesky factor.
@@ -64,6 +69,7 @@ impl Default for NetworkConfig {
         Self {
             hidden_layers: 3,
             hidden_width: 64,
+            input_skip: false,
             activation: Activation::Silu,
             precision_diag: PrecisionDiag::SoftBoundedLog,
             precision_floor: 1e-3,

@@ -154,7 +154,11 @@ impl<'m> WorldDynamics<'m> {
         let h = &mut self.heads[start..];
         for l in 0..=k_real {
             // Feature l of the network is input row l of the head; the constant is the bias row.
-            let row = if l == k_real { k_in } else { l };
+            let row = if l == k_real {
+                k_in
+            } else {
+                self.net.head_row(l)
+            };
             let dst = &mut h[row * cols..(row + 1) * cols];
             dst[..p].copy_from_slice(&b[l * p..(l + 1) * p]);
             if self.noise == RolloutNoise::Full {
@@ -280,7 +284,8 @@ impl WorldDynamics<'_> {
         let m = n / num_particles;
         let full = self.noise == RolloutNoise::Full;
         let noise = (tri_len(p) + 2 * p) * NOISE_ROWS;
-        let need = n * (dim + 2 * w + cols) + if full { noise } else { 0 };
+        let skip = if self.net.skip > 0 { self.net.k_in } else { 0 };
+        let need = n * (dim + 2 * w + skip + cols) + if full { noise } else { 0 };
         let buf = &mut scratch.f32;
         if buf.len() < need {
             buf.resize(need, 0.0);
@@ -288,6 +293,7 @@ impl WorldDynamics<'_> {
         let (x, rest) = buf.split_at_mut(n * dim);
         let (h0, rest) = rest.split_at_mut(n * w);
         let (h1, rest) = rest.split_at_mut(n * w);
+        let (hs, rest) = rest.split_at_mut(n * skip);
         let (out, rest) = rest.split_at_mut(n * cols);
         // When every particle block has block 0's states and actions (the first step of every
         // rollout), their features are block 0's: computed once, bitwise the same (a row's
@@ -312,7 +318,7 @@ impl WorldDynamics<'_> {
                 row.fill(0.0);
             }
         }
-        let features = self.net.features::<WIDE>(x, h0, h1);
+        let features = self.net.features::<WIDE>(x, h0, h1, hs);
         lap(&mut times, 0);
         let k_in = self.net.k_in;
         let head_len = (k_in + 1) * cols;

@@ -125,6 +125,15 @@ fn gradient_without_hidden_layers() {
 }
 
 #[test]
+fn gradient_with_the_input_skip() {
+    let cfg = NetworkConfig {
+        input_skip: true,
+        ..small(PrecisionDiag::SoftBoundedLog, Activation::Silu, 2)
+    };
+    check(cfg, NLL, 5);
+}
+
+#[test]
 fn gradient_of_mse_warm_start() {
     check(
         small(PrecisionDiag::SoftBoundedLog, Activation::Silu, 2),

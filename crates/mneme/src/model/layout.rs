@@ -76,7 +76,12 @@ impl Layout {
             hidden.push((wo, bo, fan_in));
             fan_in = w;
         }
-        let d = fan_in + 1;
+        let skip = if cfg.input_skip && cfg.hidden_layers > 0 {
+            input_dim
+        } else {
+            0
+        };
+        let d = fan_in + skip + 1;
         let mean = push("mean_head".into(), vec![d, output_dim], true);
         let cov = push("cov_head".into(), vec![d, tri_len(output_dim)], true);
         let bounds = match cfg.precision_diag {

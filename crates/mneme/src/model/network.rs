@@ -54,11 +54,7 @@ impl Network {
                 1.0,
             );
         }
-        let d = layout
-            .hidden
-            .last()
-            .map_or(input_dim, |_| config.hidden_width)
-            + 1;
+        let d = feature_dim(config, input_dim);
         let q = tri_len(output_dim);
         uniform(
             &mut params[layout.mean..layout.mean + d * output_dim],
@@ -172,13 +168,10 @@ impl Network {
         self.output_dim
     }
 
-    /// Feature dimension `d` (last hidden width, or `D`, plus the appended constant 1).
+    /// Feature dimension `d`: the last hidden width (plus `D` with the input skip), or `D`
+    /// without hidden layers, plus the appended constant 1.
     pub fn feature_dim(&self) -> usize {
-        if self.config.hidden_layers == 0 {
-            self.input_dim + 1
-        } else {
-            self.config.hidden_width + 1
-        }
+        feature_dim(&self.config, self.input_dim)
     }
 
     /// The z-scoring statistics.
@@ -292,6 +285,12 @@ impl Network {
                 }
             }
         }
+        if layers > 0 && self.config.input_skip {
+            let dim = self.input_dim;
+            for (src, dst) in xz[..n * dim].chunks_exact(dim).zip(phi.chunks_exact_mut(d)) {
+                dst[w..w + dim].copy_from_slice(src);
+            }
+        }
         for row in phi[..n * d].chunks_exact_mut(d) {
             row[d - 1] = 1.0;
         }
@@ -346,5 +345,15 @@ impl Network {
                 chol[i * q + jj] = *e;
             }
         }
+    }
+}
+
+/// The feature dimension of an architecture for `input_dim` inputs (see
+/// [`Network::feature_dim`]).
+fn feature_dim(config: &NetworkConfig, input_dim: usize) -> usize {
+    match (config.hidden_layers, config.input_skip) {
+        (0, _) => input_dim + 1,
+        (_, false) => config.hidden_width + 1,
+        (_, true) => config.hidden_width + input_dim + 1,
     }
 }

@@ -33,9 +33,14 @@ pub(super) struct RolloutNet {
     x_inv_std: Vec<f32>,
     layers: Vec<Layer>,
     activation: Activation,
-    /// Width of the head's input (last padded hidden width, or D).
+    /// Width of the head's input: the last padded hidden width (plus D with the input skip),
+    /// or D.
     pub(super) k_in: usize,
-    /// Real feature count excluding the constant (last hidden width, or D).
+    /// Padded width of the last hidden layer (D without hidden layers).
+    k_hidden: usize,
+    /// Inputs appended to the features (D with the input skip, else 0).
+    pub(super) skip: usize,
+    /// Real feature count excluding the constant (last hidden width plus `skip`, or D).
     pub(super) k_real: usize,
     /// Covariance head `W_c`, `(k_real + 1) x q`, bias row last.
     pub(super) cov: Vec<f32>,
@@ -63,6 +68,11 @@ impl RolloutNet {
             k = n;
         }
         let k_real = net.feature_dim() - 1;
+        let skip = if net.layout.hidden.is_empty() {
+            0
+        } else {
+            k_real - w
+        };
         let q = tri_len(net.output_dim());
         let p = net.output_dim();
         Self {
@@ -70,7 +80,9 @@ impl RolloutNet {
             x_inv_std: norm.x_std.iter().map(|&v| (1.0 / v) as f32).collect(),
             layers,
             activation: net.config().activation,
-            k_in: k,
+            k_in: k + skip,
+            k_hidden: k,
+            skip,
             k_real,
             cov: params[net.layout.cov..net.layout.cov + (k_real + 1) * q].to_vec(),
             bounds: net.layout.bounds.map(|b| params[b..b + 2 * p].to_vec()),
@@ -83,14 +95,23 @@ impl RolloutNet {
         self.layers.iter().map(|l| l.n).max().unwrap_or(0)
     }
 
-    /// Features of `n` rows of raw inputs `x` (`n x D`, z-scored in place) into `h0`/`h1`;
-    /// returns the features (`n x k_in`, without the constant). `WIDE`: see [`dense`].
+    /// Row of head-input feature `l` of the network (`l < k_real`): the hidden units, then the
+    /// skipped inputs after the padding.
+    pub(super) fn head_row(&self, l: usize) -> usize {
+        let w = self.k_real - self.skip;
+        if l < w { l } else { self.k_hidden + l - w }
+    }
+
+    /// Features of `n` rows of raw inputs `x` (`n x D`, z-scored in place) into `h0`/`h1` (and
+    /// `hs`, `n x k_in`, with the input skip); returns the features (`n x k_in`, without the
+    /// constant). `WIDE`: see [`dense`].
     #[inline(always)]
     pub(super) fn features<'b, const WIDE: bool>(
         &self,
         x: &'b mut [f32],
         h0: &'b mut [f32],
         h1: &'b mut [f32],
+        hs: &'b mut [f32],
     ) -> &'b [f32] {
         let dim = self.x_mean.len();
         for row in x.chunks_exact_mut(dim) {
@@ -117,11 +138,24 @@ impl RolloutNet {
                 Some(self.activation),
             );
         }
-        match self.layers.len() {
-            0 => x,
-            l if l % 2 == 1 => &h0[..n * self.k_in],
-            _ => &h1[..n * self.k_in],
+        let hidden = match self.layers.len() {
+            0 => return x,
+            l if l % 2 == 1 => &h0[..n * self.k_hidden],
+            _ => &h1[..n * self.k_hidden],
+        };
+        if self.skip == 0 {
+            return hidden;
         }
+        let out = &mut hs[..n * self.k_in];
+        for ((o, h), xi) in out
+            .chunks_exact_mut(self.k_in)
+            .zip(hidden.chunks_exact(self.k_hidden))
+            .zip(x.chunks_exact(dim))
+        {
+            o[..self.k_hidden].copy_from_slice(h);
+            o[self.k_hidden..].copy_from_slice(xi);
+        }
+        out
     }
 }
 

@@ -150,14 +150,22 @@ fn diverged_rows_give_nan_and_do_not_fail_the_batch() -> Result<()> {
 
 /// The rollout's re-laid-out forward pass, fused heads, diagonal transform and noise solve
 /// against the network's own forward pass with the same weight sample and the same normals,
-/// for hidden widths that are and are not multiples of the kernel block, and no hidden layer.
+/// for hidden widths that are and are not multiples of the kernel block, with and without the
+/// input skip, and no hidden layer.
 #[test]
 fn full_step_matches_the_network_forward_pass() -> Result<()> {
     let data = sample(400, 82);
-    for (layers, width) in [(3, 64), (2, 20), (0, 0)] {
+    for (layers, width, skip) in [
+        (3, 64, false),
+        (2, 20, false),
+        (3, 64, true),
+        (2, 20, true),
+        (0, 0, false),
+    ] {
         let mut cfg = ModelConfig::default();
         cfg.network.hidden_layers = layers;
         cfg.network.hidden_width = width;
+        cfg.network.input_skip = skip;
         cfg.train.max_epochs = 5;
         let (model, _) = WorldModel::fit(&cfg, &data)?;
         let transform = fixture_transform();
@@ -210,7 +218,7 @@ fn full_step_matches_the_network_forward_pass() -> Result<()> {
                 let got = f64::from(next[i * p + j]);
                 assert!(
                     (got - want).abs() < 1e-4 * (1.0 + want.abs()),
-                    "{layers}x{width} row {i} output {j}: {got} vs {want}"
+                    "{layers}x{width} skip {skip} row {i} output {j}: {got} vs {want}"
                 );
             }
         }
@@ -223,10 +231,11 @@ fn full_step_matches_the_network_forward_pass() -> Result<()> {
 #[test]
 fn every_instantiation_of_the_step_gives_the_same_bits() -> Result<()> {
     let data = sample(400, 83);
-    for (layers, width) in [(3, 64), (2, 20)] {
+    for (layers, width, skip) in [(3, 64, false), (2, 20, false), (2, 20, true)] {
         let mut cfg = ModelConfig::default();
         cfg.network.hidden_layers = layers;
         cfg.network.hidden_width = width;
+        cfg.network.input_skip = skip;
         cfg.train.max_epochs = 3;
         let (model, _) = WorldModel::fit(&cfg, &data)?;
         let mut dynamics = WorldDynamics::new(&model, fixture_transform(), RolloutNoise::Full)?;
