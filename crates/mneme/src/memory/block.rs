@@ -3,7 +3,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::merge::{ChiSquareTest, MergeTest, chi_square_test};
+use super::merge::{
+    ChiSquareTest, HeldOutFolds, MergeTest, chi_square_test, halves, held_out_test,
+};
 use crate::model::{Dataset, ModelConfig, WorldModel};
 use crate::{Error, Result};
 
@@ -290,17 +292,44 @@ impl Memory {
                 "an episode with no transitions cannot be stored",
             ));
         }
+        if self.config.merge_test == MergeTest::HeldOut
+            && !self.blocks.is_empty()
+            && data.rows() < 4
+        {
+            return Err(Error::config(
+                "memory.merge_test",
+                format!(
+                    "held_out splits an episode in halves and needs at least 4 transitions, got {}",
+                    data.rows()
+                ),
+            ));
+        }
         let (candidate, loss) = self.train(&data, seed)?;
+        let folds = match self.config.merge_test {
+            MergeTest::HeldOut if !self.blocks.is_empty() => {
+                let [a, b] = halves(&data)?;
+                // Fold seeds derive from the episode's: the candidate keeps `seed` itself.
+                let (on_a, _) = self.train(&a, seed ^ 0x5eed_f01d_0001)?;
+                let (on_b, _) = self.train(&b, seed ^ 0x5eed_f01d_0002)?;
+                Some(HeldOutFolds {
+                    folds: [(b, on_a), (a, on_b)],
+                })
+            }
+            _ => None,
+        };
         let mut tests = Vec::with_capacity(self.blocks.len());
         for b in &self.blocks {
-            tests.push(chi_square_test(
-                &candidate,
-                &data,
-                b.id,
-                &b.model,
-                &b.data,
-                self.config.merge_test,
-            )?);
+            tests.push(match &folds {
+                Some(folds) => held_out_test(folds, b.id, &b.model)?,
+                None => chi_square_test(
+                    &candidate,
+                    &data,
+                    b.id,
+                    &b.model,
+                    &b.data,
+                    self.config.merge_test,
+                )?,
+            });
         }
         let threshold = self.config.p_value_threshold;
         let best = match target {

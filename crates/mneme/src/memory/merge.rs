@@ -7,7 +7,7 @@
 //! a (d p)^3 factorisation, not an (n p)^3 one.
 
 use serde::{Deserialize, Serialize};
-use statrs::distribution::{ChiSquared, ContinuousCDF};
+use statrs::distribution::{ChiSquared, ContinuousCDF, Normal};
 
 use crate::model::blr::{EpistemicTerm, mahalanobis_low_rank};
 use crate::model::{Dataset, WorldModel};
@@ -31,8 +31,17 @@ pub enum MergeTest {
     /// error on another episode of the same arm by an order of magnitude), so comparing them
     /// there splits one environment into several blocks. A direction with no shared rows has
     /// no evidence of sameness: its p-value is 0.
-    #[default]
     Supported,
+    /// A two-fold held-out likelihood-ratio test (Vuong 1989) instead of the chi^2 statistic:
+    /// the episode is split into halves; a model trained on one half and the block's model
+    /// both predict the other half, and the per-row log-density differences
+    /// `d_i = log p_block(y_i) - log p_half(y_i)` give `z = sqrt(n) mean(d) / sd(d)`, with the
+    /// p-value `Phi(z)`: small only when the block predicts the episode significantly worse
+    /// than the episode itself does. Forward and backward are the two folds. Where the chi^2
+    /// tests compare two models' means against covariances that neither model has calibrated
+    /// off its data, this compares how well each explains data that neither trained on.
+    #[default]
+    HeldOut,
 }
 
 /// Both directions of the test against one block.
@@ -94,6 +103,78 @@ fn supported_inputs(data: &Dataset, other: &WorldModel, other_data: &Dataset) ->
         .collect())
 }
 
+/// The two halves of an episode and, for each, a model trained on the other half: the
+/// reference predictions of [`MergeTest::HeldOut`] (built once per episode, tested against
+/// every block).
+pub struct HeldOutFolds {
+    /// `(held-out half, model trained on the other half)`, for the forward and backward fold.
+    pub folds: [(Dataset, WorldModel); 2],
+}
+
+/// The first `n / 2` rows of `data` and the rest.
+pub fn halves(data: &Dataset) -> Result<[Dataset; 2]> {
+    let (n, dx, dy) = (data.rows(), data.input_dim(), data.output_dim());
+    let h = n / 2;
+    let part = |a: usize, b: usize| {
+        Dataset::new(
+            data.inputs()[a * dx..b * dx].to_vec(),
+            data.targets()[a * dy..b * dy].to_vec(),
+            dx,
+            dy,
+        )
+    };
+    Ok([part(0, h)?, part(h, n)?])
+}
+
+/// Vuong's statistic of the per-row log-density differences `d` and its lower-tail p-value.
+fn vuong(d: &[f64]) -> Result<(f64, f64)> {
+    let n = d.len() as f64;
+    let mean = d.iter().sum::<f64>() / n;
+    let var = d.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    if !(mean.is_finite() && var.is_finite()) {
+        return Err(Error::non_finite("held-out log-likelihood ratio"));
+    }
+    if var == 0.0 {
+        return Ok((0.0, if mean >= 0.0 { 1.0 } else { 0.0 }));
+    }
+    let z = n.sqrt() * mean / var.sqrt();
+    let normal =
+        Normal::new(0.0, 1.0).map_err(|e| Error::config("held-out test", e.to_string()))?;
+    Ok((z, normal.cdf(z)))
+}
+
+/// [`MergeTest::HeldOut`] against one block: `stat_*` is Vuong's z of each fold, `dof_*` its
+/// held-out rows.
+pub fn held_out_test(
+    folds: &HeldOutFolds,
+    block_id: usize,
+    block: &WorldModel,
+) -> Result<ChiSquareTest> {
+    let mut out = [(0.0, 0, 0.0); 2];
+    for (o, (held, half)) in out.iter_mut().zip(&folds.folds) {
+        if held.rows() < 2 {
+            return Err(Error::config(
+                "held-out test",
+                "an episode needs at least 4 transitions",
+            ));
+        }
+        let own = half.row_log_likelihoods(held.inputs(), held.targets())?;
+        let theirs = block.row_log_likelihoods(held.inputs(), held.targets())?;
+        let d: Vec<f64> = theirs.iter().zip(&own).map(|(a, b)| a - b).collect();
+        let (z, p) = vuong(&d)?;
+        *o = (z, held.rows(), p);
+    }
+    Ok(ChiSquareTest {
+        block: block_id,
+        stat_forward: out[0].0,
+        dof_forward: out[0].1,
+        p_forward: out[0].2,
+        stat_backward: out[1].0,
+        dof_backward: out[1].1,
+        p_backward: out[1].2,
+    })
+}
+
 /// One direction: the Mahalanobis statistic of `other`'s mean predictions at `data`'s inputs
 /// under `model`'s joint predictive there, and its degrees of freedom (0: no rows compared).
 fn one_way(
@@ -113,13 +194,19 @@ fn one_way(
             &supported
         }
         MergeTest::Literal | MergeTest::BothEpistemic => data.inputs(),
+        MergeTest::HeldOut => {
+            return Err(Error::config(
+                "merge test",
+                "held_out compares held-out halves of the episode (see held_out_test), not two models' means",
+            ));
+        }
     };
     let own = model.predict_mean(x)?;
     let theirs = other.predict_mean(x)?;
     let r: Vec<f64> = theirs.iter().zip(&own).map(|(a, b)| a - b).collect();
     let stat = match test {
         MergeTest::Literal => model.mahalanobis(x, &r)?,
-        MergeTest::BothEpistemic | MergeTest::Supported => {
+        MergeTest::BothEpistemic | MergeTest::Supported | MergeTest::HeldOut => {
             let (phi_own, noise_precision) = model.features_and_noise_precision(x)?;
             let (phi_other, _) = other.features_and_noise_precision(x)?;
             let terms = [

@@ -213,6 +213,7 @@ fn chi_square_statistic_matches_dense_computation() -> Result<()> {
 fn merge_and_insert_rates_over_seeds() -> Result<()> {
     let seeds = 20;
     for test in [
+        MergeTest::HeldOut,
         MergeTest::Supported,
         MergeTest::BothEpistemic,
         MergeTest::Literal,
@@ -244,6 +245,48 @@ fn merge_and_insert_rates_over_seeds() -> Result<()> {
             "{test:?}: false inserts {false_insert}/{seeds}"
         );
     }
+    Ok(())
+}
+
+/// The held-out test's statistic and p-value against the data it was built from: a block that
+/// predicts the held-out half as well as the half-episode model does (the same dynamics) gets a
+/// p-value far above the threshold; the flipped dynamics one near 0, and the block's p-values
+/// are both those of the two folds.
+#[test]
+fn held_out_test_separates_the_same_and_the_flipped_dynamics() -> Result<()> {
+    let cfg = small_config();
+    let mut memory = Memory::new(MemoryConfig {
+        merge_test: MergeTest::HeldOut,
+        ..cfg
+    })?;
+    memory.insert(flip_data(1.0, 300, 3), 0, 3)?;
+    let same = memory.clone().end_episode(flip_data(1.0, 100, 4), 1, 4)?;
+    let flipped = memory.end_episode(flip_data(-1.0, 100, 5), 1, 5)?;
+    let (s, f) = (&same.tests[0], &flipped.tests[0]);
+    assert_eq!((s.dof_forward, s.dof_backward), (50, 50));
+    assert!(s.min_p() > 0.2, "same dynamics: {s:?}");
+    assert!(f.p_forward < 1e-6 && f.p_backward < 1e-6, "flipped: {f:?}");
+    assert!(
+        f.stat_forward < -5.0 && f.stat_backward < -5.0,
+        "flipped: {f:?}"
+    );
+    assert_eq!(same.action, DecisionKind::Merged);
+    assert_eq!(flipped.action, DecisionKind::Inserted);
+    Ok(())
+}
+
+#[test]
+fn held_out_test_needs_four_transitions() -> Result<()> {
+    let mut memory = Memory::new(MemoryConfig {
+        merge_test: MergeTest::HeldOut,
+        ..small_config()
+    })?;
+    memory.insert(flip_data(1.0, 100, 3), 0, 3)?;
+    let err = memory.end_episode(flip_data(1.0, 3, 4), 1, 4);
+    assert!(
+        matches!(&err, Err(e) if e.to_string().contains("at least 4 transitions")),
+        "{err:?}"
+    );
     Ok(())
 }
 

@@ -45,6 +45,9 @@ pub struct NetworkConfig {
     /// Append the z-scored input to the learned features, `phi = [h_L(x), x, 1]`, so the last
     /// layer (and its Bayesian posterior) holds an exact linear model of the inputs besides the
     /// learned non-linear part. Ignored without hidden layers (the features are `[x, 1]` then).
+    /// On by default: on the arm (MPC with one model retrained on all data of one environment,
+    /// 6 episodes x 4 seeds) one-step errors of the position displacements fell 2-3x and reaches
+    /// rose from 9/24 to 14/24 episodes.
     pub input_skip: bool,
     /// Hidden-layer non-linearity.
     pub activation: Activation,
@@ -69,7 +72,7 @@ impl Default for NetworkConfig {
         Self {
             hidden_layers: 3,
             hidden_width: 64,
-            input_skip: false,
+            input_skip: true,
             activation: Activation::Silu,
             precision_diag: PrecisionDiag::SoftBoundedLog,
             precision_floor: 1e-3,
@@ -135,13 +138,17 @@ pub struct TrainConfig {
     pub warm_start_epochs: usize,
 }
 
+// Batch 32 and step 3e-3 (was 128 and 1e-3) for the small data a memory block holds (100-1000
+// transitions: 128 gave one or a few steps per epoch): on the arm, MPC with one model retrained
+// on all data of one environment (6 episodes x 4 seeds, input skip on) reached the target in
+// 18/24 episodes against 14/24. The synthetic calibration problem (4000 rows) had preferred 128.
 impl Default for TrainConfig {
     fn default() -> Self {
         Self {
             seed: 0,
             max_epochs: 400,
-            batch_size: 128,
-            learning_rate: 1e-3,
+            batch_size: 32,
+            learning_rate: 3e-3,
             weight_decay: 1e-4,
             holdout_fraction: 0.15,
             patience: 50,

@@ -143,7 +143,12 @@ pub fn gaussian_nll_precision_chol(y: &[f64], mean: &[f64], c: &[f64]) -> (f64, 
 /// Negative log-density of `r = y - mean` under `N(0, cov)` (p x p, row-major) and the
 /// Mahalanobis statistic `r^T cov^-1 r`, through a Cholesky factor of `cov`; `None` when `cov`
 /// is not positive definite. `l` (p x p) and `u` (p) are scratch.
-fn gaussian_nll_cov(r: &[f64], cov: &[f64], l: &mut [f64], u: &mut [f64]) -> Option<(f64, f64)> {
+pub(crate) fn gaussian_nll_cov(
+    r: &[f64],
+    cov: &[f64],
+    l: &mut [f64],
+    u: &mut [f64],
+) -> Option<(f64, f64)> {
     let p = r.len();
     let mut log_det = 0.0;
     for i in 0..p {

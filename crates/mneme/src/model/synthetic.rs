@@ -109,14 +109,19 @@ pub(crate) fn calibrate(cfg: &ModelConfig, n_train: usize, n_test: usize) -> Cal
     c
 }
 
-/// Default settings, 4000 training rows. Measured with seed 0: mean RMSE 0.020 against the
+/// Default settings but the large-data training step (batch 128, step 1e-3: the defaults are set
+/// for the 100-1000 transitions of a memory block, and at 4000 rows they gave an NLL gap of
+/// 0.083), 4000 training rows. Measured with seed 0: mean RMSE 0.020 against the
 /// noise-free mean (noise sd 0.157), KL 0.010, relative Frobenius error 0.12, NLL gap 0.035
 /// nats/row. The bounds leave room for platform rounding while still failing a model that
 /// ignores the correlation (the true covariance with rho set to 0 has mean KL 0.175, computed by
 /// quadrature) or the heteroskedasticity.
 #[test]
 fn recovers_mean_and_correlated_heteroskedastic_covariance() {
-    let c = calibrate(&ModelConfig::default(), 4000, 4000);
+    let mut cfg = ModelConfig::default();
+    cfg.train.batch_size = 128;
+    cfg.train.learning_rate = 1e-3;
+    let c = calibrate(&cfg, 4000, 4000);
     assert!(c.mean_rmse_vs_true < 0.2 * c.noise_sd, "{c:?}");
     assert!(c.mean_kl < 0.03, "{c:?}");
     assert!(c.mean_frob_rel < 0.2, "{c:?}");

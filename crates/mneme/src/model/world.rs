@@ -207,6 +207,34 @@ impl WorldModel {
         })
     }
 
+    /// Per-row predictive log-densities of `targets` (n x p) at `inputs` (n x D), original
+    /// units: each row under its own marginal predictive (aleatoric plus epistemic covariance),
+    /// ignoring the epistemic coupling between rows that [`WorldModel::log_likelihood`] keeps.
+    pub fn row_log_likelihoods(&self, inputs: &[f64], targets: &[f64]) -> Result<Vec<f64>> {
+        let pred = self.predict(inputs)?;
+        let p = pred.output_dim;
+        check_len("targets (n x p)", pred.rows * p, targets.len())?;
+        let (mut cov, mut l, mut u, mut r) = (
+            vec![0.0; p * p],
+            vec![0.0; p * p],
+            vec![0.0; p],
+            vec![0.0; p],
+        );
+        (0..pred.rows)
+            .map(|i| {
+                for t in 0..p * p {
+                    cov[t] = pred.aleatoric[i * p * p + t] + pred.epistemic[i * p * p + t];
+                }
+                for j in 0..p {
+                    r[j] = targets[i * p + j] - pred.mean[i * p + j];
+                }
+                super::eval::gaussian_nll_cov(&r, &cov, &mut l, &mut u)
+                    .map(|(nll, _)| -nll)
+                    .ok_or_else(|| Error::non_finite(format!("predictive covariance of row {i}")))
+            })
+            .collect()
+    }
+
     /// For residuals `r` (n x p, original units) at `inputs`, the Mahalanobis statistic
     /// r^T C^-1 r under this model's joint predictive covariance C (unit-free).
     pub fn mahalanobis(&self, inputs: &[f64], r: &[f64]) -> Result<f64> {
