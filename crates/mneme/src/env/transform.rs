@@ -1,6 +1,7 @@
 //! The model-input transform: state and action to the network input x.
 
 use super::EnvSpec;
+use crate::model::math::{sin_cos, sin_cos_lanes};
 
 /// Maps `(state, action)` to the model input `x = [cos(angles), sin(angles), other state, action]`.
 ///
@@ -81,6 +82,8 @@ impl InputTransform {
     }
 
     /// Writes the model input for one `(state, action)` into `out` (length [`Self::input_dim`]).
+    /// Sines and cosines are f32 polynomials (absolute error below 2e-7), bitwise those of
+    /// [`Self::apply_batch`].
     ///
     /// # Panics
     /// If a slice has the wrong length (a programming error, not a data error).
@@ -90,26 +93,97 @@ impl InputTransform {
         assert_eq!(out.len(), self.input_dim(), "input length");
         let k = self.angle_dims.len();
         for (j, &i) in self.angle_dims.iter().enumerate() {
-            let (s, c) = state[i].sin_cos();
-            out[j] = c;
-            out[k + j] = s;
+            (out[k + j], out[j]) = sin_cos(state[i]);
         }
-        let mut o = 2 * k;
+        self.copy_rest(state, action, out);
+    }
+
+    /// [`Self::apply`] for n rows: `states` is n x p, `actions` n x a, `out` n x D, row-major.
+    /// The angles go 16 rows at a time through one vectorised sine/cosine pass: row by row,
+    /// libm's `sin_cos` took about 0.4 ms of a 15 ms control step.
+    ///
+    /// # Panics
+    /// If the slices do not hold the same number of rows.
+    pub fn apply_batch(&self, states: &[f32], actions: &[f32], out: &mut [f32]) {
+        const LANES: usize = 16;
+        let (p, a, d) = (self.state_dim, self.action_dim, self.input_dim());
+        let n = states.len() / p.max(1);
+        assert!(
+            states.len() == n * p && actions.len() == n * a && out.len() == n * d,
+            "batch lengths"
+        );
+        let k = self.angle_dims.len();
+        for i in 0..n {
+            self.copy_rest(
+                &states[i * p..(i + 1) * p],
+                &actions[i * a..(i + 1) * a],
+                &mut out[i * d..(i + 1) * d],
+            );
+        }
+        let (mut x, mut sin, mut cos) = ([0.0f32; LANES], [0.0; LANES], [0.0; LANES]);
+        for start in (0..n).step_by(LANES) {
+            let rows = LANES.min(n - start);
+            for (j, &i) in self.angle_dims.iter().enumerate() {
+                for r in 0..rows {
+                    x[r] = states[(start + r) * p + i];
+                }
+                sin_cos_lanes(&x, &mut sin, &mut cos);
+                for r in 0..rows {
+                    let o = &mut out[(start + r) * d..(start + r + 1) * d];
+                    (o[j], o[k + j]) = (cos[r], sin[r]);
+                }
+            }
+        }
+    }
+
+    /// The non-angle state components and the action into their places in `out`.
+    fn copy_rest(&self, state: &[f32], action: &[f32], out: &mut [f32]) {
+        let mut o = 2 * self.angle_dims.len();
         for &i in &self.other_dims {
             out[o] = state[i];
             o += 1;
         }
         out[o..].copy_from_slice(action);
     }
+}
 
-    /// [`Self::apply`] for n rows: `states` is n x p, `actions` n x a, `out` n x D, row-major.
-    pub fn apply_batch(&self, states: &[f32], actions: &[f32], out: &mut [f32]) {
-        let (p, a, d) = (self.state_dim, self.action_dim, self.input_dim());
-        for i in 0..states.len() / p.max(1) {
-            self.apply(
-                &states[i * p..(i + 1) * p],
-                &actions[i * a..(i + 1) * a],
-                &mut out[i * d..(i + 1) * d],
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The batch (with a partial block of rows and an angle far out of range) bitwise equals
+    /// the row-by-row transform, whose sines and cosines are within 2e-7 of f64 libm.
+    #[test]
+    fn batch_matches_rows_and_libm() {
+        let spec = EnvSpec {
+            name: "three links".into(),
+            state_dim: 5,
+            action_dim: 2,
+            action_low: vec![-1.0; 2],
+            action_high: vec![1.0; 2],
+            dt: 0.01,
+            angle_dims: vec![0, 2],
+        };
+        let t = InputTransform::new(&spec);
+        let n = 37;
+        let mut states: Vec<f32> = (0..n * 5).map(|i| (i as f32 * 0.731).sin() * 7.0).collect();
+        states[21 * 5 + 2] = 3e6;
+        let actions: Vec<f32> = (0..n * 2).map(|i| i as f32 * 0.01).collect();
+        let mut batch = vec![0.0f32; n * 9];
+        t.apply_batch(&states, &actions, &mut batch);
+        let mut row = [0.0f32; 9];
+        for i in 0..n {
+            let s = &states[i * 5..(i + 1) * 5];
+            t.apply(s, &actions[i * 2..(i + 1) * 2], &mut row);
+            assert_eq!(row, batch[i * 9..(i + 1) * 9], "row {i}");
+            for (j, &a) in [0usize, 2].iter().enumerate() {
+                let (ws, wc) = f64::from(s[a]).sin_cos();
+                assert!((f64::from(row[j]) - wc).abs() < 2e-7, "cos, row {i}");
+                assert!((f64::from(row[2 + j]) - ws).abs() < 2e-7, "sin, row {i}");
+            }
+            assert_eq!(
+                row[4..],
+                [s[1], s[3], s[4], actions[2 * i], actions[2 * i + 1]]
             );
         }
     }

@@ -7,20 +7,22 @@
 //! with identical inputs (the first step), one head GEMM per particle over `[B^(k) | W_c]` (the
 //! sampled mean head and the covariance head together; the network's own trained mean head is
 //! skipped), then the noise 16 rows at a time, transposed so that the precision diagonal's
-//! transform and the p x p back substitution vectorise across rows, with standard normals in
-//! bulk (vectorised Box-Muller) from one concrete ChaCha8 stream per call seeded from the
-//! caller's `rng`. The whole step runs compiled for AVX-512 where the CPU has it (see
-//! [`super::gemm::Kernel`]): one control step of the default planner and model went from 24 to
-//! 15 ms of CPU on one core of this machine.
+//! transform (in closed form, one exponential) and the p x p back substitution vectorise across
+//! rows, with standard normals in bulk (vectorised Box-Muller) from one SplitMix64 stream per
+//! call seeded from the caller's `rng`, the next states written in the same pass. The input
+//! transform's and the task cost's sines and cosines are vectorised f32 polynomials too. The
+//! whole step runs compiled for AVX-512 where the CPU has it (see [`super::gemm::Kernel`]): one
+//! control step of the default planner and model went from 24 to 15 ms of CPU on one core of
+//! this machine, then to 13 ms with the closed-form diagonal, the bulk random bits and the
+//! vectorised sines.
 
-use rand::{RngCore, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use rand::RngCore;
 use serde::{Deserialize, Serialize};
 
 use super::WorldModel;
 use super::gemm::{Kernel, dispatch};
 use super::layout::{tri_index, tri_len};
-use super::math::{exp_f32, fill_standard_normals, softplus};
+use super::math::{SplitMix64, exp_f32, fill_standard_normals, softplus};
 use crate::env::InputTransform;
 use crate::plan::{DynamicsModel, Scratch};
 use crate::{Error, Result};
@@ -305,11 +307,16 @@ impl WorldDynamics<'_> {
         self.transform
             .apply_batch(&states[..rows * p], &actions[..rows * a], x);
         // A diverged state gives non-finite inputs: such rows get a NaN next state (ranked last
-        // by the planner) instead of failing the whole batch.
-        let diverged = |s: &[f32]| s.iter().any(|v| !v.is_finite());
-        for (row, s) in x.chunks_exact_mut(dim).zip(states.chunks_exact(p)) {
-            if diverged(s) || row.iter().any(|v| !v.is_finite()) {
-                row.fill(0.0);
+        // by the planner) instead of failing the whole batch. Checked row by row only when one
+        // branch-free pass over the batch finds a non-finite value (row by row always, the
+        // checks took 0.4 ms of a 15 ms control step).
+        let diverged = |s: &[f32]| !all_finite(s);
+        let clean = all_finite(states) && all_finite(x);
+        if !clean {
+            for (row, s) in x.chunks_exact_mut(dim).zip(states.chunks_exact(p)) {
+                if diverged(s) || diverged(row) {
+                    row.fill(0.0);
+                }
             }
         }
         let features = self.net.features::<WIDE>(x, h0, h1);
@@ -332,20 +339,24 @@ impl WorldDynamics<'_> {
         }
         lap(&mut times, 1);
         if full {
-            let mut local = ChaCha8Rng::seed_from_u64(rng.next_u64());
-            self.add_noise(out, cols, &mut local, &mut rest[..noise]);
-        }
-        for ((o, s), y) in next
-            .chunks_exact_mut(p)
-            .zip(states.chunks_exact(p))
-            .zip(out.chunks_exact(cols))
-        {
-            if diverged(s) {
-                o.fill(f32::NAN);
-                continue;
+            let mut bits = SplitMix64::new(rng.next_u64());
+            self.add_noise(out, cols, states, next, &mut bits, &mut rest[..noise]);
+        } else {
+            for ((o, s), y) in next
+                .chunks_exact_mut(p)
+                .zip(states.chunks_exact(p))
+                .zip(out.chunks_exact(cols))
+            {
+                for j in 0..p {
+                    o[j] = self.next_state(j, s[j], y[j]);
+                }
             }
-            for j in 0..p {
-                o[j] = s[j] + self.y_mean[j] + self.y_std[j] * y[j];
+        }
+        if !clean {
+            for (o, s) in next.chunks_exact_mut(p).zip(states.chunks_exact(p)) {
+                if diverged(s) {
+                    o.fill(f32::NAN);
+                }
             }
         }
         lap(&mut times, 2);
@@ -389,6 +400,14 @@ impl WorldDynamics<'_> {
     }
 }
 
+/// Whether every value is finite, as one branch-free pass (it vectorises, unlike `all`).
+#[inline(always)]
+fn all_finite(v: &[f32]) -> bool {
+    v.iter()
+        .fold(0u32, |bad, x| bad | u32::from(!x.is_finite()))
+        == 0
+}
+
 /// The arguments of one [`WorldDynamics::step_timed`], as a [`Kernel`].
 struct StepKernel<'a, 'm> {
     dynamics: &'a WorldDynamics<'m>,
@@ -419,9 +438,10 @@ impl Kernel for StepKernel<'_, '_> {
 }
 
 impl WorldDynamics<'_> {
-    /// Adds the aleatoric noise `e = C^-T z` to the p mean outputs of each row of `out` (rows
-    /// of `cols`: the means, then the raw packed lower factor C of the precision, whose
-    /// diagonal gets the network's transform here), with standard normals z from `rng`.
+    /// Writes into `next` the next states from `states` and the p mean outputs of each row of
+    /// `out` plus the aleatoric noise `e = C^-T z` (rows of `out` are `cols` long: the means,
+    /// then the raw packed lower factor C of the precision, whose diagonal gets the network's
+    /// transform here), with standard normals z from `bits`.
     ///
     /// Rows go [`NOISE_ROWS`] at a time, transposed into `work` (one vector of rows per factor
     /// entry, lanes past the last row zero), so that the diagonal transform and the back
@@ -431,12 +451,21 @@ impl WorldDynamics<'_> {
     /// [`NOISE_ROWS`] per group of rows (`z[j][r]` for output j of row r), padding lanes
     /// included.
     #[inline(always)]
-    fn add_noise(&self, out: &mut [f32], cols: usize, rng: &mut ChaCha8Rng, work: &mut [f32]) {
+    fn add_noise(
+        &self,
+        out: &mut [f32],
+        cols: usize,
+        states: &[f32],
+        next: &mut [f32],
+        bits: &mut SplitMix64,
+        work: &mut [f32],
+    ) {
         const G: usize = NOISE_ROWS;
         let p = self.state_dim();
         let (ct, rest) = work.split_at_mut(tri_len(p) * G);
         let (zt, eps) = rest.split_at_mut(p * G);
-        for rows in out.chunks_mut(G * cols) {
+        let groups = states.chunks(G * p).zip(next.chunks_mut(G * p));
+        for (rows, (states, next)) in out.chunks_mut(G * cols).zip(groups) {
             let g = rows.len() / cols;
             if g < G {
                 ct.fill(0.0);
@@ -446,7 +475,7 @@ impl WorldDynamics<'_> {
                     v[r] = x;
                 }
             }
-            fill_standard_normals(rng, zt);
+            fill_standard_normals(bits, zt);
             for j in 0..p {
                 let d = tri_index(j, j) * G;
                 self.inverse_diagonal(j, &mut ct[d..d + G]);
@@ -467,16 +496,23 @@ impl WorldDynamics<'_> {
                     *x *= d;
                 }
             }
-            for (r, row) in rows.chunks_exact_mut(cols).enumerate() {
-                for (j, y) in row[..p].iter_mut().enumerate() {
-                    *y += eps[j * G + r];
+            let rows = rows.chunks_exact(cols).zip(states.chunks_exact(p));
+            for (r, ((y, s), o)) in rows.zip(next.chunks_exact_mut(p)).enumerate() {
+                for j in 0..p {
+                    o[j] = self.next_state(j, s[j], y[j] + eps[j * G + r]);
                 }
             }
         }
     }
 
+    /// Next-state component j from the state's `s` and the z-scored predicted change `y`.
+    #[inline(always)]
+    fn next_state(&self, j: usize, s: f32, y: f32) -> f32 {
+        s + self.y_mean[j] + self.y_std[j] * y
+    }
+
     /// Replaces raw diagonal entries `v` of output j's precision factor by `1 / C_jj`, with the
-    /// network's diagonal transform (plain `for` loops, not `for_each`, a call that may stay out
+    /// network's diagonal transform in closed form (plain `for` loops, not `for_each`, a call that may stay out
     /// of line, outside the AVX-512 instantiation).
     #[inline(always)]
     fn inverse_diagonal(&self, j: usize, v: &mut [f32]) {
@@ -489,15 +525,28 @@ impl WorldDynamics<'_> {
                 }
             }
             Some(b) => {
-                // C_jj = exp(lo + softplus(hi - softplus(hi - a) - lo)).
-                let (lo, hi) = (b[j], b[self.state_dim() + j]);
+                let [hi, e_lo, e_hi] = b[j];
                 for x in v {
-                    let t = hi - softplus(hi - *x);
-                    *x = exp_f32(-(lo + softplus(t - lo)));
+                    *x = inverse_soft_bounded(*x, hi, e_lo, e_hi);
                 }
             }
         }
     }
+}
+
+/// `1 / C_jj` for the soft-bounded log-precision diagonal `C_jj = exp(lo + softplus(hi -
+/// softplus(hi - a) - lo))` of raw entry `a`, given `hi`, `e^lo` and `e^hi`. In closed form
+/// `C_jj = e^lo + e^hi s(a - hi)` with s the logistic sigmoid, so `1 / C_jj = (1 + v) / (e^lo
+/// (1 + v) + e^hi w)` with `v = e^-|a - hi|` and `w = v` for `a <= hi`, else 1: one exponential
+/// and no overflow, where the softplus form took three exponentials and two logarithms (0.8 ms
+/// of a 15 ms control step).
+#[inline(always)]
+fn inverse_soft_bounded(a: f32, hi: f32, e_lo: f32, e_hi: f32) -> f32 {
+    let d = a - hi;
+    let v = exp_f32(-d.abs());
+    let n = 1.0 + v;
+    let w = if d <= 0.0 { v } else { 1.0 };
+    n / e_lo.mul_add(n, e_hi * w)
 }
 
 #[cfg(test)]

@@ -86,15 +86,69 @@ pub(crate) fn silu(x: f32) -> f32 {
 }
 
 /// `(sin, cos)` of the angle `2 pi t / 2^24` for `t < 2^24`, without a libm call: the nearest
-/// quarter turn is split off exactly in integers, then odd/even Taylor polynomials of degree
-/// 9/8 on `|x| <= pi / 4` (absolute error below 1e-7, the f32 rounding), then the quadrant's
-/// swap and signs as selects, so that loops over it vectorise.
+/// quarter turn is split off exactly in integers, then [`sin_cos_quadrant`], so that loops over
+/// it vectorise.
 #[inline(always)]
 pub(crate) fn sin_cos_turns(t: u32) -> (f32, f32) {
-    // Quarter turns q (0..=4; 4 is a full turn, which the signs below treat as 0).
+    // Quarter turns q (0..=4; 4 is a full turn, which the signs treat as 0).
     let q = (t + (1 << 21)) >> 22;
     let f = (t as i32) - ((q << 22) as i32);
-    let x = f as f32 * (std::f32::consts::TAU / 16_777_216.0);
+    sin_cos_quadrant(f as f32 * (std::f32::consts::TAU / 16_777_216.0), q)
+}
+
+/// Largest `|x|` that [`sin_cos`] reduces itself; beyond it (and for non-finite `x`) it calls libm.
+pub(crate) const SIN_COS_FAST_MAX: f32 = 65_536.0;
+
+/// `(sin x, cos x)` in f32 with an absolute error below 2e-7 (libm's `sin_cos` is correctly
+/// rounded to about 6e-8): the nearest multiple `q pi/2` is split off by Cody-Waite reduction
+/// with a three-part pi/2 and fused multiply-adds (exact to well below the f32 rounding for
+/// `|x| <=` [`SIN_COS_FAST_MAX`]), then [`sin_cos_quadrant`]. Branch-free up to the libm
+/// fallback for larger or non-finite `x`, so that the compiler vectorises loops over it when the
+/// fallback is taken out of the loop, as [`sin_cos_lanes`] does.
+#[inline(always)]
+pub(crate) fn sin_cos(x: f32) -> (f32, f32) {
+    if x.abs() <= SIN_COS_FAST_MAX {
+        sin_cos_reduced(x)
+    } else {
+        x.sin_cos()
+    }
+}
+
+/// [`sin_cos`] of 16 values at a time: the reduction and polynomials as one vectorised pass,
+/// then libm for the rare lanes out of range.
+#[inline(always)]
+pub(crate) fn sin_cos_lanes(x: &[f32; 16], sin: &mut [f32; 16], cos: &mut [f32; 16]) {
+    for i in 0..16 {
+        (sin[i], cos[i]) = sin_cos_reduced(x[i]);
+    }
+    if !x.iter().all(|v| v.abs() <= SIN_COS_FAST_MAX) {
+        for i in 0..16 {
+            (sin[i], cos[i]) = sin_cos(x[i]);
+        }
+    }
+}
+
+/// The reduction of [`sin_cos`] without its range check (wrong beyond [`SIN_COS_FAST_MAX`]).
+#[inline(always)]
+fn sin_cos_reduced(x: f32) -> (f32, f32) {
+    // pi/2 = PIO2_1 + PIO2_2 + PIO2_3 (each part exact in f32, about 72 bits together).
+    const PIO2_1: f32 = 1.570_796_4;
+    const PIO2_2: f32 = -4.371_139e-8;
+    const PIO2_3: f32 = -1.715_124_5e-15;
+    // See exp_f32: adding 1.5 * 2^23 rounds to an integer held in the low mantissa bits.
+    const MAGIC: f32 = 12_582_912.0;
+    let t = x.mul_add(std::f32::consts::FRAC_2_PI, MAGIC);
+    let k = t - MAGIC;
+    let q = t.to_bits().wrapping_sub(MAGIC.to_bits());
+    let r = (-k).mul_add(PIO2_3, (-k).mul_add(PIO2_2, (-k).mul_add(PIO2_1, x)));
+    sin_cos_quadrant(r, q)
+}
+
+/// `(sin, cos)` of `q pi/2 + x` for `|x| <= pi/4` (a little beyond is fine) and any `q` (only
+/// `q mod 4` matters): odd/even Taylor polynomials of degree 9/8 in `x` (absolute error below
+/// 1e-7, the f32 rounding), then the quadrant's swap and signs as selects.
+#[inline(always)]
+fn sin_cos_quadrant(x: f32, q: u32) -> (f32, f32) {
     let x2 = x * x;
     let sin_p = [1.0 / 362_880.0, -1.0 / 5040.0, 1.0 / 120.0, -1.0 / 6.0, 1.0]
         .iter()
@@ -104,30 +158,63 @@ pub(crate) fn sin_cos_turns(t: u32) -> (f32, f32) {
         .iter()
         .fold(0.0f32, |p, &c| p.mul_add(x2, c));
     let (s, c) = if q & 1 == 1 { (c, s) } else { (s, c) };
-    // sin(q pi/2 + x) is negative-signed for q = 2, 3; cos(q pi/2 + x) for q = 1, 2.
+    // sin(q pi/2 + x) is negative-signed for q = 2, 3 (mod 4); cos(q pi/2 + x) for q = 1, 2.
     let sin = f32::from_bits(s.to_bits() ^ ((q & 2) << 30));
-    let cos = f32::from_bits(c.to_bits() ^ (((q + 1) & 2) << 30));
+    let cos = f32::from_bits(c.to_bits() ^ ((q.wrapping_add(1) & 2) << 30));
     (sin, cos)
 }
 
-/// Fills `out` with independent standard normal samples from `rng`.
+/// SplitMix64 (Steele, Lea and Flood 2014; the generator that seeds the xoshiro family, and one
+/// that passes BigCrush) as a bulk source of random bits: output i of a stream is a 64-bit
+/// finaliser of `seed + i * gamma`, so a block of outputs is one branch-free pass that
+/// vectorises. ChaCha8, drawn 32 words at a time, took 0.36 ms of a 13 ms control step for the
+/// rollout's normals.
+#[derive(Clone, Debug)]
+pub(crate) struct SplitMix64 {
+    state: u64,
+}
+
+impl SplitMix64 {
+    /// The stream seeded with `seed`.
+    pub(crate) fn new(seed: u64) -> Self {
+        Self { state: seed }
+    }
+
+    /// The next 16 outputs, low halves in `out[..16]` and high halves in `out[16..]`.
+    #[inline(always)]
+    pub(crate) fn fill(&mut self, out: &mut [u32; 32]) {
+        const GAMMA: u64 = 0x9e37_79b9_7f4a_7c15;
+        for i in 0..16 {
+            let mut z = self.state.wrapping_add((i as u64 + 1).wrapping_mul(GAMMA));
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            z ^= z >> 31;
+            out[i] = z as u32;
+            out[i + 16] = (z >> 32) as u32;
+        }
+        self.state = self.state.wrapping_add(16u64.wrapping_mul(GAMMA));
+    }
+}
+
+/// Fills `out` with independent standard normal samples from `bits`.
 ///
-/// The Box-Muller transform of pairs of uniforms, 16 pairs at a time from one bulk draw of random
-/// bits, with [`ln_f32`] and [`sin_cos_turns`] so that it vectorises: about 10x faster than
+/// The Box-Muller transform of pairs of uniforms, 16 pairs at a time from one block of 16 random
+/// u64, with [`ln_f32`] and [`sin_cos_turns`] so that it vectorises: about 10x faster than
 /// rand_distr's ziggurat drawn one at a time (which cost a fifth of a world-model rollout
-/// step). The radius uses a 23-bit uniform in (0, 1) (odd multiples of 2^-24), so samples are
-/// bounded by sqrt(48 ln 2) = 5.77 (probability 8e-9 beyond); the angle is a 24-bit uniform.
-/// Deterministic for a given `rng` state; it consumes 32 random u32 per 32 outputs (a partial
-/// last block still consumes a whole one). Inlined, so that it runs in the AVX-512
-/// instantiation of the rollout step (16 pairs: one 16-lane vector per quantity).
+/// step). The radius uses a 23-bit uniform in (0, 1) (odd multiples of 2^-24) from the low half
+/// of an output, so samples are bounded by sqrt(48 ln 2) = 5.77 (probability 8e-9 beyond); the
+/// angle is a 24-bit uniform from the high half. Deterministic for a given stream state; it
+/// consumes 16 outputs per 32 samples (a partial last block still consumes a whole one).
+/// Inlined, so that it runs in the AVX-512 instantiation of the rollout step (16 pairs: one
+/// 16-lane vector per quantity).
 #[inline(always)]
-pub(crate) fn fill_standard_normals<R: rand::Rng + ?Sized>(rng: &mut R, out: &mut [f32]) {
+pub(crate) fn fill_standard_normals(bits: &mut SplitMix64, out: &mut [f32]) {
     const PAIRS: usize = 16;
-    let mut bits = [0u32; 2 * PAIRS];
+    let mut words = [0u32; 2 * PAIRS];
     let mut z = [0.0f32; 2 * PAIRS];
     for chunk in out.chunks_mut(2 * PAIRS) {
-        rng.fill(&mut bits);
-        let (radius, angle) = bits.split_at(PAIRS);
+        bits.fill(&mut words);
+        let (radius, angle) = words.split_at(PAIRS);
         let (zc, zs) = z.split_at_mut(PAIRS);
         for i in 0..PAIRS {
             let u = ((radius[i] >> 9) as i32 as f32 + 0.5) * (1.0 / 8_388_608.0);
@@ -208,19 +295,86 @@ mod tests {
         assert!(worst < 2e-7, "worst absolute error {worst:e}");
     }
 
+    /// Dense around the quadrant boundaries near 0 and spread over the fast range, against f64
+    /// libm; beyond it and for non-finite inputs, libm's own f32 results.
+    #[test]
+    fn sin_cos_matches_libm() {
+        let mut worst = 0.0f64;
+        let near: Vec<f32> = (-200_000..=200_000).map(|i| i as f32 * 5e-5).collect();
+        let wide = (0..=200_000).map(|i| (i as f32 / 200_000.0 - 0.5) * 2.0 * SIN_COS_FAST_MAX);
+        let quadrants = (-8..=8).map(|q| q as f32 * std::f32::consts::FRAC_PI_2);
+        for x in near.iter().copied().chain(wide).chain(quadrants) {
+            let (s, c) = sin_cos(x);
+            let (ws, wc) = f64::from(x).sin_cos();
+            worst = worst
+                .max((f64::from(s) - ws).abs())
+                .max((f64::from(c) - wc).abs());
+        }
+        assert!(worst < 2e-7, "worst absolute error {worst:e}");
+        for x in [1e5f32, -3e7, 1e30, f32::MAX] {
+            assert_eq!(sin_cos(x), x.sin_cos(), "{x}");
+        }
+        for x in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            let (s, c) = sin_cos(x);
+            assert!(s.is_nan() && c.is_nan(), "{x}");
+        }
+        // The lanes agree with the scalar function, with and without a lane out of range.
+        for chunk in near.chunks_exact(16).step_by(997) {
+            let mut x: [f32; 16] = std::array::from_fn(|i| chunk[i]);
+            for fallback in [false, true] {
+                if fallback {
+                    x[7] = 1e9;
+                }
+                let (mut s, mut c) = ([0.0; 16], [0.0; 16]);
+                sin_cos_lanes(&x, &mut s, &mut c);
+                for i in 0..16 {
+                    assert_eq!((s[i], c[i]), sin_cos(x[i]));
+                }
+            }
+        }
+    }
+
+    /// The reference outputs of SplitMix64 for seed 1234567 (Vigna's `splitmix64.c`), and the
+    /// stream continuing across blocks.
+    #[test]
+    fn splitmix64_matches_the_reference() {
+        let want: [u64; 5] = [
+            6_457_827_717_110_365_317,
+            3_203_168_211_198_807_973,
+            9_817_491_932_198_370_423,
+            4_593_380_528_125_082_431,
+            16_408_922_859_458_223_821,
+        ];
+        let mut bits = SplitMix64::new(1_234_567);
+        let mut out = [0u32; 32];
+        bits.fill(&mut out);
+        for (i, &w) in want.iter().enumerate() {
+            assert_eq!(
+                u64::from(out[i]) | u64::from(out[i + 16]) << 32,
+                w,
+                "output {i}"
+            );
+        }
+        let mut next = [0u32; 32];
+        bits.fill(&mut next);
+        let mut skip =
+            SplitMix64::new(1_234_567u64.wrapping_add(0x9e37_79b9_7f4a_7c15u64.wrapping_mul(16)));
+        let mut again = [0u32; 32];
+        skip.fill(&mut again);
+        assert_eq!(next, again);
+    }
+
     /// One million samples: mean, variance, skewness and kurtosis within 5 standard errors of
     /// 0, 1, 0 and 3 (standard errors 1e-3, 1.4e-3, 2.4e-3, 4.9e-3), lag-1 correlation of the
     /// stream (it interleaves the two outputs of each pair in blocks) within 5e-3, and the
     /// Kolmogorov-Smirnov distance to the normal CDF below 1.63 / sqrt(n) (the 1% critical value).
     #[test]
     fn fill_standard_normals_is_standard_normal() {
-        use rand::SeedableRng;
         use statrs::distribution::{ContinuousCDF, Normal};
 
         let n = 1_000_000;
         let mut z = vec![0.0f32; n];
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-        fill_standard_normals(&mut rng, &mut z);
+        fill_standard_normals(&mut SplitMix64::new(11), &mut z);
         let x: Vec<f64> = z.iter().map(|&v| f64::from(v)).collect();
         let moment = |k: i32| x.iter().map(|v| v.powi(k)).sum::<f64>() / n as f64;
         let (m1, m2, m3, m4) = (moment(1), moment(2), moment(3), moment(4));
@@ -248,9 +402,9 @@ mod tests {
         assert!(ks < 1.63 / (n as f64).sqrt(), "KS distance {ks}");
         // Same seed, same samples, also when drawn in pieces of whole blocks.
         let mut again = vec![0.0f32; n];
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut bits = SplitMix64::new(11);
         for piece in again.chunks_mut(320) {
-            fill_standard_normals(&mut rng, piece);
+            fill_standard_normals(&mut bits, piece);
         }
         assert_eq!(z, again);
     }

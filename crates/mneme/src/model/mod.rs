@@ -35,7 +35,7 @@ mod dynamics;
 mod eval;
 mod gemm;
 mod layout;
-mod math;
+pub(crate) mod math;
 mod network;
 mod norm;
 mod persist;

@@ -1,6 +1,7 @@
 //! Forward kinematics and the end-effector Jacobian of the planar 3-link arm.
 
 use super::dynamics::{DOF, absolute};
+use crate::model::math::sin_cos_lanes;
 
 /// Positions of the base, the two elbows and the end effector, in metres.
 pub fn joint_positions(lengths: &[f64; DOF], q: &[f64; DOF]) -> [[f64; 2]; DOF + 1] {
@@ -32,16 +33,41 @@ pub fn jacobian(lengths: &[f64; DOF], q: &[f64; DOF]) -> [[f64; DOF]; 2] {
     jac
 }
 
-/// End-effector position in f32 from the first three state components (the planner's cost).
+/// Rows [`end_effector_lanes`] computes at a time.
+pub const LANES: usize = 16;
+
+/// End-effector position in f32 from the first three state components (the planner's cost),
+/// with f32 polynomial sines and cosines (absolute error below 2e-7): bitwise lane 0 of
+/// [`end_effector_lanes`].
 pub fn end_effector_f32(lengths: &[f32; DOF], q: &[f32]) -> [f32; 2] {
-    let (mut phi, mut x, mut y) = (0.0f32, 0.0f32, 0.0f32);
+    let mut lanes = [[0.0f32; LANES]; DOF];
     for a in 0..DOF {
-        phi += q[a];
-        let (s, c) = phi.sin_cos();
-        x += lengths[a] * c;
-        y += lengths[a] * s;
+        lanes[a][0] = q[a];
     }
-    [x, y]
+    let (x, y) = end_effector_lanes(lengths, &lanes);
+    [x[0], y[0]]
+}
+
+/// End-effector positions `(x, y)` of [`LANES`] rows at once from their joint angles (`q[a][r]`:
+/// joint a of row r), as one vectorised pass (row by row with libm's `sin_cos`, the planner's
+/// stage cost took about 1.5 ms of a 15 ms control step).
+pub fn end_effector_lanes(
+    lengths: &[f32; DOF],
+    q: &[[f32; LANES]; DOF],
+) -> ([f32; LANES], [f32; LANES]) {
+    let (mut phi, mut x, mut y) = ([0.0f32; LANES], [0.0f32; LANES], [0.0f32; LANES]);
+    let (mut s, mut c) = ([0.0f32; LANES], [0.0f32; LANES]);
+    for a in 0..DOF {
+        for r in 0..LANES {
+            phi[r] += q[a][r];
+        }
+        sin_cos_lanes(&phi, &mut s, &mut c);
+        for r in 0..LANES {
+            x[r] += lengths[a] * c[r];
+            y[r] += lengths[a] * s[r];
+        }
+    }
+    (x, y)
 }
 
 #[cfg(test)]

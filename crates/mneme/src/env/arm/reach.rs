@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use super::ArmParams;
 use super::dynamics::DOF;
-use super::kinematics::{end_effector, end_effector_f32};
+use super::kinematics::{LANES, end_effector, end_effector_f32, end_effector_lanes};
 use crate::env::Task;
 use crate::{Error, Result};
 
@@ -90,6 +90,15 @@ impl ReachingTask {
     }
 }
 
+impl ReachingTask {
+    /// The stage cost given the end effector's position `p`.
+    fn cost_at(&self, p: [f32; 2], action: &[f32], goal: &[f32]) -> f32 {
+        let (dx, dy) = (p[0] - goal[0], p[1] - goal[1]);
+        let u2: f32 = action.iter().map(|u| u * u).sum();
+        dx * dx + dy * dy + self.config.action_weight as f32 * u2
+    }
+}
+
 impl Task for ReachingTask {
     fn goal_dim(&self) -> usize {
         2
@@ -103,10 +112,30 @@ impl Task for ReachingTask {
     }
 
     fn stage_cost(&self, state: &[f32], action: &[f32], goal: &[f32]) -> f32 {
-        let p = end_effector_f32(&self.lengths_f32, state);
-        let (dx, dy) = (p[0] - goal[0], p[1] - goal[1]);
-        let u2: f32 = action.iter().map(|u| u * u).sum();
-        dx * dx + dy * dy + self.config.action_weight as f32 * u2
+        self.cost_at(end_effector_f32(&self.lengths_f32, state), action, goal)
+    }
+
+    /// [`Task::stage_cost`] of every row, bitwise, with the forward kinematics [`LANES`] rows
+    /// at a time ([`end_effector_lanes`]).
+    fn add_stage_costs(&self, states: &[f32], actions: &[f32], goal: &[f32], costs: &mut [f32]) {
+        let n = costs.len();
+        if n == 0 {
+            return;
+        }
+        let (p, a) = (states.len() / n, actions.len() / n);
+        let mut q = [[0.0f32; LANES]; DOF];
+        for (b, block) in costs.chunks_mut(LANES).enumerate() {
+            let rows = b * LANES..b * LANES + block.len();
+            for (r, i) in rows.clone().enumerate() {
+                for j in 0..DOF {
+                    q[j][r] = states[i * p + j];
+                }
+            }
+            let (x, y) = end_effector_lanes(&self.lengths_f32, &q);
+            for ((r, i), c) in rows.enumerate().zip(block) {
+                *c += self.cost_at([x[r], y[r]], &actions[i * a..(i + 1) * a], goal);
+            }
+        }
     }
 
     fn distance(&self, state: &[f64], goal: &[f64]) -> f64 {
@@ -124,6 +153,28 @@ impl Task for ReachingTask {
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    /// The batched costs (37 rows: two whole blocks and a partial one, added to what is there)
+    /// bitwise equal the row-by-row stage cost.
+    #[test]
+    fn batched_costs_match_the_stage_cost() -> Result<()> {
+        let task = ReachingTask::new(ReachConfig::default(), &ArmParams::default())?;
+        let n = 37;
+        let states: Vec<f32> = (0..n * 6).map(|i| (i as f32 * 0.917).sin() * 4.0).collect();
+        let actions: Vec<f32> = (0..n * 3).map(|i| (i as f32 * 0.3).cos()).collect();
+        let goal = [0.3f32, -0.4];
+        let mut costs: Vec<f32> = (0..n).map(|i| i as f32).collect();
+        task.add_stage_costs(&states, &actions, &goal, &mut costs);
+        for i in 0..n {
+            let c = task.stage_cost(
+                &states[i * 6..(i + 1) * 6],
+                &actions[i * 3..(i + 1) * 3],
+                &goal,
+            );
+            assert_eq!(costs[i], i as f32 + c, "row {i}");
+        }
+        Ok(())
+    }
 
     #[test]
     fn targets_fill_the_annulus() -> Result<()> {

@@ -39,8 +39,9 @@ pub(super) struct RolloutNet {
     pub(super) k_real: usize,
     /// Covariance head `W_c`, `(k_real + 1) x q`, bias row last.
     pub(super) cov: Vec<f32>,
-    /// `[lower (p), upper (p)]` log-precision bounds, or the softplus floor.
-    pub(super) bounds: Option<Vec<f32>>,
+    /// Per output `[hi, e^lo, e^hi]` of the log-precision bounds `[lo, hi]`, or (`None`) the
+    /// softplus floor.
+    pub(super) bounds: Option<Vec<[f32; 3]>>,
     pub(super) floor: f32,
 }
 
@@ -73,7 +74,14 @@ impl RolloutNet {
             k_in: k,
             k_real,
             cov: params[net.layout.cov..net.layout.cov + (k_real + 1) * q].to_vec(),
-            bounds: net.layout.bounds.map(|b| params[b..b + 2 * p].to_vec()),
+            bounds: net.layout.bounds.map(|b| {
+                let (lo, hi) = params[b..b + 2 * p].split_at(p);
+                let exp = |v: f32| f64::from(v).exp() as f32;
+                lo.iter()
+                    .zip(hi)
+                    .map(|(&l, &h)| [h, exp(l), exp(h)])
+                    .collect()
+            }),
             floor: net.config().precision_floor,
         }
     }

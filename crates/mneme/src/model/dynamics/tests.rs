@@ -1,6 +1,7 @@
 //! Tests of the world model as a dynamics model: against the network's own forward pass, the
 //! sampled covariances, diverged rows, and bitwise agreement of every instantiation.
 
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::*;
@@ -179,7 +180,7 @@ fn full_step_matches_the_network_forward_pass() -> Result<()> {
         let mut r = ChaCha8Rng::seed_from_u64(4);
         let weights = model.posterior().sample_weights(np, &mut r);
         // The normals as the step draws them: p x NOISE_ROWS per group of rows, output-major.
-        let mut local = ChaCha8Rng::seed_from_u64(r.next_u64());
+        let mut local = SplitMix64::new(r.next_u64());
         let mut z = vec![0.0f32; n.div_ceil(NOISE_ROWS) * p * NOISE_ROWS];
         for group in z.chunks_mut(p * NOISE_ROWS) {
             fill_standard_normals(&mut local, group);
@@ -284,6 +285,25 @@ fn identical_particle_blocks_share_features_bit_for_bit() -> Result<()> {
     assert_eq!(shared[..2 * 14], separate[..2 * 14]);
     assert_ne!(shared[2 * 14], separate[2 * 14]);
     Ok(())
+}
+
+/// The closed form of the soft-bounded diagonal against its definition in f64, over raw
+/// entries far beyond both bounds: within 1e-6 relative.
+#[test]
+fn inverse_soft_bounded_matches_the_softplus_form() {
+    let softplus = |x: f64| x.max(0.0) + (-x.abs()).exp().ln_1p();
+    let mut worst = 0.0f64;
+    for (lo, hi) in [(-1.0f32, 5.0f32), (-3.0, 0.5), (0.2, 9.0), (-8.0, -2.0)] {
+        let e = |v: f32| f64::from(v).exp() as f32;
+        for i in 0..=40_000 {
+            let a = -100.0 + 200.0 * i as f32 / 40_000.0;
+            let (l, h, x) = (f64::from(lo), f64::from(hi), f64::from(a));
+            let want = (-(l + softplus(h - softplus(h - x) - l))).exp();
+            let got = f64::from(inverse_soft_bounded(a, hi, e(lo), e(hi)));
+            worst = worst.max((got - want).abs() / want);
+        }
+    }
+    assert!(worst < 1e-6, "worst relative error {worst:e}");
 }
 
 fn fixture_transform() -> InputTransform {
