@@ -113,24 +113,34 @@ impl InputTransform {
             "batch lengths"
         );
         let k = self.angle_dims.len();
-        for i in 0..n {
-            self.copy_rest(
-                &states[i * p..(i + 1) * p],
-                &actions[i * a..(i + 1) * a],
-                &mut out[i * d..(i + 1) * d],
-            );
-        }
         let (mut x, mut sin, mut cos) = ([0.0f32; LANES], [0.0; LANES], [0.0; LANES]);
         for start in (0..n).step_by(LANES) {
             let rows = LANES.min(n - start);
+            let o = &mut out[start * d..(start + rows) * d];
+            let (s, u) = (
+                &states[start * p..(start + rows) * p],
+                &actions[start * a..],
+            );
             for (j, &i) in self.angle_dims.iter().enumerate() {
                 for r in 0..rows {
-                    x[r] = states[(start + r) * p + i];
+                    x[r] = s[r * p + i];
                 }
                 sin_cos_lanes(&x, &mut sin, &mut cos);
                 for r in 0..rows {
-                    let o = &mut out[(start + r) * d..(start + r + 1) * d];
-                    (o[j], o[k + j]) = (cos[r], sin[r]);
+                    (o[r * d + j], o[r * d + k + j]) = (cos[r], sin[r]);
+                }
+            }
+            // The other columns one at a time too: row by row, the short copies (a memcpy
+            // call for the action) took longer than the sines and cosines.
+            for (c, &i) in self.other_dims.iter().enumerate() {
+                for r in 0..rows {
+                    o[r * d + 2 * k + c] = s[r * p + i];
+                }
+            }
+            let first_action = 2 * k + self.other_dims.len();
+            for c in 0..a {
+                for r in 0..rows {
+                    o[r * d + first_action + c] = u[r * a + c];
                 }
             }
         }

@@ -347,8 +347,9 @@ impl WorldDynamics<'_> {
                 .zip(states.chunks_exact(p))
                 .zip(out.chunks_exact(cols))
             {
-                for j in 0..p {
-                    o[j] = self.next_state(j, s[j], y[j]);
+                let moments = self.y_mean.iter().zip(&self.y_std);
+                for (((o, &s), &y), (&mean, &std)) in o.iter_mut().zip(s).zip(y).zip(moments) {
+                    *o = next_state(s, mean, std, y);
                 }
             }
         }
@@ -398,6 +399,13 @@ impl WorldDynamics<'_> {
         let rows = (states.len() / self.state_dim().max(1)).max(1) as f64;
         Ok(parts.map(|v| v.into_iter().fold(f64::INFINITY, f64::min) / rows))
     }
+}
+
+/// A next-state component from the state's `s`, the target normalisation's `mean` and `std`, and
+/// the z-scored predicted change `y`.
+#[inline(always)]
+fn next_state(s: f32, mean: f32, std: f32, y: f32) -> f32 {
+    s + mean + std * y
 }
 
 /// Whether every value is finite, as one branch-free pass (it vectorises, unlike `all`).
@@ -480,35 +488,37 @@ impl WorldDynamics<'_> {
                 let d = tri_index(j, j) * G;
                 self.inverse_diagonal(j, &mut ct[d..d + G]);
             }
-            // Back substitution with the packed lower factor, whose diagonal holds 1 / C_jj.
+            // Back substitution with the packed lower factor, whose diagonal holds 1 / C_jj, on
+            // fixed-size copies of the lane vectors, so that each loop is one vector operation
+            // (on slices of G, it took 0.4 ms of a 12.5 ms control step).
+            let lane = |v: &[f32], i: usize| -> [f32; G] {
+                let mut a = [0.0; G];
+                a.copy_from_slice(&v[i * G..(i + 1) * G]);
+                a
+            };
             for j in (0..p).rev() {
-                let (done, later) = eps.split_at_mut((j + 1) * G);
-                let ej = &mut done[j * G..];
-                ej.copy_from_slice(&zt[j * G..(j + 1) * G]);
-                for (k, ek) in (j + 1..p).zip(later.chunks_exact(G)) {
-                    let c = &ct[tri_index(k, j) * G..(tri_index(k, j) + 1) * G];
-                    for ((x, &c), &e) in ej.iter_mut().zip(c).zip(ek) {
-                        *x = (-c).mul_add(e, *x);
+                let mut e = lane(zt, j);
+                for k in j + 1..p {
+                    let (c, ek) = (lane(ct, tri_index(k, j)), lane(eps, k));
+                    for r in 0..G {
+                        e[r] = (-c[r]).mul_add(ek[r], e[r]);
                     }
                 }
-                let d = &ct[tri_index(j, j) * G..(tri_index(j, j) + 1) * G];
-                for (x, &d) in ej.iter_mut().zip(d) {
-                    *x *= d;
+                let d = lane(ct, tri_index(j, j));
+                for r in 0..G {
+                    e[r] *= d[r];
                 }
+                eps[j * G..(j + 1) * G].copy_from_slice(&e);
             }
             let rows = rows.chunks_exact(cols).zip(states.chunks_exact(p));
             for (r, ((y, s), o)) in rows.zip(next.chunks_exact_mut(p)).enumerate() {
-                for j in 0..p {
-                    o[j] = self.next_state(j, s[j], y[j] + eps[j * G + r]);
+                let moments = self.y_mean.iter().zip(&self.y_std);
+                let parts = o.iter_mut().zip(s).zip(y).zip(eps.chunks_exact(G));
+                for ((((o, &s), &y), e), (&mean, &std)) in parts.zip(moments) {
+                    *o = next_state(s, mean, std, y + e[r]);
                 }
             }
         }
-    }
-
-    /// Next-state component j from the state's `s` and the z-scored predicted change `y`.
-    #[inline(always)]
-    fn next_state(&self, j: usize, s: f32, y: f32) -> f32 {
-        s + self.y_mean[j] + self.y_std[j] * y
     }
 
     /// Replaces raw diagonal entries `v` of output j's precision factor by `1 / C_jj`, with the
