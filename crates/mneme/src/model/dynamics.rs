@@ -13,8 +13,8 @@
 //! transform's and the task cost's sines and cosines are vectorised f32 polynomials too. The
 //! whole step runs compiled for AVX-512 where the CPU has it (see [`super::gemm::Kernel`]): one
 //! control step of the default planner and model went from 24 to 15 ms of CPU on one core of
-//! this machine, then to 13 ms with the closed-form diagonal, the bulk random bits and the
-//! vectorised sines.
+//! this machine, then to about 11 ms with the vectorised sines, the closed-form diagonal, the bulk
+//! random bits and bounds-check-free noise loops.
 
 use rand::RngCore;
 use serde::{Deserialize, Serialize};

@@ -88,9 +88,7 @@ impl ReachingTask {
     pub fn config(&self) -> &ReachConfig {
         &self.config
     }
-}
 
-impl ReachingTask {
     /// The stage cost given the end effector's position `p`.
     fn cost_at(&self, p: [f32; 2], action: &[f32], goal: &[f32]) -> f32 {
         let (dx, dy) = (p[0] - goal[0], p[1] - goal[1]);
