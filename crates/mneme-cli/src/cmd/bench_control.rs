@@ -149,14 +149,18 @@ struct Report {
 
 /// FLOP of one model row-step (multiply and add counted as two), from the architecture: the
 /// hidden layers `2 (D w + (L - 1) w^2)`, the covariance head `2 d q` (q = p(p+1)/2 entries of
-/// the precision factor, d = w + 1 features with the constant), the sampled mean head `2 d p`
-/// and the noise's triangular solve `p^2`. Element-wise work (activations, the diagonal's
+/// the precision factor, d = w + 1 features with the constant, w + D + 1 with the input skip),
+/// the sampled mean head `2 d p` and the noise's triangular solve `p^2`. Element-wise work (activations, the diagonal's
 /// exp/log, normalisation, random numbers) is not counted; nor is the trained mean head
 /// `Z^T phi` that the network's fused head GEMM also computes and the world model discards
 /// (another `2 d p`), since a row-step does not need it.
 fn flop_per_row_step(cfg: &ModelConfig, input_dim: usize, p: usize) -> f64 {
     let (l, w) = (cfg.network.hidden_layers, cfg.network.hidden_width);
-    let d = if l == 0 { input_dim + 1 } else { w + 1 };
+    let d = match (l, cfg.network.input_skip) {
+        (0, _) => input_dim + 1,
+        (_, false) => w + 1,
+        (_, true) => w + input_dim + 1,
+    };
     let hidden = if l == 0 {
         0
     } else {
