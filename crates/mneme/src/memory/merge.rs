@@ -1,8 +1,11 @@
-//! The bidirectional chi^2 test between a candidate model and a memory block (DESIGN.md §4).
+//! The end-of-episode merge tests between a candidate and a memory block (DESIGN.md §4): the
+//! held-out likelihood-ratio test (the default, [`MergeTest::HeldOut`]) and the bidirectional
+//! chi^2 test in three variants.
 //!
-//! Forward: the candidate's mean predictions on the block's inputs, against the block's joint
-//! predictive there: T = r^T C_j^-1 r with r = m_c - m_j, T ~ chi^2(n_j p) if the candidate's
-//! means were a draw from the block's predictive. Backward: the same with the roles swapped.
+//! The chi^2 test. Forward: the candidate's mean predictions on the block's inputs, against the
+//! block's joint predictive there: T = r^T C_j^-1 r with r = m_c - m_j, T ~ chi^2(n_j p) if
+//! the candidate's means were a draw from the block's predictive. Backward: the same with the
+//! roles swapped.
 //! C is handled through Woodbury and the determinant lemma, so a test on 10^4 transitions costs
 //! a (d p)^3 factorisation, not an (n p)^3 one.
 
@@ -44,7 +47,8 @@ pub enum MergeTest {
     HeldOut,
 }
 
-/// Both directions of the test against one block.
+/// Both directions of the test against one block (for [`MergeTest::HeldOut`]: the two folds,
+/// see [`held_out_test`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ChiSquareTest {
     /// The block tested against.

@@ -1,6 +1,6 @@
 //! Memory development (DESIGN.md §4): blocks of (model, data), per-step selection by the joint
-//! predictive likelihood of a sliding window, end-of-episode merging by bidirectional chi^2
-//! tests, and a crash-safe directory format.
+//! predictive likelihood of a sliding window, end-of-episode merging by a held-out
+//! likelihood-ratio test (or the bidirectional chi^2 tests), and a crash-safe directory format.
 
 mod block;
 mod merge;
@@ -10,7 +10,9 @@ mod select;
 mod window;
 
 pub use block::{Block, BlockEvent, Decision, DecisionKind, EventKind, Memory, MemoryConfig};
-pub use merge::{ChiSquareTest, MergeTest, chi_square_test, chi2_sf};
+pub use merge::{
+    ChiSquareTest, HeldOutFolds, MergeTest, chi_square_test, chi2_sf, halves, held_out_test,
+};
 pub use npy::{from_npy, to_npy};
 pub use persist::{
     BlockManifest, MANIFEST_FILE, MEMORY_FORMAT_NAME, MEMORY_FORMAT_VERSION, Manifest,

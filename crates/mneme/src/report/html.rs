@@ -209,8 +209,11 @@ fn decisions(h: &mut String, run: &RunData) {
     h.push_str("<section id=\"decisions\">\n<h2>Memory decisions</h2>\n");
     h.push_str(
         "<p class=\"caption\">After every episode a candidate model is trained on its data and \
-         tested both ways against every block (chi² test); p-values are against the chosen \
-         block.</p>\n",
+         tested against every block with the run's <code>memory.merge_test</code> (see \
+         config.toml): for <code>held_out</code> the statistics are Vuong's z of the two folds \
+         (the block against a model of the other half of the episode, on held-out rows: dof), \
+         for the chi² tests T = r<sup>T</sup>C<sup>-1</sup>r of both directions; both p-values \
+         must exceed the threshold to merge. p-values are against the chosen block.</p>\n",
     );
     h.push_str("<table class=\"decisions\"><tr><th>episode</th><th>env</th><th>decision</th><th>block</th><th>p forward</th><th>p backward</th><th>reason</th><th>all tests</th></tr>\n");
     for e in &run.summary.episodes {
@@ -231,7 +234,7 @@ fn decisions(h: &mut String, run: &RunData) {
         } else {
             let _ = write!(
                 h,
-                "<details><summary>{} test{}</summary><table><tr><th>block</th><th>T fwd</th><th>dof</th><th>p fwd</th><th>T bwd</th><th>dof</th><th>p bwd</th></tr>",
+                "<details><summary>{} test{}</summary><table><tr><th>block</th><th>stat fwd</th><th>dof</th><th>p fwd</th><th>stat bwd</th><th>dof</th><th>p bwd</th></tr>",
                 d.tests.len(),
                 if d.tests.len() == 1 { "" } else { "s" }
             );

@@ -127,28 +127,30 @@ pub struct MemoryDecision {
     pub p_forward: Option<f64>,
     /// Backward p-value (roles swapped) against the same block; `None` as for `p_forward`.
     pub p_backward: Option<f64>,
-    /// The bidirectional chi^2 test against every block that existed, in block order.
+    /// The merge test against every block that existed, in block order.
     pub tests: Vec<ChiSquareTest>,
     /// Why: a sentence a person can read, e.g. "both p-values above 0.05 for block 1".
     pub reason: String,
 }
 
-/// One bidirectional chi^2 test of the candidate model against one block.
+/// One merge test of the candidate against one block: both directions of a chi^2 test, or the
+/// two folds of the held-out test (`memory.merge_test = "held_out"`: the statistics are Vuong's
+/// z, the degrees of freedom the held-out rows, the p-values Phi(z)).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ChiSquareTest {
     /// The block tested against.
     pub block: usize,
-    /// Forward statistic T = r^T C^-1 r on the block's inputs.
+    /// Forward statistic: T = r^T C^-1 r on the block's inputs, or the first fold's z.
     #[serde(deserialize_with = "f64_or_nan")]
     pub stat_forward: f64,
-    /// Backward statistic on the candidate's inputs.
+    /// Backward statistic on the candidate's inputs, or the second fold's z.
     #[serde(deserialize_with = "f64_or_nan")]
     pub stat_backward: f64,
-    /// Degrees of freedom of the forward test (n_j p).
+    /// Degrees of freedom of the forward test (n_j p), or the first fold's held-out rows.
     pub dof_forward: usize,
-    /// Degrees of freedom of the backward test (n_c p).
+    /// Degrees of freedom of the backward test (n_c p), or the second fold's held-out rows.
     pub dof_backward: usize,
-    /// Forward p-value (chi^2 survival function).
+    /// Forward p-value (chi^2 survival function, or Phi(z)).
     #[serde(deserialize_with = "f64_or_nan")]
     pub p_forward: f64,
     /// Backward p-value.
