@@ -19,8 +19,17 @@ pub struct MemoryConfig {
     pub min_window: usize,
     /// A candidate merges into a block when both chi^2 p-values exceed this.
     pub p_value_threshold: f64,
-    /// Which covariance the chi^2 test uses.
+    /// Which test decides a merge (see [`MergeTest`]).
     pub merge_test: MergeTest,
+    /// Degrees of freedom nu of the per-row predictive the held-out test compares: unset (the
+    /// default) is the Gaussian, a nu the Student t (robust to rows where a model is far more
+    /// confident than right). Measured over seeds 0-9 of the default experiment: nu = 4 (the
+    /// usual robust choice, Lange, Little and Taylor 1989) cut the blocks from a median of 12 to
+    /// 7.5 but merged 8 of 170 episodes across environments (impure blocks in 4 seeds, the
+    /// switch to e2 merged into the e1 block in one) against 3 with the Gaussian, so it is not
+    /// the default.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub held_out_dof: Option<f64>,
     /// Architecture and training of candidates and of merged blocks' retraining.
     pub model: ModelConfig,
 }
@@ -32,6 +41,7 @@ impl Default for MemoryConfig {
             min_window: 1,
             p_value_threshold: 0.05,
             merge_test: MergeTest::default(),
+            held_out_dof: None,
             model: ModelConfig::default(),
         }
     }
@@ -51,6 +61,14 @@ impl MemoryConfig {
                     self.window, self.min_window
                 ),
             ));
+        }
+        if let Some(nu) = self.held_out_dof {
+            if !(nu > 0.0 && nu.is_finite()) {
+                return Err(Error::config(
+                    "memory.held_out_dof",
+                    format!("must be finite and > 0 (unset: Gaussian), got {nu}"),
+                ));
+            }
         }
         let t = self.p_value_threshold;
         if !(t > 0.0 && t < 1.0) {
@@ -320,7 +338,7 @@ impl Memory {
         let mut tests = Vec::with_capacity(self.blocks.len());
         for b in &self.blocks {
             tests.push(match &folds {
-                Some(folds) => held_out_test(folds, b.id, &b.model)?,
+                Some(folds) => held_out_test(folds, b.id, &b.model, self.config.held_out_dof)?,
                 None => chi_square_test(
                     &candidate,
                     &data,

@@ -148,11 +148,13 @@ fn vuong(d: &[f64]) -> Result<(f64, f64)> {
 }
 
 /// [`MergeTest::HeldOut`] against one block: `stat_*` is Vuong's z of each fold, `dof_*` its
-/// held-out rows.
+/// held-out rows; per-row densities are Student t with `student_dof` degrees of freedom (see
+/// [`WorldModel::row_log_likelihoods`]; `None`: Gaussian).
 pub fn held_out_test(
     folds: &HeldOutFolds,
     block_id: usize,
     block: &WorldModel,
+    student_dof: Option<f64>,
 ) -> Result<ChiSquareTest> {
     let mut out = [(0.0, 0, 0.0); 2];
     for (o, (held, half)) in out.iter_mut().zip(&folds.folds) {
@@ -162,8 +164,8 @@ pub fn held_out_test(
                 "an episode needs at least 4 transitions",
             ));
         }
-        let own = half.row_log_likelihoods(held.inputs(), held.targets())?;
-        let theirs = block.row_log_likelihoods(held.inputs(), held.targets())?;
+        let own = half.row_log_likelihoods(held.inputs(), held.targets(), student_dof)?;
+        let theirs = block.row_log_likelihoods(held.inputs(), held.targets(), student_dof)?;
         let d: Vec<f64> = theirs.iter().zip(&own).map(|(a, b)| a - b).collect();
         let (z, p) = vuong(&d)?;
         *o = (z, held.rows(), p);

@@ -276,6 +276,26 @@ fn held_out_test_separates_the_same_and_the_flipped_dynamics() -> Result<()> {
 }
 
 #[test]
+fn held_out_dof_must_be_positive() {
+    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        let cfg = MemoryConfig {
+            held_out_dof: Some(bad),
+            ..small_config()
+        };
+        let err = cfg.validate();
+        assert!(
+            matches!(&err, Err(e) if e.to_string().contains("memory.held_out_dof")),
+            "{bad}: {err:?}"
+        );
+    }
+    let student = MemoryConfig {
+        held_out_dof: Some(4.0),
+        ..small_config()
+    };
+    assert!(student.validate().is_ok());
+}
+
+#[test]
 fn held_out_test_needs_four_transitions() -> Result<()> {
     let mut memory = Memory::new(MemoryConfig {
         merge_test: MergeTest::HeldOut,

@@ -208,18 +208,32 @@ impl WorldModel {
     }
 
     /// Per-row predictive log-densities of `targets` (n x p) at `inputs` (n x D), original
-    /// units: each row under its own marginal predictive (aleatoric plus epistemic covariance),
-    /// ignoring the epistemic coupling between rows that [`WorldModel::log_likelihood`] keeps.
-    pub fn row_log_likelihoods(&self, inputs: &[f64], targets: &[f64]) -> Result<Vec<f64>> {
+    /// units: each row under its own marginal predictive (mean, aleatoric plus epistemic
+    /// covariance S), ignoring the epistemic coupling between rows that
+    /// [`WorldModel::log_likelihood`] keeps. `student_dof: None` gives the Gaussian density;
+    /// `Some(nu)` the multivariate Student t with nu degrees of freedom, location the mean and
+    /// scale S (a Gaussian whose covariance scale is uncertain): its log-density falls with
+    /// the log of the Mahalanobis distance, not its square, so a few rows where the model is
+    /// far more confident than right do not decide a comparison alone.
+    pub fn row_log_likelihoods(
+        &self,
+        inputs: &[f64],
+        targets: &[f64],
+        student_dof: Option<f64>,
+    ) -> Result<Vec<f64>> {
         let pred = self.predict(inputs)?;
         let p = pred.output_dim;
         check_len("targets (n x p)", pred.rows * p, targets.len())?;
-        let (mut cov, mut l, mut u, mut r) = (
-            vec![0.0; p * p],
-            vec![0.0; p * p],
-            vec![0.0; p],
-            vec![0.0; p],
-        );
+        let (mut cov, mut l) = (vec![0.0; p * p], vec![0.0; p * p]);
+        let (mut u, mut r) = (vec![0.0; p], vec![0.0; p]);
+        let ln_2pi = (2.0 * std::f64::consts::PI).ln();
+        let pf = p as f64;
+        let t_const = student_dof.map(|nu| {
+            use statrs::function::gamma::ln_gamma;
+            ln_gamma((nu + pf) / 2.0)
+                - ln_gamma(nu / 2.0)
+                - 0.5 * pf * (nu * std::f64::consts::PI).ln()
+        });
         (0..pred.rows)
             .map(|i| {
                 for t in 0..p * p {
@@ -228,9 +242,17 @@ impl WorldModel {
                 for j in 0..p {
                     r[j] = targets[i * p + j] - pred.mean[i * p + j];
                 }
-                super::eval::gaussian_nll_cov(&r, &cov, &mut l, &mut u)
-                    .map(|(nll, _)| -nll)
-                    .ok_or_else(|| Error::non_finite(format!("predictive covariance of row {i}")))
+                let (nll, quad) = super::eval::gaussian_nll_cov(&r, &cov, &mut l, &mut u)
+                    .ok_or_else(|| {
+                        Error::non_finite(format!("predictive covariance of row {i}"))
+                    })?;
+                Ok(match (student_dof, t_const) {
+                    (Some(nu), Some(c)) => {
+                        let log_det = 2.0 * nll - pf * ln_2pi - quad;
+                        c - 0.5 * log_det - 0.5 * (nu + pf) * (quad / nu).ln_1p()
+                    }
+                    _ => -nll,
+                })
             })
             .collect()
     }

@@ -194,3 +194,51 @@ fn zero_prior_mean_beats_the_trained_head_on_held_out_data() -> Result<()> {
     assert_eq!(BlrConfig::default().prior_mean, PriorMean::Zero);
     Ok(())
 }
+
+/// Per-row densities against the closed forms for p = 2: the Gaussian and the Student t of the
+/// marginal predictive (mean, aleatoric + epistemic covariance), and the t tends to the
+/// Gaussian as its degrees of freedom grow.
+#[test]
+fn row_log_likelihoods_match_the_gaussian_and_student_t_densities() -> Result<()> {
+    let mut cfg = config();
+    cfg.train.max_epochs = 20;
+    let (model, _) = WorldModel::fit(&cfg, &sample(300, 11))?;
+    let test = sample(20, 12);
+    let pred = model.predict(test.inputs())?;
+    let gauss = model.row_log_likelihoods(test.inputs(), test.targets(), None)?;
+    let nu = 4.0;
+    let student = model.row_log_likelihoods(test.inputs(), test.targets(), Some(nu))?;
+    let near = model.row_log_likelihoods(test.inputs(), test.targets(), Some(1e9))?;
+    use statrs::function::gamma::ln_gamma;
+    let pi = std::f64::consts::PI;
+    for i in 0..test.rows() {
+        let s: Vec<f64> = (0..4)
+            .map(|t| pred.aleatoric[4 * i + t] + pred.epistemic[4 * i + t])
+            .collect();
+        let det = s[0] * s[3] - s[1] * s[2];
+        let r = [
+            test.targets()[2 * i] - pred.mean[2 * i],
+            test.targets()[2 * i + 1] - pred.mean[2 * i + 1],
+        ];
+        let quad = (s[3] * r[0] * r[0] - (s[1] + s[2]) * r[0] * r[1] + s[0] * r[1] * r[1]) / det;
+        let want_gauss = -(2.0 * pi).ln() - 0.5 * det.ln() - 0.5 * quad;
+        let want_t = ln_gamma((nu + 2.0) / 2.0)
+            - ln_gamma(nu / 2.0)
+            - (nu * pi).ln()
+            - 0.5 * det.ln()
+            - 0.5 * (nu + 2.0) * (1.0 + quad / nu).ln();
+        assert!(
+            (gauss[i] - want_gauss).abs() < 1e-9 * (1.0 + want_gauss.abs()),
+            "row {i}"
+        );
+        assert!(
+            (student[i] - want_t).abs() < 1e-9 * (1.0 + want_t.abs()),
+            "row {i}"
+        );
+        assert!(
+            (near[i] - gauss[i]).abs() < 1e-6 * (1.0 + gauss[i].abs()),
+            "row {i}"
+        );
+    }
+    Ok(())
+}
