@@ -66,7 +66,7 @@ pub use world_persist::{
 #[cfg(test)]
 mod gradcheck;
 #[cfg(test)]
-mod synthetic;
+pub(crate) mod synthetic;
 #[cfg(test)]
 mod tests;
 #[cfg(test)]

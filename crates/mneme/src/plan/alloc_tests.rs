@@ -104,7 +104,6 @@ fn a_warm_control_step_allocates_nothing() -> Result<()> {
 
 #[test]
 fn a_warm_world_model_step_allocates_nothing() -> Result<()> {
-    use crate::env::{EnvSpec, InputTransform};
     use crate::model::{ModelConfig, RolloutNoise, WorldDynamics, WorldModel};
     use rand::Rng;
 
@@ -115,17 +114,12 @@ fn a_warm_world_model_step_allocates_nothing() -> Result<()> {
     let xs: Vec<f64> = (0..400).map(|_| rng.random_range(-2.0..2.0)).collect();
     let ys: Vec<f64> = xs.iter().map(|x: &f64| 0.1 * x.sin()).collect();
     let (model, _) = WorldModel::fit(&cfg, &crate::model::Dataset::new(xs, ys, 2, 2)?)?;
-    let spec = EnvSpec {
-        name: "synthetic".into(),
-        state_dim: 2,
-        action_dim: 0,
-        action_low: vec![],
-        action_high: vec![],
-        dt: 1.0,
-        angle_dims: vec![],
-    };
     for noise in [RolloutNoise::Full, RolloutNoise::MeanOnly] {
-        let mut dynamics = WorldDynamics::new(&model, InputTransform::new(&spec), noise)?;
+        let mut dynamics = WorldDynamics::new(
+            &model,
+            crate::model::synthetic::synthetic_transform(),
+            noise,
+        )?;
         dynamics.begin_rollout(3, &mut rng)?;
         let states: Vec<f32> = (0..2 * 30).map(|_| rng.random_range(-1.0..1.0)).collect();
         let mut next = vec![0.0f32; states.len()];

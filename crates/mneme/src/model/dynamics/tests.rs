@@ -5,8 +5,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::*;
-use crate::env::EnvSpec;
-use crate::model::synthetic::sample;
+use crate::model::synthetic::{sample, synthetic_transform};
 use crate::model::{ModelConfig, WorldModel};
 
 /// The synthetic data as a 2-state, 0-action system: next = x + y.
@@ -14,16 +13,27 @@ fn fixture() -> Result<(WorldModel, InputTransform)> {
     let mut cfg = ModelConfig::default();
     cfg.train.max_epochs = 40;
     let (model, _) = WorldModel::fit(&cfg, &sample(1000, 81))?;
-    let spec = EnvSpec {
-        name: "synthetic".into(),
-        state_dim: 2,
-        action_dim: 0,
-        action_low: vec![],
-        action_high: vec![],
-        dt: 1.0,
-        angle_dims: vec![],
-    };
-    Ok((model, InputTransform::new(&spec)))
+    Ok((model, synthetic_transform()))
+}
+
+/// One step of `dynamics` from `states` (no actions) with `particles` weight samples and a
+/// fresh scratch: the next states.
+fn step_states(
+    dynamics: &WorldDynamics<'_>,
+    states: &[f32],
+    particles: usize,
+    rng: &mut ChaCha8Rng,
+) -> Result<Vec<f32>> {
+    let mut next = vec![0.0f32; states.len()];
+    dynamics.step(
+        states,
+        &[],
+        particles,
+        &mut next,
+        &mut Scratch::default(),
+        rng,
+    )?;
+    Ok(next)
 }
 
 /// Empirical mean and covariance (2 x 2) of rows of `v` (n x 2).
@@ -51,15 +61,7 @@ fn mean_only_step_is_the_posterior_mean_prediction() -> Result<()> {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     dynamics.begin_rollout(3, &mut rng)?;
     let states: Vec<f32> = vec![0.3, -0.2, 1.0, 0.5, -1.5, 0.1];
-    let mut next = vec![0.0f32; 6];
-    dynamics.step(
-        &states,
-        &[],
-        3,
-        &mut next,
-        &mut Scratch::default(),
-        &mut rng,
-    )?;
+    let next = step_states(&dynamics, &states, 3, &mut rng)?;
     let inputs: Vec<f64> = states.iter().map(|&v| f64::from(v)).collect();
     let mean = model.predict_mean(&inputs)?;
     for i in 0..6 {
@@ -96,30 +98,15 @@ fn sampled_steps_have_the_aleatoric_and_epistemic_covariances() -> Result<()> {
     let pred = model.predict(&[0.4, -0.7])?;
     let n = 20000;
     let states: Vec<f32> = (0..n).flat_map(|_| x).collect();
-    let mut next = vec![0.0f32; 2 * n];
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut full = WorldDynamics::new(&model, transform.clone(), RolloutNoise::Full)?;
     full.begin_rollout(1, &mut rng)?;
-    full.step(
-        &states,
-        &[],
-        1,
-        &mut next,
-        &mut Scratch::default(),
-        &mut rng,
-    )?;
+    let next = step_states(&full, &states, 1, &mut rng)?;
     let (_, c) = moments(&next);
     assert_cov_close(&c, &pred.aleatoric, "aleatoric");
     let mut epi = WorldDynamics::new(&model, transform, RolloutNoise::NoAleatoric)?;
     epi.begin_rollout(n, &mut rng)?;
-    epi.step(
-        &states,
-        &[],
-        n,
-        &mut next,
-        &mut Scratch::default(),
-        &mut rng,
-    )?;
+    let next = step_states(&epi, &states, n, &mut rng)?;
     let (m, c) = moments(&next);
     assert_cov_close(&c, &pred.epistemic, "epistemic");
     for j in 0..2 {
@@ -135,15 +122,7 @@ fn diverged_rows_give_nan_and_do_not_fail_the_batch() -> Result<()> {
     let mut dynamics = WorldDynamics::new(&model, transform, RolloutNoise::Full)?;
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     dynamics.begin_rollout(1, &mut rng)?;
-    let mut next = vec![0.0f32; 4];
-    dynamics.step(
-        &[f32::NAN, 0.0, 0.1, 0.2],
-        &[],
-        1,
-        &mut next,
-        &mut Scratch::default(),
-        &mut rng,
-    )?;
+    let next = step_states(&dynamics, &[f32::NAN, 0.0, 0.1, 0.2], 1, &mut rng)?;
     assert!(next[0].is_nan() && next[1].is_nan());
     assert!(next[2].is_finite() && next[3].is_finite());
     Ok(())
@@ -169,21 +148,13 @@ fn full_step_matches_the_network_forward_pass() -> Result<()> {
         cfg.network.input_skip = skip;
         cfg.train.max_epochs = 5;
         let (model, _) = WorldModel::fit(&cfg, &data)?;
-        let transform = fixture_transform();
+        let transform = synthetic_transform();
         let mut dynamics = WorldDynamics::new(&model, transform, RolloutNoise::Full)?;
-        let (n, np, p) = (6, 2, 2);
+        let (n, np, p): (usize, usize, usize) = (6, 2, 2);
         let states: Vec<f32> = (0..n * p).map(|i| (i as f32 * 0.37).sin()).collect();
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         dynamics.begin_rollout(np, &mut rng)?;
-        let mut next = vec![0.0f32; n * p];
-        dynamics.step(
-            &states,
-            &[],
-            np,
-            &mut next,
-            &mut Scratch::default(),
-            &mut rng,
-        )?;
+        let next = step_states(&dynamics, &states, np, &mut rng)?;
 
         let mut r = ChaCha8Rng::seed_from_u64(4);
         let weights = model.posterior().sample_weights(np, &mut r);
@@ -239,7 +210,7 @@ fn every_instantiation_of_the_step_gives_the_same_bits() -> Result<()> {
         cfg.network.input_skip = skip;
         cfg.train.max_epochs = 3;
         let (model, _) = WorldModel::fit(&cfg, &data)?;
-        let mut dynamics = WorldDynamics::new(&model, fixture_transform(), RolloutNoise::Full)?;
+        let mut dynamics = WorldDynamics::new(&model, synthetic_transform(), RolloutNoise::Full)?;
         let (n, np) = (45, 3);
         let states: Vec<f32> = (0..2 * n).map(|i| (i as f32 * 0.29).cos()).collect();
         dynamics.begin_rollout(np, &mut ChaCha8Rng::seed_from_u64(5))?;
@@ -281,12 +252,8 @@ fn identical_particle_blocks_share_features_bit_for_bit() -> Result<()> {
     dynamics.begin_rollout(3, &mut ChaCha8Rng::seed_from_u64(7))?;
     let block: Vec<f32> = (0..2 * 5).map(|i| (i as f32 * 0.41).sin()).collect();
     let mut states: Vec<f32> = block.repeat(3);
-    let step = |states: &[f32]| -> Result<Vec<f32>> {
-        let mut next = vec![0.0f32; states.len()];
-        let mut rng = ChaCha8Rng::seed_from_u64(8);
-        dynamics.step(states, &[], 3, &mut next, &mut Scratch::default(), &mut rng)?;
-        Ok(next)
-    };
+    let step =
+        |states: &[f32]| step_states(&dynamics, states, 3, &mut ChaCha8Rng::seed_from_u64(8));
     let shared = step(&states)?;
     // One more row in block 2 differs: no sharing, and the other rows must not change.
     states[2 * 14] += 0.5;
@@ -313,17 +280,4 @@ fn inverse_soft_bounded_matches_the_softplus_form() {
         }
     }
     assert!(worst < 1e-6, "worst relative error {worst:e}");
-}
-
-fn fixture_transform() -> InputTransform {
-    let spec = EnvSpec {
-        name: "synthetic".into(),
-        state_dim: 2,
-        action_dim: 0,
-        action_low: vec![],
-        action_high: vec![],
-        dt: 1.0,
-        angle_dims: vec![],
-    };
-    InputTransform::new(&spec)
 }
