@@ -329,16 +329,17 @@ impl Memory {
                 // Fold seeds derive from the episode's: the candidate keeps `seed` itself.
                 let (on_a, _) = self.train(&a, seed ^ 0x5eed_f01d_0001)?;
                 let (on_b, _) = self.train(&b, seed ^ 0x5eed_f01d_0002)?;
-                Some(HeldOutFolds {
-                    folds: [(b, on_a), (a, on_b)],
-                })
+                Some(HeldOutFolds::new(
+                    [(b, on_a), (a, on_b)],
+                    self.config.held_out_dof,
+                )?)
             }
             _ => None,
         };
         let mut tests = Vec::with_capacity(self.blocks.len());
         for b in &self.blocks {
             tests.push(match &folds {
-                Some(folds) => held_out_test(folds, b.id, &b.model, self.config.held_out_dof)?,
+                Some(folds) => held_out_test(folds, b.id, &b.model)?,
                 None => chi_square_test(
                     &candidate,
                     &data,

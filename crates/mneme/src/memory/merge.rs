@@ -107,12 +107,45 @@ fn supported_inputs(data: &Dataset, other: &WorldModel, other_data: &Dataset) ->
         .collect())
 }
 
-/// The two halves of an episode and, for each, a model trained on the other half: the
-/// reference predictions of [`MergeTest::HeldOut`] (built once per episode, tested against
-/// every block).
+/// The two halves of an episode and, for each, the per-row predictive log-densities of a model
+/// trained on the other half: the reference of [`MergeTest::HeldOut`], built once per episode
+/// and tested against every block.
 pub struct HeldOutFolds {
-    /// `(held-out half, model trained on the other half)`, for the forward and backward fold.
-    pub folds: [(Dataset, WorldModel); 2],
+    /// The held-out half of the forward and of the backward fold.
+    held: [Dataset; 2],
+    /// Its per-row log-densities under the model of the other half.
+    own: [Vec<f64>; 2],
+    /// Student-t degrees of freedom of the densities (`None`: Gaussian).
+    student_dof: Option<f64>,
+}
+
+impl HeldOutFolds {
+    /// The folds `(held-out half, model trained on the other half)`, forward then backward;
+    /// densities as [`WorldModel::row_log_likelihoods`] with `student_dof`.
+    pub fn new(folds: [(Dataset, WorldModel); 2], student_dof: Option<f64>) -> Result<Self> {
+        let [(forward, forward_model), (backward, backward_model)] = folds;
+        for half in [&forward, &backward] {
+            if half.rows() < 2 {
+                return Err(Error::config(
+                    "held-out test",
+                    "an episode needs at least 4 transitions",
+                ));
+            }
+        }
+        let own = [
+            forward_model.row_log_likelihoods(forward.inputs(), forward.targets(), student_dof)?,
+            backward_model.row_log_likelihoods(
+                backward.inputs(),
+                backward.targets(),
+                student_dof,
+            )?,
+        ];
+        Ok(Self {
+            held: [forward, backward],
+            own,
+            student_dof,
+        })
+    }
 }
 
 /// The first `n / 2` rows of `data` and the rest.
@@ -148,25 +181,16 @@ fn vuong(d: &[f64]) -> Result<(f64, f64)> {
 }
 
 /// [`MergeTest::HeldOut`] against one block: `stat_*` is Vuong's z of each fold, `dof_*` its
-/// held-out rows; per-row densities are Student t with `student_dof` degrees of freedom (see
-/// [`WorldModel::row_log_likelihoods`]; `None`: Gaussian).
+/// held-out rows.
 pub fn held_out_test(
     folds: &HeldOutFolds,
     block_id: usize,
     block: &WorldModel,
-    student_dof: Option<f64>,
 ) -> Result<ChiSquareTest> {
     let mut out = [(0.0, 0, 0.0); 2];
-    for (o, (held, half)) in out.iter_mut().zip(&folds.folds) {
-        if held.rows() < 2 {
-            return Err(Error::config(
-                "held-out test",
-                "an episode needs at least 4 transitions",
-            ));
-        }
-        let own = half.row_log_likelihoods(held.inputs(), held.targets(), student_dof)?;
-        let theirs = block.row_log_likelihoods(held.inputs(), held.targets(), student_dof)?;
-        let d: Vec<f64> = theirs.iter().zip(&own).map(|(a, b)| a - b).collect();
+    for ((o, held), own) in out.iter_mut().zip(&folds.held).zip(&folds.own) {
+        let theirs = block.row_log_likelihoods(held.inputs(), held.targets(), folds.student_dof)?;
+        let d: Vec<f64> = theirs.iter().zip(own).map(|(a, b)| a - b).collect();
         let (z, p) = vuong(&d)?;
         *o = (z, held.rows(), p);
     }

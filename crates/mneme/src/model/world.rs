@@ -228,11 +228,13 @@ impl WorldModel {
         let (mut u, mut r) = (vec![0.0; p], vec![0.0; p]);
         let ln_2pi = (2.0 * std::f64::consts::PI).ln();
         let pf = p as f64;
-        let t_const = student_dof.map(|nu| {
+        // The Student t's normalising constant, with its degrees of freedom.
+        let student = student_dof.map(|nu| {
             use statrs::function::gamma::ln_gamma;
-            ln_gamma((nu + pf) / 2.0)
+            let c = ln_gamma((nu + pf) / 2.0)
                 - ln_gamma(nu / 2.0)
-                - 0.5 * pf * (nu * std::f64::consts::PI).ln()
+                - 0.5 * pf * (nu * std::f64::consts::PI).ln();
+            (nu, c)
         });
         (0..pred.rows)
             .map(|i| {
@@ -246,12 +248,12 @@ impl WorldModel {
                     .ok_or_else(|| {
                         Error::non_finite(format!("predictive covariance of row {i}"))
                     })?;
-                Ok(match (student_dof, t_const) {
-                    (Some(nu), Some(c)) => {
+                Ok(match student {
+                    Some((nu, c)) => {
                         let log_det = 2.0 * nll - pf * ln_2pi - quad;
                         c - 0.5 * log_det - 0.5 * (nu + pf) * (quad / nu).ln_1p()
                     }
-                    _ => -nll,
+                    None => -nll,
                 })
             })
             .collect()
