@@ -142,7 +142,7 @@ pub enum MergeBy {
 }
 
 /// The whole experiment.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ExperimentConfig {
     /// The one seed; every random stream of the run is derived from it.
@@ -159,10 +159,33 @@ pub struct ExperimentConfig {
     pub mpc: MpcSettings,
     /// What the world model samples in rollouts.
     pub rollout_noise: RolloutNoise,
+    /// Offset-free MPC: transitions of the episode whose mean residual under the driving
+    /// block is added to every predicted step (see [`crate::model::OffsetEstimator`]; 0: off).
+    /// Measured with the known-environment memory over seeds 0-4: success of MPC episodes 47%
+    /// without, 71% with 3 or 5, 65% with 10; after each environment's first two visits 70%
+    /// without, 90% with 3, 5 or 10.
+    pub offset_window: usize,
     /// Memory development and the models' architecture and training.
     pub memory: MemoryConfig,
     /// Merge decisions by the test (the method) or by the true environment (a baseline).
     pub merge_by: MergeBy,
+}
+
+impl Default for ExperimentConfig {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            schedule: ScheduleConfig::default(),
+            arm: ArmConfig::default(),
+            task: ReachConfig::default(),
+            exploration: ExplorationConfig::default(),
+            mpc: MpcSettings::default(),
+            rollout_noise: RolloutNoise::default(),
+            offset_window: 5,
+            memory: MemoryConfig::default(),
+            merge_by: MergeBy::default(),
+        }
+    }
 }
 
 impl ExperimentConfig {

@@ -13,7 +13,7 @@ use crate::env::arm::reach::ReachingTask;
 use crate::env::arm::{Arm3, ArmConfig, Variant};
 use crate::env::{Env, InputTransform, Task};
 use crate::memory::{Decision, Memory, Selector};
-use crate::model::{Dataset, WorldDynamics};
+use crate::model::{Dataset, OffsetEstimator, WorldDynamics};
 use crate::plan::{ColoredNoise, Mpc};
 use crate::report::{EpisodeKind, RunData, StepRecord};
 
@@ -167,6 +167,7 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
             }
         } else {
             let mut selector = Selector::new(&memory)?;
+            let mut offset = OffsetEstimator::new(config.offset_window);
             mpc.reset();
             let mut lls: Vec<Option<f64>> = Vec::new();
             for t in 0..config.task.episode_steps {
@@ -177,6 +178,9 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
                 })?;
                 let mut dynamics =
                     WorldDynamics::new(&block.model, transform.clone(), config.rollout_noise)?;
+                if config.offset_window > 0 {
+                    dynamics.set_output_offset(&offset.offset(&block.model)?)?;
+                }
                 let clock = Instant::now();
                 let u = mpc
                     .act(&mut dynamics, &task, &state, &goal, &mut plan_rng)?
@@ -186,6 +190,7 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
                 let next = env.step(&u)?;
                 let (x, y) = transition(&transform, &state, &u, &next);
                 let scores = selector.observe(&memory, &x, &y)?;
+                offset.push(&x, &y);
                 lls = vec![None; memory.next_id()];
                 for (id, ll) in selector.block_ids().iter().zip(scores) {
                     lls[*id] = Some(ll);

@@ -30,6 +30,21 @@ pub struct MemoryConfig {
     /// the default.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub held_out_dof: Option<f64>,
+    /// The held-out test's tolerance delta, nats per transition: a block passes a fold unless
+    /// it predicts the held-out half significantly more than delta nats per transition worse
+    /// than the model of the other half (0: any significant shortfall rejects). Among passing
+    /// blocks the one with the largest mean difference is chosen. The scale depends on how
+    /// predictable the dynamics are (the default is for the deterministic arm; a noisy system's
+    /// rows differ by less). Why a margin: a block of the same dynamics is more confident than
+    /// right away from its data, so with delta = 0 it was judged different in 84 of 137
+    /// episodes of its environment (seeds 0-9). Measured on seeds 0-3 with blocks of all earlier
+    /// episodes of each environment (known labels): per fold, a block of the episode's own
+    /// environment fell short by at most 100 nats per transition (median about 0), a block of
+    /// another environment by at least 190 (median about 700); at p > 0.05 every delta from 30
+    /// to 100 merged none of 132 other-environment pairs and 53 to 56 of 56 same-environment
+    /// pairs. In the default experiment (seeds 0-9) 75 gave 4 blocks (median; 4-5) where 0
+    /// gave 12; its errors are merges into blocks of one episode, whose models are vague.
+    pub held_out_tolerance: f64,
     /// Architecture and training of candidates and of merged blocks' retraining.
     pub model: ModelConfig,
 }
@@ -42,6 +57,7 @@ impl Default for MemoryConfig {
             p_value_threshold: 0.05,
             merge_test: MergeTest::default(),
             held_out_dof: None,
+            held_out_tolerance: 75.0,
             model: ModelConfig::default(),
         }
     }
@@ -69,6 +85,13 @@ impl MemoryConfig {
                     format!("must be finite and > 0 (unset: Gaussian), got {nu}"),
                 ));
             }
+        }
+        let tol = self.held_out_tolerance;
+        if !(tol >= 0.0 && tol.is_finite()) {
+            return Err(Error::config(
+                "memory.held_out_tolerance",
+                format!("must be finite and >= 0 (nats per transition), got {tol}"),
+            ));
         }
         let t = self.p_value_threshold;
         if !(t > 0.0 && t < 1.0) {
@@ -332,6 +355,7 @@ impl Memory {
                 Some(HeldOutFolds::new(
                     [(b, on_a), (a, on_b)],
                     self.config.held_out_dof,
+                    self.config.held_out_tolerance,
                 )?)
             }
             _ => None,
@@ -358,7 +382,7 @@ impl Memory {
             Target::ByTest => tests
                 .iter()
                 .filter(|t| t.min_p() > threshold)
-                .max_by(|a, b| a.min_p().total_cmp(&b.min_p()))
+                .max_by(|a, b| a.compare(b, self.config.merge_test))
                 .map(|t| {
                     (
                         t.block,
@@ -403,7 +427,7 @@ impl Memory {
                 } else {
                     let best = tests
                         .iter()
-                        .max_by(|a, b| a.min_p().total_cmp(&b.min_p()))
+                        .max_by(|a, b| a.compare(b, self.config.merge_test))
                         .map(|t| {
                             format!(
                                 " (best: block {}, smaller p-value {:.3e})",

@@ -65,12 +65,30 @@ pub struct ChiSquareTest {
     pub dof_backward: usize,
     /// Survival function of chi^2(dof_backward) at stat_backward.
     pub p_backward: f64,
+    /// How well the block explains the candidate, larger is better: for `held_out` the mean
+    /// over the two folds of the mean per-transition log-density difference (nats), for the
+    /// chi^2 tests minus the larger `T / dof`.
+    pub effect: f64,
 }
 
 impl ChiSquareTest {
     /// The smaller of the two p-values: the test passes when it exceeds the threshold.
     pub fn min_p(&self) -> f64 {
         self.p_forward.min(self.p_backward)
+    }
+
+    /// Orders blocks that pass by how well: for `held_out` by [`ChiSquareTest::effect`] alone
+    /// (every passing block is acceptable, the one that explains the episode best is chosen; the
+    /// p-values of good blocks saturate at 1), for the chi^2 tests by the smaller p-value, then
+    /// by the effect.
+    pub fn compare(&self, other: &Self, test: MergeTest) -> std::cmp::Ordering {
+        match test {
+            MergeTest::HeldOut => self.effect.total_cmp(&other.effect),
+            MergeTest::Literal | MergeTest::BothEpistemic | MergeTest::Supported => self
+                .min_p()
+                .total_cmp(&other.min_p())
+                .then(self.effect.total_cmp(&other.effect)),
+        }
     }
 }
 
@@ -117,12 +135,25 @@ pub struct HeldOutFolds {
     own: [Vec<f64>; 2],
     /// Student-t degrees of freedom of the densities (`None`: Gaussian).
     student_dof: Option<f64>,
+    /// The tolerance delta of [`held_out_test`], nats per transition.
+    tolerance: f64,
 }
 
 impl HeldOutFolds {
     /// The folds `(held-out half, model trained on the other half)`, forward then backward;
-    /// densities as [`WorldModel::row_log_likelihoods`] with `student_dof`.
-    pub fn new(folds: [(Dataset, WorldModel); 2], student_dof: Option<f64>) -> Result<Self> {
+    /// densities as [`WorldModel::row_log_likelihoods`] with `student_dof`; `tolerance` (>= 0,
+    /// nats per transition) as in [`held_out_test`].
+    pub fn new(
+        folds: [(Dataset, WorldModel); 2],
+        student_dof: Option<f64>,
+        tolerance: f64,
+    ) -> Result<Self> {
+        if !(tolerance >= 0.0 && tolerance.is_finite()) {
+            return Err(Error::config(
+                "held-out test",
+                format!("the tolerance must be finite and >= 0, got {tolerance}"),
+            ));
+        }
         let [(forward, forward_model), (backward, backward_model)] = folds;
         for half in [&forward, &backward] {
             if half.rows() < 2 {
@@ -144,6 +175,7 @@ impl HeldOutFolds {
             held: [forward, backward],
             own,
             student_dof,
+            tolerance,
         })
     }
 }
@@ -163,18 +195,20 @@ pub fn halves(data: &Dataset) -> Result<[Dataset; 2]> {
     Ok([part(0, h)?, part(h, n)?])
 }
 
-/// Vuong's statistic of the per-row log-density differences `d` and its lower-tail p-value.
-fn vuong(d: &[f64]) -> Result<(f64, f64)> {
+/// Vuong's statistic of the per-row log-density differences `d` shifted by `tolerance`,
+/// `z = sqrt(n) (mean(d) + tolerance) / sd(d)`, and its lower-tail p-value.
+fn vuong(d: &[f64], tolerance: f64) -> Result<(f64, f64)> {
     let n = d.len() as f64;
     let mean = d.iter().sum::<f64>() / n;
     let var = d.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
     if !(mean.is_finite() && var.is_finite()) {
         return Err(Error::non_finite("held-out log-likelihood ratio"));
     }
+    let shifted = mean + tolerance;
     if var == 0.0 {
-        return Ok((0.0, if mean >= 0.0 { 1.0 } else { 0.0 }));
+        return Ok((0.0, if shifted >= 0.0 { 1.0 } else { 0.0 }));
     }
-    let z = n.sqrt() * mean / var.sqrt();
+    let z = n.sqrt() * shifted / var.sqrt();
     let normal =
         Normal::new(0.0, 1.0).map_err(|e| Error::config("held-out test", e.to_string()))?;
     Ok((z, normal.cdf(z)))
@@ -182,17 +216,24 @@ fn vuong(d: &[f64]) -> Result<(f64, f64)> {
 
 /// [`MergeTest::HeldOut`] against one block: `stat_*` is Vuong's z of each fold, `dof_*` its
 /// held-out rows.
+///
+/// With a tolerance delta > 0 the null hypothesis is that the block predicts the held-out half
+/// at most delta nats per transition worse than the model of the other half
+/// (`E[d] >= -delta`), so `z = sqrt(n) (mean(d) + delta) / sd(d)`: an equivalence margin.
+/// Without one (delta = 0) any significant shortfall rejects, and the shortfall of a block of
+/// the *same* dynamics away from its data is significant: its models are more confident there
+/// than right (see [`crate::memory::MemoryConfig::held_out_tolerance`] for what was measured).
 pub fn held_out_test(
     folds: &HeldOutFolds,
     block_id: usize,
     block: &WorldModel,
 ) -> Result<ChiSquareTest> {
-    let mut out = [(0.0, 0, 0.0); 2];
+    let mut out = [(0.0, 0, 0.0, 0.0); 2];
     for ((o, held), own) in out.iter_mut().zip(&folds.held).zip(&folds.own) {
         let theirs = block.row_log_likelihoods(held.inputs(), held.targets(), folds.student_dof)?;
         let d: Vec<f64> = theirs.iter().zip(own).map(|(a, b)| a - b).collect();
-        let (z, p) = vuong(&d)?;
-        *o = (z, held.rows(), p);
+        let (z, p) = vuong(&d, folds.tolerance)?;
+        *o = (z, held.rows(), p, d.iter().sum::<f64>() / d.len() as f64);
     }
     Ok(ChiSquareTest {
         block: block_id,
@@ -202,6 +243,7 @@ pub fn held_out_test(
         stat_backward: out[1].0,
         dof_backward: out[1].1,
         p_backward: out[1].2,
+        effect: 0.5 * (out[0].3 + out[1].3),
     })
 }
 
@@ -277,10 +319,12 @@ pub fn chi_square_test(
             chi2_sf(stat, dof)
         }
     };
+    let ratio = |stat: f64, dof: usize| stat / dof.max(1) as f64;
     Ok(ChiSquareTest {
         block: block_id,
         p_forward: p(stat_forward, dof_forward)?,
         p_backward: p(stat_backward, dof_backward)?,
+        effect: -ratio(stat_forward, dof_forward).max(ratio(stat_backward, dof_backward)),
         stat_forward,
         dof_forward,
         stat_backward,

@@ -251,12 +251,13 @@ fn merge_and_insert_rates_over_seeds() -> Result<()> {
 /// The held-out test's statistic and p-value against the data it was built from: a block that
 /// predicts the held-out half as well as the half-episode model does (the same dynamics) gets a
 /// p-value far above the threshold; the flipped dynamics one near 0, and the block's p-values
-/// are both those of the two folds.
+/// are both those of the two folds. Without a tolerance: the statistic itself.
 #[test]
 fn held_out_test_separates_the_same_and_the_flipped_dynamics() -> Result<()> {
     let cfg = small_config();
     let mut memory = Memory::new(MemoryConfig {
         merge_test: MergeTest::HeldOut,
+        held_out_tolerance: 0.0,
         ..cfg
     })?;
     memory.insert(flip_data(1.0, 300, 3), 0, 3)?;
@@ -273,6 +274,59 @@ fn held_out_test_separates_the_same_and_the_flipped_dynamics() -> Result<()> {
     assert_eq!(same.action, DecisionKind::Merged);
     assert_eq!(flipped.action, DecisionKind::Inserted);
     Ok(())
+}
+
+/// The tolerance delta shifts each fold's z by `sqrt(n) delta / sd(d)`: linear in delta, so
+/// the shifts at 2 delta are twice those at delta, and the same folds (same seeds) give the
+/// same sd. The default tolerance still inserts the flipped dynamics (they fall short by more).
+#[test]
+fn held_out_tolerance_is_a_margin_on_the_mean_difference() -> Result<()> {
+    let decide = |tolerance: f64, sign: f64| -> Result<Decision> {
+        let mut memory = Memory::new(MemoryConfig {
+            held_out_tolerance: tolerance,
+            ..small_config()
+        })?;
+        memory.insert(flip_data(1.0, 300, 3), 0, 3)?;
+        memory.end_episode(flip_data(sign, 100, 5), 1, 5)
+    };
+    let stats = |d: &Decision| (d.tests[0].stat_forward, d.tests[0].stat_backward);
+    let (z0, z1, z2) = (
+        stats(&decide(0.0, -1.0)?),
+        stats(&decide(10.0, -1.0)?),
+        stats(&decide(20.0, -1.0)?),
+    );
+    for (a, b, c) in [(z0.0, z1.0, z2.0), (z0.1, z1.1, z2.1)] {
+        assert!(b > a, "a margin raises z: {a} -> {b}");
+        assert!(
+            ((c - a) - 2.0 * (b - a)).abs() < 1e-9 * (c - a).abs(),
+            "z is linear in the margin: {a}, {b}, {c}"
+        );
+    }
+    let default = MemoryConfig::default().held_out_tolerance;
+    assert!(default > 0.0);
+    assert_eq!(decide(default, -1.0)?.action, DecisionKind::Inserted);
+    assert_eq!(decide(default, 1.0)?.action, DecisionKind::Merged);
+    Ok(())
+}
+
+#[test]
+fn held_out_tolerance_must_be_finite_and_not_negative() {
+    for bad in [-1.0, f64::NAN, f64::INFINITY] {
+        let cfg = MemoryConfig {
+            held_out_tolerance: bad,
+            ..small_config()
+        };
+        let err = cfg.validate();
+        assert!(
+            matches!(&err, Err(e) if e.to_string().contains("memory.held_out_tolerance")),
+            "{bad}: {err:?}"
+        );
+    }
+    let pure = MemoryConfig {
+        held_out_tolerance: 0.0,
+        ..small_config()
+    };
+    assert!(pure.validate().is_ok());
 }
 
 #[test]

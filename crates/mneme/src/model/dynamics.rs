@@ -136,6 +136,21 @@ impl<'m> WorldDynamics<'m> {
         })
     }
 
+    /// Adds `offset` (original target units, one per state dimension) to every predicted
+    /// displacement: the constant disturbance of offset-free MPC (see
+    /// [`super::OffsetEstimator`]). Replaces any earlier offset.
+    pub fn set_output_offset(&mut self, offset: &[f64]) -> Result<()> {
+        crate::error::check_len("output offset", self.y_mean.len(), offset.len())?;
+        if let Some(bad) = offset.iter().find(|v| !v.is_finite()) {
+            return Err(Error::non_finite(format!("output offset ({bad})")));
+        }
+        let base = &self.model.network().normalizer().y_mean;
+        for ((m, b), o) in self.y_mean.iter_mut().zip(base).zip(offset) {
+            *m = (b + o) as f32;
+        }
+        Ok(())
+    }
+
     /// Columns of a fused head: the p mean outputs, then (with aleatoric noise) the q entries of
     /// the precision factor, padded to the dense kernel's column block.
     fn head_cols(&self) -> usize {

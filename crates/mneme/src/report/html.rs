@@ -211,7 +211,8 @@ fn decisions(h: &mut String, run: &RunData) {
         "<p class=\"caption\">After every episode a candidate model is trained on its data and \
          tested against every block with the run's <code>memory.merge_test</code> (see \
          config.toml): for <code>held_out</code> the statistics are Vuong's z of the two folds \
-         (the block against a model of the other half of the episode, on held-out rows: dof), \
+         (the block against a model of the other half of the episode, on held-out rows: dof; \
+         shifted by <code>memory.held_out_tolerance</code> nats per transition), \
          for the chi² tests T = r<sup>T</sup>C<sup>-1</sup>r of both directions; both p-values \
          must exceed the threshold to merge. p-values are against the chosen block.</p>\n",
     );

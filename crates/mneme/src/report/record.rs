@@ -135,7 +135,7 @@ pub struct MemoryDecision {
 
 /// One merge test of the candidate against one block: both directions of a chi^2 test, or the
 /// two folds of the held-out test (`memory.merge_test = "held_out"`: the statistics are Vuong's
-/// z, the degrees of freedom the held-out rows, the p-values Phi(z)).
+/// z with the tolerance margin, the degrees of freedom the held-out rows, the p-values Phi(z)).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ChiSquareTest {
     /// The block tested against.

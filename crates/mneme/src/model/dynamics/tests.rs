@@ -75,6 +75,64 @@ fn mean_only_step_is_the_posterior_mean_prediction() -> Result<()> {
     Ok(())
 }
 
+/// An output offset shifts every mean-only next state by exactly the offset; bad offsets are
+/// refused, and a zero offset restores the plain step.
+#[test]
+fn output_offset_shifts_the_predicted_displacement() -> Result<()> {
+    let (model, transform) = fixture()?;
+    let mut dynamics = WorldDynamics::new(&model, transform, RolloutNoise::MeanOnly)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    dynamics.begin_rollout(2, &mut rng)?;
+    let states: Vec<f32> = vec![0.3, -0.2, 1.0, 0.5];
+    let plain = step_states(&dynamics, &states, 2, &mut rng)?;
+    dynamics.set_output_offset(&[0.25, -0.5])?;
+    let shifted = step_states(&dynamics, &states, 2, &mut rng)?;
+    for (i, (a, b)) in plain.iter().zip(&shifted).enumerate() {
+        let want = if i % 2 == 0 { 0.25 } else { -0.5 };
+        assert!((b - a - want).abs() < 1e-5, "{i}: {a} -> {b}");
+    }
+    assert!(dynamics.set_output_offset(&[0.1]).is_err());
+    assert!(dynamics.set_output_offset(&[0.1, f64::NAN]).is_err());
+    dynamics.set_output_offset(&[0.0, 0.0])?;
+    assert_eq!(step_states(&dynamics, &states, 2, &mut rng)?, plain);
+    Ok(())
+}
+
+/// The estimator's offset is the mean residual over the last `window` transitions only (older
+/// ones dropped, none after a reset, always none with window 0).
+#[test]
+fn offset_estimator_averages_the_last_window_residuals() -> Result<()> {
+    let (model, _) = fixture()?;
+    let rows: [([f64; 2], [f64; 2]); 4] = [
+        ([0.1, 0.2], [9.0, 9.0]),
+        ([0.5, -0.3], [0.2, 0.1]),
+        ([-1.0, 0.7], [-0.4, 0.3]),
+        ([1.2, 1.1], [0.6, -0.2]),
+    ];
+    let mut est = crate::model::OffsetEstimator::new(3);
+    assert_eq!(est.offset(&model)?, vec![0.0, 0.0]);
+    for (x, y) in &rows {
+        est.push(x, y);
+    }
+    let mut want = [0.0; 2];
+    for (x, y) in &rows[1..] {
+        let m = model.predict_mean(x)?;
+        for j in 0..2 {
+            want[j] += (y[j] - m[j]) / 3.0;
+        }
+    }
+    let got = est.offset(&model)?;
+    for j in 0..2 {
+        assert!((got[j] - want[j]).abs() < 1e-12, "{j}: {got:?} vs {want:?}");
+    }
+    est.reset();
+    assert_eq!(est.offset(&model)?, vec![0.0, 0.0]);
+    let mut off = crate::model::OffsetEstimator::new(0);
+    off.push(&rows[0].0, &rows[0].1);
+    assert_eq!(off.offset(&model)?, vec![0.0, 0.0]);
+    Ok(())
+}
+
 /// Each entry of an empirical 2 x 2 covariance within 10% of the scale of `want`.
 fn assert_cov_close(c: &[f64; 4], want: &[f64], what: &str) {
     let scale = (want[0] * want[3]).sqrt();
