@@ -107,7 +107,7 @@ fn summary_json_has_the_agreed_keys() -> anyhow::Result<()> {
     assert_eq!(m["redundant_blocks"], 0);
     assert_eq!(m["switch_detection_steps"]["median"], 2.0);
     let sw = &m["switch_detection_steps"]["episodes"][0];
-    for key in ["episode", "env", "block", "step"] {
+    for key in ["episode", "env", "block", "step", "first_selected"] {
         assert!(sw.get(key).is_some(), "switch episode lacks `{key}`");
     }
     Ok(())

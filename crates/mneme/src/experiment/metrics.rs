@@ -111,11 +111,13 @@ fn switch_detection(logs: &[EpisodeLog]) -> SwitchDetection {
                 Some(_) => None,
             }
         });
+        let first_selected = block.and_then(|b| used.iter().position(|&u| u == b));
         episodes.push(SwitchEpisode {
             episode: e,
             env: env.to_string(),
             block,
             step,
+            first_selected,
         });
     }
     let median = median(

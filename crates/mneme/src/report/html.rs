@@ -148,14 +148,15 @@ fn metrics(h: &mut String, run: &RunData, envs: &EnvColours) {
     if sw.is_empty() {
         h.push_str("<p>No episode followed a change into a remembered environment.</p>\n");
     } else {
-        h.push_str("<table class=\"switches\"><tr><th>episode</th><th>env</th><th>its block</th><th>re-engaged from step</th></tr>\n");
+        h.push_str("<table class=\"switches\"><tr><th>episode</th><th>env</th><th>its block</th><th>first selected at step</th><th>selected for good from step</th></tr>\n");
         for e in sw {
             let _ = writeln!(
                 h,
-                "<tr><td class=\"num\">{}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
+                "<tr><td class=\"num\">{}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
                 e.episode,
                 escape(&e.env),
                 e.block.map_or("none".into(), |b| b.to_string()),
+                e.first_selected.map_or("never".into(), |t| t.to_string()),
                 e.step.map_or("never".into(), |t| t.to_string()),
             );
         }

@@ -213,6 +213,9 @@ pub struct SwitchEpisode {
     /// First step from which that block is selected (for the rest of the episode); `None` if
     /// never.
     pub step: Option<usize>,
+    /// First step at which that block is selected at all (it may hand over again later);
+    /// `None` if never. Step 0 is chosen before any transition of the episode is seen.
+    pub first_selected: Option<usize>,
 }
 
 /// A whole run folder in memory: the summary and every step.

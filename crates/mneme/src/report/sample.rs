@@ -76,6 +76,7 @@ pub fn sample_run() -> RunData {
                     env: "e1".into(),
                     block: Some(0),
                     step: Some(2),
+                    first_selected: Some(1),
                 }],
                 median: Some(2.0),
             },
