@@ -46,6 +46,7 @@ fn decision_record(d: &Decision) -> MemoryDecision {
             dof_backward: t.dof_backward,
             p_forward: t.p_forward,
             p_backward: t.p_backward,
+            effect: t.effect,
         })
         .collect();
     let chosen = match d.action {

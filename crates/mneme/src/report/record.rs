@@ -156,6 +156,11 @@ pub struct ChiSquareTest {
     /// Backward p-value.
     #[serde(deserialize_with = "f64_or_nan")]
     pub p_backward: f64,
+    /// How well the block explains the candidate, larger is better: for `held_out` the mean
+    /// per-transition log-density difference of the two folds (nats), for the chi^2 tests
+    /// minus the larger T / dof (see [`crate::memory::ChiSquareTest::effect`]).
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub effect: f64,
 }
 
 /// The memory at the end of the run.

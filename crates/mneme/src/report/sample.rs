@@ -230,6 +230,7 @@ fn episode(k: usize, p: &Plan) -> (EpisodeSummary, Vec<StepRecord>) {
                 dof_backward: 6 * STEPS,
                 p_forward: pv,
                 p_backward: pv * 0.8,
+                effect: if same { 3.5 } else { -640.0 },
             }
         })
         .collect();
