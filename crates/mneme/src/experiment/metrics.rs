@@ -47,6 +47,7 @@ fn decision_record(d: &Decision) -> MemoryDecision {
             p_forward: t.p_forward,
             p_backward: t.p_backward,
             effect: t.effect,
+            start_effect: t.start_effect,
         })
         .collect();
     let chosen = match d.action {

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::merge::{
-    ChiSquareTest, HeldOutFolds, MergeTest, chi_square_test, halves, held_out_test,
+    ChiSquareTest, HeldOutFolds, HeldOutSettings, MergeTest, chi_square_test, halves, held_out_test,
 };
 use crate::model::{Dataset, ModelConfig, WorldModel};
 use crate::{Error, Result};
@@ -45,6 +45,16 @@ pub struct MemoryConfig {
     /// pairs. In the default experiment (seeds 0-9) 75 gave 4 blocks (median; 4-5) where 0
     /// gave 12; its errors are merges into blocks of one episode, whose models are vague.
     pub held_out_tolerance: f64,
+    /// The held-out test's start check: the episode's first this many transitions (where every
+    /// episode begins from the arm's reset state, so where every block has data of its own)
+    /// must not fall short by more than the tolerance either (0: no check). Why: the
+    /// whole-episode test's errors were merges into blocks of one episode, whose models are
+    /// vague away from their data; at the start they are not. Measured on the default
+    /// experiment (seeds 0-9, the blocks those runs formed, refit): over the first 5
+    /// transitions a block of the episode's own environment fell short by at most 60 nats per
+    /// transition (all but one at most 17), a block of another environment by at least 103 in
+    /// all but one of 325 pairs.
+    pub held_out_start_rows: usize,
     /// Architecture and training of candidates and of merged blocks' retraining.
     pub model: ModelConfig,
 }
@@ -58,6 +68,7 @@ impl Default for MemoryConfig {
             merge_test: MergeTest::default(),
             held_out_dof: None,
             held_out_tolerance: 75.0,
+            held_out_start_rows: 5,
             model: ModelConfig::default(),
         }
     }
@@ -354,8 +365,11 @@ impl Memory {
                 let (on_b, _) = self.train(&b, seed ^ 0x5eed_f01d_0002)?;
                 Some(HeldOutFolds::new(
                     [(b, on_a), (a, on_b)],
-                    self.config.held_out_dof,
-                    self.config.held_out_tolerance,
+                    HeldOutSettings {
+                        student_dof: self.config.held_out_dof,
+                        tolerance: self.config.held_out_tolerance,
+                        start_rows: self.config.held_out_start_rows,
+                    },
                 )?)
             }
             _ => None,
@@ -381,13 +395,16 @@ impl Memory {
             }
             Target::ByTest => tests
                 .iter()
-                .filter(|t| t.min_p() > threshold)
+                .filter(|t| t.passes(threshold, self.config.held_out_tolerance))
                 .max_by(|a, b| a.compare(b, self.config.merge_test))
                 .map(|t| {
+                    let start = t.start_effect.map_or(String::new(), |e| {
+                        format!("; its first transitions fall short by {:.1} nats each", -e)
+                    });
                     (
                         t.block,
                         format!(
-                            "both p-values against block {} exceed {threshold} (forward {:.3}, backward {:.3})",
+                            "both p-values against block {} exceed {threshold} (forward {:.3}, backward {:.3}){start}",
                             t.block, t.p_forward, t.p_backward
                         ),
                     )
@@ -429,14 +446,27 @@ impl Memory {
                         .iter()
                         .max_by(|a, b| a.compare(b, self.config.merge_test))
                         .map(|t| {
+                            let start = t.start_effect.map_or(String::new(), |e| {
+                                format!(", start shortfall {:.1} nats per transition", -e)
+                            });
                             format!(
-                                " (best: block {}, smaller p-value {:.3e})",
+                                " (best: block {}, smaller p-value {:.3e}{start})",
                                 t.block,
                                 t.min_p()
                             )
                         })
                         .unwrap_or_default();
-                    format!("no block has both p-values above {threshold}{best}")
+                    let check = if self.config.merge_test == MergeTest::HeldOut
+                        && self.config.held_out_start_rows > 0
+                    {
+                        format!(
+                            " and a start shortfall under {} nats per transition",
+                            self.config.held_out_tolerance
+                        )
+                    } else {
+                        String::new()
+                    };
+                    format!("no block has both p-values above {threshold}{check}{best}")
                 };
                 let id = self.push_block(candidate, data, episode, loss);
                 Ok(Decision {

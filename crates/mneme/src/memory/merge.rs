@@ -69,21 +69,35 @@ pub struct ChiSquareTest {
     /// over the two folds of the mean per-transition log-density difference (nats), for the
     /// chi^2 tests minus the larger `T / dof`.
     pub effect: f64,
+    /// `held_out` with a start check: the mean log-density difference (nats per transition)
+    /// over the episode's first transitions; the block passes only if it is at least minus the
+    /// tolerance. `None` otherwise.
+    pub start_effect: Option<f64>,
 }
 
 impl ChiSquareTest {
-    /// The smaller of the two p-values: the test passes when it exceeds the threshold.
+    /// The smaller of the two p-values.
     pub fn min_p(&self) -> f64 {
         self.p_forward.min(self.p_backward)
     }
 
-    /// Orders blocks that pass by how well: for `held_out` by [`ChiSquareTest::effect`] alone
-    /// (every passing block is acceptable, the one that explains the episode best is chosen; the
-    /// p-values of good blocks saturate at 1), for the chi^2 tests by the smaller p-value, then
-    /// by the effect.
+    /// Whether the block passes: both p-values above `threshold` and, where there is a start
+    /// check, a start effect of at least `-tolerance`.
+    pub fn passes(&self, threshold: f64, tolerance: f64) -> bool {
+        self.min_p() > threshold && self.start_effect.is_none_or(|e| e >= -tolerance)
+    }
+
+    /// Orders blocks that pass by how well. For `held_out` every passing block is acceptable
+    /// (the p-values of good blocks saturate at 1) and the one that explains the episode best
+    /// is chosen: by [`ChiSquareTest::start_effect`] where there is a start check (there every
+    /// block has data of its own, so a vague block gains nothing by being vague), then by
+    /// [`ChiSquareTest::effect`]. For the chi^2 tests by the smaller p-value, then the effect.
     pub fn compare(&self, other: &Self, test: MergeTest) -> std::cmp::Ordering {
+        let start = |t: &Self| t.start_effect.unwrap_or(f64::NEG_INFINITY);
         match test {
-            MergeTest::HeldOut => self.effect.total_cmp(&other.effect),
+            MergeTest::HeldOut => start(self)
+                .total_cmp(&start(other))
+                .then(self.effect.total_cmp(&other.effect)),
             MergeTest::Literal | MergeTest::BothEpistemic | MergeTest::Supported => self
                 .min_p()
                 .total_cmp(&other.min_p())
@@ -125,29 +139,34 @@ fn supported_inputs(data: &Dataset, other: &WorldModel, other_data: &Dataset) ->
         .collect())
 }
 
+/// Settings of [`MergeTest::HeldOut`] (see the fields of the same names in
+/// [`crate::memory::MemoryConfig`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HeldOutSettings {
+    /// Student-t degrees of freedom of the densities (`None`: Gaussian).
+    pub student_dof: Option<f64>,
+    /// The margin delta, nats per transition (>= 0).
+    pub tolerance: f64,
+    /// The episode's first transitions checked on their own (0: no start check).
+    pub start_rows: usize,
+}
+
 /// The two halves of an episode and, for each, the per-row predictive log-densities of a model
 /// trained on the other half: the reference of [`MergeTest::HeldOut`], built once per episode
 /// and tested against every block.
 pub struct HeldOutFolds {
-    /// The held-out half of the forward and of the backward fold.
+    /// The held-out half of the forward (the second half) and of the backward fold (the first).
     held: [Dataset; 2],
     /// Its per-row log-densities under the model of the other half.
     own: [Vec<f64>; 2],
-    /// Student-t degrees of freedom of the densities (`None`: Gaussian).
-    student_dof: Option<f64>,
-    /// The tolerance delta of [`held_out_test`], nats per transition.
-    tolerance: f64,
+    settings: HeldOutSettings,
 }
 
 impl HeldOutFolds {
-    /// The folds `(held-out half, model trained on the other half)`, forward then backward;
-    /// densities as [`WorldModel::row_log_likelihoods`] with `student_dof`; `tolerance` (>= 0,
-    /// nats per transition) as in [`held_out_test`].
-    pub fn new(
-        folds: [(Dataset, WorldModel); 2],
-        student_dof: Option<f64>,
-        tolerance: f64,
-    ) -> Result<Self> {
+    /// The folds `(held-out half, model trained on the other half)`: the second half then the
+    /// first; densities as [`WorldModel::row_log_likelihoods`].
+    pub fn new(folds: [(Dataset, WorldModel); 2], settings: HeldOutSettings) -> Result<Self> {
+        let tolerance = settings.tolerance;
         if !(tolerance >= 0.0 && tolerance.is_finite()) {
             return Err(Error::config(
                 "held-out test",
@@ -163,19 +182,15 @@ impl HeldOutFolds {
                 ));
             }
         }
+        let dof = settings.student_dof;
         let own = [
-            forward_model.row_log_likelihoods(forward.inputs(), forward.targets(), student_dof)?,
-            backward_model.row_log_likelihoods(
-                backward.inputs(),
-                backward.targets(),
-                student_dof,
-            )?,
+            forward_model.row_log_likelihoods(forward.inputs(), forward.targets(), dof)?,
+            backward_model.row_log_likelihoods(backward.inputs(), backward.targets(), dof)?,
         ];
         Ok(Self {
             held: [forward, backward],
             own,
-            student_dof,
-            tolerance,
+            settings,
         })
     }
 }
@@ -223,17 +238,28 @@ fn vuong(d: &[f64], tolerance: f64) -> Result<(f64, f64)> {
 /// Without one (delta = 0) any significant shortfall rejects, and the shortfall of a block of
 /// the *same* dynamics away from its data is significant: its models are more confident there
 /// than right (see [`crate::memory::MemoryConfig::held_out_tolerance`] for what was measured).
+///
+/// With `start_rows` k > 0, [`ChiSquareTest::start_effect`] is the mean difference over the
+/// episode's first k transitions (held out in the backward fold): where every episode begins,
+/// so where every block has data of its own.
 pub fn held_out_test(
     folds: &HeldOutFolds,
     block_id: usize,
     block: &WorldModel,
 ) -> Result<ChiSquareTest> {
+    let settings = folds.settings;
     let mut out = [(0.0, 0, 0.0, 0.0); 2];
-    for ((o, held), own) in out.iter_mut().zip(&folds.held).zip(&folds.own) {
-        let theirs = block.row_log_likelihoods(held.inputs(), held.targets(), folds.student_dof)?;
+    let mut start_effect = None;
+    for (fold, ((o, held), own)) in out.iter_mut().zip(&folds.held).zip(&folds.own).enumerate() {
+        let theirs =
+            block.row_log_likelihoods(held.inputs(), held.targets(), settings.student_dof)?;
         let d: Vec<f64> = theirs.iter().zip(own).map(|(a, b)| a - b).collect();
-        let (z, p) = vuong(&d, folds.tolerance)?;
+        let (z, p) = vuong(&d, settings.tolerance)?;
         *o = (z, held.rows(), p, d.iter().sum::<f64>() / d.len() as f64);
+        if fold == 1 && settings.start_rows > 0 {
+            let start = &d[..settings.start_rows.min(d.len())];
+            start_effect = Some(start.iter().sum::<f64>() / start.len() as f64);
+        }
     }
     Ok(ChiSquareTest {
         block: block_id,
@@ -244,6 +270,7 @@ pub fn held_out_test(
         dof_backward: out[1].1,
         p_backward: out[1].2,
         effect: 0.5 * (out[0].3 + out[1].3),
+        start_effect,
     })
 }
 
@@ -325,6 +352,7 @@ pub fn chi_square_test(
         p_forward: p(stat_forward, dof_forward)?,
         p_backward: p(stat_backward, dof_backward)?,
         effect: -ratio(stat_forward, dof_forward).max(ratio(stat_backward, dof_backward)),
+        start_effect: None,
         stat_forward,
         dof_forward,
         stat_backward,

@@ -11,7 +11,8 @@ mod window;
 
 pub use block::{Block, BlockEvent, Decision, DecisionKind, EventKind, Memory, MemoryConfig};
 pub use merge::{
-    ChiSquareTest, HeldOutFolds, MergeTest, chi_square_test, chi2_sf, halves, held_out_test,
+    ChiSquareTest, HeldOutFolds, HeldOutSettings, MergeTest, chi_square_test, chi2_sf, halves,
+    held_out_test,
 };
 pub use npy::{from_npy, to_npy};
 pub use persist::{

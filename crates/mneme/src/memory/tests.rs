@@ -5,7 +5,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 use super::*;
-use crate::model::{Dataset, ModelConfig};
+use crate::model::{Dataset, ModelConfig, WorldModel};
 use crate::{Error, Result};
 
 /// Transitions of s' - s = [0.3 s2 + 0.5 sign u, -0.3 s1 + 0.4 sign u] + noise (sd 0.05), with
@@ -251,13 +251,15 @@ fn merge_and_insert_rates_over_seeds() -> Result<()> {
 /// The held-out test's statistic and p-value against the data it was built from: a block that
 /// predicts the held-out half as well as the half-episode model does (the same dynamics) gets a
 /// p-value far above the threshold; the flipped dynamics one near 0, and the block's p-values
-/// are both those of the two folds. Without a tolerance: the statistic itself.
+/// are both those of the two folds. Without a tolerance or a start check (these rows are
+/// i.i.d., with no common start): the statistic itself.
 #[test]
 fn held_out_test_separates_the_same_and_the_flipped_dynamics() -> Result<()> {
     let cfg = small_config();
     let mut memory = Memory::new(MemoryConfig {
         merge_test: MergeTest::HeldOut,
         held_out_tolerance: 0.0,
+        held_out_start_rows: 0,
         ..cfg
     })?;
     memory.insert(flip_data(1.0, 300, 3), 0, 3)?;
@@ -306,6 +308,64 @@ fn held_out_tolerance_is_a_margin_on_the_mean_difference() -> Result<()> {
     assert!(default > 0.0);
     assert_eq!(decide(default, -1.0)?.action, DecisionKind::Inserted);
     assert_eq!(decide(default, 1.0)?.action, DecisionKind::Merged);
+    Ok(())
+}
+
+/// The start check is the mean log-density difference over the episode's first k transitions
+/// (held out in the backward fold), and a block passes only with both p-values above the
+/// threshold and a start shortfall within the tolerance.
+#[test]
+fn held_out_start_check_is_the_mean_over_the_first_transitions() -> Result<()> {
+    let cfg = small_config();
+    let fit = |d: &Dataset| -> Result<WorldModel> { Ok(WorldModel::fit(&cfg.model, d)?.0) };
+    let block = fit(&flip_data(1.0, 300, 3))?;
+    let episode = flip_data(-1.0, 40, 4);
+    let [a, b] = halves(&episode)?;
+    let (on_a, on_b) = (fit(&a)?, fit(&b)?);
+    let own_first = on_b.row_log_likelihoods(a.inputs(), a.targets(), None)?;
+    let theirs_first = block.row_log_likelihoods(a.inputs(), a.targets(), None)?;
+    let k = 5;
+    let want = (0..k).map(|i| theirs_first[i] - own_first[i]).sum::<f64>() / k as f64;
+    let settings = |start_rows| HeldOutSettings {
+        student_dof: None,
+        tolerance: 0.0,
+        start_rows,
+    };
+    let folds = HeldOutFolds::new(
+        [(b.clone(), on_a.clone()), (a.clone(), on_b.clone())],
+        settings(k),
+    )?;
+    let test = held_out_test(&folds, 0, &block)?;
+    let got = test.start_effect.expect("a start check");
+    assert!(
+        (got - want).abs() < 1e-9 * want.abs().max(1.0),
+        "{got} vs {want}"
+    );
+    assert!(
+        got < 0.0,
+        "the flipped dynamics fall short at the start: {got}"
+    );
+    assert!(
+        !test.passes(0.0, -got * 0.5),
+        "a shortfall beyond the tolerance fails"
+    );
+    let lenient = ChiSquareTest {
+        p_forward: 1.0,
+        p_backward: 1.0,
+        ..test.clone()
+    };
+    assert!(lenient.passes(0.05, -got * 2.0));
+    assert!(!lenient.passes(0.05, -got * 0.5));
+    let unchecked = held_out_test(
+        &HeldOutFolds::new([(b, on_a), (a, on_b)], settings(0))?,
+        0,
+        &block,
+    )?;
+    assert_eq!(unchecked.start_effect, None);
+    assert_eq!(
+        (unchecked.stat_forward, unchecked.stat_backward),
+        (test.stat_forward, test.stat_backward)
+    );
     Ok(())
 }
 

@@ -217,7 +217,8 @@ fn decisions(h: &mut String, run: &RunData) {
          for the chi² tests T = r<sup>T</sup>C<sup>-1</sup>r of both directions; both p-values \
          must exceed the threshold to merge. p-values are against the chosen block. The effect \
          ranks passing blocks: for <code>held_out</code> the mean log-density difference per \
-         transition, for the chi² tests minus the larger T / dof.</p>\n",
+         transition, for the chi² tests minus the larger T / dof; start: the same over the episode's \
+         first transitions, which must not fall short by more than the tolerance.</p>\n",
     );
     h.push_str("<table class=\"decisions\"><tr><th>episode</th><th>env</th><th>decision</th><th>block</th><th>p forward</th><th>p backward</th><th>reason</th><th>all tests</th></tr>\n");
     for e in &run.summary.episodes {
@@ -238,14 +239,14 @@ fn decisions(h: &mut String, run: &RunData) {
         } else {
             let _ = write!(
                 h,
-                "<details><summary>{} test{}</summary><table><tr><th>block</th><th>stat fwd</th><th>dof</th><th>p fwd</th><th>stat bwd</th><th>dof</th><th>p bwd</th><th>effect</th></tr>",
+                "<details><summary>{} test{}</summary><table><tr><th>block</th><th>stat fwd</th><th>dof</th><th>p fwd</th><th>stat bwd</th><th>dof</th><th>p bwd</th><th>effect</th><th>start</th></tr>",
                 d.tests.len(),
                 if d.tests.len() == 1 { "" } else { "s" }
             );
             for t in &d.tests {
                 let _ = write!(
                     h,
-                    "<tr><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
+                    "<tr><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
                     t.block,
                     num(t.stat_forward, 1),
                     t.dof_forward,
@@ -254,6 +255,7 @@ fn decisions(h: &mut String, run: &RunData) {
                     t.dof_backward,
                     prob(Some(t.p_backward)),
                     num(t.effect, 1),
+                    t.start_effect.map_or("–".into(), |e| num(e, 1)),
                 );
             }
             h.push_str("</table></details>");

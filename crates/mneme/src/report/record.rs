@@ -161,6 +161,10 @@ pub struct ChiSquareTest {
     /// minus the larger T / dof (see [`crate::memory::ChiSquareTest::effect`]).
     #[serde(deserialize_with = "f64_or_nan")]
     pub effect: f64,
+    /// `held_out` with a start check: the mean difference over the episode's first
+    /// transitions (see [`crate::memory::ChiSquareTest::start_effect`]); absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_effect: Option<f64>,
 }
 
 /// The memory at the end of the run.
