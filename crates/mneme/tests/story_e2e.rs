@@ -2,15 +2,15 @@
 //! other setting at its default, seed 0, run twice.
 //!
 //! Asserted, with the evidence behind each: the same schedule through `mneme run --schedule
-//! e1,e1,e1,e2,e2,e2,e1 --seed N` for N = 0..7 at commit 6fe202b. Every claim below held on all
-//! eight seeds unless said otherwise, so the test is not a lucky seed:
+//! e1,e1,e1,e2,e2,e2,e1 --seed N` for N = 0..7 with the defaults of the commit that added
+//! `memory.held_out_tolerance = 125`. Every claim below held on all eight seeds unless said
+//! otherwise, so the test is not a lucky seed:
 //! - e1 is reached by episode 2 (8 of 8);
 //! - the switch to e2 (episode 3) inserts a new block (8 of 8), which reaches the target by
 //!   episode 5, within two episodes of the switch (8 of 8);
 //! - on the return to e1 (episode 6) the e1 block is selected within 2 steps (8 of 8: at step
 //!   1, the first step after a transition is seen);
-//! - the memory ends with exactly two blocks, each of one environment (7 of 8: seed 7 inserted
-//!   the return to e1 as a third block);
+//! - the memory ends with exactly two blocks, each of one environment (8 of 8);
 //! - the episodes after each environment's first two visits (2, 5 and 6) all reach the target
 //!   (7 of 8: seed 7 missed episode 6).
 //! - the same seed gives a byte-identical `summary.json`.

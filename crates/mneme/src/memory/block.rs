@@ -43,7 +43,10 @@ pub struct MemoryConfig {
     /// another environment by at least 190 (median about 700); at p > 0.05 every delta from 30
     /// to 100 merged none of 132 other-environment pairs and 53 to 56 of 56 same-environment
     /// pairs. In the default experiment (seeds 0-9) 75 gave 4 blocks (median; 4-5) where 0
-    /// gave 12; its errors are merges into blocks of one episode, whose models are vague.
+    /// gave 12; its errors were merges into blocks of one episode, whose models are vague, which
+    /// the start check ([`MemoryConfig::held_out_start_rows`]) now catches: with it, 75 made 6
+    /// false inserts and 1 merge across environments, 125 made 2 and 1 (exactly four blocks in
+    /// 9 of 10 seeds, against 5 of 10).
     pub held_out_tolerance: f64,
     /// The held-out test's start check: the episode's first this many transitions (where every
     /// episode begins from the arm's reset state, so where every block has data of its own)
@@ -67,7 +70,7 @@ impl Default for MemoryConfig {
             p_value_threshold: 0.05,
             merge_test: MergeTest::default(),
             held_out_dof: None,
-            held_out_tolerance: 75.0,
+            held_out_tolerance: 125.0,
             held_out_start_rows: 5,
             model: ModelConfig::default(),
         }

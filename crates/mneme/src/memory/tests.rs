@@ -29,6 +29,11 @@ pub(crate) fn flip_data(sign: f64, n: usize, seed: u64) -> Dataset {
     Dataset::new(xs, ys, 3, 2).unwrap_or_else(|e| panic!("{e}"))
 }
 
+/// A small memory for the synthetic system. Its held-out tolerance is sized to that system,
+/// as a user sizes it to theirs: flipping the sign of u moves the mean by (u, 0.8 u) against a
+/// noise sd of 0.05, about 109 nats per row on average (E[u^2] = 1/3), so 30 stays well below
+/// what a flip costs (the arm's default, 125, is in the arm's units: see
+/// [`MemoryConfig::held_out_tolerance`]).
 pub(crate) fn small_config() -> MemoryConfig {
     let mut model = ModelConfig::default();
     model.network.hidden_layers = 2;
@@ -36,6 +41,7 @@ pub(crate) fn small_config() -> MemoryConfig {
     model.train.max_epochs = 60;
     MemoryConfig {
         model,
+        held_out_tolerance: 30.0,
         ..Default::default()
     }
 }
@@ -280,7 +286,8 @@ fn held_out_test_separates_the_same_and_the_flipped_dynamics() -> Result<()> {
 
 /// The tolerance delta shifts each fold's z by `sqrt(n) delta / sd(d)`: linear in delta, so
 /// the shifts at 2 delta are twice those at delta, and the same folds (same seeds) give the
-/// same sd. The default tolerance still inserts the flipped dynamics (they fall short by more).
+/// same sd. The fixture's tolerance still inserts the flipped dynamics (they fall short by
+/// more), one far above their cost merges them.
 #[test]
 fn held_out_tolerance_is_a_margin_on_the_mean_difference() -> Result<()> {
     let decide = |tolerance: f64, sign: f64| -> Result<Decision> {
@@ -304,10 +311,12 @@ fn held_out_tolerance_is_a_margin_on_the_mean_difference() -> Result<()> {
             "z is linear in the margin: {a}, {b}, {c}"
         );
     }
-    let default = MemoryConfig::default().held_out_tolerance;
-    assert!(default > 0.0);
-    assert_eq!(decide(default, -1.0)?.action, DecisionKind::Inserted);
-    assert_eq!(decide(default, 1.0)?.action, DecisionKind::Merged);
+    let fixture = small_config().held_out_tolerance;
+    assert!(fixture > 0.0);
+    assert_eq!(decide(fixture, -1.0)?.action, DecisionKind::Inserted);
+    assert_eq!(decide(fixture, 1.0)?.action, DecisionKind::Merged);
+    // A margin above what the flip costs per row merges it: the margin is an effect size.
+    assert_eq!(decide(1000.0, -1.0)?.action, DecisionKind::Merged);
     Ok(())
 }
 
