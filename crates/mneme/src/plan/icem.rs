@@ -12,9 +12,13 @@ use crate::{Error, Result};
 #[serde(rename_all = "snake_case")]
 pub enum Execute {
     /// The lowest-cost sequence of the last iteration (iCEM).
-    #[default]
     Best,
-    /// The final sampling mean (PETS CEM).
+    /// The final sampling mean (PETS CEM): the default. Over a learned model the best sample
+    /// is partly the one whose rollout the model's errors favour most; the mean averages over
+    /// the elites. Measured on the default experiment (seeds 0-9): success after each
+    /// environment's first two visits 89 of 100 episodes with `best`, 94 with `mean`; with
+    /// the memory merging by the true environment (seeds 0-4) 46 and 48 of 50.
+    #[default]
     Mean,
 }
 
@@ -66,7 +70,7 @@ impl Default for IcemSettings {
             colored_noise_exponent: 2.0,
             horizon: 30,
             init_std_frac: 0.25,
-            execute: Execute::Best,
+            execute: Execute::Mean,
             warm_start: true,
             shift_elites: true,
             add_mean_sample: true,

@@ -50,6 +50,7 @@ fn populations_decay_and_elites_are_kept_within_and_across_steps() -> Result<()>
     let h = 8;
     let mut icem = planner(IcemSettings {
         horizon: h,
+        execute: Execute::Best,
         ..Default::default()
     })?;
     let mut rec = Recorder::default();
