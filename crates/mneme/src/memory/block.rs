@@ -46,7 +46,7 @@ pub struct MemoryConfig {
     /// gave 12; its errors were merges into blocks of one episode, whose models are vague, which
     /// the start check ([`MemoryConfig::held_out_start_rows`]) now catches: with it, 75 made 6
     /// false inserts and 1 merge across environments, 125 made 2 and 1 (exactly four blocks in
-    /// 9 of 10 seeds, against 5 of 10).
+    /// 9 of 10 seeds, against 6 of 10; measured with `execute = "best"`).
     pub held_out_tolerance: f64,
     /// The held-out test's start check: the episode's first this many transitions (where every
     /// episode begins from the arm's reset state, so where every block has data of its own)
