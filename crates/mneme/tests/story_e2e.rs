@@ -2,9 +2,9 @@
 //! other setting at its default, seed 0, run twice.
 //!
 //! Asserted, with the evidence behind each: the same schedule through `mneme run --schedule
-//! e1,e1,e1,e2,e2,e2,e1 --seed N` for N = 0..7 with the defaults of the commit that made
-//! iCEM execute the mean. Every claim below held on all eight seeds unless said otherwise, so
-//! the test is not a lucky seed:
+//! e1,e1,e1,e2,e2,e2,e1 --seed N` for N = 0..7 with the defaults of the commit that let a
+//! block pass on a good start alone (the same on these seeds as at the commit before). Every
+//! claim below held on all eight seeds unless said otherwise, so the test is not a lucky seed:
 //! - e1 is reached by episode 2 (8 of 8);
 //! - the switch to e2 (episode 3) inserts a new block (8 of 8), which reaches the target by
 //!   episode 5, within two episodes of the switch (8 of 8);

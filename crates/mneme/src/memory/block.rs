@@ -56,7 +56,12 @@ pub struct MemoryConfig {
     /// experiment (seeds 0-9, the blocks those runs formed, refit): over the first 5
     /// transitions a block of the episode's own environment fell short by at most 60 nats per
     /// transition (all but one at most 17), a block of another environment by at least 103 in
-    /// all but one of 325 pairs.
+    /// all but one of 325 pairs. A block that explains the start at least as well as the
+    /// episode's own model passes on that alone (see [`super::ChiSquareTest::passes`]): every
+    /// false insert of the default experiment (seeds 0-9) was a block of the episode's own
+    /// environment that did, while failing the folds where it extrapolated; no block of another
+    /// environment came within 17 nats per transition of it over 30 such runs. With it, seeds
+    /// 0-9 made no false insert and no merge across environments.
     pub held_out_start_rows: usize,
     /// Architecture and training of candidates and of merged blocks' retraining.
     pub model: ModelConfig,
@@ -463,7 +468,8 @@ impl Memory {
                         && self.config.held_out_start_rows > 0
                     {
                         format!(
-                            " and a start shortfall under {} nats per transition",
+                            " and a start shortfall under {} nats per transition, nor explains \
+                             the episode's start as well as the episode's own model",
                             self.config.held_out_tolerance
                         )
                     } else {

@@ -82,9 +82,12 @@ impl ChiSquareTest {
     }
 
     /// Whether the block passes: both p-values above `threshold` and, where there is a start
-    /// check, a start effect of at least `-tolerance`.
+    /// check, a start effect of at least `-tolerance`; or a start effect of at least 0 (the
+    /// block explains the episode's start, where it has data of its own, as well as the
+    /// episode's own model does, whatever it does where it extrapolates).
     pub fn passes(&self, threshold: f64, tolerance: f64) -> bool {
-        self.min_p() > threshold && self.start_effect.is_none_or(|e| e >= -tolerance)
+        self.start_effect.is_some_and(|e| e >= 0.0)
+            || (self.min_p() > threshold && self.start_effect.is_none_or(|e| e >= -tolerance))
     }
 
     /// Orders blocks that pass by how well. For `held_out` every passing block is acceptable

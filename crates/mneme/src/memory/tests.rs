@@ -321,8 +321,8 @@ fn held_out_tolerance_is_a_margin_on_the_mean_difference() -> Result<()> {
 }
 
 /// The start check is the mean log-density difference over the episode's first k transitions
-/// (held out in the backward fold), and a block passes only with both p-values above the
-/// threshold and a start shortfall within the tolerance.
+/// (held out in the backward fold); a block passes with both p-values above the threshold and
+/// a start shortfall within the tolerance, or with no start shortfall at all.
 #[test]
 fn held_out_start_check_is_the_mean_over_the_first_transitions() -> Result<()> {
     let cfg = small_config();
@@ -365,6 +365,20 @@ fn held_out_start_check_is_the_mean_over_the_first_transitions() -> Result<()> {
     };
     assert!(lenient.passes(0.05, -got * 2.0));
     assert!(!lenient.passes(0.05, -got * 0.5));
+    // A block that explains the start as well as the episode's own model passes whatever the
+    // folds say.
+    let good_start = ChiSquareTest {
+        p_forward: 0.0,
+        p_backward: 0.0,
+        start_effect: Some(0.0),
+        ..test.clone()
+    };
+    assert!(good_start.passes(0.05, 0.0));
+    let no_check = ChiSquareTest {
+        start_effect: None,
+        ..good_start
+    };
+    assert!(!no_check.passes(0.05, 1e9));
     let unchecked = held_out_test(
         &HeldOutFolds::new([(b, on_a), (a, on_b)], settings(0))?,
         0,
