@@ -7,7 +7,7 @@ use super::config::ExperimentConfig;
 use super::runner::EpisodeLog;
 use crate::env::Env;
 use crate::env::arm::{Arm3, Variant};
-use crate::memory::{Decision, DecisionKind};
+use crate::memory::{Decision, DecisionKind, MergeTest};
 use crate::report::{
     BlockEnv, ChiSquareTest, EpisodeKind, EpisodeSummary, MemoryAction, MemoryDecision,
     MemorySummary, Metrics, RunData, RunTiming, Summary, SwitchDetection, SwitchEpisode,
@@ -34,7 +34,9 @@ fn majority(counts: &BTreeMap<Variant, usize>) -> Option<(Variant, f64)> {
         .map(|(v, c)| (*v, *c as f64 / total.max(1) as f64))
 }
 
-fn decision_record(d: &Decision) -> MemoryDecision {
+/// The record of one decision; an insert reports the p-values of the block the memory ranked
+/// best (the one its reason names), by the same ordering ([`crate::memory::ChiSquareTest::compare`]).
+fn decision_record(d: &Decision, test: MergeTest) -> MemoryDecision {
     let tests: Vec<ChiSquareTest> = d
         .tests
         .iter()
@@ -52,10 +54,7 @@ fn decision_record(d: &Decision) -> MemoryDecision {
         .collect();
     let chosen = match d.action {
         DecisionKind::Merged => d.tests.iter().find(|t| t.block == d.block),
-        DecisionKind::Inserted => d
-            .tests
-            .iter()
-            .max_by(|a, b| a.min_p().total_cmp(&b.min_p())),
+        DecisionKind::Inserted => d.tests.iter().max_by(|a, b| a.compare(b, test)),
     };
     MemoryDecision {
         action: match d.action {
@@ -179,7 +178,7 @@ pub(crate) fn summarise(
             time_to_target_s: l.time_to_target_s,
             final_distance_m: l.final_distance_m,
             blocks_used: l.steps.iter().map(|s| s.block).collect(),
-            memory_decision: decision_record(&l.decision),
+            memory_decision: decision_record(&l.decision, config.memory.merge_test),
         })
         .collect();
     let summary = Summary {
