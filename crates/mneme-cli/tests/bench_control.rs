@@ -46,12 +46,18 @@ fn bench_control_json_has_the_latency_throughput_and_oracle_keys() -> Result<()>
         "rollout_rows_per_s",
         "gemm_gflops_1core",
         "rollout_fraction_of_gemm",
+        "gemm_gflops_1core_peak",
+        "rollout_fraction_of_gemm_peak",
         "flop_per_row_step",
         "model_step_rows_per_s",
     ] {
         let x = v[key].as_f64().context(key)?;
         ensure!(x.is_finite() && x > 0.0, "{key} = {x}");
     }
+    // The reference GEMMs: the hidden layers over all 12 x 2 rows, then a head per particle.
+    let shapes = v["gemm_shapes"].as_array().context("gemm_shapes")?;
+    ensure!(shapes.len() == 3 + 2, "{shapes:?}");
+    ensure!(shapes[1] == serde_json::json!([24, 64, 64]), "{shapes:?}");
     // 3 iterations of 12, 9 (decayed, kept elites included) and 8 (+ the mean) sequences... at
     // least the first iteration's 12 x 2 particles x 6 steps.
     let rows = v["rows_per_control_step"].as_u64().context("rows")?;

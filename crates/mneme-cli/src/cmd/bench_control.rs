@@ -1,7 +1,8 @@
 //! `mneme bench --suite control` (the default suite): the latency of one control step (iCEM over
 //! a world model of the default size, trajectory sampling with posterior weight samples and
 //! aleatoric noise), single-thread and with the default threads; the model's row-step rate as a
-//! fraction of the single-core GEMM rate measured in the same run; where the time goes; and,
+//! fraction of the single-core GEMM rate at the rollout's shapes, timed between the single-thread
+//! control steps (and of the GEMM kernel's peak at larger shapes); where the time goes; and,
 //! with `--oracle-targets N`, the success rate of iCEM over the true arm (the [`Oracle`]) on N
 //! seeded targets per variant.
 
@@ -17,7 +18,8 @@ use mneme::env::arm::reach::{ReachConfig, ReachingTask};
 use mneme::env::arm::{Arm3, ArmConfig, Variant};
 use mneme::env::{Env, Task};
 use mneme::model::{
-    Dataset, ModelConfig, RolloutNoise, WorldDynamics, WorldModel, gemm_gflops_1core, tri_len,
+    Dataset, GemmProbe, ModelConfig, RolloutNoise, WorldDynamics, WorldModel, gemm_gflops_1core,
+    tri_len,
 };
 use mneme::plan::{
     DynamicsModel, IcemSettings, Mpc, MpcSettings, Oracle, PlannerSettings, RolloutSettings,
@@ -100,7 +102,7 @@ struct Profile {
     heads_ms: f64,
     /// Precision diagonal, standard normals, triangular solves, next state.
     noise_and_output_ms: f64,
-    /// CPU time of the control step minus the three parts above.
+    /// The single-thread control step's median minus the three parts above.
     planner_and_rest_ms: f64,
 }
 
@@ -117,27 +119,32 @@ struct OracleRow {
 struct Report {
     control_step_ms: Latency,
     control_step_ms_1thread: Latency,
-    /// Mean CPU time (ms) of the calling thread per single-thread control step: on a shared
-    /// machine the wall-clock time also holds the time other processes had the core.
-    control_step_cpu_ms_1thread_mean: Option<f64>,
     /// Model row-steps of one control step (sum over iterations of population x particles x H).
     rows_per_control_step: usize,
     /// Row-steps per second of single-thread control (planner included): rows per control step
-    /// over the mean CPU time of a step (the wall-clock median where CPU time is unavailable).
+    /// over the single-thread median.
     rollout_rows_per_s: f64,
-    /// The same over the single-thread wall-clock median (inflated by other processes).
-    rollout_rows_per_s_wall: f64,
-    /// The same over the default-threads wall-clock median.
+    /// The same over the default-threads median.
     rollout_rows_per_s_default_threads: f64,
     /// Row-steps per second of the model step alone (fastest calls of its parts, one thread).
     model_step_rows_per_s: f64,
     /// See [`flop_per_row_step`].
     flop_per_row_step: f64,
+    /// Single-core GEMM rate (GFLOP/s, the network's kernel) at the products of one batched
+    /// model step ([`gemm_shapes`]), each timing between two single-thread control steps (as
+    /// many passes as one step's FLOP), median over them: the same conditions as the steps.
     gemm_gflops_1core: f64,
+    /// The shapes `(m, k, n)` behind `gemm_gflops_1core`.
+    gemm_shapes: Vec<(usize, usize, usize)>,
     /// `rollout_rows_per_s x flop_per_row_step / gemm_gflops_1core`.
     rollout_fraction_of_gemm: f64,
     /// `model_step_rows_per_s x flop_per_row_step / gemm_gflops_1core`.
     model_step_fraction_of_gemm: f64,
+    /// The GEMM kernel's peak: its best rate over larger shapes ([`gemm_gflops_1core`]), timed
+    /// before the control steps.
+    gemm_gflops_1core_peak: f64,
+    /// `rollout_rows_per_s x flop_per_row_step / gemm_gflops_1core_peak`.
+    rollout_fraction_of_gemm_peak: f64,
     profile_1thread: Profile,
     settings: Settings,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -167,6 +174,36 @@ fn flop_per_row_step(cfg: &ModelConfig, input_dim: usize, p: usize) -> f64 {
         input_dim * w + (l - 1) * w * w
     };
     (2 * (hidden + d * tri_len(p) + d * p) + p * p) as f64
+}
+
+/// The GEMMs of one model step over all `population x particles` rows of a time step, as a
+/// batched library call would do them: each hidden layer over all rows, then one head product
+/// `[B^(k) | W_c]` (d x (p + q)) per particle over its `population` rows. Their FLOP per row are
+/// those of [`flop_per_row_step`] without the triangular solve.
+fn gemm_shapes(
+    cfg: &ModelConfig,
+    input_dim: usize,
+    p: usize,
+    population: usize,
+    particles: usize,
+) -> Vec<(usize, usize, usize)> {
+    let (l, w) = (cfg.network.hidden_layers, cfg.network.hidden_width);
+    let rows = population * particles;
+    let mut shapes = Vec::new();
+    if l > 0 {
+        shapes.push((rows, input_dim, w));
+        shapes.extend(std::iter::repeat_n((rows, w, w), l - 1));
+    }
+    let d = match (l, cfg.network.input_skip) {
+        (0, _) => input_dim + 1,
+        (_, false) => w + 1,
+        (_, true) => w + input_dim + 1,
+    };
+    shapes.extend(std::iter::repeat_n(
+        (population, d, p + tri_len(p)),
+        particles,
+    ));
+    shapes
 }
 
 /// A [`DynamicsModel`] that counts the rows it steps.
@@ -265,16 +302,26 @@ fn mpc_settings(args: &ControlArgs, threads: usize) -> MpcSettings {
     }
 }
 
+/// Timings of [`time_control`].
+struct ControlTiming {
+    /// Wall-clock time of a control step (ms).
+    steps: Timing,
+    /// Model rows stepped per control step.
+    rows: usize,
+    /// GFLOP/s of the probe over the median of its timings between the steps, if one was given.
+    gemm_gflops: Option<f64>,
+}
+
 /// Times `samples` control steps of the world-model MPC along a closed-loop episode of the true
-/// arm (with a fresh target every 100 steps); returns the wall-clock timing, the calling
-/// thread's mean CPU time per step (which leaves out time the machine's other processes took), and
-/// the model rows stepped per control step.
+/// arm (with a fresh target every 100 steps). With a `probe` of FLOP `flop_per_row` per model
+/// row, each step is followed by a timing of as many probe passes as that step's FLOP.
 fn time_control(
     args: &ControlArgs,
     model: &WorldModel,
     threads: usize,
     pb: &ProgressBar,
-) -> anyhow::Result<(Timing, Option<f64>, usize)> {
+    mut probe: Option<(&mut GemmProbe, f64)>,
+) -> anyhow::Result<ControlTiming> {
     let mut arm = Arm3::new(ArmConfig::default())?;
     let task = ReachingTask::new(ReachConfig::default(), arm.params())?;
     let dynamics = WorldDynamics::new(model, arm.input_transform(), RolloutNoise::Full)?;
@@ -287,7 +334,7 @@ fn time_control(
     let mut goal = task.sample_goal(&mut rng);
     let warmup = 3;
     let mut ms = Vec::with_capacity(args.samples);
-    let mut cpu_start = None;
+    let mut gemm_s = Vec::with_capacity(args.samples);
     let mut rows = 0;
     for i in 0..warmup + args.samples {
         if i % 100 == 0 {
@@ -297,9 +344,6 @@ fn time_control(
         }
         let state = arm.state().to_vec();
         counting.rows.store(0, Ordering::Relaxed);
-        if i == warmup {
-            cpu_start = thread_cpu_ns();
-        }
         let start = Instant::now();
         let u = mpc
             .act(&mut counting, &task, &state, &goal, &mut rng)?
@@ -309,18 +353,26 @@ fn time_control(
             ms.push(elapsed);
             rows = counting.rows.load(Ordering::Relaxed);
             pb.inc(1);
+            if let Some((probe, flop_per_row)) = probe.as_mut() {
+                let passes = (rows as f64 * *flop_per_row / probe.flop())
+                    .round()
+                    .max(1.0);
+                let secs: f64 = (0..passes as usize).map(|_| probe.time_once()).sum();
+                gemm_s.push(secs / passes);
+            }
         }
         arm.step(&u)?;
     }
-    // The kernel updates a thread's run time at scheduler ticks and switches, so it is read
-    // once around all samples: the mean is exact to a tick over the whole run.
-    let cpu_mean = match (cpu_start, thread_cpu_ns()) {
-        (Some(a), Some(b)) if b > a && !ms.is_empty() => {
-            Some((b - a) as f64 / 1e6 / ms.len() as f64)
-        }
+    gemm_s.sort_by(f64::total_cmp);
+    let gemm_gflops = match (&probe, gemm_s.get(gemm_s.len() / 2)) {
+        (Some((probe, _)), Some(median)) => Some(probe.flop() / median / 1e9),
         _ => None,
     };
-    Ok((Timing::from_samples(ms), cpu_mean, rows))
+    Ok(ControlTiming {
+        steps: Timing::from_samples(ms),
+        rows,
+        gemm_gflops,
+    })
 }
 
 /// Times the parts of a world-model step (seconds per row: transform + feature map, heads,
@@ -346,16 +398,6 @@ fn time_parts(model: &WorldModel, rows: usize, particles: usize) -> anyhow::Resu
         &mut rng,
         samples,
     )?)
-}
-
-/// Nanoseconds this thread has run on a CPU (Linux schedstat), if available.
-fn thread_cpu_ns() -> Option<u64> {
-    std::fs::read_to_string("/proc/thread-self/schedstat")
-        .ok()?
-        .split_whitespace()
-        .next()?
-        .parse()
-        .ok()
 }
 
 /// Runs one oracle episode (at most the task's episode length); returns the time to reach the
@@ -479,22 +521,33 @@ pub fn run(args: &ControlArgs, json: bool) -> anyhow::Result<()> {
     spin.finish_and_clear();
 
     let default_threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let pb = bar(2 * args.samples as u64, "control steps");
-    let (one, one_cpu, rows) = time_control(args, &model, 1, &pb)?;
-    let (many, _, _) = time_control(args, &model, 0, &pb)?;
-    pb.finish_and_clear();
-
     let settings = mpc_settings(args, 0);
     let particles = settings.rollout.num_particles;
     let population = match &settings.planner {
         PlannerSettings::Icem(s) => s.population_size,
         _ => 0,
     };
+    let flop = flop_per_row_step(&cfg, model.input_dim(), model.output_dim());
+    let shapes = gemm_shapes(
+        &cfg,
+        model.input_dim(),
+        model.output_dim(),
+        population,
+        particles,
+    );
+    let mut probe = GemmProbe::new(&shapes);
+    let pb = bar(2 * args.samples as u64, "control steps");
+    let one = time_control(args, &model, 1, &pb, Some((&mut probe, flop)))?;
+    let many = time_control(args, &model, 0, &pb, None)?;
+    pb.finish_and_clear();
+    let gemm = one
+        .gemm_gflops
+        .context("no GEMM timing between the control steps")?;
+    let (rows, one, many) = (one.rows, one.steps, many.steps);
+
     let chunk_rows = population.div_ceil(settings.rollout.num_chunks) * particles;
     let [features, heads, noise] = time_parts(&model, chunk_rows, particles)?;
-    let flop = flop_per_row_step(&cfg, model.input_dim(), model.output_dim());
-    let cpu_or_wall = one_cpu.unwrap_or(one.median);
-    let rows_per_s = rows as f64 / (cpu_or_wall / 1e3);
+    let rows_per_s = rows as f64 / (one.median / 1e3);
     let model_rows_per_s = 1.0 / (features + heads + noise);
     let step_ms = |per_row_s: f64| per_row_s * 1e3 * rows as f64;
     let report = Report {
@@ -502,19 +555,20 @@ pub fn run(args: &ControlArgs, json: bool) -> anyhow::Result<()> {
         control_step_ms_1thread: one.into(),
         rows_per_control_step: rows,
         rollout_rows_per_s: rows_per_s,
-        rollout_rows_per_s_wall: rows as f64 / (one.median / 1e3),
         rollout_rows_per_s_default_threads: rows as f64 / (many.median / 1e3),
         model_step_rows_per_s: model_rows_per_s,
-        model_step_fraction_of_gemm: model_rows_per_s * flop / 1e9 / peak,
+        model_step_fraction_of_gemm: model_rows_per_s * flop / 1e9 / gemm,
         flop_per_row_step: flop,
-        gemm_gflops_1core: peak,
-        rollout_fraction_of_gemm: rows_per_s * flop / 1e9 / peak,
-        control_step_cpu_ms_1thread_mean: one_cpu,
+        gemm_gflops_1core: gemm,
+        gemm_shapes: shapes,
+        rollout_fraction_of_gemm: rows_per_s * flop / 1e9 / gemm,
+        gemm_gflops_1core_peak: peak,
+        rollout_fraction_of_gemm_peak: rows_per_s * flop / 1e9 / peak,
         profile_1thread: Profile {
             features_ms: step_ms(features),
             heads_ms: step_ms(heads),
             noise_and_output_ms: step_ms(noise),
-            planner_and_rest_ms: cpu_or_wall - step_ms(features + heads + noise),
+            planner_and_rest_ms: one.median - step_ms(features + heads + noise),
         },
         settings: Settings {
             mpc: settings,
@@ -557,13 +611,15 @@ pub fn run(args: &ControlArgs, json: bool) -> anyhow::Result<()> {
 fn print_table(r: &Report) {
     let s = &r.settings;
     println!(
-        "world model {}x{} (D = {}, p = {}), {} rows/control step; single-core GEMM {:.1} GFLOP/s",
+        "world model {}x{} (D = {}, p = {}), {} rows/control step; single-core GEMM {:.1} GFLOP/s \
+         at the rollout's shapes, {:.1} peak",
         s.hidden_layers,
         s.hidden_width,
         s.input_dim,
         s.state_dim,
         r.rows_per_control_step,
-        r.gemm_gflops_1core
+        r.gemm_gflops_1core,
+        r.gemm_gflops_1core_peak
     );
     for (name, t) in [
         ("1 thread", &r.control_step_ms_1thread),
@@ -575,10 +631,12 @@ fn print_table(r: &Report) {
         );
     }
     println!(
-        "  rollout {:.0} rows/s (1 thread) x {:.0} flop/row = {:.1}% of the GEMM rate",
+        "  rollout {:.0} rows/s (1 thread) x {:.0} flop/row = {:.1}% of the GEMM rate ({:.1}% of \
+         the peak)",
         r.rollout_rows_per_s,
         r.flop_per_row_step,
-        100.0 * r.rollout_fraction_of_gemm
+        100.0 * r.rollout_fraction_of_gemm,
+        100.0 * r.rollout_fraction_of_gemm_peak
     );
     let p = &r.profile_1thread;
     println!(
@@ -594,6 +652,29 @@ fn print_table(r: &Report) {
                 100.0 * row.success_rate,
                 row.median_time_s
             );
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The reference GEMMs do the products one row-step counts: per row of the batch, the same
+    /// FLOP as [`flop_per_row_step`] less the triangular solve's `p^2`.
+    #[test]
+    fn gemm_shapes_do_the_row_steps_products() {
+        for (layers, skip) in [(3, true), (2, false), (0, false)] {
+            let mut cfg = ModelConfig::default();
+            cfg.network.hidden_layers = layers;
+            cfg.network.input_skip = skip;
+            let (dim, p, population, particles) = (10, 6, 100, 5);
+            let shapes = gemm_shapes(&cfg, dim, p, population, particles);
+            let probe = GemmProbe::new(&shapes);
+            let rows = (population * particles) as f64;
+            let want = flop_per_row_step(&cfg, dim, p) - (p * p) as f64;
+            assert_eq!(probe.flop() / rows, want, "{layers} layers, skip {skip}");
+            assert_eq!(shapes.len(), layers + particles);
         }
     }
 }

@@ -1,6 +1,6 @@
 //! The audited unsafe code of the f32 kernels: the wrapper around the network's GEMM
 //! (matrixmultiply), the dispatch that runs the rollout's kernels compiled for AVX-512 where the
-//! CPU has it ([`dispatch`]), and the GEMM rate probe.
+//! CPU has it ([`dispatch`]), and the GEMM rate probes.
 //!
 //! matrixmultiply vs faer, measured on this machine, single core, f32, row-major operands at the
 //! network's shapes (`m x k x n`, GFLOP/s, best of 7, two runs, `target-cpu=x86-64-v3`):
@@ -237,42 +237,85 @@ fn run_avx512<K: Kernel>(kernel: K) -> K::Output {
     kernel.run::<true>()
 }
 
-/// Measures the single-core f32 GEMM rate in GFLOP/s with the kernel the network uses, at the
-/// shapes of its forward pass (thousands of rows times a 64-wide layer, and a wider square case).
-/// Returns the best rate over the shapes (each shape timed by its median over repeats), so the
-/// benchmarks can report what fraction of this peak the network reaches. Takes about half a
-/// second.
-pub fn gemm_gflops_1core() -> f64 {
-    let shapes = [(4096, 64, 64), (1024, 128, 128), (256, 256, 256)];
-    let mut best = 0.0f64;
-    for (m, k, n) in shapes {
-        let a: Vec<f32> = (0..m * k).map(|i| ((i % 17) as f32 - 8.0) * 0.01).collect();
-        let b: Vec<f32> = (0..k * n).map(|i| ((i % 13) as f32 - 6.0) * 0.01).collect();
-        let mut c = vec![0.0f32; m * n];
-        let flops = 2.0 * (m * k * n) as f64;
-        let reps = ((2.0e8 / flops).ceil() as usize).max(1);
-        let mut samples = Vec::with_capacity(7);
-        for round in 0..8 {
-            let start = Instant::now();
-            for _ in 0..reps {
-                gemm(
-                    1.0,
-                    Mat::new(&a, m, k),
-                    Mat::new(&b, k, n),
-                    0.0,
-                    MatMut::new(&mut c, m, n),
-                );
-            }
-            let secs = start.elapsed().as_secs_f64();
+/// A set of f32 GEMM shapes `(m, k, n)` timed together on the calling thread with the kernel
+/// the network uses (matrixmultiply), operands allocated once: the reference rate the benchmarks
+/// compare against, at shapes they choose (a rollout's layer products, or larger ones for the
+/// kernel's peak).
+#[derive(Clone, Debug)]
+pub struct GemmProbe {
+    shapes: Vec<(usize, usize, usize)>,
+    a: Vec<f32>,
+    b: Vec<f32>,
+    c: Vec<f32>,
+}
+
+impl GemmProbe {
+    /// A probe of `shapes`, each run once per [`Self::time_once`].
+    pub fn new(shapes: &[(usize, usize, usize)]) -> Self {
+        let most = |f: fn(&(usize, usize, usize)) -> usize| shapes.iter().map(f).max().unwrap_or(0);
+        let (a_len, b_len, c_len) = (
+            most(|s| s.0 * s.1),
+            most(|s| s.1 * s.2),
+            most(|s| s.0 * s.2),
+        );
+        Self {
+            shapes: shapes.to_vec(),
+            a: (0..a_len).map(|i| ((i % 17) as f32 - 8.0) * 0.01).collect(),
+            b: (0..b_len).map(|i| ((i % 13) as f32 - 6.0) * 0.01).collect(),
+            c: vec![0.0; c_len],
+        }
+    }
+
+    /// Floating-point operations of one pass over the shapes (`2 m k n` each).
+    pub fn flop(&self) -> f64 {
+        self.shapes
+            .iter()
+            .map(|&(m, k, n)| 2.0 * (m * k * n) as f64)
+            .sum()
+    }
+
+    /// Runs every product once; returns the wall-clock seconds.
+    pub fn time_once(&mut self) -> f64 {
+        let start = Instant::now();
+        for &(m, k, n) in &self.shapes {
+            gemm(
+                1.0,
+                Mat::new(&self.a[..m * k], m, k),
+                Mat::new(&self.b[..k * n], k, n),
+                0.0,
+                MatMut::new(&mut self.c[..m * n], m, n),
+            );
+        }
+        start.elapsed().as_secs_f64()
+    }
+
+    /// GFLOP/s from the median of `rounds` timed batches of passes (one untimed batch first),
+    /// each batch about 0.02 s long.
+    pub fn gflops(&mut self, rounds: usize) -> f64 {
+        let reps = ((2.0e8 / self.flop().max(1.0)).ceil() as usize).max(1);
+        let mut samples = Vec::with_capacity(rounds);
+        for round in 0..=rounds {
+            let secs: f64 = (0..reps).map(|_| self.time_once()).sum();
             if round > 0 {
                 samples.push(secs / reps as f64);
             }
         }
         samples.sort_by(f64::total_cmp);
-        let median = samples[samples.len() / 2];
-        best = best.max(flops / median / 1e9);
+        samples
+            .get(samples.len() / 2)
+            .map_or(0.0, |median| self.flop() / median / 1e9)
     }
-    best
+}
+
+/// Measures the single-core f32 GEMM peak in GFLOP/s with the kernel the network uses: the best
+/// over a tall 64-wide product and two wider square ones (each timed by its median over 7
+/// batches), so the benchmarks can report what fraction of this peak the network reaches. Takes
+/// about half a second.
+pub fn gemm_gflops_1core() -> f64 {
+    [(4096, 64, 64), (1024, 128, 128), (256, 256, 256)]
+        .into_iter()
+        .map(|shape| GemmProbe::new(&[shape]).gflops(7))
+        .fold(0.0, f64::max)
 }
 
 #[cfg(test)]
@@ -301,6 +344,20 @@ mod tests {
             }
             assert_eq!(c[i * (n + 2) + n], 7.0, "padding untouched");
         }
+    }
+
+    #[test]
+    fn probe_counts_its_flop_and_times_them() {
+        let mut probe = GemmProbe::new(&[(30, 8, 16), (5, 40, 2)]);
+        assert_eq!(probe.flop(), 2.0 * (30 * 8 * 16 + 5 * 40 * 2) as f64);
+        assert!(probe.time_once() >= 0.0);
+        let rate = probe.gflops(3);
+        assert!(rate.is_finite() && rate > 0.0, "{rate}");
+        // Every product ran: the last one's output is a * b of the shared operands.
+        let want: f32 = (0..40)
+            .map(|l| ((l % 17) as f32 - 8.0) * 0.01 * (((l * 2) % 13) as f32 - 6.0) * 0.01)
+            .sum();
+        assert!((probe.c[0] - want).abs() < 1e-6, "{} vs {want}", probe.c[0]);
     }
 
     #[test]

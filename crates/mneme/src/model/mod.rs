@@ -51,7 +51,7 @@ pub use eval::{
     Evaluation, Predictions, chi2_quantile, covariance_from_precision_chol, evaluate,
     gaussian_nll_precision_chol, predict,
 };
-pub use gemm::gemm_gflops_1core;
+pub use gemm::{GemmProbe, gemm_gflops_1core};
 pub use layout::{TensorInfo, tri_index, tri_len};
 pub use network::Network;
 pub use norm::Normalizer;
