@@ -1,7 +1,10 @@
 //! The joint predictive log-likelihood of a sliding window of transitions under one model,
-//! updated incrementally: each step adds p columns G_t = R^-1 (phi_t (x) I_p), their cross
-//! products with the window's other columns, and refactors the (W p x W p) joint covariance, so
-//! the per-step cost does not grow with t.
+//! updated incrementally: each step adds p columns G_t = R^-1 (phi_t (x) I_p) and their cross
+//! products with the window's other columns. While the window grows (every step of an episode
+//! shorter than the window), the joint covariance's Cholesky factor is extended by the new p
+//! rows (a triangular solve, O((n p)^2 p)) and the likelihood follows from the running
+//! quadratic form and log-determinant; once the window is full and slides, its (W p x W p)
+//! covariance is refactored each step. Either way the per-step cost does not grow with t.
 
 use std::collections::VecDeque;
 
@@ -33,6 +36,15 @@ pub struct WindowScorer {
     entries: VecDeque<Entry>,
     /// Epistemic Gram blocks G_s^T G_t between ring slots, (W p) x (W p) row-major.
     gram: Vec<f64>,
+    /// Lower Cholesky factor of the window's joint covariance, rows and columns in entry order,
+    /// (W p) x (W p) row-major (the leading n p x n p part is in use).
+    factor: Vec<f64>,
+    /// The whitened residuals L^-1 r (n p).
+    white: Vec<f64>,
+    /// |L^-1 r|^2.
+    quad: f64,
+    /// log det of the joint covariance.
+    log_det: f64,
 }
 
 impl WindowScorer {
@@ -51,6 +63,10 @@ impl WindowScorer {
             log_jacobian: log_jacobian_per_row,
             entries: VecDeque::with_capacity(capacity),
             gram: vec![0.0; wp * wp],
+            factor: vec![0.0; wp * wp],
+            white: Vec::with_capacity(wp),
+            quad: 0.0,
+            log_det: 0.0,
         })
     }
 
@@ -67,10 +83,14 @@ impl WindowScorer {
     /// Empties the window (start of an episode).
     pub fn clear(&mut self) {
         self.entries.clear();
+        self.white.clear();
+        self.quad = 0.0;
+        self.log_det = 0.0;
     }
 
     /// Adds a transition: features `phi` (d), noise covariance (p x p) and the residual
     /// `y - mean` (p), all in the model's z-scored units; drops the oldest beyond capacity.
+    /// Fails, leaving the window as it was, if the joint covariance is not positive definite.
     pub fn push(
         &mut self,
         posterior: &Posterior,
@@ -82,8 +102,9 @@ impl WindowScorer {
         crate::error::check_len("window residual", p, residual.len())?;
         crate::error::check_len("window noise covariance", p * p, noise.len())?;
         let g = posterior.whitened_columns(phi)?;
-        let slot = if self.entries.len() == self.capacity {
-            self.entries.pop_front().map_or(0, |e| e.slot)
+        let full = self.entries.len() == self.capacity;
+        let slot = if full {
+            self.entries.front().map_or(0, |e| e.slot)
         } else {
             (0..self.capacity)
                 .find(|s| self.entries.iter().all(|e| e.slot != *s))
@@ -101,27 +122,133 @@ impl WindowScorer {
                 }
             }
         };
-        for e in &self.entries {
+        // The slot being reused (full window) holds the oldest entry, which is dropped: its
+        // Gram rows are overwritten, the others are still in use.
+        for e in self.entries.iter().skip(usize::from(full)) {
             update(e.slot, &e.g);
         }
         update(slot, &g);
-        self.entries.push_back(Entry {
+        let entry = Entry {
             slot,
             g,
             residual: residual.to_vec(),
             noise: noise.to_vec(),
-        });
+        };
+        if full {
+            // Refactor the slid window; on failure put the oldest entry back as it was.
+            let oldest = self.entries.pop_front();
+            self.entries.push_back(entry);
+            if let Err(e) = self.refactor() {
+                self.entries.pop_back();
+                if let Some(o) = oldest {
+                    self.entries.push_front(o);
+                }
+                self.restore_gram();
+                self.refactor()?;
+                return Err(e);
+            }
+        } else {
+            self.extend(&entry)?;
+            self.entries.push_back(entry);
+        }
         Ok(())
     }
 
-    /// Joint log-likelihood of the window in original units (0 for an empty window).
-    pub fn log_likelihood(&self) -> Result<f64> {
-        let (p, n) = (self.p, self.entries.len());
-        if n == 0 {
-            return Ok(0.0);
+    /// Recomputes the Gram blocks of every entry pair (after a failed slide overwrote a slot).
+    fn restore_gram(&mut self) {
+        let (p, dp, wp) = (self.p, self.dp, self.capacity * self.p);
+        for a in &self.entries {
+            for b in &self.entries {
+                for j in 0..p {
+                    for m in 0..p {
+                        let ga = &a.g[j * dp..(j + 1) * dp];
+                        let gb = &b.g[m * dp..(m + 1) * dp];
+                        self.gram[(a.slot * p + j) * wp + b.slot * p + m] =
+                            ga.iter().zip(gb).map(|(x, y)| x * y).sum();
+                    }
+                }
+            }
         }
-        let wp = self.capacity * p;
-        let np = n * p;
+    }
+
+    /// Covariance between rows `j` of entry `a` and `m` of entry `b` (noise on the diagonal
+    /// blocks).
+    fn cov(&self, a: &Entry, j: usize, b: &Entry, m: usize) -> f64 {
+        let wp = self.capacity * self.p;
+        let g = self.gram[(a.slot * self.p + j) * wp + b.slot * self.p + m];
+        if a.slot == b.slot {
+            g + a.noise[j * self.p + m]
+        } else {
+            g
+        }
+    }
+
+    /// Extends the factor by the rows of `new` (not yet in `entries`): with the window's
+    /// factor L11, L21 = C21 L11^-T, L22 = chol(C22 - L21 L21^T), and the whitened residual
+    /// z2 = L22^-1 (r2 - L21 z1). Changes nothing on failure.
+    fn extend(&mut self, new: &Entry) -> Result<()> {
+        let (p, wp) = (self.p, self.capacity * self.p);
+        let np = self.entries.len() * p;
+        // L21 (p x np) by forward substitution along each of its rows.
+        let mut l21 = vec![0.0; p * np];
+        for j in 0..p {
+            for (b, eb) in self.entries.iter().enumerate() {
+                for m in 0..p {
+                    l21[j * np + b * p + m] = self.cov(new, j, eb, m);
+                }
+            }
+            let row = &mut l21[j * np..(j + 1) * np];
+            for c in 0..np {
+                let lc = &self.factor[c * wp..c * wp + c];
+                let s = row[c] - lc.iter().zip(&row[..c]).map(|(x, y)| x * y).sum::<f64>();
+                row[c] = s / self.factor[c * wp + c];
+            }
+        }
+        // L22 from the Schur complement, and the new whitened residuals.
+        let mut l22 = vec![0.0; p * p];
+        let mut log_det = 0.0;
+        for j in 0..p {
+            for m in 0..=j {
+                let cross: f64 = (0..np).map(|c| l21[j * np + c] * l21[m * np + c]).sum();
+                let inner: f64 = (0..m).map(|k| l22[j * p + k] * l22[m * p + k]).sum();
+                let s = self.cov(new, j, new, m) - cross - inner;
+                if j == m {
+                    if s.is_nan() || s <= 0.0 {
+                        return Err(Error::NotPositiveDefinite {
+                            what: "window joint predictive covariance".into(),
+                        });
+                    }
+                    l22[j * p + j] = s.sqrt();
+                    log_det += 2.0 * s.sqrt().ln();
+                } else {
+                    l22[j * p + m] = s / l22[m * p + m];
+                }
+            }
+        }
+        let mut z2 = vec![0.0; p];
+        for j in 0..p {
+            let known: f64 = (0..np)
+                .map(|c| l21[j * np + c] * self.white[c])
+                .sum::<f64>()
+                + (0..j).map(|k| l22[j * p + k] * z2[k]).sum::<f64>();
+            z2[j] = (new.residual[j] - known) / l22[j * p + j];
+        }
+        for j in 0..p {
+            let row = &mut self.factor[(np + j) * wp..(np + j) * wp + np + p];
+            row[..np].copy_from_slice(&l21[j * np..(j + 1) * np]);
+            row[np..].fill(0.0);
+            row[np..np + j + 1].copy_from_slice(&l22[j * p..j * p + j + 1]);
+        }
+        self.quad += z2.iter().map(|v| v * v).sum::<f64>();
+        self.log_det += log_det;
+        self.white.extend(z2);
+        Ok(())
+    }
+
+    /// Factors the whole window's joint covariance afresh (after a slide).
+    fn refactor(&mut self) -> Result<()> {
+        let (p, wp) = (self.p, self.capacity * self.p);
+        let np = self.entries.len() * p;
         let mut cov = Mat::zeros(np, np);
         let mut r = Mat::zeros(np, 1);
         for (a, ea) in self.entries.iter().enumerate() {
@@ -129,12 +256,8 @@ impl WindowScorer {
                 r[(a * p + j, 0)] = ea.residual[j];
                 for (b, eb) in self.entries.iter().enumerate() {
                     for m in 0..p {
-                        cov[(a * p + j, b * p + m)] =
-                            self.gram[(ea.slot * p + j) * wp + eb.slot * p + m];
+                        cov[(a * p + j, b * p + m)] = self.cov(ea, j, eb, m);
                     }
-                }
-                for m in 0..p {
-                    cov[(a * p + j, a * p + m)] += ea.noise[j * p + m];
                 }
             }
         }
@@ -149,9 +272,26 @@ impl WindowScorer {
             r.as_mut(),
             faer::Par::Seq,
         );
-        let quad: f64 = (0..np).map(|i| r[(i, 0)] * r[(i, 0)]).sum();
-        let log_det: f64 = 2.0 * (0..np).map(|i| l[(i, i)].ln()).sum::<f64>();
-        let ll = -0.5 * (np as f64 * (2.0 * std::f64::consts::PI).ln() + log_det + quad)
+        for i in 0..np {
+            for j in 0..np {
+                self.factor[i * wp + j] = if j <= i { l[(i, j)] } else { 0.0 };
+            }
+        }
+        self.white.clear();
+        self.white.extend((0..np).map(|i| r[(i, 0)]));
+        self.quad = self.white.iter().map(|v| v * v).sum();
+        self.log_det = 2.0 * (0..np).map(|i| l[(i, i)].ln()).sum::<f64>();
+        Ok(())
+    }
+
+    /// Joint log-likelihood of the window in original units (0 for an empty window).
+    pub fn log_likelihood(&self) -> Result<f64> {
+        let n = self.entries.len();
+        if n == 0 {
+            return Ok(0.0);
+        }
+        let np = (n * self.p) as f64;
+        let ll = -0.5 * (np * (2.0 * std::f64::consts::PI).ln() + self.log_det + self.quad)
             + n as f64 * self.log_jacobian;
         if ll.is_finite() {
             Ok(ll)
@@ -202,37 +342,49 @@ mod tests {
         let (phi2, chol2, y2) = rows(&mut rng, 12, d, p);
         let jac = -0.25;
         let mut scorer = WindowScorer::new(&post, w, jac)?;
-        for t in 0..12 {
-            let batch_t = Batch::new(
+        let push = |scorer: &mut WindowScorer, t: usize| -> Result<()> {
+            let rows = Batch::new(
                 d,
                 p,
                 &phi2[t * d..(t + 1) * d],
                 &chol2[t * p * p..(t + 1) * p * p],
             )?;
-            let mean = post.predict_mean(&batch_t)?;
+            let mean = post.predict_mean(&rows)?;
             let mut noise = vec![0.0; p * p];
-            batch_t.covariance_row(0, &mut noise);
+            rows.covariance_row(0, &mut noise);
             let resid: Vec<f64> = (0..p).map(|j| y2[t * p + j] - mean[j]).collect();
-            scorer.push(&post, &phi2[t * d..(t + 1) * d], &noise, &resid)?;
+            scorer.push(&post, &phi2[t * d..(t + 1) * d], &noise, &resid)
+        };
+        // The direct joint log-likelihood of rows lo..hi.
+        let direct = |lo: usize, hi: usize| -> Result<f64> {
+            let window = Batch::new(d, p, &phi2[lo * d..hi * d], &chol2[lo * p * p..hi * p * p])?;
+            Ok(
+                post.log_likelihood(&window, &y2[lo * p..hi * p], Method::Direct)?
+                    + (hi - lo) as f64 * jac,
+            )
+        };
+        // Growing (t < w), then sliding.
+        for t in 0..12 {
+            push(&mut scorer, t)?;
             let lo = (t + 1).saturating_sub(w);
-            let n = t + 1 - lo;
-            let window = Batch::new(
-                d,
-                p,
-                &phi2[lo * d..(t + 1) * d],
-                &chol2[lo * p * p..(t + 1) * p * p],
-            )?;
-            let direct = post.log_likelihood(&window, &y2[lo * p..(t + 1) * p], Method::Direct)?
-                + n as f64 * jac;
-            let got = scorer.log_likelihood()?;
-            assert_eq!(scorer.len(), n);
+            let (got, want) = (scorer.log_likelihood()?, direct(lo, t + 1)?);
+            assert_eq!(scorer.len(), t + 1 - lo);
             assert!(
-                (got - direct).abs() < 1e-9 * direct.abs().max(1.0),
-                "t={t}: {got} vs {direct}"
+                (got - want).abs() < 1e-9 * want.abs().max(1.0),
+                "t={t}: {got} vs {want}"
             );
         }
         scorer.clear();
         assert_eq!(scorer.log_likelihood()?, 0.0);
+        // After a clear the window grows again from an empty factor.
+        for t in 0..3 {
+            push(&mut scorer, t)?;
+        }
+        let (got, want) = (scorer.log_likelihood()?, direct(0, 3)?);
+        assert!(
+            (got - want).abs() < 1e-9 * want.abs().max(1.0),
+            "{got} vs {want}"
+        );
         Ok(())
     }
 }
