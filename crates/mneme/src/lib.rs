@@ -5,10 +5,10 @@
 //! kind of dynamics met, per-step recognition of the remembered dynamics, and MPC (iCEM with
 //! trajectory sampling) over the recognised model.
 //!
-//! Modules by concept: [`env`] (environments and tasks), [`model`] (world models: the
+//! Modules by concept: [`env`](mod@env) (environments and tasks), [`model`] (world models: the
 //! probabilistic network and its Bayesian last layer), [`memory`] (blocks, window selection,
 //! merging), [`plan`] (iCEM MPC over any dynamics model), [`report`] (the run record, the figure
-//! and the HTML report), [`io`] (files), [`bench`] (timing harness).
+//! and the HTML report), [`io`] (files), [`bench`](mod@bench) (timing harness).
 
 pub mod bench;
 pub mod env;

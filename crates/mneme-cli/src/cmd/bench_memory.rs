@@ -1,7 +1,8 @@
 //! `mneme bench --suite memory`: per-step selection cost (`Selector::observe`) for 1/4/16/64
-//! blocks at W = 10 and 50, split into the steps that fill the window (t <= W) and the steps
-//! after (t > W), and the end-of-episode chi^2 test (`chi_square_test`, both variants) for
-//! n = 100/1000/10000 transitions per block. Models have the default architecture but are
+//! blocks at W = 10 and 50 and 1/4/16 blocks at W = 100, split into the steps that fill the
+//! window (t <= W) and the steps after (t > W); the per-step in-episode adaptation
+//! (`WorldModel::condition` on one transition, per block); and the end-of-episode chi^2 test
+//! (`chi_square_test`, both variants) for n = 100/1000/10000 transitions per block. Models have the default architecture but are
 //! trained for a few epochs on synthetic data: the cost depends on sizes, not on quality.
 
 use std::time::Instant;
@@ -21,7 +22,7 @@ struct SelectRow {
     window: usize,
     /// `observe` during steps 1..=W (the window filling).
     filling_ms: Timing,
-    /// `observe` during steps W+1..=3W (a full, sliding window).
+    /// `observe` during steps W+1..=W+min(2W, 40) (a full, sliding window).
     full_ms: Timing,
     /// `full_ms.median / blocks`.
     per_block_ms: f64,
@@ -41,6 +42,8 @@ struct Report {
     input_dim: usize,
     output_dim: usize,
     selection: Vec<SelectRow>,
+    /// `WorldModel::condition` on one transition, per block, over the steps of an episode.
+    adaptation_ms_per_block: Timing,
     chi_square: Vec<TestRow>,
 }
 
@@ -68,40 +71,64 @@ fn memory_of(blocks: usize, window: usize) -> anyhow::Result<Memory> {
 fn bench_selection() -> anyhow::Result<Vec<SelectRow>> {
     let stream = synthetic(1000, 7)?;
     let mut out = Vec::new();
-    for window in [10, 50] {
-        for blocks in [1, 4, 16, 64] {
-            let memory = memory_of(blocks, window)?;
-            let (mut filling, mut full) = (Vec::new(), Vec::new());
-            // Enough episodes for ~30 samples of each phase on the small cases.
-            let episodes = (30 / window).max(1) * if blocks <= 4 { 3 } else { 1 };
-            for e in 0..episodes {
-                let mut selector = Selector::new(&memory)?;
-                for t in 0..3 * window {
-                    let r = (e * 3 * window + t) % stream.rows();
-                    let x = &stream.inputs()[r * INPUT_DIM..(r + 1) * INPUT_DIM];
-                    let y = &stream.targets()[r * OUTPUT_DIM..(r + 1) * OUTPUT_DIM];
-                    let start = Instant::now();
-                    let lls = selector.observe(&memory, x, y)?;
-                    let ms = start.elapsed().as_secs_f64() * 1e3;
-                    std::hint::black_box(lls);
-                    if t < window {
-                        filling.push(ms);
-                    } else {
-                        full.push(ms);
-                    }
+    let cases = [10, 50]
+        .into_iter()
+        .flat_map(|w| [1, 4, 16, 64].map(|b| (w, b)))
+        .chain([1, 4, 16].map(|b| (100, b)));
+    for (window, blocks) in cases {
+        let memory = memory_of(blocks, window)?;
+        let (mut filling, mut full) = (Vec::new(), Vec::new());
+        // Enough episodes for ~30 samples of each phase on the small cases.
+        let episodes = (30 / window).max(1) * if blocks <= 4 { 3 } else { 1 };
+        // The window fills, then slides for up to 40 steps (a W = 100 window refactors a
+        // 600 x 600 covariance per block each step once full).
+        let steps = window + (2 * window).min(40);
+        for e in 0..episodes {
+            let mut selector = Selector::new(&memory)?;
+            for t in 0..steps {
+                let r = (e * steps + t) % stream.rows();
+                let x = &stream.inputs()[r * INPUT_DIM..(r + 1) * INPUT_DIM];
+                let y = &stream.targets()[r * OUTPUT_DIM..(r + 1) * OUTPUT_DIM];
+                let start = Instant::now();
+                let lls = selector.observe(&memory, x, y)?;
+                let ms = start.elapsed().as_secs_f64() * 1e3;
+                std::hint::black_box(lls);
+                if t < window {
+                    filling.push(ms);
+                } else {
+                    full.push(ms);
                 }
             }
-            let full_ms = Timing::from_samples(full);
-            out.push(SelectRow {
-                blocks,
-                window,
-                filling_ms: Timing::from_samples(filling),
-                per_block_ms: full_ms.median / blocks as f64,
-                full_ms,
-            });
         }
+        let full_ms = Timing::from_samples(full);
+        out.push(SelectRow {
+            blocks,
+            window,
+            filling_ms: Timing::from_samples(filling),
+            per_block_ms: full_ms.median / blocks as f64,
+            full_ms,
+        });
     }
     Ok(out)
+}
+
+/// Conditions a model on the transitions of three 100-step episodes, one at a time, timing each.
+fn bench_adaptation() -> anyhow::Result<Timing> {
+    let stream = synthetic(300, 8)?;
+    let memory = memory_of(1, 10)?;
+    let block = memory.blocks().first().context("one block")?;
+    let mut ms = Vec::with_capacity(stream.rows());
+    for episode in 0..3 {
+        let mut model = block.model.clone();
+        for r in episode * 100..(episode + 1) * 100 {
+            let x = &stream.inputs()[r * INPUT_DIM..(r + 1) * INPUT_DIM];
+            let y = &stream.targets()[r * OUTPUT_DIM..(r + 1) * OUTPUT_DIM];
+            let start = Instant::now();
+            model.condition(x, y)?;
+            ms.push(start.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    Ok(Timing::from_samples(ms))
 }
 
 fn bench_chi_square() -> anyhow::Result<Vec<TestRow>> {
@@ -136,6 +163,7 @@ pub fn run(json: bool) -> anyhow::Result<()> {
         input_dim: INPUT_DIM,
         output_dim: OUTPUT_DIM,
         selection: bench_selection()?,
+        adaptation_ms_per_block: bench_adaptation()?,
         chi_square: bench_chi_square()?,
     };
     if json {
@@ -159,6 +187,12 @@ pub fn run(json: bool) -> anyhow::Result<()> {
             r.per_block_ms
         );
     }
+    let a = &report.adaptation_ms_per_block;
+    println!(
+        "in-episode adaptation (WorldModel::condition, one transition), per block: median {:.3} \
+         ms, p95 {:.3} ms",
+        a.median, a.p95
+    );
     println!("end-of-episode chi^2 test (chi_square_test, both directions), n per block (ms):");
     for r in &report.chi_square {
         println!(

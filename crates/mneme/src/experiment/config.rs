@@ -165,6 +165,13 @@ pub struct ExperimentConfig {
     /// without, 71% with 3 or 5, 65% with 10; after each environment's first two visits 70%
     /// without, 90% with 3, 5 or 10.
     pub offset_window: usize,
+    /// Adapt within each episode: every block's Bayesian last layer is conditioned, in closed
+    /// form, on the episode's transitions so far ([`crate::model::WorldModel::condition`]), and
+    /// the selected block plans with its conditioned model; selection and the memory use the
+    /// blocks as stored. Default schedule, seeds 0-9 (W = 100): success of MPC episodes 116 ->
+    /// 133 of 170 pooled, the new block reaching the target within two episodes of the switch
+    /// 9 -> 10 seeds; success after the first two visits 97 of 100 either way.
+    pub adapt_in_episode: bool,
     /// Memory development and the models' architecture and training.
     pub memory: MemoryConfig,
     /// Merge decisions by the test (the method) or by the true environment (a baseline).
@@ -182,6 +189,7 @@ impl Default for ExperimentConfig {
             mpc: MpcSettings::default(),
             rollout_noise: RolloutNoise::default(),
             offset_window: 5,
+            adapt_in_episode: true,
             memory: MemoryConfig::default(),
             merge_by: MergeBy::default(),
         }

@@ -13,7 +13,7 @@ use crate::env::arm::reach::ReachingTask;
 use crate::env::arm::{Arm3, ArmConfig, Variant};
 use crate::env::{Env, InputTransform, Task};
 use crate::memory::{Decision, Memory, Selector};
-use crate::model::{Dataset, OffsetEstimator, WorldDynamics};
+use crate::model::{Dataset, OffsetEstimator, WorldDynamics, WorldModel};
 use crate::plan::{ColoredNoise, Mpc};
 use crate::report::{EpisodeKind, RunData, StepRecord};
 
@@ -168,6 +168,16 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
         } else {
             let mut selector = Selector::new(&memory)?;
             let mut offset = OffsetEstimator::new(config.offset_window);
+            // Each block's model conditioned on this episode's transitions (when adapting).
+            let mut adapted: Vec<(usize, WorldModel)> = if config.adapt_in_episode {
+                memory
+                    .blocks()
+                    .iter()
+                    .map(|b| (b.id, b.model.clone()))
+                    .collect()
+            } else {
+                Vec::new()
+            };
             mpc.reset();
             let mut lls: Vec<Option<f64>> = Vec::new();
             for t in 0..config.task.episode_steps {
@@ -176,10 +186,14 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
                 let block = memory.block(block_id).ok_or_else(|| {
                     crate::Error::config("memory", format!("no block {block_id}"))
                 })?;
+                let model = adapted
+                    .iter()
+                    .find(|(id, _)| *id == block_id)
+                    .map_or(&block.model, |(_, m)| m);
                 let mut dynamics =
-                    WorldDynamics::new(&block.model, transform.clone(), config.rollout_noise)?;
+                    WorldDynamics::new(model, transform.clone(), config.rollout_noise)?;
                 if config.offset_window > 0 {
-                    dynamics.set_output_offset(&offset.offset(&block.model)?)?;
+                    dynamics.set_output_offset(&offset.offset(model)?)?;
                 }
                 let clock = Instant::now();
                 let u = mpc
@@ -191,6 +205,9 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
                 let (x, y) = transition(&transform, &state, &u, &next);
                 let scores = selector.observe(&memory, &x, &y)?;
                 offset.push(&x, &y);
+                for (_, model) in &mut adapted {
+                    model.condition(&x, &y)?;
+                }
                 lls = vec![None; memory.next_id()];
                 for (id, ll) in selector.block_ids().iter().zip(scores) {
                     lls[*id] = Some(ll);

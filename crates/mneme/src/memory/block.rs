@@ -13,7 +13,14 @@ use crate::{Error, Result};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MemoryConfig {
-    /// Window length W: transitions of the current episode scored each step.
+    /// Window length W: transitions of the current episode scored each step. The default, 100,
+    /// is the whole 1 s episode: a block that explained the episode's start well keeps its lead
+    /// through a region where every block's model is poor, where a short window hands over to
+    /// whichever block is least wrong for a few steps (and a switch of dynamics within an
+    /// episode would take longer to detect). Default schedule, seeds 0-9, with in-episode
+    /// adaptation: returns selecting the remembered block from step 2 on to the episode's end
+    /// 49 of 60 with W = 10, 59 of 60 with W = 100; success after each environment's first two
+    /// visits 95 and 97 of 100 (without adaptation: W = 10 44 of 60, W = 30 56, W = 100 59).
     pub window: usize,
     /// Transitions needed in the window before selection may leave the last-used block.
     pub min_window: usize,
@@ -70,7 +77,7 @@ pub struct MemoryConfig {
 impl Default for MemoryConfig {
     fn default() -> Self {
         Self {
-            window: 10,
+            window: 100,
             min_window: 1,
             p_value_threshold: 0.05,
             merge_test: MergeTest::default(),

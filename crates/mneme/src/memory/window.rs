@@ -1,14 +1,18 @@
 //! The joint predictive log-likelihood of a sliding window of transitions under one model,
 //! updated incrementally: each step adds p columns G_t = R^-1 (phi_t (x) I_p) and their cross
-//! products with the window's other columns. While the window grows (every step of an episode
-//! shorter than the window), the joint covariance's Cholesky factor is extended by the new p
-//! rows (a triangular solve, O((n p)^2 p)) and the likelihood follows from the running
-//! quadratic form and log-determinant; once the window is full and slides, its (W p x W p)
-//! covariance is refactored each step. Either way the per-step cost does not grow with t.
+//! products with the window's other columns (one GEMM). While the window grows (every step of
+//! an episode shorter than the window), the joint covariance's Cholesky factor is extended by
+//! the new p rows (a triangular solve, O((n p)^2 p)) and the likelihood follows from the
+//! running quadratic form and log-determinant; once the window is full and slides, its
+//! (W p x W p) covariance is refactored each step. Either way the per-step cost does not grow
+//! with t. The products run in faer: as plain loops, their f64 dot products (which the compiler
+//! may not reorder into vector lanes) took about 1 ms per block and step at W = 100.
 
 use std::collections::VecDeque;
 
-use faer::{Mat, Side};
+use faer::linalg::matmul::matmul;
+use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
+use faer::{Accum, Mat, Par, Side};
 
 use crate::model::blr::Posterior;
 use crate::{Error, Result};
@@ -16,10 +20,8 @@ use crate::{Error, Result};
 /// One transition in the window, in the model's z-scored units.
 #[derive(Clone, Debug)]
 struct Entry {
-    /// Ring slot this entry occupies in the cached Gram matrix.
+    /// Ring slot this entry occupies in the cached columns and Gram matrix.
     slot: usize,
-    /// G_t, p columns of length d p.
-    g: Vec<f64>,
     /// Residual y_t - mean_t.
     residual: Vec<f64>,
     /// Noise covariance Sigma(x_t), p x p row-major.
@@ -31,14 +33,15 @@ struct Entry {
 pub struct WindowScorer {
     capacity: usize,
     p: usize,
-    dp: usize,
     log_jacobian: f64,
     entries: VecDeque<Entry>,
-    /// Epistemic Gram blocks G_s^T G_t between ring slots, (W p) x (W p) row-major.
-    gram: Vec<f64>,
-    /// Lower Cholesky factor of the window's joint covariance, rows and columns in entry order,
-    /// (W p) x (W p) row-major (the leading n p x n p part is in use).
-    factor: Vec<f64>,
+    /// G columns by ring slot, d p x W p (slot s in columns s p..(s + 1) p).
+    cols: Mat<f64>,
+    /// Epistemic Gram blocks G_s^T G_t between ring slots, W p x W p.
+    gram: Mat<f64>,
+    /// Lower Cholesky factor of the window's joint covariance, rows and columns in entry order
+    /// (the leading n p x n p part is in use).
+    factor: Mat<f64>,
     /// The whitened residuals L^-1 r (n p).
     white: Vec<f64>,
     /// |L^-1 r|^2.
@@ -59,11 +62,11 @@ impl WindowScorer {
         Ok(Self {
             capacity,
             p,
-            dp: posterior.feature_dim() * p,
             log_jacobian: log_jacobian_per_row,
             entries: VecDeque::with_capacity(capacity),
-            gram: vec![0.0; wp * wp],
-            factor: vec![0.0; wp * wp],
+            cols: Mat::zeros(posterior.feature_dim() * p, wp),
+            gram: Mat::zeros(wp, wp),
+            factor: Mat::zeros(wp, wp),
             white: Vec::with_capacity(wp),
             quad: 0.0,
             log_det: 0.0,
@@ -110,72 +113,72 @@ impl WindowScorer {
                 .find(|s| self.entries.iter().all(|e| e.slot != *s))
                 .unwrap_or(0)
         };
-        let wp = self.capacity * p;
-        let dp = self.dp;
-        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
-        let mut update = |other_slot: usize, other_g: &[f64]| {
-            for j in 0..p {
-                for m in 0..p {
-                    let v = dot(&g[j * dp..(j + 1) * dp], &other_g[m * dp..(m + 1) * dp]);
-                    self.gram[(slot * p + j) * wp + other_slot * p + m] = v;
-                    self.gram[(other_slot * p + m) * wp + slot * p + j] = v;
-                }
-            }
-        };
-        // The slot being reused (full window) holds the oldest entry, which is dropped: its
-        // Gram rows are overwritten, the others are still in use.
-        for e in self.entries.iter().skip(usize::from(full)) {
-            update(e.slot, &e.g);
-        }
-        update(slot, &g);
+        // The slot of a full window's oldest entry is reused: keep what it held, so that a
+        // failed slide can be undone.
+        let saved = full.then(|| {
+            (
+                self.cols.subcols(slot * p, p).to_owned(),
+                self.gram.subrows(slot * p, p).to_owned(),
+            )
+        });
+        self.set_slot(slot, &g);
         let entry = Entry {
             slot,
-            g,
             residual: residual.to_vec(),
             noise: noise.to_vec(),
         };
-        if full {
-            // Refactor the slid window; on failure put the oldest entry back as it was.
-            let oldest = self.entries.pop_front();
-            self.entries.push_back(entry);
-            if let Err(e) = self.refactor() {
-                self.entries.pop_back();
-                if let Some(o) = oldest {
-                    self.entries.push_front(o);
-                }
-                self.restore_gram();
-                self.refactor()?;
-                return Err(e);
-            }
-        } else {
+        if !full {
             self.extend(&entry)?;
             self.entries.push_back(entry);
+            return Ok(());
+        }
+        let oldest = self.entries.pop_front();
+        self.entries.push_back(entry);
+        if let Err(e) = self.refactor() {
+            self.entries.pop_back();
+            if let (Some(o), Some((cols, rows))) = (oldest, saved) {
+                self.entries.push_front(o);
+                self.cols.subcols_mut(slot * p, p).copy_from(&cols);
+                self.gram.subrows_mut(slot * p, p).copy_from(&rows);
+                self.gram
+                    .subcols_mut(slot * p, p)
+                    .copy_from(rows.transpose());
+            }
+            self.refactor()?;
+            return Err(e);
         }
         Ok(())
     }
 
-    /// Recomputes the Gram blocks of every entry pair (after a failed slide overwrote a slot).
-    fn restore_gram(&mut self) {
-        let (p, dp, wp) = (self.p, self.dp, self.capacity * self.p);
-        for a in &self.entries {
-            for b in &self.entries {
-                for j in 0..p {
-                    for m in 0..p {
-                        let ga = &a.g[j * dp..(j + 1) * dp];
-                        let gb = &b.g[m * dp..(m + 1) * dp];
-                        self.gram[(a.slot * p + j) * wp + b.slot * p + m] =
-                            ga.iter().zip(gb).map(|(x, y)| x * y).sum();
-                    }
-                }
+    /// Stores the columns `g` (p columns of length d p, column j at `g[j d p..]`) in `slot` and
+    /// their Gram blocks with every slot (G^T times all columns, one GEMM).
+    fn set_slot(&mut self, slot: usize, g: &[f64]) {
+        let (p, dp) = (self.p, self.cols.nrows());
+        let wp = self.capacity * p;
+        for j in 0..p {
+            for (i, v) in g[j * dp..(j + 1) * dp].iter().enumerate() {
+                self.cols[(i, slot * p + j)] = *v;
             }
         }
+        let mut cross = Mat::zeros(p, wp);
+        matmul(
+            cross.as_mut(),
+            Accum::Replace,
+            self.cols.subcols(slot * p, p).transpose(),
+            self.cols.as_ref(),
+            1.0,
+            Par::Seq,
+        );
+        self.gram.subrows_mut(slot * p, p).copy_from(&cross);
+        self.gram
+            .subcols_mut(slot * p, p)
+            .copy_from(cross.transpose());
     }
 
     /// Covariance between rows `j` of entry `a` and `m` of entry `b` (noise on the diagonal
     /// blocks).
     fn cov(&self, a: &Entry, j: usize, b: &Entry, m: usize) -> f64 {
-        let wp = self.capacity * self.p;
-        let g = self.gram[(a.slot * self.p + j) * wp + b.slot * self.p + m];
+        let g = self.gram[(a.slot * self.p + j, b.slot * self.p + m)];
         if a.slot == b.slot {
             g + a.noise[j * self.p + m]
         } else {
@@ -187,29 +190,24 @@ impl WindowScorer {
     /// factor L11, L21 = C21 L11^-T, L22 = chol(C22 - L21 L21^T), and the whitened residual
     /// z2 = L22^-1 (r2 - L21 z1). Changes nothing on failure.
     fn extend(&mut self, new: &Entry) -> Result<()> {
-        let (p, wp) = (self.p, self.capacity * self.p);
+        let p = self.p;
         let np = self.entries.len() * p;
-        // L21 (p x np) by forward substitution along each of its rows.
-        let mut l21 = vec![0.0; p * np];
-        for j in 0..p {
-            for (b, eb) in self.entries.iter().enumerate() {
-                for m in 0..p {
-                    l21[j * np + b * p + m] = self.cov(new, j, eb, m);
+        // X = L21^T (np x p) from L11 X = C21^T.
+        let mut x = Mat::zeros(np, p);
+        for (b, eb) in self.entries.iter().enumerate() {
+            for m in 0..p {
+                for j in 0..p {
+                    x[(b * p + m, j)] = self.cov(eb, m, new, j);
                 }
             }
-            let row = &mut l21[j * np..(j + 1) * np];
-            for c in 0..np {
-                let lc = &self.factor[c * wp..c * wp + c];
-                let s = row[c] - lc.iter().zip(&row[..c]).map(|(x, y)| x * y).sum::<f64>();
-                row[c] = s / self.factor[c * wp + c];
-            }
         }
+        solve_lower_triangular_in_place(self.factor.submatrix(0, 0, np, np), x.as_mut(), Par::Seq);
         // L22 from the Schur complement, and the new whitened residuals.
         let mut l22 = vec![0.0; p * p];
         let mut log_det = 0.0;
         for j in 0..p {
             for m in 0..=j {
-                let cross: f64 = (0..np).map(|c| l21[j * np + c] * l21[m * np + c]).sum();
+                let cross: f64 = (0..np).map(|c| x[(c, j)] * x[(c, m)]).sum();
                 let inner: f64 = (0..m).map(|k| l22[j * p + k] * l22[m * p + k]).sum();
                 let s = self.cov(new, j, new, m) - cross - inner;
                 if j == m {
@@ -227,17 +225,17 @@ impl WindowScorer {
         }
         let mut z2 = vec![0.0; p];
         for j in 0..p {
-            let known: f64 = (0..np)
-                .map(|c| l21[j * np + c] * self.white[c])
-                .sum::<f64>()
+            let known: f64 = (0..np).map(|c| x[(c, j)] * self.white[c]).sum::<f64>()
                 + (0..j).map(|k| l22[j * p + k] * z2[k]).sum::<f64>();
             z2[j] = (new.residual[j] - known) / l22[j * p + j];
         }
         for j in 0..p {
-            let row = &mut self.factor[(np + j) * wp..(np + j) * wp + np + p];
-            row[..np].copy_from_slice(&l21[j * np..(j + 1) * np]);
-            row[np..].fill(0.0);
-            row[np..np + j + 1].copy_from_slice(&l22[j * p..j * p + j + 1]);
+            for c in 0..np {
+                self.factor[(np + j, c)] = x[(c, j)];
+            }
+            for m in 0..p {
+                self.factor[(np + j, np + m)] = if m <= j { l22[j * p + m] } else { 0.0 };
+            }
         }
         self.quad += z2.iter().map(|v| v * v).sum::<f64>();
         self.log_det += log_det;
@@ -247,7 +245,7 @@ impl WindowScorer {
 
     /// Factors the whole window's joint covariance afresh (after a slide).
     fn refactor(&mut self) -> Result<()> {
-        let (p, wp) = (self.p, self.capacity * self.p);
+        let p = self.p;
         let np = self.entries.len() * p;
         let mut cov = Mat::zeros(np, np);
         let mut r = Mat::zeros(np, 1);
@@ -267,16 +265,8 @@ impl WindowScorer {
                 what: "window joint predictive covariance".into(),
             })?;
         let l = llt.L();
-        faer::linalg::triangular_solve::solve_lower_triangular_in_place(
-            l,
-            r.as_mut(),
-            faer::Par::Seq,
-        );
-        for i in 0..np {
-            for j in 0..np {
-                self.factor[i * wp + j] = if j <= i { l[(i, j)] } else { 0.0 };
-            }
-        }
+        solve_lower_triangular_in_place(l, r.as_mut(), Par::Seq);
+        self.factor.submatrix_mut(0, 0, np, np).copy_from(l);
         self.white.clear();
         self.white.extend((0..np).map(|i| r[(i, 0)]));
         self.quad = self.white.iter().map(|v| v * v).sum();
@@ -381,6 +371,23 @@ mod tests {
             push(&mut scorer, t)?;
         }
         let (got, want) = (scorer.log_likelihood()?, direct(0, 3)?);
+        assert!(
+            (got - want).abs() < 1e-9 * want.abs().max(1.0),
+            "{got} vs {want}"
+        );
+        // A row whose covariance is not positive definite is refused, growing or sliding,
+        // and the window stays as it was.
+        let bad_noise: Vec<f64> = (0..p * p)
+            .map(|t| if t % (p + 1) == 0 { -100.0 } else { 0.0 })
+            .collect();
+        for t in 3..=w {
+            let before = (scorer.len(), scorer.log_likelihood()?);
+            let pushed = scorer.push(&post, &phi2[..d], &bad_noise, &y2[..p]);
+            assert!(pushed.is_err(), "t={t}");
+            assert_eq!((scorer.len(), scorer.log_likelihood()?), before);
+            push(&mut scorer, t)?;
+        }
+        let (got, want) = (scorer.log_likelihood()?, direct(1, w + 1)?);
         assert!(
             (got - want).abs() < 1e-9 * want.abs().max(1.0),
             "{got} vs {want}"

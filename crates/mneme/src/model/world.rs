@@ -299,6 +299,30 @@ impl WorldModel {
         Ok((rows.phi, prec))
     }
 
+    /// Conditions the Bayesian last layer on the transitions `(inputs, targets)` (n x D inputs,
+    /// n x p displacements, original units), one row at a time by
+    /// [`Posterior::condition_row`]; the network is unchanged. For adapting within an episode:
+    /// the fitted data plus these rows, at the fitted prior. Mismatched or non-finite rows are
+    /// refused before any is applied.
+    pub fn condition(&mut self, inputs: &[f64], targets: &[f64]) -> Result<()> {
+        let (d, p) = (self.net.feature_dim(), self.output_dim());
+        let rows = z_rows(&self.net, inputs, &mut Workspace::default())?;
+        let n = rows.phi.len() / d;
+        check_len("conditioning targets (n x p)", n * p, targets.len())?;
+        crate::error::check_finite("conditioning targets", targets)?;
+        crate::error::check_finite("conditioning features", &rows.phi)?;
+        crate::error::check_finite("conditioning noise factors", &rows.chol)?;
+        let y_z = normalize_targets(&self.net, targets);
+        for i in 0..n {
+            self.posterior.condition_row(
+                &rows.phi[i * d..(i + 1) * d],
+                &rows.chol[i * p * p..(i + 1) * p * p],
+                &y_z[i * p..(i + 1) * p],
+            )?;
+        }
+        Ok(())
+    }
+
     /// A sliding-window scorer of this model's joint log-likelihood ([`WorldModel::push_window`]).
     pub fn window_scorer(&self, capacity: usize) -> Result<WindowScorer> {
         WindowScorer::new(

@@ -242,3 +242,45 @@ fn row_log_likelihoods_match_the_gaussian_and_student_t_densities() -> Result<()
     }
     Ok(())
 }
+
+/// Conditioning a model on further transitions ([`WorldModel::condition`]) predicts as the same
+/// network's last layer fitted on all of them at the same prior, and rejects mismatched rows.
+#[test]
+fn conditioning_on_transitions_equals_fitting_on_all_of_them() -> Result<()> {
+    use super::blr::{BlrConfig, PriorOutputCov};
+    let data = sample(300, 61);
+    let (trained, _) = WorldModel::fit(&config(), &data)?;
+    let blr = BlrConfig {
+        alpha: Some(trained.posterior().alpha()),
+        prior_output_cov: PriorOutputCov::Identity,
+        ..trained.blr_config().clone()
+    };
+    let rows = |lo: usize, hi: usize| {
+        Dataset::new(
+            data.inputs()[2 * lo..2 * hi].to_vec(),
+            data.targets()[2 * lo..2 * hi].to_vec(),
+            2,
+            2,
+        )
+    };
+    let (first, rest) = (rows(0, 200)?, rows(200, 300)?);
+    let mut conditioned = WorldModel::from_network(trained.network().clone(), &first, &blr)?;
+    conditioned.condition(rest.inputs(), rest.targets())?;
+    let refit = WorldModel::from_network(trained.network().clone(), &data, &blr)?;
+    let probe = sample(50, 62);
+    let (a, b) = (
+        conditioned.predict(probe.inputs())?,
+        refit.predict(probe.inputs())?,
+    );
+    for (x, y) in a
+        .mean
+        .iter()
+        .zip(&b.mean)
+        .chain(a.epistemic.iter().zip(&b.epistemic))
+    {
+        assert!((x - y).abs() <= 1e-8 * (1.0 + y.abs()), "{x} vs {y}");
+    }
+    assert!(conditioned.condition(&[0.0; 3], &[0.0; 2]).is_err());
+    assert!(conditioned.condition(&[0.0; 2], &[0.0; 3]).is_err());
+    Ok(())
+}

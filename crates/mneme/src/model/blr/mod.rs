@@ -16,6 +16,7 @@ mod predictive;
 mod sample;
 #[cfg(test)]
 mod tests;
+mod update;
 
 pub use batch::Batch;
 pub use lowrank::{EpistemicTerm, mahalanobis_low_rank};

@@ -604,3 +604,62 @@ fn leverages_sum_to_the_effective_number_of_parameters() -> Result<()> {
     assert!(h_far > 10.0 * h_max, "far {h_far} vs training max {h_max}");
     Ok(())
 }
+
+/// Conditioning a fit on further rows one at a time equals the brute-force posterior of all the
+/// rows at the fitted prior (mean and covariance), and rejects bad rows without changing it.
+#[test]
+fn conditioning_on_rows_equals_the_posterior_of_all_rows() -> Result<()> {
+    for prior_mean in [PriorMean::TrainedHead, PriorMean::Zero] {
+        let (n, d, p, first) = (10, 4, 3, 6);
+        let all = problem(5, n, d, p);
+        let head = Problem {
+            n: first,
+            phi: all.phi[..first * d].to_vec(),
+            chol: all.chol[..first * p * p].to_vec(),
+            y: all.y[..first * p].to_vec(),
+            ..problem(5, n, d, p)
+        };
+        let config = BlrConfig {
+            alpha: Some(0.7),
+            prior_mean,
+            prior_output_cov: PriorOutputCov::Identity,
+            ..Default::default()
+        };
+        let mut post = fit(&head, &config)?;
+        for i in first..n {
+            post.condition_row(
+                &all.phi[i * d..(i + 1) * d],
+                &all.chol[i * p * p..(i + 1) * p * p],
+                &all.y[i * p..(i + 1) * p],
+            )?;
+        }
+        let (mean, cov) = dense_posterior(&all, &post);
+        assert_close(post.mean(), &mean, 1e-9, "conditioned mean");
+        let flat: Vec<f64> = cov.into_iter().flatten().collect();
+        assert_close(&post.covariance(), &flat, 1e-9, "conditioned covariance");
+        // The stored precision is the factored one: the same as refitting all rows.
+        let refit = fit(&all, &config)?;
+        assert_close(
+            &post.to_parts().lambda,
+            &refit.to_parts().lambda,
+            1e-9,
+            "conditioned precision",
+        );
+        let before = post.mean().to_vec();
+        let nan_target = [f64::NAN, 0.0, 0.0];
+        assert!(
+            post.condition_row(&all.phi[..d], &all.chol[..p * p], &nan_target)
+                .is_err()
+        );
+        assert!(
+            post.condition_row(&all.phi[..d - 1], &all.chol[..p * p], &all.y[..p])
+                .is_err()
+        );
+        assert_eq!(
+            post.mean(),
+            &before[..],
+            "a rejected row leaves the posterior as it was"
+        );
+    }
+    Ok(())
+}
