@@ -2,17 +2,17 @@
 //! other setting at its default, seed 0, run twice.
 //!
 //! Asserted, with the evidence behind each: the same schedule through `mneme run --schedule
-//! e1,e1,e1,e2,e2,e2,e1 --seed N` for N = 0..7 with the defaults of the commit that let a
-//! block pass on a good start alone (the same on these seeds as at the commit before). Every
-//! claim below held on all eight seeds unless said otherwise, so the test is not a lucky seed:
-//! - e1 is reached by episode 2 (8 of 8);
+//! e1,e1,e1,e2,e2,e2,e1 --seed N` for N = 0..7 with the defaults of the commit that adapted the
+//! blocks within each episode and widened the window to the whole episode. Every claim below
+//! held on all eight seeds unless said otherwise, so the test is not a lucky seed:
+//! - e1 is reached by episode 2 (8 of 8, all in episode 1);
 //! - the switch to e2 (episode 3) inserts a new block (8 of 8), which reaches the target by
 //!   episode 5, within two episodes of the switch (8 of 8);
-//! - on the return to e1 (episode 6) the e1 block is selected within 2 steps (8 of 8: at step
-//!   1, the first step after a transition is seen);
+//! - on the return to e1 (episode 6) the e1 block is selected from step 1 to the episode's end
+//!   (8 of 8; step 1 is the first step after a transition is seen);
 //! - the memory ends with exactly two blocks, each of one environment (8 of 8);
 //! - the episodes after each environment's first two visits (2, 5 and 6) all reach the target
-//!   (7 of 8: seed 5 missed episode 6).
+//!   (7 of 8: seed 3 missed episode 6).
 //! - the same seed gives a byte-identical `summary.json`.
 
 use mneme::env::arm::Variant;
@@ -65,12 +65,9 @@ fn the_papers_story_holds_on_its_schedule() -> mneme::Result<()> {
     let back = &s.metrics.switch_detection_steps.episodes;
     assert_eq!(back.len(), 1, "one return to a remembered environment");
     assert_eq!((back[0].episode, back[0].block), (6, Some(0)));
-    let first = back[0].first_selected.expect("the e1 block is selected");
-    assert!(first <= 2, "re-engaged within 2 steps, got {first}");
-    assert_eq!(eps[6].blocks_used[first], 0);
-    if let Some(stays) = back[0].step {
-        assert!(stays >= first);
-    }
+    let stays = back[0].step.expect("the e1 block is selected to the end");
+    assert!(stays <= 2, "re-engaged within 2 steps, got {stays}");
+    assert!(eps[6].blocks_used[stays..].iter().all(|&b| b == 0));
 
     assert_eq!(s.memory.blocks, 2, "one block per environment");
     assert_eq!(s.metrics.redundant_blocks, 0);

@@ -1,7 +1,8 @@
 //! `mneme bench --suite memory`: per-step selection cost (`Selector::observe`) for 1/4/16/64
 //! blocks at W = 10 and 50 and 1/4/16 blocks at W = 100, split into the steps that fill the
 //! window (t <= W) and the steps after (t > W); the per-step in-episode adaptation
-//! (`WorldModel::condition` on one transition, per block); and the end-of-episode chi^2 test
+//! (`WorldModel::condition` on one transition, per block); the whole per-step memory work at the
+//! experiment's defaults on one and on the default threads; and the end-of-episode chi^2 test
 //! (`chi_square_test`, both variants) for n = 100/1000/10000 transitions per block. Models have the default architecture but are
 //! trained for a few epochs on synthetic data: the cost depends on sizes, not on quality.
 
@@ -44,6 +45,11 @@ struct Report {
     selection: Vec<SelectRow>,
     /// `WorldModel::condition` on one transition, per block, over the steps of an episode.
     adaptation_ms_per_block: Timing,
+    /// The whole per-step memory work at the experiment's defaults (4 blocks, W = 100,
+    /// adaptation): `Selector::observe` over 100-step episodes, on one thread.
+    step_ms_4_blocks_1thread: Timing,
+    /// The same on the default threads.
+    step_ms_4_blocks_default_threads: Timing,
     chi_square: Vec<TestRow>,
 }
 
@@ -112,6 +118,27 @@ fn bench_selection() -> anyhow::Result<Vec<SelectRow>> {
     Ok(out)
 }
 
+/// `Selector::observe` with adaptation over three 100-step episodes of a 4-block memory at
+/// W = 100, on `threads` threads.
+fn bench_step_work(threads: usize) -> anyhow::Result<Timing> {
+    let stream = synthetic(300, 9)?;
+    let memory = memory_of(4, 100)?;
+    let mut ms = Vec::with_capacity(stream.rows());
+    for episode in 0..3 {
+        let mut selector = Selector::new(&memory)?
+            .with_threads(threads)
+            .with_adaptation(&memory)?;
+        for r in episode * 100..(episode + 1) * 100 {
+            let x = &stream.inputs()[r * INPUT_DIM..(r + 1) * INPUT_DIM];
+            let y = &stream.targets()[r * OUTPUT_DIM..(r + 1) * OUTPUT_DIM];
+            let start = Instant::now();
+            std::hint::black_box(selector.observe(&memory, x, y)?);
+            ms.push(start.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    Ok(Timing::from_samples(ms))
+}
+
 /// Conditions a model on the transitions of three 100-step episodes, one at a time, timing each.
 fn bench_adaptation() -> anyhow::Result<Timing> {
     let stream = synthetic(300, 8)?;
@@ -164,6 +191,10 @@ pub fn run(json: bool) -> anyhow::Result<()> {
         output_dim: OUTPUT_DIM,
         selection: bench_selection()?,
         adaptation_ms_per_block: bench_adaptation()?,
+        step_ms_4_blocks_1thread: bench_step_work(1)?,
+        step_ms_4_blocks_default_threads: bench_step_work(
+            std::thread::available_parallelism().map_or(1, |n| n.get()),
+        )?,
         chi_square: bench_chi_square()?,
     };
     if json {
@@ -193,6 +224,16 @@ pub fn run(json: bool) -> anyhow::Result<()> {
          ms, p95 {:.3} ms",
         a.median, a.p95
     );
+    for (name, t) in [
+        ("1 thread", &report.step_ms_4_blocks_1thread),
+        ("default threads", &report.step_ms_4_blocks_default_threads),
+    ] {
+        println!(
+            "per-step memory work at the defaults (4 blocks, W = 100, adaptation), {name}: \
+             median {:.3} ms, p95 {:.3} ms",
+            t.median, t.p95
+        );
+    }
     println!("end-of-episode chi^2 test (chi_square_test, both directions), n per block (ms):");
     for r in &report.chi_square {
         println!(

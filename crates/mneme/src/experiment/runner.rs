@@ -13,7 +13,7 @@ use crate::env::arm::reach::ReachingTask;
 use crate::env::arm::{Arm3, ArmConfig, Variant};
 use crate::env::{Env, InputTransform, Task};
 use crate::memory::{Decision, Memory, Selector};
-use crate::model::{Dataset, OffsetEstimator, WorldDynamics, WorldModel};
+use crate::model::{Dataset, OffsetEstimator, WorldDynamics};
 use crate::plan::{ColoredNoise, Mpc};
 use crate::report::{EpisodeKind, RunData, StepRecord};
 
@@ -93,6 +93,8 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
     let transform = probe.input_transform();
     let mut memory = Memory::new(config.memory.clone())?;
     let mut mpc = Mpc::new(&config.mpc, probe.spec())?;
+    // The blocks' per-step selection and adaptation use as many threads as the rollouts.
+    let threads = config.mpc.rollout.resolved_threads();
     let (mut env_rng, mut task_rng, mut plan_rng) = (
         stream(config.seed, 1),
         stream(config.seed, 2),
@@ -166,30 +168,17 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
                 }
             }
         } else {
-            let mut selector = Selector::new(&memory)?;
+            let mut selector = Selector::new(&memory)?.with_threads(threads);
+            if config.adapt_in_episode {
+                selector = selector.with_adaptation(&memory)?;
+            }
             let mut offset = OffsetEstimator::new(config.offset_window);
-            // Each block's model conditioned on this episode's transitions (when adapting).
-            let mut adapted: Vec<(usize, WorldModel)> = if config.adapt_in_episode {
-                memory
-                    .blocks()
-                    .iter()
-                    .map(|b| (b.id, b.model.clone()))
-                    .collect()
-            } else {
-                Vec::new()
-            };
             mpc.reset();
             let mut lls: Vec<Option<f64>> = Vec::new();
             for t in 0..config.task.episode_steps {
                 let block_id = selector.selected();
                 memory.mark_used(block_id, episode)?;
-                let block = memory.block(block_id).ok_or_else(|| {
-                    crate::Error::config("memory", format!("no block {block_id}"))
-                })?;
-                let model = adapted
-                    .iter()
-                    .find(|(id, _)| *id == block_id)
-                    .map_or(&block.model, |(_, m)| m);
+                let model = selector.planning_model(&memory, block_id)?;
                 let mut dynamics =
                     WorldDynamics::new(model, transform.clone(), config.rollout_noise)?;
                 if config.offset_window > 0 {
@@ -205,12 +194,9 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
                 let (x, y) = transition(&transform, &state, &u, &next);
                 let scores = selector.observe(&memory, &x, &y)?;
                 offset.push(&x, &y);
-                for (_, model) in &mut adapted {
-                    model.condition(&x, &y)?;
-                }
                 lls = vec![None; memory.next_id()];
-                for (id, ll) in selector.block_ids().iter().zip(scores) {
-                    lls[*id] = Some(ll);
+                for (id, ll) in selector.block_ids().into_iter().zip(scores) {
+                    lls[id] = Some(ll);
                 }
                 xs.extend(x);
                 ys.extend(y);

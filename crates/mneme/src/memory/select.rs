@@ -1,41 +1,77 @@
 //! Per-step model selection: every block scores the current episode's last W transitions by
-//! its joint predictive log-likelihood, and the best block drives the next step.
+//! its joint predictive log-likelihood, and the best block drives the next step. Optionally,
+//! every block's last layer is also conditioned on each transition (in-episode adaptation), and
+//! the selected block plans with its conditioned model. The blocks' per-step work is
+//! independent, so it is spread over threads (results do not depend on how many).
 
 use super::block::Memory;
 use super::window::WindowScorer;
-use crate::model::Workspace;
+use crate::model::{Workspace, WorldModel};
 use crate::{Error, Result};
 
-/// Window scorers for every block of a memory, for one episode.
+/// One block's per-episode state.
 #[derive(Clone, Debug)]
-pub struct Selector {
-    ids: Vec<usize>,
-    scorers: Vec<WindowScorer>,
-    selected: usize,
-    min_window: usize,
+struct Lane {
+    id: usize,
+    scorer: WindowScorer,
+    /// The block's model conditioned on the episode's transitions so far (when adapting).
+    adapted: Option<WorldModel>,
     workspace: Workspace,
 }
 
+/// Window scorers (and adapted models) for every block of a memory, for one episode.
+#[derive(Clone, Debug)]
+pub struct Selector {
+    lanes: Vec<Lane>,
+    selected: usize,
+    min_window: usize,
+    threads: usize,
+}
+
 impl Selector {
-    /// Starts an episode: empty windows, the memory's last-used block selected.
+    /// Starts an episode: empty windows, the memory's last-used block selected, no adaptation,
+    /// one thread.
     pub fn new(memory: &Memory) -> Result<Self> {
         let selected = memory
             .last_used()
             .ok_or_else(|| Error::config("memory", "selection needs at least one block"))?;
         let window = memory.config().window;
-        let mut ids = Vec::new();
-        let mut scorers = Vec::new();
-        for b in memory.blocks() {
-            ids.push(b.id);
-            scorers.push(b.model.window_scorer(window)?);
-        }
+        let lanes = memory
+            .blocks()
+            .iter()
+            .map(|b| {
+                Ok(Lane {
+                    id: b.id,
+                    scorer: b.model.window_scorer(window)?,
+                    adapted: None,
+                    workspace: Workspace::default(),
+                })
+            })
+            .collect::<Result<_>>()?;
         Ok(Self {
-            ids,
-            scorers,
+            lanes,
             selected,
             min_window: memory.config().min_window,
-            workspace: Workspace::default(),
+            threads: 1,
         })
+    }
+
+    /// Also conditions every block's last layer on each observed transition
+    /// ([`WorldModel::condition`]), for [`Selector::planning_model`].
+    pub fn with_adaptation(mut self, memory: &Memory) -> Result<Self> {
+        for lane in &mut self.lanes {
+            let block = memory
+                .block(lane.id)
+                .ok_or_else(|| Error::config("memory", format!("block {} is gone", lane.id)))?;
+            lane.adapted = Some(block.model.clone());
+        }
+        Ok(self)
+    }
+
+    /// Spreads the blocks' per-step work over up to `threads` threads (at least one).
+    pub fn with_threads(mut self, threads: usize) -> Self {
+        self.threads = threads.max(1);
+        self
     }
 
     /// The block that drives the next step.
@@ -44,26 +80,75 @@ impl Selector {
     }
 
     /// Block ids in scoring order.
-    pub fn block_ids(&self) -> &[usize] {
-        &self.ids
+    pub fn block_ids(&self) -> Vec<usize> {
+        self.lanes.iter().map(|l| l.id).collect()
+    }
+
+    /// The model block `id` plans with: its adapted model when adapting, else the stored one.
+    pub fn planning_model<'a>(&'a self, memory: &'a Memory, id: usize) -> Result<&'a WorldModel> {
+        if let Some(m) = self
+            .lanes
+            .iter()
+            .find(|l| l.id == id)
+            .and_then(|l| l.adapted.as_ref())
+        {
+            return Ok(m);
+        }
+        memory
+            .block(id)
+            .map(|b| &b.model)
+            .ok_or_else(|| Error::config("memory", format!("no block {id}")))
     }
 
     /// Adds the transition `(x, y)` (model input, state displacement; original units) to every
-    /// block's window, re-selects, and returns each block's window log-likelihood (in
-    /// [`Selector::block_ids`] order).
+    /// block's window (and adapted model), re-selects, and returns each block's window
+    /// log-likelihood (in [`Selector::block_ids`] order).
     pub fn observe(&mut self, memory: &Memory, x: &[f64], y: &[f64]) -> Result<Vec<f64>> {
-        let mut lls = Vec::with_capacity(self.ids.len());
-        for (id, scorer) in self.ids.iter().zip(&mut self.scorers) {
-            let block = memory
-                .block(*id)
-                .ok_or_else(|| Error::config("memory", format!("block {id} is gone")))?;
-            block.model.push_window(scorer, x, y, &mut self.workspace)?;
-            lls.push(scorer.log_likelihood()?);
+        let per_thread = self.lanes.len().div_ceil(self.threads).max(1);
+        let observe_lanes = |lanes: &mut [Lane]| -> Result<Vec<f64>> {
+            lanes
+                .iter_mut()
+                .map(|lane| {
+                    let block = memory.block(lane.id).ok_or_else(|| {
+                        Error::config("memory", format!("block {} is gone", lane.id))
+                    })?;
+                    block
+                        .model
+                        .push_window(&mut lane.scorer, x, y, &mut lane.workspace)?;
+                    if let Some(m) = &mut lane.adapted {
+                        m.condition(x, y)?;
+                    }
+                    lane.scorer.log_likelihood()
+                })
+                .collect()
+        };
+        let results: Vec<Result<Vec<f64>>> = if self.threads == 1 || self.lanes.len() < 2 {
+            vec![observe_lanes(&mut self.lanes)]
+        } else {
+            std::thread::scope(|scope| {
+                let handles: Vec<_> = self
+                    .lanes
+                    .chunks_mut(per_thread)
+                    .map(|chunk| scope.spawn(move || observe_lanes(chunk)))
+                    .collect();
+                handles
+                    .into_iter()
+                    .map(|h| {
+                        h.join().unwrap_or_else(|_| {
+                            Err(Error::config("memory", "a selection worker panicked"))
+                        })
+                    })
+                    .collect()
+            })
+        };
+        let mut lls = Vec::with_capacity(self.lanes.len());
+        for r in results {
+            lls.extend(r?);
         }
-        let filled = self.scorers.first().map_or(0, WindowScorer::len);
+        let filled = self.lanes.first().map_or(0, |l| l.scorer.len());
         if filled >= self.min_window {
             if let Some((i, _)) = lls.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)) {
-                self.selected = self.ids[i];
+                self.selected = self.lanes[i].id;
             }
         }
         Ok(lls)

@@ -85,6 +85,67 @@ fn selection_finds_the_remembered_dynamics_within_two_steps() -> Result<()> {
     Ok(())
 }
 
+/// The adapting selector: its threads change nothing (likelihoods, selections and the
+/// planning models' predictions are bitwise those of one thread), the planning model of each
+/// block is the stored model conditioned on the episode so far, and without adaptation it is
+/// the stored model itself.
+#[test]
+fn adapting_selector_is_the_same_on_any_threads() -> Result<()> {
+    let mut memory = Memory::new(small_config())?;
+    let plus = memory.insert(flip_data(1.0, 200, 11), 0, 11)?;
+    let minus = memory.insert(flip_data(-1.0, 200, 12), 1, 12)?;
+    let _third = memory.insert(flip_data(0.5, 200, 13), 2, 13)?;
+    let episode = flip_data(-1.0, 12, 14);
+    let run = |threads: usize| -> Result<(Vec<Vec<f64>>, Vec<usize>, Selector)> {
+        let mut selector = Selector::new(&memory)?
+            .with_threads(threads)
+            .with_adaptation(&memory)?;
+        let (mut lls, mut picks) = (Vec::new(), Vec::new());
+        for t in 0..12 {
+            let (x, y) = (
+                &episode.inputs()[3 * t..3 * t + 3],
+                &episode.targets()[2 * t..2 * t + 2],
+            );
+            lls.push(selector.observe(&memory, x, y)?);
+            picks.push(selector.selected());
+        }
+        Ok((lls, picks, selector))
+    };
+    let (one, picks_one, sel_one) = run(1)?;
+    let (two, picks_two, sel_two) = run(2)?;
+    assert_eq!(one, two);
+    assert_eq!(picks_one, picks_two);
+    assert_eq!(picks_one.last(), Some(&minus));
+    let stored = |id: usize| {
+        memory
+            .block(id)
+            .map(|b| &b.model)
+            .ok_or_else(|| Error::config("test", format!("no block {id}")))
+    };
+    let probe = flip_data(-1.0, 5, 15);
+    let mut by_hand = stored(minus)?.clone();
+    for t in 0..12 {
+        // Row by row, as the selector sees them (a batched forward pass rounds differently).
+        by_hand.condition(
+            &episode.inputs()[3 * t..3 * t + 3],
+            &episode.targets()[2 * t..2 * t + 2],
+        )?;
+    }
+    for selector in [&sel_one, &sel_two] {
+        let adapted = selector.planning_model(&memory, minus)?;
+        assert_eq!(
+            adapted.predict_mean(probe.inputs())?,
+            by_hand.predict_mean(probe.inputs())?
+        );
+    }
+    let plain = Selector::new(&memory)?;
+    assert!(std::ptr::eq(
+        plain.planning_model(&memory, plus)?,
+        stored(plus)?
+    ));
+    Ok(())
+}
+
 /// Joint window likelihood vs the product of per-step marginals. With little data per block
 /// (40 transitions) the epistemic errors of consecutive predictions are correlated, which the
 /// product ignores. Measured here: both select the right block after the first transition in

@@ -43,6 +43,14 @@ impl Default for RolloutSettings {
 }
 
 impl RolloutSettings {
+    /// The threads to use: `threads`, or the available parallelism for 0.
+    pub fn resolved_threads(&self) -> usize {
+        match self.threads {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            t => t,
+        }
+    }
+
     /// Checks every range; errors name the field.
     pub fn validate(&self) -> Result<()> {
         if self.num_particles == 0 {
@@ -96,11 +104,7 @@ impl Rollout {
     /// Validates the settings and sets up the workers.
     pub fn new(settings: RolloutSettings) -> Result<Self> {
         settings.validate()?;
-        let threads = match settings.threads {
-            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
-            t => t,
-        };
-        let workers = (0..threads.min(settings.num_chunks))
+        let workers = (0..settings.resolved_threads().min(settings.num_chunks))
             .map(|_| Worker::default())
             .collect();
         Ok(Self {
