@@ -20,7 +20,8 @@ pub struct RolloutSettings {
     pub num_particles: usize,
     /// Weight of a terminal cost `stage_cost(s_H, 0, goal)` added to the summed stage costs.
     pub terminal_weight: f64,
-    /// Worker threads; 0 = the available parallelism.
+    /// Worker threads; 0 = the available parallelism (the experiment runner also spreads the
+    /// memory's per-step work over as many).
     pub threads: usize,
     /// The population is cut into this many chunks, each with its own random stream derived from
     /// the planner's; results depend on it but never on `threads`. Workers take chunks as they
