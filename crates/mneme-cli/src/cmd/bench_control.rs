@@ -162,24 +162,17 @@ struct Report {
 /// `Z^T phi` that the network's fused head GEMM also computes and the world model discards
 /// (another `2 d p`), since a row-step does not need it.
 fn flop_per_row_step(cfg: &ModelConfig, input_dim: usize, p: usize) -> f64 {
-    let (l, w) = (cfg.network.hidden_layers, cfg.network.hidden_width);
-    let d = match (l, cfg.network.input_skip) {
-        (0, _) => input_dim + 1,
-        (_, false) => w + 1,
-        (_, true) => w + input_dim + 1,
-    };
-    let hidden = if l == 0 {
-        0
-    } else {
-        input_dim * w + (l - 1) * w * w
-    };
-    (2 * (hidden + d * tri_len(p) + d * p) + p * p) as f64
+    let gemm: usize = gemm_shapes(cfg, input_dim, p, 1, 1)
+        .iter()
+        .map(|&(m, k, n)| 2 * m * k * n)
+        .sum();
+    (gemm + p * p) as f64
 }
 
 /// The GEMMs of one model step over all `population x particles` rows of a time step, as a
 /// batched library call would do them: each hidden layer over all rows, then one head product
-/// `[B^(k) | W_c]` (d x (p + q)) per particle over its `population` rows. Their FLOP per row are
-/// those of [`flop_per_row_step`] without the triangular solve.
+/// `[B^(k) | W_c]` (d x (p + q)) per particle over its `population` rows (d as in
+/// [`flop_per_row_step`], which counts these products for one row).
 fn gemm_shapes(
     cfg: &ModelConfig,
     input_dim: usize,

@@ -3,15 +3,16 @@
 //! window (t <= W) and the steps after (t > W); the per-step in-episode adaptation
 //! (`WorldModel::condition` on one transition, per block); the whole per-step memory work at the
 //! experiment's defaults on one and on the default threads; and the end-of-episode chi^2 test
-//! (`chi_square_test`, both variants) for n = 100/1000/10000 transitions per block. Models have the default architecture but are
-//! trained for a few epochs on synthetic data: the cost depends on sizes, not on quality.
+//! (`chi_square_test`, both variants) for n = 100/1000/10000 transitions per block. Models have
+//! the default architecture but are trained for a few epochs on synthetic data: the cost depends
+//! on sizes, not on quality.
 
 use std::time::Instant;
 
 use anyhow::Context;
 use mneme::bench::Timing;
 use mneme::memory::{Memory, MemoryConfig, MergeTest, Selector, chi_square_test};
-use mneme::model::{ModelConfig, WorldModel};
+use mneme::model::{Dataset, ModelConfig, WorldModel};
 use serde::Serialize;
 
 use super::bench_blr::time_budget;
@@ -74,6 +75,14 @@ fn memory_of(blocks: usize, window: usize) -> anyhow::Result<Memory> {
     Ok(memory)
 }
 
+/// Row `r` of `stream`: model input and target.
+fn transition(stream: &Dataset, r: usize) -> (&[f64], &[f64]) {
+    (
+        &stream.inputs()[r * INPUT_DIM..(r + 1) * INPUT_DIM],
+        &stream.targets()[r * OUTPUT_DIM..(r + 1) * OUTPUT_DIM],
+    )
+}
+
 fn bench_selection() -> anyhow::Result<Vec<SelectRow>> {
     let stream = synthetic(1000, 7)?;
     let mut out = Vec::new();
@@ -92,9 +101,7 @@ fn bench_selection() -> anyhow::Result<Vec<SelectRow>> {
         for e in 0..episodes {
             let mut selector = Selector::new(&memory)?;
             for t in 0..steps {
-                let r = (e * steps + t) % stream.rows();
-                let x = &stream.inputs()[r * INPUT_DIM..(r + 1) * INPUT_DIM];
-                let y = &stream.targets()[r * OUTPUT_DIM..(r + 1) * OUTPUT_DIM];
+                let (x, y) = transition(&stream, (e * steps + t) % stream.rows());
                 let start = Instant::now();
                 let lls = selector.observe(&memory, x, y)?;
                 let ms = start.elapsed().as_secs_f64() * 1e3;
@@ -129,8 +136,7 @@ fn bench_step_work(threads: usize) -> anyhow::Result<Timing> {
             .with_threads(threads)
             .with_adaptation(&memory)?;
         for r in episode * 100..(episode + 1) * 100 {
-            let x = &stream.inputs()[r * INPUT_DIM..(r + 1) * INPUT_DIM];
-            let y = &stream.targets()[r * OUTPUT_DIM..(r + 1) * OUTPUT_DIM];
+            let (x, y) = transition(&stream, r);
             let start = Instant::now();
             std::hint::black_box(selector.observe(&memory, x, y)?);
             ms.push(start.elapsed().as_secs_f64() * 1e3);
@@ -148,8 +154,7 @@ fn bench_adaptation() -> anyhow::Result<Timing> {
     for episode in 0..3 {
         let mut model = block.model.clone();
         for r in episode * 100..(episode + 1) * 100 {
-            let x = &stream.inputs()[r * INPUT_DIM..(r + 1) * INPUT_DIM];
-            let y = &stream.targets()[r * OUTPUT_DIM..(r + 1) * OUTPUT_DIM];
+            let (x, y) = transition(&stream, r);
             let start = Instant::now();
             model.condition(x, y)?;
             ms.push(start.elapsed().as_secs_f64() * 1e3);

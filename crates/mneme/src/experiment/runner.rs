@@ -195,7 +195,7 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
                 let scores = selector.observe(&memory, &x, &y)?;
                 offset.push(&x, &y);
                 lls = vec![None; memory.next_id()];
-                for (id, ll) in selector.block_ids().into_iter().zip(scores) {
+                for (id, ll) in selector.block_ids().zip(scores) {
                     lls[id] = Some(ll);
                 }
                 xs.extend(x);

@@ -80,8 +80,8 @@ impl Selector {
     }
 
     /// Block ids in scoring order.
-    pub fn block_ids(&self) -> Vec<usize> {
-        self.lanes.iter().map(|l| l.id).collect()
+    pub fn block_ids(&self) -> impl Iterator<Item = usize> + '_ {
+        self.lanes.iter().map(|l| l.id)
     }
 
     /// The model block `id` plans with: its adapted model when adapting, else the stored one.
@@ -112,11 +112,12 @@ impl Selector {
                     let block = memory.block(lane.id).ok_or_else(|| {
                         Error::config("memory", format!("block {} is gone", lane.id))
                     })?;
-                    block
-                        .model
-                        .push_window(&mut lane.scorer, x, y, &mut lane.workspace)?;
+                    // One forward pass for the window and the adaptation: the adapted model
+                    // is a copy of this block's model with another last layer.
+                    let (rows, y_z) = block.model.z_transition(x, y, &mut lane.workspace)?;
+                    block.model.push_window_z(&mut lane.scorer, &rows, &y_z)?;
                     if let Some(m) = &mut lane.adapted {
-                        m.condition(x, y)?;
+                        m.condition_z(&rows, &y_z)?;
                     }
                     lane.scorer.log_likelihood()
                 })

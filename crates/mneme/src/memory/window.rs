@@ -106,12 +106,12 @@ impl WindowScorer {
         crate::error::check_len("window noise covariance", p * p, noise.len())?;
         let g = posterior.whitened_columns(phi)?;
         let full = self.entries.len() == self.capacity;
+        // Entries only leave by a clear or by sliding a full window, so a window that is not
+        // full holds slots 0..len in order and the next free slot is its length.
         let slot = if full {
             self.entries.front().map_or(0, |e| e.slot)
         } else {
-            (0..self.capacity)
-                .find(|s| self.entries.iter().all(|e| e.slot != *s))
-                .unwrap_or(0)
+            self.entries.len()
         };
         // The slot of a full window's oldest entry is reused: keep what it held, so that a
         // failed slide can be undone.

@@ -305,14 +305,20 @@ impl WorldModel {
     /// the fitted data plus these rows, at the fitted prior. Mismatched or non-finite rows are
     /// refused before any is applied.
     pub fn condition(&mut self, inputs: &[f64], targets: &[f64]) -> Result<()> {
-        let (d, p) = (self.net.feature_dim(), self.output_dim());
         let rows = z_rows(&self.net, inputs, &mut Workspace::default())?;
+        let y_z = normalize_targets(&self.net, targets);
+        self.condition_z(&rows, &y_z)
+    }
+
+    /// [`WorldModel::condition`] on rows already through the network ([`WorldModel::z_transition`]
+    /// of a model with this network) and z-scored targets.
+    pub(crate) fn condition_z(&mut self, rows: &ZRows, y_z: &[f64]) -> Result<()> {
+        let (d, p) = (self.net.feature_dim(), self.output_dim());
         let n = rows.phi.len() / d;
-        check_len("conditioning targets (n x p)", n * p, targets.len())?;
-        crate::error::check_finite("conditioning targets", targets)?;
+        check_len("conditioning targets (n x p)", n * p, y_z.len())?;
+        crate::error::check_finite("conditioning targets", y_z)?;
         crate::error::check_finite("conditioning features", &rows.phi)?;
         crate::error::check_finite("conditioning noise factors", &rows.chol)?;
-        let y_z = normalize_targets(&self.net, targets);
         for i in 0..n {
             self.posterior.condition_row(
                 &rows.phi[i * d..(i + 1) * d],
@@ -340,8 +346,20 @@ impl WorldModel {
         y: &[f64],
         ws: &mut Workspace,
     ) -> Result<()> {
-        let p = self.output_dim();
-        check_len("window target", p, y.len())?;
+        let (rows, y_z) = self.z_transition(x, y, ws)?;
+        self.push_window_z(scorer, &rows, &y_z)
+    }
+
+    /// One transition `(x, y)` (original units) through the network: its features and noise
+    /// factors, and its z-scored target. What [`WorldModel::push_window`] and the adaptation of
+    /// a model with the same network ([`WorldModel::condition`]) both need, computed once.
+    pub(crate) fn z_transition(
+        &self,
+        x: &[f64],
+        y: &[f64],
+        ws: &mut Workspace,
+    ) -> Result<(ZRows, Vec<f64>)> {
+        check_len("window target", self.output_dim(), y.len())?;
         let rows = z_rows(&self.net, x, ws)?;
         if rows.phi.len() != self.net.feature_dim() {
             return Err(Error::dims(
@@ -350,11 +368,21 @@ impl WorldModel {
                 x.len(),
             ));
         }
+        Ok((rows, normalize_targets(&self.net, y)))
+    }
+
+    /// [`WorldModel::push_window`] of a transition from [`WorldModel::z_transition`].
+    pub(crate) fn push_window_z(
+        &self,
+        scorer: &mut WindowScorer,
+        rows: &ZRows,
+        y_z: &[f64],
+    ) -> Result<()> {
+        let p = self.output_dim();
         let batch = Batch::new(self.net.feature_dim(), p, &rows.phi, &rows.chol)?;
         let mean = self.posterior.predict_mean(&batch)?;
         let mut noise = vec![0.0; p * p];
         batch.covariance_row(0, &mut noise);
-        let y_z = normalize_targets(&self.net, y);
         let residual: Vec<f64> = y_z.iter().zip(&mean).map(|(a, b)| a - b).collect();
         scorer.push(&self.posterior, &rows.phi, &noise, &residual)
     }
