@@ -29,6 +29,8 @@ enum Command {
     Eval(cmd::eval::EvalArgs),
     /// Run a benchmark suite.
     Bench(cmd::BenchArgs),
+    /// Calibration of a run's world models on held-out episodes: coverage, NLL, reliability.
+    Calibrate(cmd::calibrate::CalibrateArgs),
     /// Re-render figure.svg, figure.png and report.html from a run folder.
     Report(cmd::report::ReportArgs),
     /// Inspect a saved memory of world models.
@@ -52,6 +54,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => cmd::eval::run(&args),
         Command::Bench(args) => cmd::bench(&args),
         Command::Report(args) => cmd::report::run(args),
+        Command::Calibrate(args) => cmd::calibrate::run(args),
         Command::Memory(command) => cmd::memory::run(&command),
     };
     match result {

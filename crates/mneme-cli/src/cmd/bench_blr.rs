@@ -154,7 +154,7 @@ fn bench_window() -> anyhow::Result<Vec<WindowRow>> {
         let noise: Vec<f64> = (0..P * P)
             .map(|t| if t % (P + 1) == 0 { 0.5 } else { 0.0 })
             .collect();
-        let mut scorer = mneme::memory::WindowScorer::new(&post, w, 0.0)?;
+        let mut scorer = mneme::memory::WindowScorer::new(&post, w, 0.0, 1.0)?;
         for i in 0..w {
             scorer.push(
                 &post,

@@ -27,7 +27,7 @@ pub struct EvalArgs {
 /// Runs `mneme eval`.
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let model = WorldModel::load(&args.model)?;
-    let data = load_transitions(&args.data)?;
+    let (data, _) = load_transitions(&args.data)?;
     if data.input_dim() != model.input_dim() || data.output_dim() != model.output_dim() {
         bail!(
             "{} has {} inputs and {} outputs, the model in {} expects {} and {}",

@@ -4,6 +4,7 @@ pub mod bench_blr;
 pub mod bench_control;
 pub mod bench_memory;
 pub mod bench_network;
+pub mod calibrate;
 pub mod env;
 pub mod eval;
 pub mod memory;

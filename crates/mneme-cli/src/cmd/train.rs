@@ -7,12 +7,14 @@ use anyhow::{Context, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use mneme::io::{Header, atomic_write, read_numeric_csv};
-use mneme::model::{Dataset, ModelConfig, WorldModel, train};
+use mneme::model::{Calibration, CrossFit, Dataset, ModelConfig, WorldModel, train};
 
 /// `mneme train --data transitions.csv --out model_dir [--config model.toml]`.
 #[derive(Args, Debug)]
 pub struct TrainArgs {
-    /// CSV with a header `x1..xD,y1..yp` (any column order), one transition per row.
+    /// CSV with a header `x1..xD,y1..yp` (any column order), one transition per row, and
+    /// optionally an `episode` column (a change of value starts an episode; calibration holds out
+    /// alternate episodes, or the halves of the data without it).
     #[arg(long)]
     pub data: PathBuf,
     /// Directory to write the model into (created if missing).
@@ -26,19 +28,40 @@ pub struct TrainArgs {
     pub seed: Option<u64>,
 }
 
-/// Parses `x<k>`/`y<k>` column names; returns, for inputs and for targets, the CSV column of each
-/// index 1..=D (1..=p) in order.
-fn split_columns(header: &[String], path: &Path) -> anyhow::Result<(Vec<usize>, Vec<usize>)> {
+/// The CSV columns of one transitions file: inputs 1..=D and targets 1..=p in order, and the
+/// optional episode column.
+struct Columns {
+    x: Vec<usize>,
+    y: Vec<usize>,
+    episode: Option<usize>,
+}
+
+/// Name of the optional column that marks episodes (any number per episode; a change of value
+/// starts a new episode).
+pub const EPISODE_COLUMN: &str = "episode";
+
+/// Parses `x<k>`/`y<k>` column names and the optional `episode` column.
+fn split_columns(header: &[String], path: &Path) -> anyhow::Result<Columns> {
     let mut xs: Vec<(usize, usize)> = Vec::new();
     let mut ys: Vec<(usize, usize)> = Vec::new();
+    let mut episode = None;
     for (col, name) in header.iter().enumerate() {
+        if name == EPISODE_COLUMN {
+            if episode.replace(col).is_some() {
+                bail!(
+                    "{}: the `{EPISODE_COLUMN}` column appears twice",
+                    path.display()
+                );
+            }
+            continue;
+        }
         let (kind, rest) = name.split_at(name.chars().next().map_or(0, char::len_utf8));
         let index: Option<usize> = rest.parse().ok().filter(|k| *k >= 1);
         match (kind, index) {
             ("x", Some(k)) => xs.push((k, col)),
             ("y", Some(k)) => ys.push((k, col)),
             _ => bail!(
-                "{}: header column {} is `{name}`; expected names x1..xD and y1..yp",
+                "{}: header column {} is `{name}`; expected names x1..xD, y1..yp and optionally `{EPISODE_COLUMN}`",
                 path.display(),
                 col + 1
             ),
@@ -60,22 +83,36 @@ fn split_columns(header: &[String], path: &Path) -> anyhow::Result<(Vec<usize>, 
         }
         Ok(v.into_iter().map(|(_, c)| c).collect())
     };
-    Ok((ordered(xs, "x")?, ordered(ys, "y")?))
+    Ok(Columns {
+        x: ordered(xs, "x")?,
+        y: ordered(ys, "y")?,
+        episode,
+    })
 }
 
-/// Reads a transitions CSV (`x1..xD,y1..yp`, header required) into a data set.
-pub fn load_transitions(path: &Path) -> anyhow::Result<Dataset> {
+/// Reads a transitions CSV (`x1..xD,y1..yp`, optionally `episode`; header required) into a data
+/// set and its episodes' lengths in rows (one episode of all rows without the column).
+pub fn load_transitions(path: &Path) -> anyhow::Result<(Dataset, Vec<usize>)> {
     let table = read_numeric_csv(path, Header::Required)?;
     let header = table.header.unwrap_or_default();
-    let (xc, yc) = split_columns(&header, path)?;
-    let mut inputs = Vec::with_capacity(table.rows.len() * xc.len());
-    let mut targets = Vec::with_capacity(table.rows.len() * yc.len());
+    let cols = split_columns(&header, path)?;
+    let mut inputs = Vec::with_capacity(table.rows.len() * cols.x.len());
+    let mut targets = Vec::with_capacity(table.rows.len() * cols.y.len());
+    let mut episodes: Vec<usize> = Vec::new();
+    let mut last = None;
     for row in &table.rows {
-        inputs.extend(xc.iter().map(|c| row[*c]));
-        targets.extend(yc.iter().map(|c| row[*c]));
+        inputs.extend(cols.x.iter().map(|c| row[*c]));
+        targets.extend(cols.y.iter().map(|c| row[*c]));
+        let id = cols.episode.map(|c| row[c]);
+        match episodes.last_mut() {
+            Some(n) if id == last => *n += 1,
+            _ => episodes.push(1),
+        }
+        last = id;
     }
-    Dataset::new(inputs, targets, xc.len(), yc.len())
-        .with_context(|| format!("reading {}", path.display()))
+    let data = Dataset::new(inputs, targets, cols.x.len(), cols.y.len())
+        .with_context(|| format!("reading {}", path.display()))?;
+    Ok((data, episodes))
 }
 
 /// Runs `mneme train`.
@@ -92,7 +129,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         config.train.seed = seed;
     }
     config.validate()?;
-    let data = load_transitions(&args.data)?;
+    let (data, episodes) = load_transitions(&args.data)?;
     let bar = ProgressBar::new(config.train.max_epochs as u64);
     bar.set_style(
         ProgressStyle::with_template("{spinner} epoch {pos}/{len} [{elapsed}] {msg}")
@@ -106,7 +143,19 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     })?;
     bar.finish_and_clear();
     // The same steps as `WorldModel::fit`, with the training loop reporting progress.
-    let model = WorldModel::from_network(net, &data, &config.blr)?;
+    let mut model = WorldModel::from_network(net, &data, &config.blr)?;
+    if config.calibration != Calibration::None {
+        let cross = CrossFit::new(&config, &data, &episodes)
+            .with_context(|| format!("calibrating on {}", args.data.display()))?;
+        model.set_calibration_scale(cross.scale(config.calibration, data.output_dim())?)?;
+        println!(
+            "calibration {:?} over {} episode(s): kappa = {:.4} from {} held-out rows",
+            config.calibration,
+            episodes.len(),
+            model.calibration_scale(),
+            cross.scores.len()
+        );
+    }
     model.save(&args.out)?;
     let toml = toml::to_string(&config).context("serialising the resolved config")?;
     atomic_write(&args.out.join("config.toml"), toml.as_bytes())?;

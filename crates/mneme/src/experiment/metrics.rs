@@ -198,5 +198,6 @@ pub(crate) fn summarise(
         summary,
         steps,
         timing: Some(RunTiming { runtime_s }),
+        calibration: None,
     }
 }

@@ -2,15 +2,17 @@
 //! of episodes whose environment changes without notice, develops its memory and controls the
 //! arm with MPC over the selected model.
 
+mod calibrate;
 mod config;
 mod folder;
 mod metrics;
 mod runner;
 
+pub use calibrate::calibration_study;
 pub use config::{
     ExperimentConfig, ExplorationConfig, MergeBy, PAPER_SCHEDULE, ScheduleConfig, ScheduleKind,
 };
-pub use folder::{default_run_dir, write_run_folder};
-pub use runner::{Progress, RunOutput, run};
+pub use folder::{CONFIG_FILE, MEMORY_DIR, default_run_dir, write_run_folder};
+pub use runner::{CALIBRATION_FIT_EPISODES, Progress, RunOutput, run};
 #[cfg(test)]
 mod tests;

@@ -6,6 +6,7 @@ use std::time::Instant;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use super::calibrate::calibration_study;
 use super::config::{ExperimentConfig, MergeBy};
 use super::metrics::summarise;
 use crate::Result;
@@ -16,6 +17,11 @@ use crate::memory::{Decision, Memory, Selector};
 use crate::model::{Dataset, OffsetEstimator, WorldDynamics};
 use crate::plan::{ColoredNoise, Mpc};
 use crate::report::{EpisodeKind, RunData, StepRecord};
+
+/// Episodes of each environment the run's calibration study fits on (the default of
+/// `mneme calibrate --fit-episodes`): three, as a block of the default schedule holds after
+/// its environment's first stay.
+pub const CALIBRATION_FIT_EPISODES: usize = 3;
 
 /// Independent random streams derived from the experiment seed.
 fn stream(seed: u64, k: u64) -> ChaCha8Rng {
@@ -247,12 +253,24 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
             decision,
         });
     }
-    let record = summarise(
+    // How calibrated the models are on later episodes of each environment (the report's
+    // reliability diagrams): the first CALIBRATION_FIT_EPISODES of each, fitted as the memory
+    // fits its blocks.
+    let names: Vec<String> = schedule.iter().map(ToString::to_string).collect();
+    let calibration = calibration_study(
+        &memory,
+        &names,
+        &config.memory.model,
+        CALIBRATION_FIT_EPISODES,
+        training_seed(config.seed, schedule.len()),
+    )?;
+    let mut record = summarise(
         config,
         &probe,
         &schedule,
         logs,
         started.elapsed().as_secs_f64(),
     );
+    record.calibration = Some(calibration);
     Ok(RunOutput { record, memory })
 }

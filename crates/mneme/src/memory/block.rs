@@ -4,9 +4,9 @@
 use serde::{Deserialize, Serialize};
 
 use super::merge::{
-    ChiSquareTest, HeldOutFolds, HeldOutSettings, MergeTest, chi_square_test, halves, held_out_test,
+    ChiSquareTest, HeldOutFolds, HeldOutSettings, MergeTest, chi_square_test, held_out_test,
 };
-use crate::model::{Dataset, ModelConfig, WorldModel};
+use crate::model::{CrossFit, Dataset, ModelConfig, WorldModel};
 use crate::{Error, Result};
 
 /// Settings of memory development.
@@ -270,6 +270,39 @@ impl Memory {
         self.next_id
     }
 
+    /// Every stored episode's transitions, rebuilt from the blocks' data and histories (a
+    /// block's data is its episodes' rows in the order of its events): `(episode, block id,
+    /// data)`, in episode order.
+    pub fn episodes(&self) -> Result<Vec<(usize, usize, Dataset)>> {
+        let mut out = Vec::new();
+        for b in &self.blocks {
+            let (dx, dy) = (b.data.input_dim(), b.data.output_dim());
+            let mut start = 0;
+            for e in &b.history {
+                let end = start + e.transitions;
+                if end > b.data.rows() {
+                    return Err(Error::config(
+                        "memory",
+                        format!("block {}'s history holds more rows than its data", b.id),
+                    ));
+                }
+                out.push((
+                    e.episode,
+                    b.id,
+                    Dataset::new(
+                        b.data.inputs()[start * dx..end * dx].to_vec(),
+                        b.data.targets()[start * dy..end * dy].to_vec(),
+                        dx,
+                        dy,
+                    )?,
+                ));
+                start = end;
+            }
+        }
+        out.sort_by_key(|e| e.0);
+        Ok(out)
+    }
+
     /// Records that block `id` drove a step in `episode`.
     pub fn mark_used(&mut self, id: usize, episode: usize) -> Result<()> {
         let block = self
@@ -282,20 +315,33 @@ impl Memory {
         Ok(())
     }
 
-    fn train(&self, data: &Dataset, seed: u64) -> Result<(WorldModel, f64)> {
+    /// The model config with training seed `seed`.
+    fn model_config(&self, seed: u64) -> ModelConfig {
         let mut config = self.config.model.clone();
         config.train.seed = seed;
-        let (model, report) = WorldModel::fit(&config, data)?;
+        config
+    }
+
+    /// Trains a calibrated model on `data` (episodes of the given lengths in rows, in order):
+    /// the model, its training loss and its cross-fit (`None` without calibration).
+    fn train(
+        &self,
+        data: &Dataset,
+        episodes: &[usize],
+        seed: u64,
+    ) -> Result<(WorldModel, f64, Option<CrossFit>)> {
+        let (model, report, cross) =
+            WorldModel::fit_calibrated(&self.model_config(seed), data, episodes)?;
         let loss = report
             .best_holdout_nll
             .or(report.history.last().map(|e| e.train_loss))
             .unwrap_or(f64::NAN);
-        Ok((model, loss))
+        Ok((model, loss, cross))
     }
 
-    /// Trains a model on `data` and inserts it as a new block; returns its id.
+    /// Trains a model on `data` (one episode) and inserts it as a new block; returns its id.
     pub fn insert(&mut self, data: Dataset, episode: usize, seed: u64) -> Result<usize> {
-        let (model, loss) = self.train(&data, seed)?;
+        let (model, loss, _) = self.train(&data, &[data.rows()], seed)?;
         Ok(self.push_block(model, data, episode, loss))
     }
 
@@ -371,15 +417,18 @@ impl Memory {
                 ),
             ));
         }
-        let (candidate, loss) = self.train(&data, seed)?;
+        let (candidate, loss, cross) = self.train(&data, &[data.rows()], seed)?;
         let folds = match self.config.merge_test {
             MergeTest::HeldOut if !self.blocks.is_empty() => {
-                let [a, b] = halves(&data)?;
-                // Fold seeds derive from the episode's: the candidate keeps `seed` itself.
-                let (on_a, _) = self.train(&a, seed ^ 0x5eed_f01d_0001)?;
-                let (on_b, _) = self.train(&b, seed ^ 0x5eed_f01d_0002)?;
+                // The candidate's cross-fit: the episode's halves, each with the model of the
+                // other (calibrated like the candidate).
+                let cross = match cross {
+                    Some(c) => c,
+                    None => CrossFit::new(&self.model_config(seed), &data, &[data.rows()])?,
+                };
+                let [first, second] = cross.folds;
                 Some(HeldOutFolds::new(
-                    [(b, on_a), (a, on_b)],
+                    [second, first],
                     HeldOutSettings {
                         student_dof: self.config.held_out_dof,
                         tolerance: self.config.held_out_tolerance,
@@ -433,7 +482,13 @@ impl Memory {
                     .position(|b| b.id == target)
                     .ok_or_else(|| Error::config("memory", format!("no block {target}")))?;
                 let merged = union(&self.blocks[index].data, &data)?;
-                let (model, loss) = self.train(&merged, seed)?;
+                let mut episodes: Vec<usize> = self.blocks[index]
+                    .history
+                    .iter()
+                    .map(|e| e.transitions)
+                    .collect();
+                episodes.push(data.rows());
+                let (model, loss, _) = self.train(&merged, &episodes, seed)?;
                 let block = &mut self.blocks[index];
                 block.history.push(BlockEvent {
                     kind: EventKind::Merged,

@@ -311,16 +311,17 @@ fn one_way(
         MergeTest::BothEpistemic | MergeTest::Supported | MergeTest::HeldOut => {
             let (phi_own, noise_precision) = model.features_and_noise_precision(x)?;
             let (phi_other, _) = other.features_and_noise_precision(x)?;
+            let (own_scale, other_scale) = (model.epistemic_scale(), other.epistemic_scale());
             let terms = [
                 EpistemicTerm {
                     posterior: model.posterior(),
                     phi: &phi_own,
-                    scale: &model.network().normalizer().y_std,
+                    scale: &own_scale,
                 },
                 EpistemicTerm {
                     posterior: other.posterior(),
                     phi: &phi_other,
-                    scale: &other.network().normalizer().y_std,
+                    scale: &other_scale,
                 },
             ];
             mahalanobis_low_rank(&noise_precision, &r, &terms)?

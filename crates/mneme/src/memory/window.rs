@@ -34,6 +34,8 @@ pub struct WindowScorer {
     capacity: usize,
     p: usize,
     log_jacobian: f64,
+    /// kappa, the model's calibration factor of the joint covariance.
+    scale: f64,
     entries: VecDeque<Entry>,
     /// G columns by ring slot, d p x W p (slot s in columns s p..(s + 1) p).
     cols: Mat<f64>,
@@ -52,10 +54,23 @@ pub struct WindowScorer {
 
 impl WindowScorer {
     /// A scorer for windows of up to `capacity` transitions. `log_jacobian_per_row` converts a
-    /// z-scored density of one row to original units (minus the sum of log target scales).
-    pub fn new(posterior: &Posterior, capacity: usize, log_jacobian_per_row: f64) -> Result<Self> {
+    /// z-scored density of one row to original units (minus the sum of log target scales);
+    /// `scale` is the model's calibration factor kappa (> 0): the joint covariance is kappa times
+    /// the posterior's.
+    pub fn new(
+        posterior: &Posterior,
+        capacity: usize,
+        log_jacobian_per_row: f64,
+        scale: f64,
+    ) -> Result<Self> {
         if capacity == 0 {
             return Err(Error::config("memory.window", "must be at least 1"));
+        }
+        if !(scale.is_finite() && scale > 0.0) {
+            return Err(Error::config(
+                "window calibration scale",
+                format!("must be finite and > 0, got {scale}"),
+            ));
         }
         let p = posterior.output_dim();
         let wp = capacity * p;
@@ -63,6 +78,7 @@ impl WindowScorer {
             capacity,
             p,
             log_jacobian: log_jacobian_per_row,
+            scale,
             entries: VecDeque::with_capacity(capacity),
             cols: Mat::zeros(posterior.feature_dim() * p, wp),
             gram: Mat::zeros(wp, wp),
@@ -281,7 +297,10 @@ impl WindowScorer {
             return Ok(0.0);
         }
         let np = (n * self.p) as f64;
-        let ll = -0.5 * (np * (2.0 * std::f64::consts::PI).ln() + self.log_det + self.quad)
+        let ll = -0.5
+            * (np * (2.0 * std::f64::consts::PI * self.scale).ln()
+                + self.log_det
+                + self.quad / self.scale)
             + n as f64 * self.log_jacobian;
         if ll.is_finite() {
             Ok(ll)
@@ -331,7 +350,7 @@ mod tests {
         )?;
         let (phi2, chol2, y2) = rows(&mut rng, 12, d, p);
         let jac = -0.25;
-        let mut scorer = WindowScorer::new(&post, w, jac)?;
+        let mut scorer = WindowScorer::new(&post, w, jac, 1.0)?;
         let push = |scorer: &mut WindowScorer, t: usize| -> Result<()> {
             let rows = Batch::new(
                 d,

@@ -199,10 +199,14 @@ impl TrainConfig {
     }
 }
 
-/// The whole `model.toml`: `[network]` and `[train]` tables.
+/// The whole `model.toml`: `[network]`, `[train]` and `[blr]` tables and `calibration`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ModelConfig {
+    /// How the predictive's scale is calibrated on held-out rows when a model is fitted with
+    /// [`super::WorldModel::fit_calibrated`] (the memory's models, `mneme train`); see
+    /// [`super::Calibration`]. Default `none`.
+    pub calibration: super::Calibration,
     /// Architecture.
     pub network: NetworkConfig,
     /// Training.

@@ -95,6 +95,9 @@ pub struct WorldDynamics<'m> {
     mean_weights: Vec<f32>,
     y_mean: Vec<f32>,
     y_std: Vec<f32>,
+    /// sqrt(kappa): the model's calibration factor on the aleatoric noise's and the weight
+    /// samples' deviations (1 for an uncalibrated model, which leaves both bit for bit).
+    noise_scale: f32,
 }
 
 impl<'m> WorldDynamics<'m> {
@@ -130,6 +133,7 @@ impl<'m> WorldDynamics<'m> {
             num_particles: 0,
             y_mean: norm.y_mean.iter().map(|&v| v as f32).collect(),
             y_std: norm.y_std.iter().map(|&v| v as f32).collect(),
+            noise_scale: model.calibration_scale().sqrt() as f32,
             model,
             transform,
             noise,
@@ -207,11 +211,20 @@ impl DynamicsModel for WorldDynamics<'_> {
             }
             RolloutNoise::Full | RolloutNoise::NoAleatoric => {
                 let mut rng = rng;
-                let samples = self
-                    .model
-                    .posterior()
-                    .sample_weights(num_particles, &mut rng);
-                let samples: Vec<f32> = samples.iter().map(|&v| v as f32).collect();
+                let posterior = self.model.posterior();
+                let samples = posterior.sample_weights(num_particles, &mut rng);
+                // Calibrated: mu + sqrt(kappa) (beta - mu), a draw from kappa Lambda^-1.
+                let kappa_sqrt = self.model.calibration_scale().sqrt();
+                let samples: Vec<f32> = if kappa_sqrt == 1.0 {
+                    samples.iter().map(|&v| v as f32).collect()
+                } else {
+                    let mean = posterior.mean().iter().cycle();
+                    samples
+                        .iter()
+                        .zip(mean)
+                        .map(|(&v, &m)| (m + kappa_sqrt * (v - m)) as f32)
+                        .collect()
+                };
                 let dp = self.model.network().feature_dim() * self.state_dim();
                 for k in 0..num_particles {
                     self.push_head(&samples[k * dp..(k + 1) * dp]);
@@ -535,8 +548,11 @@ impl WorldDynamics<'_> {
             for (r, ((y, s), o)) in rows.zip(next.chunks_exact_mut(p)).enumerate() {
                 let moments = self.y_mean.iter().zip(&self.y_std);
                 let parts = o.iter_mut().zip(s).zip(y).zip(eps.chunks_exact(G));
+                // The noise is linear in z, so the calibration scales it once here (exactly
+                // y + e when kappa = 1).
+                let k = self.noise_scale;
                 for ((((o, &s), &y), e), (&mean, &std)) in parts.zip(moments) {
-                    *o = next_state(s, mean, std, y + e[r]);
+                    *o = next_state(s, mean, std, k.mul_add(e[r], y));
                 }
             }
         }

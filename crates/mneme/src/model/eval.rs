@@ -2,8 +2,8 @@
 
 use std::collections::BTreeMap;
 
-use serde::Serialize;
-use statrs::distribution::{ChiSquared, ContinuousCDF};
+use serde::{Deserialize, Serialize};
+use statrs::distribution::{ChiSquared, ContinuousCDF, Normal};
 
 use super::layout::{tri_index, tri_len};
 use super::network::Network;
@@ -98,7 +98,7 @@ pub fn covariance_from_precision_chol(c: &[f64], p: usize, sigma: &mut [f64]) {
 
 /// Evaluation of Gaussian predictions on labelled data, in original units; serialises to the keys
 /// `mneme eval --json` prints.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Evaluation {
     /// Number of rows.
     pub rows: usize,
@@ -115,7 +115,25 @@ pub struct Evaluation {
     pub mean_aleatoric_var: f64,
     /// Mean over rows of trace(epistemic covariance) / p (original units; 0 for a network alone).
     pub mean_epistemic_var: f64,
+    /// The calibration curve (a reliability diagram's points): at each nominal level of
+    /// [`CURVE_LEVELS`], the observed coverage of the central marginal intervals (mean over
+    /// outputs) and of the joint ellipsoid. A calibrated predictive lies on the diagonal.
+    pub calibration_curve: Vec<CoveragePoint>,
 }
+
+/// One point of a calibration curve.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CoveragePoint {
+    /// Nominal probability mass of the region, in (0, 1).
+    pub level: f64,
+    /// Fraction of (row, output) pairs inside their central marginal interval of that mass.
+    pub marginal: f64,
+    /// Fraction of rows inside their p-dimensional Mahalanobis ellipsoid of that mass.
+    pub joint: f64,
+}
+
+/// The nominal levels of [`Evaluation::calibration_curve`].
+pub const CURVE_LEVELS: [f64; 11] = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99];
 
 /// Central-interval levels and their standard-normal half-widths.
 const LEVELS: [(&str, f64); 3] = [
@@ -214,6 +232,13 @@ impl Evaluation {
             return Err(crate::Error::config("evaluation data", "has no rows"));
         }
         let chi2_90 = chi2_quantile(0.9, p);
+        let unit =
+            Normal::new(0.0, 1.0).map_err(|e| crate::Error::config("evaluation", e.to_string()))?;
+        let curve: Vec<(f64, f64)> = CURVE_LEVELS
+            .iter()
+            .map(|&q| (unit.inverse_cdf(0.5 + 0.5 * q), chi2_quantile(q, p)))
+            .collect();
+        let mut curve_hits = vec![(0usize, 0usize); CURVE_LEVELS.len()];
         let (mut nll, mut inside) = (0.0, 0usize);
         let (mut tr_alea, mut tr_epi) = (0.0, 0.0);
         let mut sq = vec![0.0; p];
@@ -242,6 +267,12 @@ impl Evaluation {
             })?;
             nll += l_i;
             inside += usize::from(quad <= chi2_90);
+            for ((marginal, joint), &(z, chi2)) in curve_hits.iter_mut().zip(&curve) {
+                *joint += usize::from(quad <= chi2);
+                *marginal += (0..p)
+                    .filter(|&j| r[j].abs() <= z * cov[j * p + j].sqrt())
+                    .count();
+            }
             for j in 0..p {
                 sq[j] += r[j] * r[j];
                 let sd = cov[j * p + j].sqrt();
@@ -264,6 +295,15 @@ impl Evaluation {
             mahalanobis_coverage_90: inside as f64 / nf,
             mean_aleatoric_var: tr_alea / (nf * p as f64),
             mean_epistemic_var: tr_epi / (nf * p as f64),
+            calibration_curve: CURVE_LEVELS
+                .iter()
+                .zip(&curve_hits)
+                .map(|(&level, &(m, j))| CoveragePoint {
+                    level,
+                    marginal: m as f64 / (nf * p as f64),
+                    joint: j as f64 / nf,
+                })
+                .collect(),
         })
     }
 }

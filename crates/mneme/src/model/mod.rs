@@ -30,6 +30,7 @@
 
 mod backward;
 pub mod blr;
+mod calibration;
 mod config;
 mod dynamics;
 mod eval;
@@ -45,11 +46,12 @@ mod workspace;
 mod world;
 mod world_persist;
 
+pub use calibration::{Calibration, CrossFit, folds, scale_from_scores};
 pub use config::{Activation, ModelConfig, NetworkConfig, PrecisionDiag, TrainConfig};
 pub use dynamics::{RolloutNoise, WorldDynamics};
 pub use eval::{
-    Evaluation, Predictions, chi2_quantile, covariance_from_precision_chol, evaluate,
-    gaussian_nll_precision_chol, predict,
+    CURVE_LEVELS, CoveragePoint, Evaluation, Predictions, chi2_quantile,
+    covariance_from_precision_chol, evaluate, gaussian_nll_precision_chol, predict,
 };
 pub use gemm::{GemmProbe, gemm_gflops_1core};
 pub use layout::{TensorInfo, tri_index, tri_len};

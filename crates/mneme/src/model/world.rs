@@ -55,6 +55,9 @@ pub struct WorldModel {
     net: Network,
     posterior: Posterior,
     blr: BlrConfig,
+    /// kappa, the calibration factor of every predictive covariance (see
+    /// [`WorldModel::calibration_scale`]).
+    scale: f64,
 }
 
 impl WorldModel {
@@ -82,11 +85,17 @@ impl WorldModel {
             net,
             posterior,
             blr: blr.clone(),
+            scale: 1.0,
         })
     }
 
     /// Assembles a model from its parts (used when loading).
-    pub(crate) fn from_parts(net: Network, posterior: Posterior, blr: BlrConfig) -> Result<Self> {
+    pub(crate) fn from_parts(
+        net: Network,
+        posterior: Posterior,
+        blr: BlrConfig,
+        scale: f64,
+    ) -> Result<Self> {
         check_len(
             "posterior feature dimension",
             net.feature_dim(),
@@ -97,11 +106,43 @@ impl WorldModel {
             net.output_dim(),
             posterior.output_dim(),
         )?;
-        Ok(Self {
+        let mut model = Self {
             net,
             posterior,
             blr,
-        })
+            scale: 1.0,
+        };
+        model.set_calibration_scale(scale)?;
+        Ok(model)
+    }
+
+    /// kappa: every predictive covariance of this model (aleatoric, epistemic, joint, and the
+    /// noise and weight samples of rollouts) is kappa times that of the fitted network and
+    /// posterior; 1 (the default) for an uncalibrated model. Dimensionless, > 0. Equivalent to
+    /// scaling the last layer's noise and prior together: the posterior mean does not change.
+    /// See [`super::calibration`].
+    pub fn calibration_scale(&self) -> f64 {
+        self.scale
+    }
+
+    /// Sets kappa (see [`WorldModel::calibration_scale`]); it must be finite and > 0.
+    pub fn set_calibration_scale(&mut self, kappa: f64) -> Result<()> {
+        if !(kappa.is_finite() && kappa > 0.0) {
+            return Err(Error::config(
+                "calibration scale",
+                format!("must be finite and > 0, got {kappa}"),
+            ));
+        }
+        self.scale = kappa;
+        Ok(())
+    }
+
+    /// Per-output factors from the posterior's z-scored epistemic covariance to original units,
+    /// the calibration included: `y_std * sqrt(kappa)` (for an
+    /// [`EpistemicTerm`](super::blr::EpistemicTerm)).
+    pub fn epistemic_scale(&self) -> Vec<f64> {
+        let k = self.scale.sqrt();
+        self.net.normalizer().y_std.iter().map(|s| s * k).collect()
     }
 
     /// The trained network (features and covariance head).
@@ -158,7 +199,7 @@ impl WorldModel {
                 out.mean.push(norm.y_mean[j] + norm.y_std[j] * part.mean[j]);
             }
             for t in 0..p * p {
-                let scale = norm.y_std[t / p] * norm.y_std[t % p];
+                let scale = self.scale * norm.y_std[t / p] * norm.y_std[t % p];
                 out.aleatoric.push(scale * part.aleatoric[t]);
                 out.epistemic.push(scale * part.epistemic[t]);
             }
@@ -176,7 +217,7 @@ impl WorldModel {
         Ok(super::blr::JointPredictive {
             mean: self.denormalize(&z.mean),
             cov: (0..np * np)
-                .map(|t| z.cov[t] * std[(t / np) % p] * std[(t % np) % p])
+                .map(|t| self.scale * z.cov[t] * std[(t / np) % p] * std[(t % np) % p])
                 .collect(),
         })
     }
@@ -202,8 +243,20 @@ impl WorldModel {
         self.with_batch(inputs, |batch| {
             check_len("targets (n x p)", batch.len() * p, targets.len())?;
             let y_z = normalize_targets(&self.net, targets);
-            let ll = self.posterior.log_likelihood(batch, &y_z, Method::Auto)?;
-            Ok(ll - batch.len() as f64 * self.net.normalizer().log_jacobian())
+            let mean = self.posterior.predict_mean(batch)?;
+            let r: Vec<f64> = y_z.iter().zip(&mean).map(|(a, b)| a - b).collect();
+            let (quad, log_det) = self.posterior.joint_quadratic(batch, &r, Method::Auto)?;
+            let np = r.len() as f64;
+            let ll = -0.5
+                * (np * (2.0 * std::f64::consts::PI * self.scale).ln()
+                    + log_det
+                    + quad / self.scale)
+                - batch.len() as f64 * self.net.normalizer().log_jacobian();
+            if ll.is_finite() {
+                Ok(ll)
+            } else {
+                Err(Error::non_finite("joint predictive log-likelihood"))
+            }
         })
     }
 
@@ -221,11 +274,7 @@ impl WorldModel {
         targets: &[f64],
         student_dof: Option<f64>,
     ) -> Result<Vec<f64>> {
-        let pred = self.predict(inputs)?;
-        let p = pred.output_dim;
-        check_len("targets (n x p)", pred.rows * p, targets.len())?;
-        let (mut cov, mut l) = (vec![0.0; p * p], vec![0.0; p * p]);
-        let (mut u, mut r) = (vec![0.0; p], vec![0.0; p]);
+        let p = self.output_dim();
         let ln_2pi = (2.0 * std::f64::consts::PI).ln();
         let pf = p as f64;
         // The Student t's normalising constant, with its degrees of freedom.
@@ -236,6 +285,38 @@ impl WorldModel {
                 - 0.5 * pf * (nu * std::f64::consts::PI).ln();
             (nu, c)
         });
+        Ok(self
+            .row_densities(inputs, targets)?
+            .into_iter()
+            .map(|(nll, quad)| match student {
+                Some((nu, c)) => {
+                    let log_det = 2.0 * nll - pf * ln_2pi - quad;
+                    c - 0.5 * log_det - 0.5 * (nu + pf) * (quad / nu).ln_1p()
+                }
+                None => -nll,
+            })
+            .collect())
+    }
+
+    /// Per-row squared Mahalanobis distances `r^T S^-1 r` of `targets` (n x p) at `inputs`
+    /// (n x D) under each row's marginal predictive covariance S (aleatoric plus epistemic,
+    /// calibration included): chi^2(p) distributed for a calibrated model. Unit-free.
+    pub fn row_mahalanobis(&self, inputs: &[f64], targets: &[f64]) -> Result<Vec<f64>> {
+        Ok(self
+            .row_densities(inputs, targets)?
+            .into_iter()
+            .map(|(_, quad)| quad)
+            .collect())
+    }
+
+    /// Per row, the Gaussian negative log-density (original units) and the squared Mahalanobis
+    /// distance under the row's marginal predictive.
+    fn row_densities(&self, inputs: &[f64], targets: &[f64]) -> Result<Vec<(f64, f64)>> {
+        let pred = self.predict(inputs)?;
+        let p = pred.output_dim;
+        check_len("targets (n x p)", pred.rows * p, targets.len())?;
+        let (mut cov, mut l) = (vec![0.0; p * p], vec![0.0; p * p]);
+        let (mut u, mut r) = (vec![0.0; p], vec![0.0; p]);
         (0..pred.rows)
             .map(|i| {
                 for t in 0..p * p {
@@ -244,17 +325,8 @@ impl WorldModel {
                 for j in 0..p {
                     r[j] = targets[i * p + j] - pred.mean[i * p + j];
                 }
-                let (nll, quad) = super::eval::gaussian_nll_cov(&r, &cov, &mut l, &mut u)
-                    .ok_or_else(|| {
-                        Error::non_finite(format!("predictive covariance of row {i}"))
-                    })?;
-                Ok(match student {
-                    Some((nu, c)) => {
-                        let log_det = 2.0 * nll - pf * ln_2pi - quad;
-                        c - 0.5 * log_det - 0.5 * (nu + pf) * (quad / nu).ln_1p()
-                    }
-                    None => -nll,
-                })
+                super::eval::gaussian_nll_cov(&r, &cov, &mut l, &mut u)
+                    .ok_or_else(|| Error::non_finite(format!("predictive covariance of row {i}")))
             })
             .collect()
     }
@@ -267,7 +339,7 @@ impl WorldModel {
             check_len("residuals (n x p)", batch.len() * p, r.len())?;
             let std = &self.net.normalizer().y_std;
             let r_z: Vec<f64> = r.iter().enumerate().map(|(t, v)| v / std[t % p]).collect();
-            Ok(self.posterior.joint_quadratic(batch, &r_z, Method::Auto)?.0)
+            Ok(self.posterior.joint_quadratic(batch, &r_z, Method::Auto)?.0 / self.scale)
         })
     }
 
@@ -292,7 +364,7 @@ impl WorldModel {
             for j in 0..p {
                 for m in 0..p {
                     let pz: f64 = (0..p).map(|k| c[j * p + k] * c[m * p + k]).sum();
-                    out[j * p + m] = pz / (std[j] * std[m]);
+                    out[j * p + m] = pz / (self.scale * std[j] * std[m]);
                 }
             }
         }
@@ -335,6 +407,7 @@ impl WorldModel {
             &self.posterior,
             capacity,
             -self.net.normalizer().log_jacobian(),
+            self.scale,
         )
     }
 

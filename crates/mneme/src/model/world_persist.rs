@@ -36,6 +36,13 @@ struct PosteriorMetadata {
     jitter: f64,
     data_rank: usize,
     blr: BlrConfig,
+    /// kappa (see [`WorldModel::calibration_scale`]); 1 in files written before calibration.
+    #[serde(default = "unit_scale")]
+    calibration_scale: f64,
+}
+
+fn unit_scale() -> f64 {
+    1.0
 }
 
 fn corrupt(path: &Path, reason: impl Into<String>) -> Error {
@@ -84,6 +91,7 @@ impl WorldModel {
             jitter: parts.jitter,
             data_rank: parts.rank,
             blr: self.blr_config().clone(),
+            calibration_scale: self.calibration_scale(),
         };
         let meta_path = dir.join(POSTERIOR_METADATA_FILE);
         let json =
@@ -153,6 +161,7 @@ impl WorldModel {
             rank: meta.data_rank,
         };
         let posterior = Posterior::from_parts(parts).map_err(|e| corrupt(&path, e.to_string()))?;
-        WorldModel::from_parts(net, posterior, meta.blr)
+        WorldModel::from_parts(net, posterior, meta.blr, meta.calibration_scale)
+            .map_err(|e| corrupt(&meta_path, e.to_string()))
     }
 }

@@ -81,6 +81,7 @@ pub fn report_html(run: &RunData, figure_svg: &str) -> String {
     h.push_str(&timeline_svg(run, &envs));
     h.push_str("</div>\n</section>\n");
     likelihoods(&mut h, run, &envs);
+    calibration(&mut h, run);
     decisions(&mut h, run);
     episodes(&mut h, run);
     h.push_str(
@@ -204,6 +205,64 @@ fn likelihoods(h: &mut String, run: &RunData, envs: &EnvColours) {
         h.push_str("<p>No step has a log-likelihood (exploration only).</p>");
     }
     h.push_str("</div>\n</section>\n");
+}
+
+fn calibration(h: &mut String, run: &RunData) {
+    let Some(study) = &run.calibration else {
+        return;
+    };
+    h.push_str("<section id=\"calibration\">\n<h2>Calibration on unseen episodes</h2>\n");
+    let _ = writeln!(
+        h,
+        "<p class=\"caption\">Per environment, a model fitted as the memory fits its blocks on \
+         the environment's first {} episodes, evaluated on its later episodes (same dynamics, \
+         unseen data) and on the other environments' episodes (written by <code>mneme \
+         calibrate</code>). Reliability diagrams: observed against nominal coverage of the joint \
+         ellipsoid (solid) and of the per-output intervals (dashed), uncalibrated (grey) and with \
+         calibration <code>{:?}</code> (blue); calibrated is the diagonal.</p>",
+        study.fit_episodes, study.configured
+    );
+    h.push_str("<div class=\"charts\">\n");
+    for env in &study.envs {
+        if let Some(svg) = super::calibration::reliability_svg(env, study.configured, "#0b57d0") {
+            h.push_str(&svg);
+        }
+    }
+    h.push_str(
+        "</div>\n<table>\n<tr><th>env</th><th>calibration</th><th>kappa</th>\
+                <th>later: NLL per row</th><th>later: 90% per output</th>\
+                <th>later: 90% ellipsoid</th><th>other envs: NLL</th>\
+                <th>other envs: 90% ellipsoid</th></tr>\n",
+    );
+    let range = |e: &crate::model::Evaluation| {
+        let c = &e.coverage["90"];
+        let lo = c.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = c.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        format!("{}–{}", num(lo, 2), num(hi, 2))
+    };
+    for env in &study.envs {
+        for m in &env.methods {
+            let cells = |e: Option<&crate::model::Evaluation>,
+                         f: &dyn Fn(&crate::model::Evaluation) -> String| {
+                e.map_or("–".to_string(), f)
+            };
+            let _ = writeln!(
+                h,
+                "<tr><td>{}</td><td>{:?}</td><td class=\"num\">{}</td><td class=\"num\">{}</td>\
+                 <td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td>\
+                 <td class=\"num\">{}</td></tr>",
+                escape(&env.env),
+                m.method,
+                num(m.scale, 3),
+                cells(m.later.as_ref(), &|e| num(e.nll, 2)),
+                cells(m.later.as_ref(), &range),
+                cells(m.later.as_ref(), &|e| num(e.mahalanobis_coverage_90, 2)),
+                cells(m.other.as_ref(), &|e| num(e.nll, 2)),
+                cells(m.other.as_ref(), &|e| num(e.mahalanobis_coverage_90, 2)),
+            );
+        }
+    }
+    h.push_str("</table>\n</section>\n");
 }
 
 fn decisions(h: &mut String, run: &RunData) {

@@ -16,6 +16,7 @@
 //! # Ok::<(), mneme::Error>(())
 //! ```
 
+mod calibration;
 mod charts;
 mod figure;
 mod html;
@@ -27,6 +28,7 @@ mod style;
 
 use std::path::{Path, PathBuf};
 
+pub use calibration::{CALIBRATION_FILE, CalibrationStudy, EnvCalibration, MethodEvaluation};
 pub use figure::{ALL_EPISODES_UP_TO, MAX_PANELS, figure_svg, panel_title, select_episodes};
 pub use html::report_html;
 pub use png::svg_to_png;

@@ -236,6 +236,8 @@ pub struct RunData {
     pub steps: Vec<StepRecord>,
     /// `timing.json`, when the folder has one.
     pub timing: Option<RunTiming>,
+    /// `calibration.json`, when the folder has one.
+    pub calibration: Option<super::CalibrationStudy>,
 }
 
 impl RunData {
@@ -297,11 +299,18 @@ pub fn read_summary(path: &Path) -> Result<Summary> {
     read_json(path, "run summary")
 }
 
-/// Writes `summary.json`, `steps.csv` and (when known) `timing.json` into `dir` (which must
-/// exist).
+/// Writes `summary.json`, `steps.csv` and (when known) `calibration.json` and `timing.json`
+/// into `dir` (which must exist).
 pub fn save_run(dir: &Path, run: &RunData) -> Result<()> {
     write_summary(&dir.join(SUMMARY_FILE), &run.summary)?;
     write_steps_csv(&dir.join(STEPS_FILE), &run.steps)?;
+    if let Some(study) = &run.calibration {
+        write_json(
+            &dir.join(super::CALIBRATION_FILE),
+            study,
+            "calibration study",
+        )?;
+    }
     match &run.timing {
         Some(timing) => write_json(&dir.join(TIMING_FILE), timing, "timing"),
         None => Ok(()),
@@ -330,10 +339,17 @@ pub fn load_run(dir: &Path) -> Result<RunData> {
     } else {
         None
     };
+    let calibration_path = dir.join(super::CALIBRATION_FILE);
+    let calibration = if calibration_path.exists() {
+        Some(read_json(&calibration_path, "calibration study")?)
+    } else {
+        None
+    };
     Ok(RunData {
         summary,
         steps,
         timing,
+        calibration,
     })
 }
 

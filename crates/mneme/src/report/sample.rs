@@ -86,6 +86,7 @@ pub fn sample_run() -> RunData {
         summary,
         steps,
         timing: Some(RunTiming { runtime_s: 12.5 }),
+        calibration: None,
     }
 }
 
