@@ -43,14 +43,22 @@ fn calibrate_writes_the_study_of_a_run() {
         "--out",
         run.to_str().unwrap(),
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     // Every run folder holds the study, and the report shows it.
     assert!(run.join("calibration.json").exists());
     let html = std::fs::read_to_string(run.join("report.html")).unwrap();
     assert!(html.contains("id=\"calibration\"") && html.contains("class=\"reliability\""));
 
     let out = mneme(&["calibrate", run.to_str().unwrap(), "--json"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let study: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(study["fit_episodes"], 3);
     let envs = study["envs"].as_array().unwrap();
@@ -60,7 +68,10 @@ fn calibrate_writes_the_study_of_a_run() {
     assert_eq!(envs[0]["fit_episodes"], serde_json::json!([0, 1, 2]));
     assert_eq!(envs[0]["later_episodes"], serde_json::json!([3]));
     let methods = envs[0]["methods"].as_array().unwrap();
-    let names: Vec<&str> = methods.iter().map(|m| m["method"].as_str().unwrap()).collect();
+    let names: Vec<&str> = methods
+        .iter()
+        .map(|m| m["method"].as_str().unwrap())
+        .collect();
     assert_eq!(names, ["none", "likelihood", "median"]);
     assert_eq!(methods[0]["scale"], 1.0);
     for m in methods {
@@ -91,7 +102,10 @@ fn calibrate_writes_the_study_of_a_run() {
     let out = mneme(&["calibrate", run.to_str().unwrap(), "--fit-episodes", "2"]);
     assert!(out.status.success());
     let table = String::from_utf8_lossy(&out.stdout);
-    assert!(table.contains("Likelihood (kappa") && table.contains("ellipsoid90"), "{table}");
+    assert!(
+        table.contains("Likelihood (kappa") && table.contains("ellipsoid90"),
+        "{table}"
+    );
 
     // Bad input: a missing folder, no episodes to fit.
     let out = mneme(&["calibrate", dir.path().join("nope").to_str().unwrap()]);

@@ -103,6 +103,7 @@ fn train_then_eval_json_has_the_documented_keys_in_original_units() -> Result<()
     assert_eq!(
         keys,
         [
+            "calibration_curve",
             "coverage",
             "mahalanobis_coverage_90",
             "mean_aleatoric_var",
@@ -265,5 +266,60 @@ fn bad_inputs_fail_with_messages_that_say_where() -> Result<()> {
         !out.status.success() && err.contains("posterior.json"),
         "{err}"
     );
+    Ok(())
+}
+
+/// With `calibration` set, `mneme train` cross-fits over the CSV's `episode` column (or the
+/// data's halves without it) and saves kappa with the model; a repeated episode column fails.
+#[test]
+fn train_calibrates_over_the_episode_column() -> Result<()> {
+    let dir = tempfile::tempdir()?;
+    let s = |p: &Path| p.display().to_string();
+    let plain = csv(300, 7, 1.0);
+    let mut lines = plain.lines();
+    let mut with_episodes = format!("{},episode\n", lines.next().context("header")?);
+    for (i, line) in lines.enumerate() {
+        let _ = writeln!(with_episodes, "{line},{}", i / 100);
+    }
+    let (data, cfg) = (dir.path().join("ep.csv"), dir.path().join("cal.toml"));
+    write(&data, &with_episodes)?;
+    write(&cfg, &format!("calibration = \"likelihood\"\n{CONFIG}"))?;
+    let model = dir.path().join("model");
+    let train = || {
+        mneme(&[
+            "train",
+            "--data",
+            &s(&data),
+            "--out",
+            &s(&model),
+            "--config",
+            &s(&cfg),
+        ])
+    };
+    let out = train()?;
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    ensure!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    ensure!(stdout.contains("over 3 episode(s)"), "{stdout}");
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(model.join("posterior.json"))?)?;
+    let kappa = meta["calibration_scale"]
+        .as_f64()
+        .context("calibration_scale")?;
+    ensure!(kappa > 0.0 && kappa != 1.0, "kappa {kappa}");
+    let twice: String = with_episodes
+        .lines()
+        .map(|l| {
+            let last = l.rsplit(',').next().unwrap_or_default();
+            format!("{l},{last}\n")
+        })
+        .collect();
+    write(&data, &twice)?;
+    let out = train()?;
+    ensure!(!out.status.success());
+    ensure!(String::from_utf8_lossy(&out.stderr).contains("appears twice"));
     Ok(())
 }
