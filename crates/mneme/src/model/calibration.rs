@@ -209,6 +209,7 @@ mod tests {
     use crate::model::synthetic::sample;
 
     #[test]
+    #[allow(clippy::single_range_in_vec_init)] // a fold of one range is a Vec of one range
     fn folds_alternate_episodes_or_halve_one() -> Result<()> {
         assert_eq!(folds(&[10])?, [vec![0..5], vec![5..10]]);
         assert_eq!(folds(&[3, 4, 5])?, [vec![0..3, 7..12], vec![3..7]]);
