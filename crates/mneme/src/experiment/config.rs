@@ -160,17 +160,13 @@ pub struct ExperimentConfig {
     /// What the world model samples in rollouts.
     pub rollout_noise: RolloutNoise,
     /// Offset-free MPC: transitions of the episode whose mean residual under the driving
-    /// block is added to every predicted step (see [`crate::model::OffsetEstimator`]; 0: off).
-    /// Measured with the known-environment memory over seeds 0-4: success of MPC episodes 47%
-    /// without, 71% with 3 or 5, 65% with 10; after each environment's first two visits 70%
-    /// without, 90% with 3, 5 or 10.
+    /// block is added to every predicted step (see [`crate::model::OffsetEstimator`]); a count
+    /// of transitions, 0 = off, default 5 (docs/EXPERIMENTS.md, "Offset-free MPC").
     pub offset_window: usize,
     /// Adapt within each episode: every block's Bayesian last layer is conditioned, in closed
     /// form, on the episode's transitions so far ([`crate::model::WorldModel::condition`]), and
     /// the selected block plans with its conditioned model; selection and the memory use the
-    /// blocks as stored. Default schedule, seeds 0-9 (W = 100): success of MPC episodes 116 ->
-    /// 133 of 170 pooled, the new block reaching the target within two episodes of the switch
-    /// 9 -> 10 seeds; success after the first two visits 97 of 100 either way.
+    /// blocks as stored. Default on (docs/EXPERIMENTS.md, "In-episode adaptation").
     pub adapt_in_episode: bool,
     /// Memory development and the models' architecture and training.
     pub memory: MemoryConfig,

@@ -13,14 +13,11 @@ use crate::{Error, Result};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MemoryConfig {
-    /// Window length W: transitions of the current episode scored each step. The default, 100,
-    /// is the whole 1 s episode: a block that explained the episode's start well keeps its lead
-    /// through a region where every block's model is poor, where a short window hands over to
-    /// whichever block is least wrong for a few steps (and a switch of dynamics within an
-    /// episode would take longer to detect). Default schedule, seeds 0-9, with in-episode
-    /// adaptation: returns selecting the remembered block from step 2 on to the episode's end
-    /// 49 of 60 with W = 10, 59 of 60 with W = 100; success after each environment's first two
-    /// visits 95 and 97 of 100 (without adaptation: W = 10 44 of 60, W = 30 56, W = 100 59).
+    /// Window length W: transitions of the current episode scored each step (>= 1). The
+    /// default, 100, is the whole 1 s episode: a block that explained the episode's start well
+    /// keeps its lead through a region where every block's model is poor, where a short window
+    /// hands over to whichever block is least wrong for a few steps (and a switch of dynamics
+    /// within an episode would take longer to detect). docs/EXPERIMENTS.md, "Window length".
     pub window: usize,
     /// Transitions needed in the window before selection may leave the last-used block.
     pub min_window: usize,
@@ -28,47 +25,26 @@ pub struct MemoryConfig {
     pub p_value_threshold: f64,
     /// Which test decides a merge (see [`MergeTest`]).
     pub merge_test: MergeTest,
-    /// Degrees of freedom nu of the per-row predictive the held-out test compares: unset (the
-    /// default) is the Gaussian, a nu the Student t (robust to rows where a model is far more
-    /// confident than right). Measured over seeds 0-9 of the default experiment: nu = 4 (the
-    /// usual robust choice, Lange, Little and Taylor 1989) cut the blocks from a median of 12 to
-    /// 7.5 but merged 8 of 170 episodes across environments (impure blocks in 4 seeds, the
-    /// switch to e2 merged into the e1 block in one) against 3 with the Gaussian, so it is not
-    /// the default.
+    /// Degrees of freedom nu (> 0) of the per-row predictive the held-out test compares: unset
+    /// (the default) is the Gaussian, a nu the Student t (robust to rows where a model is far
+    /// more confident than right). Not the default: docs/EXPERIMENTS.md, "Student-t rows".
     #[serde(skip_serializing_if = "Option::is_none")]
     pub held_out_dof: Option<f64>,
     /// The held-out test's tolerance delta, nats per transition: a block passes a fold unless
     /// it predicts the held-out half significantly more than delta nats per transition worse
     /// than the model of the other half (0: any significant shortfall rejects). Among passing
     /// blocks the one with the largest mean difference is chosen. The scale depends on how
-    /// predictable the dynamics are (the default is for the deterministic arm; a noisy system's
-    /// rows differ by less). Why a margin: a block of the same dynamics is more confident than
-    /// right away from its data, so with delta = 0 it was judged different in 84 of 137
-    /// episodes of its environment (seeds 0-9). Measured on seeds 0-3 with blocks of all earlier
-    /// episodes of each environment (known labels): per fold, a block of the episode's own
-    /// environment fell short by at most 100 nats per transition (median about 0), a block of
-    /// another environment by at least 190 (median about 700); at p > 0.05 every delta from 30
-    /// to 100 merged none of 132 other-environment pairs and 53 to 56 of 56 same-environment
-    /// pairs. In the default experiment (seeds 0-9) 75 gave 4 blocks (median; 4-5) where 0
-    /// gave 12; its errors were merges into blocks of one episode, whose models are vague, which
-    /// the start check ([`MemoryConfig::held_out_start_rows`]) now catches: with it, 75 made 6
-    /// false inserts and 1 merge across environments, 125 made 2 and 1 (exactly four blocks in
-    /// 9 of 10 seeds, against 6 of 10; measured with `execute = "best"`).
+    /// predictable the dynamics are: the default, 125, was chosen on seeds 0-9 of the default
+    /// arm experiment (docs/EXPERIMENTS.md, "The held-out tolerance and the start check"),
+    /// and issue 14 replaces it by a test with no such constant.
     pub held_out_tolerance: f64,
     /// The held-out test's start check: the episode's first this many transitions (where every
     /// episode begins from the arm's reset state, so where every block has data of its own)
-    /// must not fall short by more than the tolerance either (0: no check). Why: the
-    /// whole-episode test's errors were merges into blocks of one episode, whose models are
-    /// vague away from their data; at the start they are not. Measured on the default
-    /// experiment (seeds 0-9, the blocks those runs formed, refit): over the first 5
-    /// transitions a block of the episode's own environment fell short by at most 60 nats per
-    /// transition (all but one at most 17), a block of another environment by at least 103 in
-    /// all but one of 325 pairs. A block that explains the start at least as well as the
-    /// episode's own model passes on that alone (see [`super::ChiSquareTest::passes`]): every
-    /// false insert of the default experiment (seeds 0-9) was a block of the episode's own
-    /// environment that did, while failing the folds where it extrapolated; no block of another
-    /// environment came within 17 nats per transition of it over 30 such runs. With it, seeds
-    /// 0-9 made no false insert and no merge across environments.
+    /// must not fall short by more than the tolerance either (0: no check; default 5). A block
+    /// that explains the start at least as well as the episode's own model passes on that
+    /// alone (see [`super::ChiSquareTest::passes`]). Tied to the arm's reset state; chosen on
+    /// seeds 0-9 of the default experiment (docs/EXPERIMENTS.md, "The held-out tolerance and
+    /// the start check").
     pub held_out_start_rows: usize,
     /// Architecture and training of candidates and of merged blocks' retraining.
     pub model: ModelConfig,

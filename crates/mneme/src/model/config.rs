@@ -45,9 +45,7 @@ pub struct NetworkConfig {
     /// Append the z-scored input to the learned features, `phi = [h_L(x), x, 1]`, so the last
     /// layer (and its Bayesian posterior) holds an exact linear model of the inputs besides the
     /// learned non-linear part. Ignored without hidden layers (the features are `[x, 1]` then).
-    /// On by default: on the arm (MPC with one model retrained on all data of one environment,
-    /// 6 episodes x 4 seeds) one-step errors of the position displacements fell 2-3x and reaches
-    /// rose from 9/24 to 14/24 episodes.
+    /// On by default (docs/EXPERIMENTS.md, "The input skip").
     pub input_skip: bool,
     /// Hidden-layer non-linearity.
     pub activation: Activation,
@@ -61,12 +59,8 @@ pub struct NetworkConfig {
     pub log_precision_bounds: [f32; 2],
 }
 
-// Defaults measured on the synthetic calibration problem (`model/synthetic.rs`: 2 inputs, 2
-// correlated heteroskedastic outputs, 4000 training rows), means over seeds 0-3 of held-out NLL
-// gap to the true model / mean KL of the covariance: 3x64 soft-bounded 0.034 / 0.012; 2x64
-// 0.037 / 0.010; softplus diagonal 0.039 / 0.013; 20 epochs of MSE warm start 0.033 / 0.010
-// (a tie, so off by default). Earlier single-seed runs: patience 25 -> 50 took the gap from 0.058
-// to 0.040, batch 64 -> 128 to 0.035; beta-NLL 0.5 lowered the mean RMSE but raised the KL.
+// Defaults measured on the synthetic calibration problem (`model/synthetic.rs`): see
+// docs/EXPERIMENTS.md, "Network defaults".
 impl Default for NetworkConfig {
     fn default() -> Self {
         Self {

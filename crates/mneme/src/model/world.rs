@@ -120,7 +120,7 @@ impl WorldModel {
     /// noise and weight samples of rollouts) is kappa times that of the fitted network and
     /// posterior; 1 (the default) for an uncalibrated model. Dimensionless, > 0. Equivalent to
     /// scaling the last layer's noise and prior together: the posterior mean does not change.
-    /// See [`super::calibration`].
+    /// See [`WorldModel::fit_calibrated`].
     pub fn calibration_scale(&self) -> f64 {
         self.scale
     }

@@ -15,9 +15,7 @@ pub enum Execute {
     Best,
     /// The final sampling mean (PETS CEM): the default. Over a learned model the best sample
     /// is partly the one whose rollout the model's errors favour most; the mean averages over
-    /// the elites. Measured on the default experiment (seeds 0-9): success after each
-    /// environment's first two visits 89 of 100 episodes with `best`, 94 with `mean`; with
-    /// the memory merging by the true environment (seeds 0-4) 46 and 48 of 50.
+    /// the elites (measurements: docs/EXPERIMENTS.md, "Executing the mean").
     #[default]
     Mean,
 }

@@ -36,7 +36,7 @@ use linalg::{Factor, cholesky, column, log_det, solve_lower, solve_lower_transpo
 ///
 /// The default is [`PriorMean::Zero`], chosen by measurement: centring on the trained head uses
 /// the training data twice, the evidence then picks a very large alpha and the posterior is
-/// overconfident (held-out NLL 0.3-0.5 nats/row worse at n = 100; see the world-model tests).
+/// overconfident (docs/EXPERIMENTS.md, "The prior mean").
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PriorMean {
