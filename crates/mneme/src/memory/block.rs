@@ -428,27 +428,38 @@ impl Memory {
                 )?,
             });
         }
-        let threshold = self.config.p_value_threshold;
+        let (threshold, tolerance) = (
+            self.config.p_value_threshold,
+            self.config.held_out_tolerance,
+        );
+        let test = self.config.merge_test;
         let best = match target {
             Target::Known(same_as) => {
                 same_as.map(|id| (id, "known environment: its block".to_string()))
             }
-            Target::ByTest => tests
-                .iter()
-                .filter(|t| t.passes(threshold, self.config.held_out_tolerance))
-                .max_by(|a, b| a.compare(b, self.config.merge_test))
-                .map(|t| {
-                    let start = t.start_effect.map_or(String::new(), |e| {
-                        format!("; its first transitions fall short by {:.1} nats each", -e)
-                    });
-                    (
-                        t.block,
-                        format!(
-                            "both p-values against block {} exceed {threshold} (forward {:.3}, backward {:.3}){start}",
-                            t.block, t.p_forward, t.p_backward
-                        ),
-                    )
-                }),
+            Target::ByTest => {
+                let passing: Vec<&ChiSquareTest> = tests
+                    .iter()
+                    .filter(|t| t.passes(threshold, tolerance))
+                    .collect();
+                passing
+                    .iter()
+                    .copied()
+                    .max_by(|a, b| a.compare(b, test))
+                    .map(|t| {
+                        let why = t.verdict(threshold, tolerance).unwrap_or_default();
+                        let chosen = if passing.len() > 1 {
+                            format!(
+                                "; chosen among {} passing blocks {}",
+                                passing.len(),
+                                t.ranking(test)
+                            )
+                        } else {
+                            String::new()
+                        };
+                        (t.block, format!("block {} passes: {why}{chosen}", t.block))
+                    })
+            }
         };
         match best {
             Some((target, reason)) => {
@@ -490,30 +501,17 @@ impl Memory {
                 } else {
                     let best = tests
                         .iter()
-                        .max_by(|a, b| a.compare(b, self.config.merge_test))
+                        .max_by(|a, b| a.compare(b, test))
                         .map(|t| {
-                            let start = t.start_effect.map_or(String::new(), |e| {
-                                format!(", start shortfall {:.1} nats per transition", -e)
-                            });
                             format!(
-                                " (best: block {}, smaller p-value {:.3e}{start})",
+                                "; the best, block {} ({}), fails: {}",
                                 t.block,
-                                t.min_p()
+                                t.ranking(test),
+                                t.verdict(threshold, tolerance).err().unwrap_or_default()
                             )
                         })
                         .unwrap_or_default();
-                    let check = if self.config.merge_test == MergeTest::HeldOut
-                        && self.config.held_out_start_rows > 0
-                    {
-                        format!(
-                            " and a start shortfall under {} nats per transition, nor explains \
-                             the episode's start as well as the episode's own model",
-                            self.config.held_out_tolerance
-                        )
-                    } else {
-                        String::new()
-                    };
-                    format!("no block has both p-values above {threshold}{check}{best}")
+                    format!("no block passes the {} test{best}", test.name())
                 };
                 let id = self.push_block(candidate, data, episode, loss);
                 Ok(Decision {

@@ -47,6 +47,18 @@ pub enum MergeTest {
     HeldOut,
 }
 
+impl MergeTest {
+    /// The setting's name, as in a config file (`held_out`, `literal`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            MergeTest::Literal => "literal",
+            MergeTest::BothEpistemic => "both_epistemic",
+            MergeTest::Supported => "supported",
+            MergeTest::HeldOut => "held_out",
+        }
+    }
+}
+
 /// Both directions of the test against one block (for [`MergeTest::HeldOut`]: the two folds,
 /// see [`held_out_test`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -86,8 +98,59 @@ impl ChiSquareTest {
     /// block explains the episode's start, where it has data of its own, as well as the
     /// episode's own model does, whatever it does where it extrapolates).
     pub fn passes(&self, threshold: f64, tolerance: f64) -> bool {
-        self.start_effect.is_some_and(|e| e >= 0.0)
-            || (self.min_p() > threshold && self.start_effect.is_none_or(|e| e >= -tolerance))
+        self.verdict(threshold, tolerance).is_ok()
+    }
+
+    /// Why the block passes (`Ok`) or fails (`Err`), in words that name the rule that decided
+    /// and its numbers (see [`ChiSquareTest::passes`]).
+    pub fn verdict(&self, threshold: f64, tolerance: f64) -> std::result::Result<String, String> {
+        let folds = format!(
+            "p-values {:.3} (forward) and {:.3} (backward)",
+            self.p_forward, self.p_backward
+        );
+        match self.start_effect {
+            Some(e) if e >= 0.0 => Ok(format!(
+                "its first transitions are explained at least as well as by the episode's own \
+                 model ({e:+.1} nats each), which passes whatever the folds say ({folds})"
+            )),
+            Some(e) if e < -tolerance => Err(format!(
+                "its first transitions fall short of the episode's own model by {:.1} nats \
+                 each, more than the tolerance {tolerance} ({folds})",
+                -e
+            )),
+            start => {
+                let start = start.map_or(String::new(), |e| {
+                    format!(
+                        "; its first transitions fall short by {:.1} nats each, within the \
+                         tolerance {tolerance}",
+                        -e
+                    )
+                });
+                if self.min_p() > threshold {
+                    Ok(format!("both {folds} exceed {threshold}{start}"))
+                } else {
+                    Err(format!("{folds}: not both above {threshold}{start}"))
+                }
+            }
+        }
+    }
+
+    /// The quantity [`ChiSquareTest::compare`] ranks blocks by, in words.
+    pub fn ranking(&self, test: MergeTest) -> String {
+        match (test, self.start_effect) {
+            (MergeTest::HeldOut, Some(e)) => format!(
+                "by its start effect {e:+.1} nats per transition, then its mean effect {:+.1}",
+                self.effect
+            ),
+            (MergeTest::HeldOut, None) => {
+                format!("by its mean effect {:+.1} nats per transition", self.effect)
+            }
+            _ => format!(
+                "by its smaller p-value {:.3e}, then its effect {:+.3}",
+                self.min_p(),
+                self.effect
+            ),
+        }
     }
 
     /// Orders blocks that pass by how well. For `held_out` every passing block is acceptable

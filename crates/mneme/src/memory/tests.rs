@@ -671,3 +671,109 @@ fn supported_test_compares_only_inside_both_data_hulls() -> Result<()> {
     assert_eq!(apart.min_p(), 0.0);
     Ok(())
 }
+
+/// The decision's reason names the rule that decided: a good start overriding failing folds, a
+/// start shortfall beyond the tolerance failing passing folds, passing or failing folds; and the
+/// memory's reasons say which block passed or which came closest and why it failed.
+#[test]
+fn decision_reasons_state_what_decided() -> Result<()> {
+    let base = ChiSquareTest {
+        block: 3,
+        stat_forward: 0.0,
+        dof_forward: 50,
+        p_forward: 0.5,
+        stat_backward: 0.0,
+        dof_backward: 50,
+        p_backward: 0.4,
+        effect: -1.0,
+        start_effect: None,
+    };
+    let with = |p: f64, start: Option<f64>| ChiSquareTest {
+        p_forward: p,
+        start_effect: start,
+        ..base.clone()
+    };
+    let verdict = |t: &ChiSquareTest| t.verdict(0.05, 10.0);
+    let override_ = verdict(&with(0.001, Some(2.0)));
+    assert!(
+        matches!(&override_, Ok(w) if w.contains("whatever the folds say") && w.contains("0.001")),
+        "{override_:?}"
+    );
+    let short = verdict(&with(0.9, Some(-25.0)));
+    assert!(
+        matches!(&short, Err(w) if w.contains("25.0 nats each, more than the tolerance 10")),
+        "{short:?}"
+    );
+    let pass = verdict(&with(0.9, Some(-3.0)));
+    assert!(
+        matches!(&pass, Ok(w) if w.contains("exceed 0.05") && w.contains("within the tolerance")),
+        "{pass:?}"
+    );
+    let fail = verdict(&with(0.01, None));
+    assert!(
+        matches!(&fail, Err(w) if w.contains("0.010 (forward)") && w.contains("not both above 0.05")),
+        "{fail:?}"
+    );
+    assert_eq!(with(0.01, None).passes(0.05, 10.0), fail.is_ok());
+
+    let mut memory = Memory::new(small_config())?;
+    memory.insert(flip_data(1.0, 200, 31), 0, 31)?;
+    let merged = memory.end_episode(flip_data(1.0, 100, 32), 1, 32)?;
+    assert_eq!(merged.action, DecisionKind::Merged);
+    assert!(
+        merged.reason.starts_with("block 0 passes: "),
+        "{}",
+        merged.reason
+    );
+    let inserted = memory.end_episode(flip_data(-1.0, 100, 33), 2, 33)?;
+    assert_eq!(inserted.action, DecisionKind::Inserted);
+    assert!(
+        inserted
+            .reason
+            .starts_with("no block passes the held_out test; the best, block 0")
+            && inserted.reason.contains("fails: "),
+        "{}",
+        inserted.reason
+    );
+    Ok(())
+}
+
+/// Rescaling the state's units (every input and target times 1000) changes no merge decision
+/// of a fixed scenario, for the default held-out test and the seed's chi-square test: the
+/// models are fitted on z-scored data, and both tests compare log-densities or Mahalanobis
+/// distances, which a change of units shifts alike or leaves alone.
+#[test]
+fn merge_decisions_do_not_depend_on_the_units() -> Result<()> {
+    let scaled = |d: Dataset, c: f64| -> Result<Dataset> {
+        let x = d.inputs().iter().map(|v| v * c).collect();
+        let y = d.targets().iter().map(|v| v * c).collect();
+        Dataset::new(x, y, d.input_dim(), d.output_dim())
+    };
+    for test in [MergeTest::HeldOut, MergeTest::Literal] {
+        let run = |c: f64| -> Result<Vec<(DecisionKind, usize)>> {
+            let mut memory = Memory::new(MemoryConfig {
+                merge_test: test,
+                ..small_config()
+            })?;
+            memory.insert(scaled(flip_data(1.0, 150, 41), c)?, 0, 41)?;
+            let mut out = Vec::new();
+            for (k, sign) in [1.0, -1.0, -1.0, 1.0].into_iter().enumerate() {
+                let seed = 42 + k as u64;
+                let episode = scaled(flip_data(sign, 100, seed), c)?;
+                let d = memory.end_episode(episode, k + 1, seed)?;
+                out.push((d.action, d.block));
+            }
+            Ok(out)
+        };
+        let (plain, thousand) = (run(1.0)?, run(1000.0)?);
+        assert_eq!(plain, thousand, "{test:?}");
+        // The scenario exercises both outcomes: same dynamics merge, the flip is inserted.
+        use DecisionKind::{Inserted, Merged};
+        assert_eq!(
+            plain,
+            [(Merged, 0), (Inserted, 1), (Merged, 1), (Merged, 0)],
+            "{test:?}"
+        );
+    }
+    Ok(())
+}

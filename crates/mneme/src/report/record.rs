@@ -129,7 +129,8 @@ pub struct MemoryDecision {
     pub p_backward: Option<f64>,
     /// The merge test against every block that existed, in block order.
     pub tests: Vec<ChiSquareTest>,
-    /// Why: a sentence a person can read, e.g. "both p-values above 0.05 for block 1".
+    /// Why, naming the rule that decided and its numbers, e.g. "block 1 passes: both p-values
+    /// 0.412 (forward) and 0.873 (backward) exceed 0.05".
     pub reason: String,
 }
 
