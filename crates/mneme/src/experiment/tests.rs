@@ -168,3 +168,59 @@ fn documented_config_file_equals_the_defaults() -> Result<()> {
     assert_eq!(parsed, ExperimentConfig::default());
     Ok(())
 }
+
+/// The configs the README's merge-test table was made with parse, and change only what they say.
+#[test]
+fn merge_test_configs_parse() -> Result<()> {
+    use crate::memory::MergeTest;
+    use crate::model::Calibration;
+    let files = [
+        (
+            "random30",
+            include_str!("../../../../configs/merge-tests/random30.toml"),
+        ),
+        (
+            "literal",
+            include_str!("../../../../configs/merge-tests/literal.toml"),
+        ),
+        (
+            "literal-random30",
+            include_str!("../../../../configs/merge-tests/literal-random30.toml"),
+        ),
+        (
+            "literal-calibrated",
+            include_str!("../../../../configs/merge-tests/literal-calibrated.toml"),
+        ),
+        (
+            "literal-calibrated-random30",
+            include_str!("../../../../configs/merge-tests/literal-calibrated-random30.toml"),
+        ),
+    ];
+    for (name, text) in files {
+        let c = ExperimentConfig::from_toml(text, name)?;
+        let literal = name.starts_with("literal");
+        assert_eq!(c.memory.merge_test == MergeTest::Literal, literal, "{name}");
+        assert_eq!(
+            c.memory.model.calibration == Calibration::Likelihood,
+            name.contains("calibrated"),
+            "{name}"
+        );
+        let random = name.ends_with("random30");
+        assert_eq!(
+            c.schedule.kind == super::ScheduleKind::Random,
+            random,
+            "{name}"
+        );
+        if random {
+            assert_eq!(
+                (
+                    c.schedule.episodes,
+                    c.schedule.min_stay,
+                    c.schedule.max_stay
+                ),
+                (30, 1, 3)
+            );
+        }
+    }
+    Ok(())
+}
