@@ -103,7 +103,7 @@ fn calibrate_writes_the_study_of_a_run() {
     assert!(out.status.success());
     let table = String::from_utf8_lossy(&out.stdout);
     assert!(
-        table.contains("Likelihood (kappa") && table.contains("ellipsoid90"),
+        table.contains("likelihood (kappa") && table.contains("ellipsoid90"),
         "{table}"
     );
 

@@ -53,7 +53,7 @@ fn print_table(study: &CalibrationStudy) {
             env.env, env.fit_episodes, env.later_episodes
         );
         for m in &env.methods {
-            println!("  {:?} (kappa {:.3})", m.method, m.scale);
+            println!("  {} (kappa {:.3})", m.method.name(), m.scale);
             println!("{}", row("later", m.later.as_ref()));
             println!("{}", row("other", m.other.as_ref()));
         }

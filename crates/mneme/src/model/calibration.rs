@@ -51,6 +51,27 @@ pub enum Calibration {
     Median,
 }
 
+impl Calibration {
+    /// The setting's name, as in a config file (`none`, `likelihood`, `median`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Calibration::None => "none",
+            Calibration::Likelihood => "likelihood",
+            Calibration::Median => "median",
+        }
+    }
+
+    /// The method a report draws against the uncalibrated predictive: the configured one, or
+    /// [`Calibration::Likelihood`] when none is configured.
+    pub fn shown(self) -> Self {
+        if self == Calibration::None {
+            Calibration::Likelihood
+        } else {
+            self
+        }
+    }
+}
+
 /// The rows of each of the two cross-fitting folds of a data set of `episodes` (lengths in rows,
 /// in order): alternate episodes when there are two or more, else the first and second half of
 /// the one episode. Errors when a fold would hold fewer than 2 rows.

@@ -219,12 +219,17 @@ fn calibration(h: &mut String, run: &RunData) {
          unseen data) and on the other environments' episodes (written by <code>mneme \
          calibrate</code>). Reliability diagrams: observed against nominal coverage of the joint \
          ellipsoid (solid) and of the per-output intervals (dashed), uncalibrated (grey) and with \
-         calibration <code>{:?}</code> (blue); calibrated is the diagonal.</p>",
-        study.fit_episodes, study.configured
+         calibration <code>{}</code> (blue); calibrated is the diagonal. The run's models use \
+         <code>{}</code>.</p>",
+        study.fit_episodes,
+        study.configured.shown().name(),
+        study.configured.name()
     );
     h.push_str("<div class=\"charts\">\n");
     for env in &study.envs {
-        if let Some(svg) = super::calibration::reliability_svg(env, study.configured, "#0b57d0") {
+        if let Some(svg) =
+            super::calibration::reliability_svg(env, study.configured.shown(), "#0b57d0")
+        {
             h.push_str(&svg);
         }
     }
@@ -248,11 +253,11 @@ fn calibration(h: &mut String, run: &RunData) {
             };
             let _ = writeln!(
                 h,
-                "<tr><td>{}</td><td>{:?}</td><td class=\"num\">{}</td><td class=\"num\">{}</td>\
+                "<tr><td>{}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td>\
                  <td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td>\
                  <td class=\"num\">{}</td></tr>",
                 escape(&env.env),
-                m.method,
+                m.method.name(),
                 num(m.scale, 3),
                 cells(m.later.as_ref(), &|e| num(e.nll, 2)),
                 cells(m.later.as_ref(), &range),
