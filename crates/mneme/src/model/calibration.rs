@@ -32,11 +32,11 @@ use crate::{Error, Result};
 
 /// How the predictive's scale is set from held-out rows.
 ///
-/// The default is [`Calibration::None`] for now: on the arm (`mneme calibrate`, see
-/// docs/EXPERIMENTS.md) one scale lifts the joint 90% ellipsoid coverage of later same-dynamics
-/// episodes from about 0.2 towards 0.6-0.9 but leaves the per-output coverage spread over
-/// 0.1-1.0 and lets some other-environment rows in, and the memory's merge tests were measured
-/// and chosen without it.
+/// The default is [`Calibration::None`] for now: on the arm (`mneme calibrate` over seeds 0-9,
+/// docs/EXPERIMENTS.md) the likelihood scale lifts the joint 90% ellipsoid coverage of later
+/// same-dynamics episodes from 0.19 to 0.51 pooled (0.04-1.00 per environment) and the
+/// per-output 90% coverage from 0.38-0.73 to 0.63-0.96, while 0.10 of the other environments'
+/// transitions fall inside; the memory's merge tests were measured and chosen without it.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Calibration {
