@@ -131,6 +131,15 @@ pub fn parse_numeric_csv(text: &str, source_name: &str, header: Header) -> Resul
     Ok(table)
 }
 
+/// Deserialises `null` (how serde_json writes NaN and infinities) back as NaN, for f64 fields
+/// of the JSON records (`#[serde(deserialize_with = "crate::io::f64_or_nan")]`).
+pub(crate) fn f64_or_nan<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> std::result::Result<f64, D::Error> {
+    use serde::Deserialize as _;
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -9,8 +9,8 @@ use crate::env::Env;
 use crate::env::arm::{Arm3, Variant};
 use crate::memory::{Decision, DecisionKind, MergeTest};
 use crate::report::{
-    BlockEnv, ChiSquareTest, EpisodeKind, EpisodeSummary, MemoryAction, MemoryDecision,
-    MemorySummary, Metrics, RunData, RunTiming, Summary, SwitchDetection, SwitchEpisode,
+    BlockEnv, EpisodeKind, EpisodeSummary, MemoryAction, MemoryDecision, MemorySummary, Metrics,
+    RunData, RunTiming, Summary, SwitchDetection, SwitchEpisode,
 };
 
 /// Transitions per environment in each block, after the first `episodes` episodes.
@@ -37,21 +37,7 @@ fn majority(counts: &BTreeMap<Variant, usize>) -> Option<(Variant, f64)> {
 /// The record of one decision; an insert reports the p-values of the block the memory ranked
 /// best (the one its reason names), by the same ordering ([`crate::memory::ChiSquareTest::compare`]).
 fn decision_record(d: &Decision, test: MergeTest) -> MemoryDecision {
-    let tests: Vec<ChiSquareTest> = d
-        .tests
-        .iter()
-        .map(|t| ChiSquareTest {
-            block: t.block,
-            stat_forward: t.stat_forward,
-            stat_backward: t.stat_backward,
-            dof_forward: t.dof_forward,
-            dof_backward: t.dof_backward,
-            p_forward: t.p_forward,
-            p_backward: t.p_backward,
-            effect: t.effect,
-            start_effect: t.start_effect,
-        })
-        .collect();
+    let tests = d.tests.clone();
     let chosen = match d.action {
         DecisionKind::Merged => d.tests.iter().find(|t| t.block == d.block),
         DecisionKind::Inserted => d.tests.iter().max_by(|a, b| a.compare(b, test)),

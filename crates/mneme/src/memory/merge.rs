@@ -60,30 +60,40 @@ impl MergeTest {
 }
 
 /// Both directions of the test against one block (for [`MergeTest::HeldOut`]: the two folds,
-/// see [`held_out_test`]).
+/// see [`held_out_test`]); also the record of the test in the run's `summary.json` (fields in
+/// this order; a non-finite number is written `null` and read back as NaN).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ChiSquareTest {
     /// The block tested against.
     pub block: usize,
-    /// T of the candidate's means on the block's inputs under the block's joint predictive.
+    /// T of the candidate's means on the block's inputs under the block's joint predictive, or
+    /// the first fold's Vuong z (`held_out`).
+    #[serde(deserialize_with = "crate::io::f64_or_nan")]
     pub stat_forward: f64,
-    /// Degrees of freedom n_block p (only the rows compared: see [`MergeTest::Supported`]).
-    pub dof_forward: usize,
-    /// Survival function of chi^2(dof_forward) at stat_forward.
-    pub p_forward: f64,
-    /// T of the block's means on the candidate's inputs under the candidate's joint predictive.
+    /// T of the block's means on the candidate's inputs under the candidate's joint
+    /// predictive, or the second fold's z.
+    #[serde(deserialize_with = "crate::io::f64_or_nan")]
     pub stat_backward: f64,
-    /// Degrees of freedom n_candidate p.
+    /// Degrees of freedom n_block p (only the rows compared: see [`MergeTest::Supported`]), or
+    /// the first fold's held-out rows.
+    pub dof_forward: usize,
+    /// Degrees of freedom n_candidate p, or the second fold's held-out rows.
     pub dof_backward: usize,
-    /// Survival function of chi^2(dof_backward) at stat_backward.
+    /// Survival function of chi^2(dof_forward) at stat_forward, or Phi(z) of the first fold.
+    #[serde(deserialize_with = "crate::io::f64_or_nan")]
+    pub p_forward: f64,
+    /// Survival function of chi^2(dof_backward) at stat_backward, or Phi(z) of the second fold.
+    #[serde(deserialize_with = "crate::io::f64_or_nan")]
     pub p_backward: f64,
     /// How well the block explains the candidate, larger is better: for `held_out` the mean
     /// over the two folds of the mean per-transition log-density difference (nats), for the
     /// chi^2 tests minus the larger `T / dof`.
+    #[serde(deserialize_with = "crate::io::f64_or_nan")]
     pub effect: f64,
     /// `held_out` with a start check: the mean log-density difference (nats per transition)
     /// over the episode's first transitions; the block passes only if it is at least minus the
-    /// tolerance. `None` otherwise.
+    /// tolerance. `None` (absent from the JSON) otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub start_effect: Option<f64>,
 }
 

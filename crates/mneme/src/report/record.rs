@@ -8,7 +8,7 @@
 use std::fs;
 use std::path::Path;
 
-use serde::{Deserialize, Deserializer, Serialize};
+use serde::{Deserialize, Serialize};
 
 use super::steps::{StepRecord, read_steps_csv, write_steps_csv};
 use crate::io::atomic_write;
@@ -46,7 +46,7 @@ pub struct Summary {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunTiming {
     /// Wall-clock time of the whole run in seconds.
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "crate::io::f64_or_nan")]
     pub runtime_s: f64,
 }
 
@@ -86,7 +86,7 @@ pub struct EpisodeSummary {
     /// Time from the episode's start until the target was first reached; `None` if never.
     pub time_to_target_s: Option<f64>,
     /// Distance from end effector to target at the end of the episode, in metres.
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "crate::io::f64_or_nan")]
     pub final_distance_m: f64,
     /// The block id that chose each step's action (for exploration: the block being created).
     pub blocks_used: Vec<usize>,
@@ -134,39 +134,8 @@ pub struct MemoryDecision {
     pub reason: String,
 }
 
-/// One merge test of the candidate against one block: both directions of a chi^2 test, or the
-/// two folds of the held-out test (`memory.merge_test = "held_out"`: the statistics are Vuong's
-/// z with the tolerance margin, the degrees of freedom the held-out rows, the p-values Phi(z)).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ChiSquareTest {
-    /// The block tested against.
-    pub block: usize,
-    /// Forward statistic: T = r^T C^-1 r on the block's inputs, or the first fold's z.
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub stat_forward: f64,
-    /// Backward statistic on the candidate's inputs, or the second fold's z.
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub stat_backward: f64,
-    /// Degrees of freedom of the forward test (n_j p), or the first fold's held-out rows.
-    pub dof_forward: usize,
-    /// Degrees of freedom of the backward test (n_c p), or the second fold's held-out rows.
-    pub dof_backward: usize,
-    /// Forward p-value (chi^2 survival function, or Phi(z)).
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub p_forward: f64,
-    /// Backward p-value.
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub p_backward: f64,
-    /// How well the block explains the candidate, larger is better: for `held_out` the mean
-    /// per-transition log-density difference of the two folds (nats), for the chi^2 tests
-    /// minus the larger T / dof (see [`crate::memory::ChiSquareTest::effect`]).
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub effect: f64,
-    /// `held_out` with a start check: the mean difference over the episode's first
-    /// transitions (see [`crate::memory::ChiSquareTest::start_effect`]); absent otherwise.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub start_effect: Option<f64>,
-}
+/// One merge test of the candidate against one block, as recorded: the memory's own type.
+pub use crate::memory::ChiSquareTest;
 
 /// The memory at the end of the run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -185,7 +154,7 @@ pub struct BlockEnv {
     /// Majority environment of the block's transitions.
     pub env: String,
     /// Fraction of the block's transitions from `env`, in [0, 1].
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "crate::io::f64_or_nan")]
     pub purity: f64,
 }
 
@@ -193,7 +162,7 @@ pub struct BlockEnv {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Metrics {
     /// Fraction of MPC episodes that reached the target (NaN, written `null`, when there are none).
-    #[serde(deserialize_with = "f64_or_nan")]
+    #[serde(deserialize_with = "crate::io::f64_or_nan")]
     pub success_rate: f64,
     /// Blocks minus distinct environments seen (0 is ideal; negative means environments share
     /// a block).
@@ -262,11 +231,6 @@ impl RunData {
 
 fn default_dt_s() -> f64 {
     0.01
-}
-
-/// Deserialises `null` (how serde_json writes NaN and infinities) back as NaN.
-fn f64_or_nan<'de, D: Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
-    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// Writes `value` as pretty-printed JSON atomically; `what` names it in errors.
