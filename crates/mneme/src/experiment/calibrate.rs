@@ -7,23 +7,6 @@ use crate::model::{Calibration, CrossFit, Dataset, ModelConfig, WorldModel};
 use crate::report::{CalibrationStudy, EnvCalibration, MethodEvaluation};
 use crate::{Error, Result};
 
-fn concat(parts: &[&Dataset]) -> Result<Option<Dataset>> {
-    let Some(first) = parts.first() else {
-        return Ok(None);
-    };
-    let (mut x, mut y) = (Vec::new(), Vec::new());
-    for d in parts {
-        x.extend_from_slice(d.inputs());
-        y.extend_from_slice(d.targets());
-    }
-    Ok(Some(Dataset::new(
-        x,
-        y,
-        first.input_dim(),
-        first.output_dim(),
-    )?))
-}
-
 /// Runs the study on `memory`'s episodes, whose environments `schedule` names (index =
 /// episode), fitting with `config` (training seed `seed`).
 pub fn calibration_study(
@@ -66,7 +49,7 @@ pub fn calibration_study(
         }
         let (fit, later) = mine.split_at(fit_episodes);
         let fit_parts: Vec<&Dataset> = fit.iter().map(|e| &e.2).collect();
-        let Some(fit_data) = concat(&fit_parts)? else {
+        let Some(fit_data) = Dataset::concat(&fit_parts)? else {
             continue;
         };
         let lengths: Vec<usize> = fit_parts.iter().map(|d| d.rows()).collect();
@@ -74,13 +57,13 @@ pub fn calibration_study(
         cfg.train.seed = seed;
         let (model, _) = WorldModel::fit(&cfg, &fit_data)?;
         let cross = CrossFit::new(&cfg, &fit_data, &lengths)?;
-        let later_data = concat(&later.iter().map(|e| &e.2).collect::<Vec<_>>())?;
+        let later_data = Dataset::concat(&later.iter().map(|e| &e.2).collect::<Vec<_>>())?;
         let other: Vec<&Dataset> = episodes
             .iter()
             .filter(|(e, _, _)| schedule[*e] != env)
             .map(|e| &e.2)
             .collect();
-        let other_data = concat(&other)?;
+        let other_data = Dataset::concat(&other)?;
         let mut methods = Vec::new();
         for method in [
             Calibration::None,

@@ -186,14 +186,6 @@ enum Target {
     Known(Option<usize>),
 }
 
-fn union(a: &Dataset, b: &Dataset) -> Result<Dataset> {
-    let mut inputs = a.inputs().to_vec();
-    inputs.extend_from_slice(b.inputs());
-    let mut targets = a.targets().to_vec();
-    targets.extend_from_slice(b.targets());
-    Dataset::new(inputs, targets, a.input_dim(), a.output_dim())
-}
-
 impl Memory {
     /// An empty memory.
     pub fn new(config: MemoryConfig) -> Result<Self> {
@@ -252,7 +244,6 @@ impl Memory {
     pub fn episodes(&self) -> Result<Vec<(usize, usize, Dataset)>> {
         let mut out = Vec::new();
         for b in &self.blocks {
-            let (dx, dy) = (b.data.input_dim(), b.data.output_dim());
             let mut start = 0;
             for e in &b.history {
                 let end = start + e.transitions;
@@ -262,16 +253,7 @@ impl Memory {
                         format!("block {}'s history holds more rows than its data", b.id),
                     ));
                 }
-                out.push((
-                    e.episode,
-                    b.id,
-                    Dataset::new(
-                        b.data.inputs()[start * dx..end * dx].to_vec(),
-                        b.data.targets()[start * dy..end * dy].to_vec(),
-                        dx,
-                        dy,
-                    )?,
-                ));
+                out.push((e.episode, b.id, b.data.slice_rows(start..end)?));
                 start = end;
             }
         }
@@ -468,7 +450,8 @@ impl Memory {
                     .iter()
                     .position(|b| b.id == target)
                     .ok_or_else(|| Error::config("memory", format!("no block {target}")))?;
-                let merged = union(&self.blocks[index].data, &data)?;
+                let merged = Dataset::concat(&[&self.blocks[index].data, &data])?
+                    .ok_or_else(|| Error::config("memory", "nothing to merge"))?;
                 let mut episodes: Vec<usize> = self.blocks[index]
                     .history
                     .iter()

@@ -273,17 +273,8 @@ impl HeldOutFolds {
 
 /// The first `n / 2` rows of `data` and the rest.
 pub fn halves(data: &Dataset) -> Result<[Dataset; 2]> {
-    let (n, dx, dy) = (data.rows(), data.input_dim(), data.output_dim());
-    let h = n / 2;
-    let part = |a: usize, b: usize| {
-        Dataset::new(
-            data.inputs()[a * dx..b * dx].to_vec(),
-            data.targets()[a * dy..b * dy].to_vec(),
-            dx,
-            dy,
-        )
-    };
-    Ok([part(0, h)?, part(h, n)?])
+    let (n, h) = (data.rows(), data.rows() / 2);
+    Ok([data.slice_rows(0..h)?, data.slice_rows(h..n)?])
 }
 
 /// Vuong's statistic of the per-row log-density differences `d` shifted by `tolerance`,

@@ -97,6 +97,42 @@ impl Dataset {
     pub fn targets(&self) -> &[f64] {
         &self.targets
     }
+
+    /// Rows `rows` (a range within `0..self.rows()`) as a data set of their own.
+    pub fn slice_rows(&self, rows: std::ops::Range<usize>) -> Result<Self> {
+        if rows.start > rows.end || rows.end > self.rows() {
+            return Err(Error::config(
+                "dataset",
+                format!("rows {rows:?} are outside 0..{}", self.rows()),
+            ));
+        }
+        let (dx, dy) = (self.input_dim, self.output_dim);
+        Self::new(
+            self.inputs[rows.start * dx..rows.end * dx].to_vec(),
+            self.targets[rows.start * dy..rows.end * dy].to_vec(),
+            dx,
+            dy,
+        )
+    }
+
+    /// The rows of `parts` (of equal dimensions) one after another; `None` for no parts.
+    pub fn concat(parts: &[&Dataset]) -> Result<Option<Self>> {
+        let Some(first) = parts.first() else {
+            return Ok(None);
+        };
+        let (mut x, mut y) = (Vec::new(), Vec::new());
+        for d in parts {
+            crate::error::check_len("concatenated input dimension", first.input_dim, d.input_dim)?;
+            crate::error::check_len(
+                "concatenated output dimension",
+                first.output_dim,
+                d.output_dim,
+            )?;
+            x.extend_from_slice(&d.inputs);
+            y.extend_from_slice(&d.targets);
+        }
+        Self::new(x, y, first.input_dim, first.output_dim).map(Some)
+    }
 }
 
 /// Progress of one epoch.
