@@ -10,6 +10,7 @@
 //! merging), [`plan`] (iCEM MPC over any dynamics model), [`report`] (the run record, the figure
 //! and the HTML report), [`io`] (files), [`bench`](mod@bench) (timing harness).
 
+pub mod agent;
 pub mod bench;
 pub mod env;
 pub mod error;

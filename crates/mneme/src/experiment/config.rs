@@ -4,6 +4,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::agent::AgentConfig;
+pub use crate::agent::ExplorationConfig;
 use crate::env::arm::reach::ReachConfig;
 use crate::env::arm::{ArmConfig, Variant};
 use crate::memory::MemoryConfig;
@@ -105,29 +107,6 @@ impl ScheduleConfig {
     }
 }
 
-/// `[exploration]`: episode 0, before any model exists.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ExplorationConfig {
-    /// Control steps of random exploration (100 = 1 s, as in the paper).
-    pub steps: usize,
-    /// Power-law exponent of the colored-noise actions along time (0 white, 2 smooth), so that
-    /// the arm actually moves rather than jittering in place.
-    pub colored_noise_exponent: f64,
-    /// Scale of the unit-variance noise before clipping to [-1, 1].
-    pub amplitude: f64,
-}
-
-impl Default for ExplorationConfig {
-    fn default() -> Self {
-        Self {
-            steps: 100,
-            colored_noise_exponent: 2.0,
-            amplitude: 0.6,
-        }
-    }
-}
-
 /// How the end-of-episode memory update decides between merging and inserting.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -220,28 +199,27 @@ impl ExperimentConfig {
             .map_err(|e| Error::config("experiment", format!("cannot write TOML: {e}")))
     }
 
+    /// The agent's settings: the seed, exploration, planner, rollout noise, offset window,
+    /// adaptation and memory of this experiment.
+    pub fn agent(&self) -> AgentConfig {
+        AgentConfig {
+            seed: self.seed,
+            exploration: self.exploration.clone(),
+            mpc: self.mpc.clone(),
+            rollout_noise: self.rollout_noise,
+            offset_window: self.offset_window,
+            adapt_in_episode: self.adapt_in_episode,
+            memory: self.memory.clone(),
+        }
+    }
+
     /// Validates every part.
     pub fn validate(&self) -> Result<()> {
         self.arm.validate()?;
         crate::env::arm::reach::ReachingTask::new(self.task.clone(), &self.arm.effective_params())?;
-        if self.exploration.steps == 0 {
-            return Err(Error::config("exploration.steps", "must be at least 1"));
-        }
-        let a = self.exploration.amplitude;
-        if !(a.is_finite() && a > 0.0) {
-            return Err(Error::config(
-                "exploration.amplitude",
-                format!("must be positive, got {a}"),
-            ));
-        }
-        crate::plan::ColoredNoise::new(
-            self.exploration.colored_noise_exponent,
-            self.exploration.steps,
-        )
-        .map_err(|e| Error::config("exploration.colored_noise_exponent", e.to_string()))?;
         let arm = crate::env::arm::Arm3::new(self.arm.clone())?;
         crate::plan::Mpc::new(&self.mpc, crate::env::Env::spec(&arm))?;
-        self.memory.validate()?;
+        self.agent().validate()?;
         self.schedule.resolve(self.seed).map(|_| ())
     }
 }

@@ -3,38 +3,21 @@
 
 use std::time::Instant;
 
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-
 use super::calibrate::calibration_study;
 use super::config::{ExperimentConfig, MergeBy};
 use super::metrics::summarise;
 use crate::Result;
+use crate::agent::{Agent, exploration_actions, stream, training_seed};
 use crate::env::arm::reach::ReachingTask;
 use crate::env::arm::{Arm3, ArmConfig, Variant};
-use crate::env::{Env, InputTransform, Task};
-use crate::memory::{Decision, Memory, Selector};
-use crate::model::{Dataset, OffsetEstimator, WorldDynamics};
-use crate::plan::{ColoredNoise, Mpc};
+use crate::env::{Env, Task};
+use crate::memory::{Decision, Memory};
 use crate::report::{EpisodeKind, RunData, StepRecord};
 
 /// Episodes of each environment the run's calibration study fits on (the default of
 /// `mneme calibrate --fit-episodes`): three, as a block of the default schedule holds after
 /// its environment's first stay.
 pub const CALIBRATION_FIT_EPISODES: usize = 3;
-
-/// Independent random streams derived from the experiment seed.
-fn stream(seed: u64, k: u64) -> ChaCha8Rng {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(k);
-    rng
-}
-
-/// Training seed of the models made at the end of `episode`.
-fn training_seed(seed: u64, episode: usize) -> u64 {
-    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        ^ (episode as u64 + 1).wrapping_mul(0xBF58_476D_1CE4_E5B9)
-}
 
 /// Everything one episode produced, before the memory update.
 pub(crate) struct EpisodeLog {
@@ -66,23 +49,6 @@ pub struct Progress {
     pub message: String,
 }
 
-/// Model input and target of one transition (original units, f64).
-fn transition(
-    transform: &InputTransform,
-    s: &[f64],
-    u: &[f64],
-    next: &[f64],
-) -> (Vec<f64>, Vec<f64>) {
-    let sf: Vec<f32> = s.iter().map(|&v| v as f32).collect();
-    let uf: Vec<f32> = u.iter().map(|&v| v as f32).collect();
-    let mut x = vec![0.0f32; transform.input_dim()];
-    transform.apply(&sf, &uf, &mut x);
-    (
-        x.iter().map(|&v| f64::from(v)).collect(),
-        next.iter().zip(s).map(|(a, b)| a - b).collect(),
-    )
-}
-
 /// Runs the experiment; `progress` is called after every episode.
 pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Result<RunOutput> {
     config.validate()?;
@@ -96,16 +62,10 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
     };
     let probe = arm_for(Variant::E1)?;
     let task = ReachingTask::new(config.task.clone(), probe.params())?;
-    let transform = probe.input_transform();
-    let mut memory = Memory::new(config.memory.clone())?;
-    let mut mpc = Mpc::new(&config.mpc, probe.spec())?;
-    // The blocks' per-step selection and adaptation use as many threads as the rollouts.
-    let threads = config.mpc.rollout.resolved_threads();
-    let (mut env_rng, mut task_rng, mut plan_rng) = (
-        stream(config.seed, 1),
-        stream(config.seed, 2),
-        stream(config.seed, 3),
-    );
+    let spec = probe.spec().clone();
+    let agent_config = config.agent();
+    let mut agent = Agent::new(agent_config, &spec, probe.input_transform(), task.clone())?;
+    let (mut env_rng, mut task_rng) = (stream(config.seed, 1), stream(config.seed, 2));
     let mut logs: Vec<EpisodeLog> = Vec::with_capacity(schedule.len());
     // The block of each environment, for the known-environment baseline only.
     let mut env_blocks: Vec<(Variant, usize)> = Vec::new();
@@ -114,7 +74,6 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
         let goal = task.sample_goal(&mut task_rng);
         let target = [goal[0], goal[1]];
         let mut state = env.reset(&mut env_rng);
-        let (mut xs, mut ys) = (Vec::new(), Vec::new());
         let mut steps = Vec::new();
         let mut reached = None;
         let dt = env.spec().dt;
@@ -137,96 +96,49 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
             distance_m: task.distance(s, &goal),
             plan_ms,
         };
-        let kind = if episode == 0 {
-            EpisodeKind::Explore
+        // Episode 0 explores with actions drawn from the environment's stream (the agent's own
+        // exploration serves callers that do not drive it); later episodes ask the agent.
+        let (kind, explore) = if episode == 0 {
+            let actions = exploration_actions(&config.exploration, &spec, &mut env_rng)?;
+            (EpisodeKind::Explore, Some(actions))
         } else {
-            EpisodeKind::Mpc
+            (EpisodeKind::Mpc, None)
         };
-        if episode == 0 {
-            let n = config.exploration.steps;
-            let noise = ColoredNoise::new(config.exploration.colored_noise_exponent, n)?;
-            let mut actions = vec![vec![0.0f32; n]; 3];
-            for a in &mut actions {
-                noise.sample(&mut env_rng, a);
-            }
-            for t in 0..n {
-                let u: Vec<f64> = (0..3)
-                    .map(|j| {
-                        (config.exploration.amplitude * f64::from(actions[j][t])).clamp(-1.0, 1.0)
-                    })
-                    .collect();
-                steps.push(record(
-                    t,
-                    memory.next_id(),
-                    Vec::new(),
-                    &state,
-                    &u,
-                    0.0,
-                    &env,
-                ));
-                let next = env.step(&u)?;
-                let (x, y) = transition(&transform, &state, &u, &next);
-                xs.extend(x);
-                ys.extend(y);
-                state = next;
-                if reached.is_none() && task.is_success(&state, &goal) {
-                    reached = Some((t + 1) as f64 * dt);
+        let n = explore
+            .as_ref()
+            .map_or(config.task.episode_steps, |a| a.len());
+        for t in 0..n {
+            let (u, block, plan_ms) = match &explore {
+                Some(actions) => (actions[t].clone(), agent.memory().next_id(), 0.0),
+                None => {
+                    let clock = Instant::now();
+                    let u = agent.act(&state, &goal)?;
+                    let plan_ms = clock.elapsed().as_secs_f64() * 1e3;
+                    let block = agent.selected_block().unwrap_or(0);
+                    (u, block, plan_ms)
                 }
-            }
-        } else {
-            let mut selector = Selector::new(&memory)?.with_threads(threads);
-            if config.adapt_in_episode {
-                selector = selector.with_adaptation(&memory)?;
-            }
-            let mut offset = OffsetEstimator::new(config.offset_window);
-            mpc.reset();
-            let mut lls: Vec<Option<f64>> = Vec::new();
-            for t in 0..config.task.episode_steps {
-                let block_id = selector.selected();
-                memory.mark_used(block_id, episode)?;
-                let model = selector.planning_model(&memory, block_id)?;
-                let mut dynamics =
-                    WorldDynamics::new(model, transform.clone(), config.rollout_noise)?;
-                if config.offset_window > 0 {
-                    dynamics.set_output_offset(&offset.offset(model)?)?;
-                }
-                let clock = Instant::now();
-                let u = mpc
-                    .act(&mut dynamics, &task, &state, &goal, &mut plan_rng)?
-                    .to_vec();
-                let plan_ms = clock.elapsed().as_secs_f64() * 1e3;
-                steps.push(record(t, block_id, lls.clone(), &state, &u, plan_ms, &env));
-                let next = env.step(&u)?;
-                let (x, y) = transition(&transform, &state, &u, &next);
-                let scores = selector.observe(&memory, &x, &y)?;
-                offset.push(&x, &y);
-                lls = vec![None; memory.next_id()];
-                for (id, ll) in selector.block_ids().zip(scores) {
-                    lls[id] = Some(ll);
-                }
-                xs.extend(x);
-                ys.extend(y);
-                state = next;
-                if reached.is_none() && task.is_success(&state, &goal) {
-                    reached = Some((t + 1) as f64 * dt);
-                }
+            };
+            steps.push(record(
+                t,
+                block,
+                agent.scores().to_vec(),
+                &state,
+                &u,
+                plan_ms,
+                &env,
+            ));
+            let next = env.step(&u)?;
+            agent.observe(&state, &u, &next)?;
+            state = next;
+            if reached.is_none() && task.is_success(&state, &goal) {
+                reached = Some((t + 1) as f64 * dt);
             }
         }
-        let data = Dataset::new(xs, ys, transform.input_dim(), transform.state_dim())?;
-        let seed = training_seed(config.seed, episode);
-        let decision = if episode == 0 {
-            let id = memory.insert(data, episode, seed)?;
-            Decision {
-                action: crate::memory::DecisionKind::Inserted,
-                block: id,
-                tests: Vec::new(),
-                reason: "the memory was empty".into(),
-            }
-        } else if config.merge_by == MergeBy::KnownEnv {
+        let decision = if config.merge_by == MergeBy::KnownEnv {
             let same_as = env_blocks.iter().find(|(v, _)| *v == variant).map(|e| e.1);
-            memory.end_episode_known(data, episode, seed, same_as)?
+            agent.end_episode_known(same_as)?
         } else {
-            memory.end_episode(data, episode, seed)?
+            agent.end_episode()?
         };
         if !env_blocks.iter().any(|(v, _)| *v == variant) {
             env_blocks.push((variant, decision.block));
@@ -257,6 +169,7 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
     // reliability diagrams): the first CALIBRATION_FIT_EPISODES of each, fitted as the memory
     // fits its blocks.
     let names: Vec<String> = schedule.iter().map(ToString::to_string).collect();
+    let memory = agent.into_memory();
     let calibration = calibration_study(
         &memory,
         &names,

@@ -1,0 +1,63 @@
+//! The agent's settings, one struct (the experiment's TOML holds the same keys at its top level).
+
+use serde::{Deserialize, Serialize};
+
+use super::ExplorationConfig;
+use crate::Result;
+use crate::memory::MemoryConfig;
+use crate::model::RolloutNoise;
+use crate::plan::MpcSettings;
+
+/// Settings of an [`Agent`](super::Agent).
+///
+/// ```
+/// let cfg = mneme::agent::AgentConfig::default();
+/// assert!(cfg.validate().is_ok());
+/// assert!(cfg.adapt_in_episode);
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AgentConfig {
+    /// The one seed of the agent's planning and exploration streams and of its models' training.
+    pub seed: u64,
+    /// Actions while the memory is empty.
+    pub exploration: ExplorationConfig,
+    /// iCEM and rollouts.
+    pub mpc: MpcSettings,
+    /// What the world model samples in rollouts.
+    pub rollout_noise: RolloutNoise,
+    /// Offset-free MPC: transitions of the episode whose mean residual under the driving
+    /// block is added to every predicted step (see [`crate::model::OffsetEstimator`]); a count
+    /// of transitions, 0 = off, default 5 (docs/EXPERIMENTS.md, "Offset-free MPC").
+    pub offset_window: usize,
+    /// Adapt within each episode: every block's Bayesian last layer is conditioned, in closed
+    /// form, on the episode's transitions so far ([`crate::model::WorldModel::condition`]), and
+    /// the selected block plans with its conditioned model; selection and the memory use the
+    /// blocks as stored. Default on (docs/EXPERIMENTS.md, "In-episode adaptation").
+    pub adapt_in_episode: bool,
+    /// Memory development and the models' architecture and training.
+    pub memory: MemoryConfig,
+}
+
+impl Default for AgentConfig {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            exploration: ExplorationConfig::default(),
+            mpc: MpcSettings::default(),
+            rollout_noise: RolloutNoise::default(),
+            offset_window: 5,
+            adapt_in_episode: true,
+            memory: MemoryConfig::default(),
+        }
+    }
+}
+
+impl AgentConfig {
+    /// Checks the exploration and memory settings (the planner's are checked against the
+    /// system's action bounds when the agent is made).
+    pub fn validate(&self) -> Result<()> {
+        self.exploration.validate()?;
+        self.memory.validate()
+    }
+}

@@ -1,0 +1,404 @@
+//! The agent loop (DESIGN.md §1) as a library: a memory of world models, per-step selection of
+//! the remembered dynamics, MPC over the selected model and the end-of-episode memory update,
+//! driven from outside by any system that reports its state.
+//!
+//! ```
+//! use mneme::agent::{Agent, AgentConfig};
+//! use mneme::env::point_mass::{PointMass, PointMassTask};
+//! use mneme::env::{Env, InputTransform};
+//! use rand::SeedableRng;
+//!
+//! let mut env = PointMass::new(Default::default())?;
+//! let mut config = AgentConfig::default();
+//! config.memory.model.network.hidden_width = 8; // a small model keeps the example quick
+//! config.exploration.steps = 20;
+//! let spec = env.spec().clone();
+//! let mut agent = Agent::new(config, &spec, InputTransform::new(&spec), PointMassTask::default())?;
+//! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+//! let goal = [0.3];
+//! for _episode in 0..2 {
+//!     let mut state = env.reset(&mut rng);
+//!     for _ in 0..20 {
+//!         let action = agent.act(&state, &goal)?; // explores while the memory is empty
+//!         let next = env.step(&action)?;
+//!         agent.observe(&state, &action, &next)?;
+//!         state = next;
+//!     }
+//!     let decision = agent.end_episode()?; // merge into a block or insert a new one
+//!     println!("{:?} block {}: {}", decision.action, decision.block, decision.reason);
+//! }
+//! assert!(!agent.memory().blocks().is_empty());
+//! # Ok::<(), mneme::Error>(())
+//! ```
+
+mod config;
+mod exploration;
+#[cfg(test)]
+mod tests;
+
+pub use config::AgentConfig;
+pub use exploration::{ExplorationConfig, exploration_actions};
+
+use std::path::Path;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::env::{EnvSpec, InputTransform, Task};
+use crate::error::{check_finite, check_len};
+use crate::memory::{Decision, DecisionKind, Memory, Selector};
+use crate::model::{Dataset, OffsetEstimator, WorldDynamics};
+use crate::plan::Mpc;
+use crate::{Error, Result};
+
+/// Random stream `k` of the agent's seed (1 and 2 are left to the caller's environment and
+/// goals, as the experiment uses them).
+pub(crate) fn stream(seed: u64, k: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(k);
+    rng
+}
+
+/// Training seed of the models made at the end of `episode`.
+pub(crate) fn training_seed(seed: u64, episode: usize) -> u64 {
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (episode as u64 + 1).wrapping_mul(0xBF58_476D_1CE4_E5B9)
+}
+
+/// Model input `x` and target `y = next - state` of one transition (original units).
+fn transition(
+    transform: &InputTransform,
+    state: &[f64],
+    action: &[f64],
+    next: &[f64],
+) -> (Vec<f64>, Vec<f64>) {
+    let sf: Vec<f32> = state.iter().map(|&v| v as f32).collect();
+    let uf: Vec<f32> = action.iter().map(|&v| v as f32).collect();
+    let mut x = vec![0.0f32; transform.input_dim()];
+    transform.apply(&sf, &uf, &mut x);
+    (
+        x.iter().map(|&v| f64::from(v)).collect(),
+        next.iter().zip(state).map(|(a, b)| a - b).collect(),
+    )
+}
+
+/// What the agent keeps within one episode.
+struct EpisodeState {
+    /// The blocks' windows; `None` while the memory is empty (the agent explores).
+    selector: Option<Selector>,
+    offset: OffsetEstimator,
+    inputs: Vec<f64>,
+    targets: Vec<f64>,
+    /// The exploration actions of an episode that began with an empty memory, one per step.
+    exploration: Vec<Vec<f64>>,
+    /// Actions returned so far.
+    acted: usize,
+    /// Each block's window log-likelihood after the last observed transition, by block id.
+    scores: Vec<Option<f64>>,
+}
+
+/// The agent: a memory of world models, the per-step selector and the MPC planner, driven from
+/// outside by [`Agent::act`], [`Agent::observe`] and [`Agent::end_episode`].
+///
+/// An episode begins with the first `act` or `observe` after [`Agent::new`] or
+/// [`Agent::end_episode`]. While the memory is empty the agent explores (colored noise, see
+/// [`ExplorationConfig`]); afterwards every step plans over the block whose window likelihood
+/// is highest. Transitions may also be observed without asking for an action (demonstrations,
+/// or exploration the caller drives).
+pub struct Agent {
+    config: AgentConfig,
+    spec: EnvSpec,
+    transform: InputTransform,
+    task: Box<dyn Task + Send + Sync>,
+    memory: Memory,
+    mpc: Mpc,
+    plan_rng: ChaCha8Rng,
+    explore_rng: ChaCha8Rng,
+    episode: usize,
+    current: Option<EpisodeState>,
+}
+
+impl Agent {
+    /// An agent with an empty memory for a system of `spec`'s dimensions and action bounds,
+    /// seeing `(state, action)` through `transform` and pursuing `task`.
+    pub fn new(
+        config: AgentConfig,
+        spec: &EnvSpec,
+        transform: InputTransform,
+        task: impl Task + Send + Sync + 'static,
+    ) -> Result<Self> {
+        let memory = Memory::new(config.memory.clone())?;
+        Self::with_memory(config, spec, transform, task, memory)
+    }
+
+    /// An agent that starts from `memory` (its own settings are the memory's; the config's
+    /// `memory` table is replaced by them). The next episode is numbered after the memory's
+    /// last.
+    pub fn with_memory(
+        mut config: AgentConfig,
+        spec: &EnvSpec,
+        transform: InputTransform,
+        task: impl Task + Send + Sync + 'static,
+        memory: Memory,
+    ) -> Result<Self> {
+        config.memory = memory.config().clone();
+        config.validate()?;
+        if transform.state_dim() != spec.state_dim || transform.action_dim() != spec.action_dim {
+            return Err(Error::config(
+                "agent",
+                format!(
+                    "the input transform is for {} state and {} action dimensions, the system \
+                     has {} and {}",
+                    transform.state_dim(),
+                    transform.action_dim(),
+                    spec.state_dim,
+                    spec.action_dim
+                ),
+            ));
+        }
+        let mpc = Mpc::new(&config.mpc, spec)?;
+        let episode = memory
+            .blocks()
+            .iter()
+            .flat_map(|b| &b.history)
+            .map(|e| e.episode + 1)
+            .max()
+            .unwrap_or(0);
+        Ok(Self {
+            plan_rng: stream(config.seed, 3),
+            explore_rng: stream(config.seed, 4),
+            config,
+            spec: spec.clone(),
+            transform,
+            task: Box::new(task),
+            memory,
+            mpc,
+            episode,
+            current: None,
+        })
+    }
+
+    /// Loads the memory saved by [`Agent::save`] (or `mneme run`) from `dir`.
+    pub fn load(
+        config: AgentConfig,
+        spec: &EnvSpec,
+        transform: InputTransform,
+        task: impl Task + Send + Sync + 'static,
+        dir: &Path,
+    ) -> Result<Self> {
+        Self::with_memory(config, spec, transform, task, Memory::load(dir)?)
+    }
+
+    /// Saves the memory to `dir` (the on-disk format of `mneme memory`).
+    pub fn save(&self, dir: &Path) -> Result<()> {
+        self.memory.save(dir)
+    }
+
+    /// The memory.
+    pub fn memory(&self) -> &Memory {
+        &self.memory
+    }
+
+    /// The memory, giving up the agent.
+    pub fn into_memory(self) -> Memory {
+        self.memory
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &AgentConfig {
+        &self.config
+    }
+
+    /// The index of the current (or next) episode.
+    pub fn episode(&self) -> usize {
+        self.episode
+    }
+
+    /// The block that drives the next action; `None` while the memory is empty.
+    pub fn selected_block(&self) -> Option<usize> {
+        match &self.current {
+            Some(EpisodeState {
+                selector: Some(s), ..
+            }) => Some(s.selected()),
+            Some(_) => None,
+            None => self.memory.last_used(),
+        }
+    }
+
+    /// Each block's window log-likelihood (nats, original units) after the last observed
+    /// transition, indexed by block id (`None` for ids without a block); empty before the
+    /// episode's first transition and while exploring.
+    pub fn scores(&self) -> &[Option<f64>] {
+        self.current.as_ref().map_or(&[], |c| &c.scores)
+    }
+
+    /// Transitions observed in the current episode.
+    pub fn transitions(&self) -> usize {
+        self.current
+            .as_ref()
+            .map_or(0, |c| c.targets.len() / self.spec.state_dim.max(1))
+    }
+
+    fn begin_episode(&mut self) -> Result<&mut EpisodeState> {
+        if self.current.is_none() {
+            let selector = if self.memory.blocks().is_empty() {
+                None
+            } else {
+                let threads = self.config.mpc.rollout.resolved_threads();
+                let mut s = Selector::new(&self.memory)?.with_threads(threads);
+                if self.config.adapt_in_episode {
+                    s = s.with_adaptation(&self.memory)?;
+                }
+                Some(s)
+            };
+            self.mpc.reset();
+            self.current = Some(EpisodeState {
+                selector,
+                offset: OffsetEstimator::new(self.config.offset_window),
+                inputs: Vec::new(),
+                targets: Vec::new(),
+                exploration: Vec::new(),
+                acted: 0,
+                scores: Vec::new(),
+            });
+        }
+        self.current
+            .as_mut()
+            .ok_or_else(|| Error::config("agent", "no episode"))
+    }
+
+    /// The action to apply in `state` (length `state_dim`) towards `goal` (the task's goal
+    /// vector; empty for a task without one): an exploration action while the memory is empty,
+    /// else the first action of the plan over the selected block's model.
+    pub fn act(&mut self, state: &[f64], goal: &[f64]) -> Result<Vec<f64>> {
+        check_len("agent state", self.spec.state_dim, state.len())?;
+        check_finite("agent state", state)?;
+        check_len("agent goal", self.task.goal_dim(), goal.len())?;
+        check_finite("agent goal", goal)?;
+        let episode = self.episode;
+        self.begin_episode()?;
+        let Self {
+            current,
+            memory,
+            mpc,
+            config,
+            transform,
+            task,
+            plan_rng,
+            explore_rng,
+            spec,
+            ..
+        } = self;
+        let cur = current
+            .as_mut()
+            .ok_or_else(|| Error::config("agent", "no episode"))?;
+        let Some(selector) = &cur.selector else {
+            if cur.acted >= cur.exploration.len() {
+                cur.exploration.extend(exploration_actions(
+                    &config.exploration,
+                    spec,
+                    explore_rng,
+                )?);
+            }
+            cur.acted += 1;
+            return Ok(cur.exploration[cur.acted - 1].clone());
+        };
+        let block = selector.selected();
+        memory.mark_used(block, episode)?;
+        let model = selector.planning_model(memory, block)?;
+        let mut dynamics = WorldDynamics::new(model, transform.clone(), config.rollout_noise)?;
+        if config.offset_window > 0 {
+            dynamics.set_output_offset(&cur.offset.offset(model)?)?;
+        }
+        let u = mpc
+            .act(&mut dynamics, &**task, state, goal, plan_rng)?
+            .to_vec();
+        cur.acted += 1;
+        Ok(u)
+    }
+
+    /// Records the transition `state --action--> next_state`: every block's window (and, when
+    /// adapting, its conditioned last layer) takes it, the selection is revised, and it joins
+    /// the episode's data.
+    pub fn observe(&mut self, state: &[f64], action: &[f64], next_state: &[f64]) -> Result<()> {
+        let (p, a) = (self.spec.state_dim, self.spec.action_dim);
+        check_len("observed state", p, state.len())?;
+        check_len("observed action", a, action.len())?;
+        check_len("observed next state", p, next_state.len())?;
+        check_finite("observed state", state)?;
+        check_finite("observed action", action)?;
+        check_finite("observed next state", next_state)?;
+        let (x, y) = transition(&self.transform, state, action, next_state);
+        self.begin_episode()?;
+        let Self {
+            current, memory, ..
+        } = self;
+        let cur = current
+            .as_mut()
+            .ok_or_else(|| Error::config("agent", "no episode"))?;
+        if let Some(selector) = &mut cur.selector {
+            let scores = selector.observe(memory, &x, &y)?;
+            cur.offset.push(&x, &y);
+            cur.scores = vec![None; memory.next_id()];
+            for (id, ll) in selector.block_ids().zip(scores) {
+                cur.scores[id] = Some(ll);
+            }
+        }
+        cur.inputs.extend(x);
+        cur.targets.extend(y);
+        Ok(())
+    }
+
+    /// Ends the episode: the memory merges its transitions into the block the merge test
+    /// accepts, or inserts them as a new block (always, while the memory is empty).
+    pub fn end_episode(&mut self) -> Result<Decision> {
+        self.finish(|memory, data, episode, seed| memory.end_episode(data, episode, seed))
+    }
+
+    /// [`Agent::end_episode`] told the episode's dynamics: merge into block `same_as`, or
+    /// insert when `None` (the known-environment baseline; every test is still run and
+    /// recorded).
+    pub fn end_episode_known(&mut self, same_as: Option<usize>) -> Result<Decision> {
+        self.finish(|memory, data, episode, seed| {
+            memory.end_episode_known(data, episode, seed, same_as)
+        })
+    }
+
+    fn finish(
+        &mut self,
+        update: impl FnOnce(&mut Memory, Dataset, usize, u64) -> Result<Decision>,
+    ) -> Result<Decision> {
+        let cur = self.current.take().ok_or_else(|| {
+            Error::config(
+                "agent",
+                "end_episode with no transition observed in the episode",
+            )
+        })?;
+        let data = Dataset::new(
+            cur.inputs,
+            cur.targets,
+            self.transform.input_dim(),
+            self.spec.state_dim,
+        )?;
+        if data.rows() == 0 {
+            return Err(Error::config(
+                "agent",
+                "end_episode with no transition observed in the episode",
+            ));
+        }
+        let (episode, seed) = (self.episode, training_seed(self.config.seed, self.episode));
+        let decision = if self.memory.blocks().is_empty() {
+            let id = self.memory.insert(data, episode, seed)?;
+            Decision {
+                action: DecisionKind::Inserted,
+                block: id,
+                tests: Vec::new(),
+                reason: "the memory was empty".into(),
+            }
+        } else {
+            update(&mut self.memory, data, episode, seed)?
+        };
+        self.episode += 1;
+        Ok(decision)
+    }
+}

@@ -1,0 +1,183 @@
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::*;
+use crate::env::Env;
+use crate::env::point_mass::{PointMass, PointMassTask};
+use crate::memory::DecisionKind;
+
+/// A small model and planner: the tests check the loop, not control quality.
+fn small_config(seed: u64) -> AgentConfig {
+    let mut c = AgentConfig {
+        seed,
+        ..Default::default()
+    };
+    c.memory.model.network.hidden_width = 8;
+    c.memory.model.train.max_epochs = 40;
+    c.exploration.steps = 15;
+    if let crate::plan::PlannerSettings::Icem(s) = &mut c.mpc.planner {
+        s.population_size = 32;
+        s.num_elites = 4;
+        s.horizon = 8;
+        s.num_iterations = 2;
+    }
+    c.mpc.rollout.num_particles = 2;
+    c
+}
+
+fn point_mass_agent(seed: u64) -> (PointMass, Agent) {
+    let env = PointMass::new(Default::default()).unwrap();
+    let spec = env.spec().clone();
+    let agent = Agent::new(
+        small_config(seed),
+        &spec,
+        InputTransform::new(&spec),
+        PointMassTask::default(),
+    )
+    .unwrap();
+    (env, agent)
+}
+
+/// Runs one episode of `steps` steps towards `goal`; returns the actions.
+fn episode(env: &mut PointMass, agent: &mut Agent, steps: usize, goal: f64) -> Vec<Vec<f64>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(agent.episode() as u64);
+    let mut state = env.reset(&mut rng);
+    let mut actions = Vec::new();
+    for _ in 0..steps {
+        let u = agent.act(&state, &[goal]).unwrap();
+        let next = env.step(&u).unwrap();
+        agent.observe(&state, &u, &next).unwrap();
+        actions.push(u);
+        state = next;
+    }
+    actions
+}
+
+/// The loop from outside: the first episode explores within the bounds and is inserted, the
+/// second plans over that block (which drives and is scored every step), and the episode
+/// counter and decisions follow.
+#[test]
+fn explores_then_plans_over_the_memory() {
+    let (mut env, mut agent) = point_mass_agent(3);
+    assert_eq!(agent.selected_block(), None);
+    let explore = episode(&mut env, &mut agent, 20, 0.3);
+    assert!(explore.iter().flatten().all(|u| (-1.0..=1.0).contains(u)));
+    // Colored noise, not a constant: the exploration moves the system.
+    assert!(explore.windows(2).any(|w| w[0] != w[1]));
+    assert!(agent.scores().is_empty(), "no block scores while exploring");
+    assert_eq!(agent.transitions(), 20);
+    let first = agent.end_episode().unwrap();
+    assert_eq!(first.action, DecisionKind::Inserted);
+    assert_eq!(first.reason, "the memory was empty");
+    assert_eq!(agent.episode(), 1);
+    assert_eq!(agent.memory().blocks().len(), 1);
+    episode(&mut env, &mut agent, 5, 0.3);
+    assert_eq!(agent.selected_block(), Some(first.block));
+    assert_eq!(agent.scores().len(), 1);
+    assert!(agent.scores()[0].is_some_and(f64::is_finite));
+    let second = agent.end_episode().unwrap();
+    assert_eq!(
+        second.tests.len(),
+        1,
+        "the episode was tested against the block"
+    );
+    assert_eq!(agent.episode(), 2);
+}
+
+/// Same seed, same actions; another seed, other exploration.
+#[test]
+fn same_seed_same_actions() {
+    let run = |seed| {
+        let (mut env, mut agent) = point_mass_agent(seed);
+        let mut all = episode(&mut env, &mut agent, 15, -0.2);
+        agent.end_episode().unwrap();
+        all.extend(episode(&mut env, &mut agent, 4, -0.2));
+        all
+    };
+    let a = run(5);
+    assert_eq!(a, run(5));
+    assert_ne!(a[..15], run(6)[..15]);
+}
+
+/// Exploration maps the noise onto any action bounds.
+#[test]
+fn exploration_respects_asymmetric_bounds() {
+    let spec = EnvSpec {
+        name: "asymmetric".into(),
+        state_dim: 1,
+        action_dim: 2,
+        action_low: vec![0.0, -3.0],
+        action_high: vec![2.0, -1.0],
+        dt: 0.1,
+        angle_dims: vec![],
+    };
+    let config = ExplorationConfig {
+        steps: 50,
+        amplitude: 5.0, // saturates often, to reach both bounds
+        ..Default::default()
+    };
+    let actions = exploration_actions(&config, &spec, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+    assert_eq!(actions.len(), 50);
+    for (j, (lo, hi)) in [(0.0, 2.0), (-3.0, -1.0)].into_iter().enumerate() {
+        let col: Vec<f64> = actions.iter().map(|u| u[j]).collect();
+        assert!(col.iter().all(|v| (lo..=hi).contains(v)), "component {j}");
+        assert!(
+            col.contains(&lo) && col.contains(&hi),
+            "component {j} saturates"
+        );
+    }
+}
+
+/// Wrong lengths, non-finite values, a mismatched transform and an empty episode are errors
+/// naming what was wrong, and leave the agent usable.
+#[test]
+fn bad_input_is_an_error_naming_it() {
+    let (mut env, mut agent) = point_mass_agent(1);
+    let msg = |e: Error| e.to_string();
+    assert!(msg(agent.act(&[0.0], &[0.1]).unwrap_err()).contains("agent state"));
+    assert!(msg(agent.act(&[0.0, f64::NAN], &[0.1]).unwrap_err()).contains("agent state"));
+    assert!(msg(agent.act(&[0.0, 0.0], &[]).unwrap_err()).contains("agent goal"));
+    let e = agent.observe(&[0.0, 0.0], &[0.0, 1.0], &[0.0, 0.0]);
+    assert!(msg(e.unwrap_err()).contains("observed action"));
+    let e = agent.observe(&[0.0, 0.0], &[0.5], &[f64::INFINITY, 0.0]);
+    assert!(msg(e.unwrap_err()).contains("observed next state"));
+    assert!(msg(agent.end_episode().unwrap_err()).contains("no transition"));
+    // Still usable.
+    episode(&mut env, &mut agent, 3, 0.1);
+    assert!(agent.end_episode().is_ok());
+
+    let spec = env.spec().clone();
+    let other = EnvSpec {
+        state_dim: 3,
+        ..spec.clone()
+    };
+    let e = Agent::new(
+        small_config(0),
+        &spec,
+        InputTransform::new(&other),
+        PointMassTask::default(),
+    );
+    assert!(msg(e.err().unwrap()).contains("input transform"));
+}
+
+/// Saved and loaded, the agent keeps its blocks and numbers the next episode after them.
+#[test]
+fn save_and_load_continue_the_memory() {
+    let (mut env, mut agent) = point_mass_agent(2);
+    episode(&mut env, &mut agent, 15, 0.2);
+    agent.end_episode().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    agent.save(dir.path()).unwrap();
+    let spec = env.spec().clone();
+    let loaded = Agent::load(
+        small_config(2),
+        &spec,
+        InputTransform::new(&spec),
+        PointMassTask::default(),
+        dir.path(),
+    )
+    .unwrap();
+    assert_eq!(loaded.episode(), 1);
+    assert_eq!(loaded.memory().blocks().len(), 1);
+    assert_eq!(loaded.selected_block(), Some(0));
+}
