@@ -1,7 +1,7 @@
 //! The Rust arm against a golden MuJoCo trajectory (fixture made by `tools/mujoco_golden.py`).
 
-use mneme::env::Env;
 use mneme::env::arm::{Arm3, ArmConfig, ArmDescription};
+use mneme::env::{Env, Simulator};
 use mneme::io::{Header, parse_numeric_csv};
 
 const PARAMS: &str = include_str!("fixtures/mujoco_golden_params.json");

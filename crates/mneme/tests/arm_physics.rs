@@ -6,7 +6,7 @@ use mneme::env::arm::dynamics::ArmDynamics;
 use mneme::env::arm::pd::{JacobianPd, evaluate};
 use mneme::env::arm::reach::{ReachConfig, ReachingTask};
 use mneme::env::arm::{ActuatorNoise, Arm3, ArmConfig, ArmParams, Variant};
-use mneme::env::{Env, Task};
+use mneme::env::{Env, Simulator, Task};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

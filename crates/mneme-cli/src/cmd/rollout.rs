@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use mneme::env::Env;
 use mneme::env::arm::{Arm3, ArmConfig, Variant};
+use mneme::env::{Env, Simulator};
 use mneme::io::{Header, atomic_write, read_numeric_csv};
 
 /// Arguments of `mneme rollout`.

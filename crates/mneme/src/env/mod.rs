@@ -1,4 +1,5 @@
-//! Environments: the [`Env`] interface, the [`Task`] cost interface, the model-input transform,
+//! Environments: the [`Env`] interface (what any system provides) and the [`Simulator`] one (pure
+//! dynamics, for the oracle), the [`Task`] cost interface, the model-input transform,
 //! the 3-dof arm ([`arm`]) and a 1-D point mass for planner tests ([`point_mass`]).
 
 pub mod arm;
@@ -33,11 +34,12 @@ pub struct EnvSpec {
     pub angle_dims: Vec<usize>,
 }
 
-/// A simulated system driven one control period at a time.
+/// A system the agent controls, one control period at a time: what real hardware or a wrapped
+/// simulator can provide (reset, step, its current state and its spaces).
 ///
-/// The state is a plain `f64` vector; [`Env::transition`] is the pure, noise-free dynamics (it
-/// is what an oracle model steps), and [`Env::step`] applies it to the environment's own state,
-/// with the environment's transition noise if it has any (drawn from a stream seeded at reset).
+/// The state is a plain `f64` vector. An implementation decides what a step does (a simulator
+/// adds its transition noise, drawn from a stream seeded at reset; hardware applies the action
+/// and reads its sensors).
 ///
 /// ```
 /// use mneme::env::{Env, point_mass::PointMass};
@@ -61,22 +63,21 @@ pub trait Env {
     /// Puts the environment in a (possibly random) initial state and returns it.
     fn reset(&mut self, rng: &mut dyn RngCore) -> Vec<f64>;
 
+    /// Applies `action` for one control period and returns the new state. Out-of-bounds
+    /// actions are clipped; non-finite ones are errors.
+    fn step(&mut self, action: &[f64]) -> Result<Vec<f64>>;
+}
+
+/// A simulator whose dynamics can be queried without stepping it: what planning over the true
+/// dynamics ([`crate::plan::Oracle`]) and physics tests need, and what hardware cannot give.
+pub trait Simulator: Env {
     /// Sets the current state; errors on a wrong length or non-finite values.
     fn set_state(&mut self, state: &[f64]) -> Result<()>;
 
-    /// The pure dynamics: writes into `next` the state one control period after `state` under
-    /// `action` (held over the period). Out-of-bounds actions are clipped; non-finite ones are
-    /// errors.
+    /// The pure, noise-free dynamics: writes into `next` the state one control period after
+    /// `state` under `action` (held over the period). Out-of-bounds actions are clipped;
+    /// non-finite ones are errors.
     fn transition(&self, state: &[f64], action: &[f64], next: &mut [f64]) -> Result<()>;
-
-    /// Advances the environment by one control period and returns the new state (the default
-    /// is noise-free: [`Env::transition`] applied to the current state).
-    fn step(&mut self, action: &[f64]) -> Result<Vec<f64>> {
-        let mut next = vec![0.0; self.spec().state_dim];
-        self.transition(self.state(), action, &mut next)?;
-        self.set_state(&next)?;
-        Ok(next)
-    }
 }
 
 /// Validates an action (length, finiteness) and clips it into `[low, high]` into `out`.

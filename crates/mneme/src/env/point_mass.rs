@@ -3,7 +3,7 @@
 use rand::{Rng, RngCore};
 use serde::{Deserialize, Serialize};
 
-use super::{Env, EnvSpec, Task, clip_action};
+use super::{Env, EnvSpec, Simulator, Task, clip_action};
 use crate::error::{check_finite, check_len};
 use crate::{Error, Result};
 
@@ -100,6 +100,16 @@ impl Env for PointMass {
         self.state.to_vec()
     }
 
+    /// Noise-free: [`Simulator::transition`] from the current state.
+    fn step(&mut self, action: &[f64]) -> Result<Vec<f64>> {
+        let mut next = vec![0.0; 2];
+        self.transition(&self.state, action, &mut next)?;
+        self.state = [next[0], next[1]];
+        Ok(next)
+    }
+}
+
+impl Simulator for PointMass {
     fn set_state(&mut self, state: &[f64]) -> Result<()> {
         check_len("point_mass state", 2, state.len())?;
         check_finite("point_mass state", state)?;

@@ -1,8 +1,8 @@
-//! The batched dynamics-model interface the rollout steps, and the oracle that steps a true [`Env`].
+//! The batched dynamics-model interface the rollout steps, and the oracle that steps a true [`Simulator`].
 
 use rand::RngCore;
 
-use crate::env::Env;
+use crate::env::Simulator;
 use crate::{Error, Result};
 
 /// Caller-owned scratch memory for [`DynamicsModel::step`], one per worker thread.
@@ -93,7 +93,7 @@ pub trait DynamicsModel {
     ) -> Result<()>;
 }
 
-/// The oracle model: steps an environment's true, pure [`Env::transition`] (f64 inside, f32 at
+/// The oracle model: steps an environment's true, pure [`Simulator::transition`] (f64 inside, f32 at
 /// the interface). It is deterministic and ignores particles; it is the upper bound that every
 /// learned model is compared against.
 ///
@@ -110,7 +110,7 @@ pub struct Oracle<E> {
     action_dim: usize,
 }
 
-impl<E: Env> Oracle<E> {
+impl<E: Simulator> Oracle<E> {
     /// Wraps an environment; only its pure transition is used.
     pub fn new(env: E) -> Self {
         let spec = env.spec();
@@ -128,7 +128,7 @@ impl<E: Env> Oracle<E> {
     }
 }
 
-impl<E: Env> DynamicsModel for Oracle<E> {
+impl<E: Simulator> DynamicsModel for Oracle<E> {
     fn state_dim(&self) -> usize {
         self.state_dim
     }
@@ -172,7 +172,7 @@ impl<E: Env> DynamicsModel for Oracle<E> {
     }
 }
 
-impl<E: Env> Oracle<E> {
+impl<E: Simulator> Oracle<E> {
     /// Steps every row through the true transition.
     fn simulate(
         &self,

@@ -18,7 +18,7 @@ use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-use super::{Env, EnvSpec, clip_action};
+use super::{Env, EnvSpec, Simulator, clip_action};
 use crate::Result;
 use crate::error::{check_finite, check_len};
 use dynamics::{ArmDynamics, DOF};
@@ -263,6 +263,17 @@ impl Env for Arm3 {
         self.state.to_vec()
     }
 
+    /// One control period with the actuator noise drawn from the stream seeded at reset.
+    fn step(&mut self, action: &[f64]) -> Result<Vec<f64>> {
+        let tau = self.noisy_torques(action)?;
+        let mut next = vec![0.0; STATE_DIM];
+        self.integrate(&self.state, &tau, &mut next)?;
+        self.state.copy_from_slice(&next);
+        Ok(next)
+    }
+}
+
+impl Simulator for Arm3 {
     fn set_state(&mut self, state: &[f64]) -> Result<()> {
         check_len("arm3 state", STATE_DIM, state.len())?;
         check_finite("arm3 state", state)?;
@@ -274,14 +285,5 @@ impl Env for Arm3 {
     fn transition(&self, state: &[f64], action: &[f64], next: &mut [f64]) -> Result<()> {
         let tau = self.torques(action)?;
         self.integrate(state, &tau, next)
-    }
-
-    /// One control period with the actuator noise drawn from the stream seeded at reset.
-    fn step(&mut self, action: &[f64]) -> Result<Vec<f64>> {
-        let tau = self.noisy_torques(action)?;
-        let mut next = vec![0.0; STATE_DIM];
-        self.integrate(&self.state, &tau, &mut next)?;
-        self.state.copy_from_slice(&next);
-        Ok(next)
     }
 }
