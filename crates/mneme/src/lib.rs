@@ -16,6 +16,7 @@ pub mod env;
 pub mod error;
 pub mod experiment;
 pub mod io;
+pub(crate) mod math;
 pub mod memory;
 pub mod model;
 pub mod plan;

@@ -1,7 +1,7 @@
 //! The model-input transform: state and action to the network input x.
 
 use super::EnvSpec;
-use crate::model::math::{sin_cos, sin_cos_lanes};
+use crate::math::{sin_cos, sin_cos_lanes};
 
 /// Maps `(state, action)` to the model input `x = [cos(angles), sin(angles), other state, action]`.
 ///

@@ -9,9 +9,9 @@
 use super::config::PrecisionDiag;
 use super::gemm::{Mat, MatMut, gemm};
 use super::layout::{tri_index, tri_len};
-use super::math::{sigmoid, softplus};
 use super::network::Network;
 use super::workspace::Workspace;
+use crate::math::{sigmoid, softplus};
 
 /// What the loss includes.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -16,6 +16,37 @@ pub enum Activation {
     Relu,
 }
 
+impl Activation {
+    pub(crate) fn apply(self, x: f32) -> f32 {
+        match self {
+            Activation::Silu => crate::math::silu(x),
+            Activation::Tanh => x.tanh(),
+            Activation::Relu => x.max(0.0),
+        }
+    }
+
+    /// Derivative with respect to the pre-activation `x`.
+    pub(crate) fn derivative(self, x: f32) -> f32 {
+        match self {
+            Activation::Silu => {
+                let s = crate::math::sigmoid(x);
+                s * (1.0 + x * (1.0 - s))
+            }
+            Activation::Tanh => {
+                let t = x.tanh();
+                1.0 - t * t
+            }
+            Activation::Relu => {
+                if x > 0.0 {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+}
+
 /// How the covariance head maps its raw outputs to the diagonal of the precision factor `C(x)`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -22,8 +22,8 @@ use serde::{Deserialize, Serialize};
 use super::WorldModel;
 use super::gemm::{Kernel, dispatch};
 use super::layout::{tri_index, tri_len};
-use super::math::{SplitMix64, exp_f32, fill_standard_normals, softplus};
 use crate::env::InputTransform;
+use crate::math::{SplitMix64, exp_f32, fill_standard_normals, softplus};
 use crate::plan::{DynamicsModel, Scratch};
 use crate::{Error, Result};
 

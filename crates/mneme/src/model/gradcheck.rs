@@ -148,7 +148,7 @@ fn fast_exp_matches_std_to_f32_rounding() {
     for i in 0..=200_000 {
         let x = -87.0 + 175.0 * i as f32 / 200_000.0;
         let want = (x as f64).exp();
-        let got = super::math::exp_f32(x) as f64;
+        let got = crate::math::exp_f32(x) as f64;
         worst = worst.max(((got - want) / want).abs());
     }
     assert!(worst < 5e-7, "worst relative error {worst:e}");
@@ -160,7 +160,7 @@ fn fast_ln_matches_std_to_f32_rounding() {
     for i in 0..=200_000 {
         let x = 10f32.powf(-30.0 + 60.0 * i as f32 / 200_000.0);
         let want = (x as f64).ln();
-        let got = super::math::ln_f32(x) as f64;
+        let got = crate::math::ln_f32(x) as f64;
         worst = worst.max((got - want).abs() / want.abs().max(1.0));
     }
     assert!(worst < 5e-7, "worst error {worst:e}");

@@ -36,7 +36,6 @@ mod dynamics;
 mod eval;
 mod gemm;
 mod layout;
-pub(crate) mod math;
 mod network;
 mod norm;
 mod offset;

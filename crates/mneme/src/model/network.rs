@@ -6,9 +6,9 @@ use rand::Rng;
 use super::config::{NetworkConfig, PrecisionDiag};
 use super::gemm::{Mat, MatMut, gemm};
 use super::layout::{Layout, TensorInfo, tri_index, tri_len};
-use super::math::{exp_f32, ln_f32, softplus};
 use super::norm::Normalizer;
 use super::workspace::{Forward, Workspace};
+use crate::math::{exp_f32, ln_f32, softplus};
 use crate::{Error, Result};
 
 /// The probabilistic network `x -> (phi(x), y_hat(x) = Z^T phi(x), C(x))`, with its normaliser.

@@ -1,7 +1,7 @@
 //! Forward kinematics and the end-effector Jacobian of the planar 3-link arm.
 
 use super::dynamics::{DOF, absolute};
-use crate::model::math::sin_cos_lanes;
+use crate::math::sin_cos_lanes;
 
 /// Positions of the base, the two elbows and the end effector, in metres.
 pub fn joint_positions(lengths: &[f64; DOF], q: &[f64; DOF]) -> [[f64; 2]; DOF + 1] {

@@ -5,7 +5,7 @@
 use super::super::Network;
 use super::super::config::Activation;
 use super::super::layout::tri_len;
-use super::super::math::silu;
+use crate::math::silu;
 
 /// Layer widths are padded to a multiple of this many columns (two 8-lane or one 16-lane
 /// vector), the narrowest register block of [`dense`].

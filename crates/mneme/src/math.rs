@@ -1,6 +1,5 @@
-//! Scalar functions of the network, written so that loops over them vectorise.
-
-use super::config::Activation;
+//! Scalar kernels (the network's activations, fast exp/ln, sines and cosines, normal draws),
+//! written so that loops over them vectorise; shared by the models and the environments.
 
 /// Numerically safe softplus `ln(1 + e^x)`.
 #[inline(always)]
@@ -224,37 +223,6 @@ pub(crate) fn fill_standard_normals(bits: &mut SplitMix64, out: &mut [f32]) {
             zs[i] = r * s;
         }
         chunk.copy_from_slice(&z[..chunk.len()]);
-    }
-}
-
-impl Activation {
-    pub(crate) fn apply(self, x: f32) -> f32 {
-        match self {
-            Activation::Silu => silu(x),
-            Activation::Tanh => x.tanh(),
-            Activation::Relu => x.max(0.0),
-        }
-    }
-
-    /// Derivative with respect to the pre-activation `x`.
-    pub(crate) fn derivative(self, x: f32) -> f32 {
-        match self {
-            Activation::Silu => {
-                let s = sigmoid(x);
-                s * (1.0 + x * (1.0 - s))
-            }
-            Activation::Tanh => {
-                let t = x.tanh();
-                1.0 - t * t
-            }
-            Activation::Relu => {
-                if x > 0.0 {
-                    1.0
-                } else {
-                    0.0
-                }
-            }
-        }
     }
 }
 
