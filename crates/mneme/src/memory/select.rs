@@ -42,7 +42,7 @@ impl Selector {
             .map(|b| {
                 Ok(Lane {
                     id: b.id,
-                    scorer: b.model.window_scorer(window)?,
+                    scorer: WindowScorer::for_model(&b.model, window)?,
                     adapted: None,
                     workspace: Workspace::default(),
                 })
@@ -115,7 +115,7 @@ impl Selector {
                     // One forward pass for the window and the adaptation: the adapted model
                     // is a copy of this block's model with another last layer.
                     let (rows, y_z) = block.model.z_transition(x, y, &mut lane.workspace)?;
-                    block.model.push_window_z(&mut lane.scorer, &rows, &y_z)?;
+                    lane.scorer.push_z(&block.model, &rows, &y_z)?;
                     if let Some(m) = &mut lane.adapted {
                         m.condition_z(&rows, &y_z)?;
                     }

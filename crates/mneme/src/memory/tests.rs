@@ -152,6 +152,33 @@ fn adapting_selector_is_the_same_on_any_threads() -> Result<()> {
 /// every trial, and the joint log-likelihood ratio (mean 44.3 nats after 10 steps vs 50.2) between the right and the wrong block is
 /// smaller than the product's (the product over-counts shared epistemic error), so on this
 /// task the joint likelihood is the better-calibrated score but not the faster switch.
+/// A window of a calibrated model scores the model's joint density of the same transitions
+/// (its kappa included).
+#[test]
+fn window_scores_the_calibrated_joint_density() -> Result<()> {
+    let (mut model, _) = WorldModel::fit(&small_config().model, &flip_data(1.0, 200, 3))?;
+    model.set_calibration_scale(2.5)?;
+    let test = flip_data(1.0, 6, 4);
+    let mut window = WindowScorer::for_model(&model, 8)?;
+    let mut ws = crate::model::Workspace::default();
+    for i in 0..test.rows() {
+        let (x, y) = (
+            &test.inputs()[i * 3..(i + 1) * 3],
+            &test.targets()[i * 2..(i + 1) * 2],
+        );
+        window.push_transition(&model, x, y, &mut ws)?;
+    }
+    let (win, joint) = (
+        window.log_likelihood()?,
+        model.log_likelihood(test.inputs(), test.targets())?,
+    );
+    assert!(
+        (win - joint).abs() < 1e-6 * joint.abs().max(1.0),
+        "{win} vs {joint}"
+    );
+    Ok(())
+}
+
 #[test]
 fn joint_window_likelihood_versus_product_of_marginals() -> Result<()> {
     let mut memory = Memory::new(small_config())?;

@@ -15,6 +15,7 @@ use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
 use faer::{Accum, Mat, Par, Side};
 
 use crate::model::blr::Posterior;
+use crate::model::{Workspace, WorldModel, ZRows};
 use crate::{Error, Result};
 
 /// One transition in the window, in the model's z-scored units.
@@ -53,6 +54,36 @@ pub struct WindowScorer {
 }
 
 impl WindowScorer {
+    /// A sliding window of `capacity` transitions of `model`'s joint log-likelihood, in the
+    /// model's original units and with its calibration.
+    pub fn for_model(model: &WorldModel, capacity: usize) -> Result<Self> {
+        Self::new(
+            model.posterior(),
+            capacity,
+            -model.network().normalizer().log_jacobian(),
+            model.calibration_scale(),
+        )
+    }
+
+    /// Adds the transition `(x, y)` (model input, state displacement; original units) of
+    /// `model`, the model this window was made for.
+    pub fn push_transition(
+        &mut self,
+        model: &WorldModel,
+        x: &[f64],
+        y: &[f64],
+        ws: &mut Workspace,
+    ) -> Result<()> {
+        let (rows, y_z) = model.z_transition(x, y, ws)?;
+        self.push_z(model, &rows, &y_z)
+    }
+
+    /// [`WindowScorer::push_transition`] of a transition already through the network.
+    pub(crate) fn push_z(&mut self, model: &WorldModel, rows: &ZRows, y_z: &[f64]) -> Result<()> {
+        let (noise, residual) = model.window_terms(rows, y_z)?;
+        self.push(model.posterior(), &rows.phi, &noise, &residual)
+    }
+
     /// A scorer for windows of up to `capacity` transitions. `log_jacobian_per_row` converts a
     /// z-scored density of one row to original units (minus the sum of log target scales);
     /// `scale` is the model's calibration factor kappa (> 0): the joint covariance is kappa times

@@ -301,19 +301,6 @@ mod tests {
             (got - want).abs() < 1e-6 * want.abs().max(1.0),
             "{got} vs {want}"
         );
-        // The window scorer agrees with the joint density.
-        let mut window = scaled.window_scorer(8)?;
-        let mut ws = crate::model::Workspace::default();
-        for i in 0..test.rows() {
-            let x = &test.inputs()[i * 2..(i + 1) * 2];
-            let y = &test.targets()[i * 2..(i + 1) * 2];
-            scaled.push_window(&mut window, x, y, &mut ws)?;
-        }
-        let win = window.log_likelihood()?;
-        assert!(
-            (win - got).abs() < 1e-6 * got.abs().max(1.0),
-            "{win} vs {got}"
-        );
         // Mahalanobis statistics fall by kappa.
         let (ma, mb) = (
             base.row_mahalanobis(test.inputs(), test.targets())?,

@@ -60,6 +60,7 @@ pub use offset::OffsetEstimator;
 pub use persist::{FORMAT_NAME, FORMAT_VERSION, METADATA_FILE, WEIGHTS_FILE};
 pub use train::{Dataset, EpochStats, TrainReport, train};
 pub use workspace::{Forward, Workspace};
+pub(crate) use world::ZRows;
 pub use world::{WorldModel, WorldPredictions};
 pub use world_persist::{
     POSTERIOR_FORMAT_NAME, POSTERIOR_FORMAT_VERSION, POSTERIOR_METADATA_FILE,

@@ -5,7 +5,6 @@ use super::blr::{Batch, BlrConfig, Method, Posterior};
 use super::layout::{tri_index, tri_len};
 use super::{Dataset, ModelConfig, Network, TrainReport, Workspace};
 use crate::error::check_len;
-use crate::memory::WindowScorer;
 use crate::{Error, Result};
 
 /// Rows through the network, in the z-scored units of the Bayesian last layer (f64).
@@ -401,31 +400,10 @@ impl WorldModel {
         Ok(())
     }
 
-    /// A sliding-window scorer of this model's joint log-likelihood ([`WorldModel::push_window`]).
-    pub fn window_scorer(&self, capacity: usize) -> Result<WindowScorer> {
-        WindowScorer::new(
-            &self.posterior,
-            capacity,
-            -self.net.normalizer().log_jacobian(),
-            self.scale,
-        )
-    }
-
-    /// Adds the transition `(x, y)` (original units) to a window of this model.
-    pub fn push_window(
-        &self,
-        scorer: &mut WindowScorer,
-        x: &[f64],
-        y: &[f64],
-        ws: &mut Workspace,
-    ) -> Result<()> {
-        let (rows, y_z) = self.z_transition(x, y, ws)?;
-        self.push_window_z(scorer, &rows, &y_z)
-    }
-
     /// One transition `(x, y)` (original units) through the network: its features and noise
-    /// factors, and its z-scored target. What [`WorldModel::push_window`] and the adaptation of
-    /// a model with the same network ([`WorldModel::condition`]) both need, computed once.
+    /// factors, and its z-scored target. What a window of this model
+    /// ([`crate::memory::WindowScorer::push_transition`]) and the adaptation of a model with the
+    /// same network ([`WorldModel::condition`]) both need, computed once.
     pub(crate) fn z_transition(
         &self,
         x: &[f64],
@@ -444,20 +422,16 @@ impl WorldModel {
         Ok((rows, normalize_targets(&self.net, y)))
     }
 
-    /// [`WorldModel::push_window`] of a transition from [`WorldModel::z_transition`].
-    pub(crate) fn push_window_z(
-        &self,
-        scorer: &mut WindowScorer,
-        rows: &ZRows,
-        y_z: &[f64],
-    ) -> Result<()> {
+    /// The z-scored noise covariance and the residual under the posterior mean of a transition
+    /// from [`WorldModel::z_transition`]: what a window of this model adds.
+    pub(crate) fn window_terms(&self, rows: &ZRows, y_z: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
         let p = self.output_dim();
         let batch = Batch::new(self.net.feature_dim(), p, &rows.phi, &rows.chol)?;
         let mean = self.posterior.predict_mean(&batch)?;
         let mut noise = vec![0.0; p * p];
         batch.covariance_row(0, &mut noise);
-        let residual: Vec<f64> = y_z.iter().zip(&mean).map(|(a, b)| a - b).collect();
-        scorer.push(&self.posterior, &rows.phi, &noise, &residual)
+        let residual = y_z.iter().zip(&mean).map(|(a, b)| a - b).collect();
+        Ok((noise, residual))
     }
 }
 
