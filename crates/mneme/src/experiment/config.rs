@@ -120,7 +120,8 @@ pub enum MergeBy {
     KnownEnv,
 }
 
-/// The whole experiment.
+/// The whole experiment: the arm, its targets and the schedule, and the agent's settings
+/// ([`AgentConfig`], the same keys at the top level; [`ExperimentConfig::agent`] gathers them).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ExperimentConfig {
@@ -132,40 +133,37 @@ pub struct ExperimentConfig {
     pub arm: ArmConfig,
     /// The reaching task (targets, cost, success radius, episode length).
     pub task: ReachConfig,
-    /// Episode 0.
+    /// Episode 0 ([`AgentConfig::exploration`]).
     pub exploration: ExplorationConfig,
-    /// iCEM and rollouts.
+    /// [`AgentConfig::mpc`].
     pub mpc: MpcSettings,
-    /// What the world model samples in rollouts.
+    /// [`AgentConfig::rollout_noise`].
     pub rollout_noise: RolloutNoise,
-    /// Offset-free MPC: transitions of the episode whose mean residual under the driving
-    /// block is added to every predicted step (see [`crate::model::OffsetEstimator`]); a count
-    /// of transitions, 0 = off, default 5 (docs/EXPERIMENTS.md, "Offset-free MPC").
+    /// [`AgentConfig::offset_window`].
     pub offset_window: usize,
-    /// Adapt within each episode: every block's Bayesian last layer is conditioned, in closed
-    /// form, on the episode's transitions so far ([`crate::model::WorldModel::condition`]), and
-    /// the selected block plans with its conditioned model; selection and the memory use the
-    /// blocks as stored. Default on (docs/EXPERIMENTS.md, "In-episode adaptation").
+    /// [`AgentConfig::adapt_in_episode`].
     pub adapt_in_episode: bool,
-    /// Memory development and the models' architecture and training.
+    /// [`AgentConfig::memory`].
     pub memory: MemoryConfig,
     /// Merge decisions by the test (the method) or by the true environment (a baseline).
     pub merge_by: MergeBy,
 }
 
+// The agent's defaults are AgentConfig's: the experiment holds the same keys at its top level.
 impl Default for ExperimentConfig {
     fn default() -> Self {
+        let agent = AgentConfig::default();
         Self {
-            seed: 0,
+            seed: agent.seed,
             schedule: ScheduleConfig::default(),
             arm: ArmConfig::default(),
             task: ReachConfig::default(),
-            exploration: ExplorationConfig::default(),
-            mpc: MpcSettings::default(),
-            rollout_noise: RolloutNoise::default(),
-            offset_window: 5,
-            adapt_in_episode: true,
-            memory: MemoryConfig::default(),
+            exploration: agent.exploration,
+            mpc: agent.mpc,
+            rollout_noise: agent.rollout_noise,
+            offset_window: agent.offset_window,
+            adapt_in_episode: agent.adapt_in_episode,
+            memory: agent.memory,
             merge_by: MergeBy::default(),
         }
     }
