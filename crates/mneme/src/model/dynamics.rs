@@ -53,7 +53,7 @@ pub enum RolloutNoise {
 /// [`WorldModel`] + the environment's input transform, as a [`DynamicsModel`].
 ///
 /// ```
-/// use mneme::env::{Env, InputTransform, point_mass::PointMass};
+/// use mneme::env::{Env, InputTransform, Simulator, point_mass::PointMass};
 /// use mneme::model::{Dataset, ModelConfig, RolloutNoise, WorldDynamics, WorldModel};
 /// use mneme::plan::{DynamicsModel, Scratch};
 /// use rand::SeedableRng;

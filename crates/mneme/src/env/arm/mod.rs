@@ -26,10 +26,10 @@ use dynamics::{ArmDynamics, DOF};
 /// State dimension of the arm: (q, qdot).
 pub const STATE_DIM: usize = 2 * DOF;
 
-/// The simulated arm: [`Env`] over [`ArmConfig`].
+/// The simulated arm: [`Env`] and [`Simulator`] over [`ArmConfig`].
 ///
 /// ```
-/// use mneme::env::{Env, arm::{Arm3, ArmConfig, Variant}};
+/// use mneme::env::{Env, Simulator, arm::{Arm3, ArmConfig, Variant}};
 ///
 /// let e1 = Arm3::new(ArmConfig::default())?;
 /// let e2 = Arm3::new(ArmConfig { variant: Variant::E2, ..Default::default() })?;
