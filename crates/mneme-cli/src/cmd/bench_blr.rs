@@ -9,8 +9,9 @@ use mneme::bench::{Timing, time};
 use mneme::env::arm::{Arm3, ArmConfig};
 
 use mneme::model::blr::{Batch, BlrConfig, Method, Posterior};
-use mneme::model::{ModelConfig, RolloutNoise, WorldDynamics, WorldModel};
+use mneme::model::{ModelConfig, WorldModel};
 use mneme::plan::{DynamicsModel, Scratch};
+use mneme::plan::{RolloutNoise, WorldDynamics};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;

@@ -17,13 +17,10 @@ use mneme::bench::Timing;
 use mneme::env::arm::reach::{ReachConfig, ReachingTask};
 use mneme::env::arm::{Arm3, ArmConfig, Variant};
 use mneme::env::{Env, Task};
-use mneme::model::{
-    Dataset, GemmProbe, ModelConfig, RolloutNoise, WorldDynamics, WorldModel, gemm_gflops_1core,
-    tri_len,
-};
+use mneme::model::{Dataset, GemmProbe, ModelConfig, WorldModel, gemm_gflops_1core, tri_len};
 use mneme::plan::{
-    DynamicsModel, IcemSettings, Mpc, MpcSettings, Oracle, PlannerSettings, RolloutSettings,
-    Scratch,
+    DynamicsModel, IcemSettings, Mpc, MpcSettings, Oracle, PlannerSettings, RolloutNoise,
+    RolloutSettings, Scratch, WorldDynamics,
 };
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -5,8 +5,7 @@ use serde::{Deserialize, Serialize};
 use super::ExplorationConfig;
 use crate::Result;
 use crate::memory::MemoryConfig;
-use crate::model::RolloutNoise;
-use crate::plan::MpcSettings;
+use crate::plan::{MpcSettings, RolloutNoise};
 
 /// Settings of an [`Agent`](super::Agent).
 ///

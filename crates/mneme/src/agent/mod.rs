@@ -47,8 +47,8 @@ use rand_chacha::ChaCha8Rng;
 use crate::env::{EnvSpec, InputTransform, Task};
 use crate::error::{check_finite, check_len};
 use crate::memory::{Decision, DecisionKind, Memory, Selector};
-use crate::model::{Dataset, OffsetEstimator, WorldDynamics};
-use crate::plan::Mpc;
+use crate::model::{Dataset, OffsetEstimator};
+use crate::plan::{Mpc, WorldDynamics};
 use crate::{Error, Result};
 
 /// Random stream `k` of the agent's seed (1 and 2 are left to the caller's environment and

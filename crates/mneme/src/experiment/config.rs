@@ -9,8 +9,7 @@ pub use crate::agent::ExplorationConfig;
 use crate::env::arm::reach::ReachConfig;
 use crate::env::arm::{ArmConfig, Variant};
 use crate::memory::MemoryConfig;
-use crate::model::RolloutNoise;
-use crate::plan::MpcSettings;
+use crate::plan::{MpcSettings, RolloutNoise};
 use crate::{Error, Result};
 
 /// How the environment changes from episode to episode.

@@ -32,9 +32,8 @@ mod backward;
 pub mod blr;
 mod calibration;
 mod config;
-mod dynamics;
 mod eval;
-mod gemm;
+pub(crate) mod gemm;
 mod layout;
 mod network;
 mod norm;
@@ -47,7 +46,6 @@ mod world_persist;
 
 pub use calibration::{Calibration, CrossFit, folds, scale_from_scores};
 pub use config::{Activation, ModelConfig, NetworkConfig, PrecisionDiag, TrainConfig};
-pub use dynamics::{RolloutNoise, WorldDynamics};
 pub use eval::{
     CURVE_LEVELS, CoveragePoint, Evaluation, Predictions, chi2_quantile,
     covariance_from_precision_chol, evaluate, gaussian_nll_precision_chol, predict,

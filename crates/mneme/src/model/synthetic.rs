@@ -10,19 +10,6 @@ use super::eval::{covariance_from_precision_chol, predict};
 use super::train::{Dataset, train};
 use super::workspace::Workspace;
 
-/// The synthetic data as the transform of a 2-state, 0-action system (next state = x + y).
-pub(crate) fn synthetic_transform() -> crate::env::InputTransform {
-    crate::env::InputTransform::new(&crate::env::EnvSpec {
-        name: "synthetic".into(),
-        state_dim: 2,
-        action_dim: 0,
-        action_low: vec![],
-        action_high: vec![],
-        dt: 1.0,
-        angle_dims: vec![],
-    })
-}
-
 /// The generating model: x in [-2, 2]^2, two outputs.
 pub(crate) fn true_mean(x: &[f64]) -> [f64; 2] {
     [(1.5 * x[0]).sin() + 0.5 * x[1], 0.5 * x[0].cos() * x[1]]

@@ -104,7 +104,8 @@ fn a_warm_control_step_allocates_nothing() -> Result<()> {
 
 #[test]
 fn a_warm_world_model_step_allocates_nothing() -> Result<()> {
-    use crate::model::{ModelConfig, RolloutNoise, WorldDynamics, WorldModel};
+    use crate::model::{ModelConfig, WorldModel};
+    use crate::plan::{RolloutNoise, WorldDynamics};
     use rand::Rng;
 
     let mut cfg = ModelConfig::default();
@@ -117,7 +118,7 @@ fn a_warm_world_model_step_allocates_nothing() -> Result<()> {
     for noise in [RolloutNoise::Full, RolloutNoise::MeanOnly] {
         let mut dynamics = WorldDynamics::new(
             &model,
-            crate::model::synthetic::synthetic_transform(),
+            crate::plan::world::tests::synthetic_transform(),
             noise,
         )?;
         dynamics.begin_rollout(3, &mut rng)?;

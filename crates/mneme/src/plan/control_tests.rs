@@ -268,7 +268,8 @@ fn world_model_mpc_same_seed_same_actions_with_one_and_two_threads() -> Result<(
     use crate::env::InputTransform;
     use crate::env::arm::reach::{ReachConfig, ReachingTask};
     use crate::env::arm::{Arm3, ArmConfig};
-    use crate::model::{Dataset, ModelConfig, RolloutNoise, WorldDynamics, WorldModel};
+    use crate::model::{Dataset, ModelConfig, WorldModel};
+    use crate::plan::{RolloutNoise, WorldDynamics};
 
     let mut arm = Arm3::new(ArmConfig::default())?;
     let transform = InputTransform::new(arm.spec());

@@ -30,6 +30,7 @@ mod noise;
 mod planner;
 mod rollout;
 mod shooting;
+mod world;
 
 #[cfg(test)]
 mod alloc_tests;
@@ -48,3 +49,4 @@ pub use noise::ColoredNoise;
 pub use planner::{ActionBounds, FnObjective, NON_FINITE_COST, Objective, Planner};
 pub use rollout::{Rollout, RolloutObjective, RolloutSettings};
 pub use shooting::{RandomShooting, RandomShootingSettings};
+pub use world::{RolloutNoise, WorldDynamics};

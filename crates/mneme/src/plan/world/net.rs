@@ -2,10 +2,8 @@
 //! the rollout's layers and heads run on (hand-written: see [`dense`] for why and what it
 //! measured).
 
-use super::super::Network;
-use super::super::config::Activation;
-use super::super::layout::tri_len;
 use crate::math::silu;
+use crate::model::{Activation, Network, tri_len};
 
 /// Layer widths are padded to a multiple of this many columns (two 8-lane or one 16-lane
 /// vector), the narrowest register block of [`dense`].

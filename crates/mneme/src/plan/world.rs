@@ -11,7 +11,7 @@
 //! rows, with standard normals in bulk (vectorised Box-Muller) from one SplitMix64 stream per
 //! call seeded from the caller's `rng`, the next states written in the same pass. The input
 //! transform's and the task cost's sines and cosines are vectorised f32 polynomials too. The
-//! whole step runs compiled for AVX-512 where the CPU has it (see [`super::gemm::Kernel`]): one
+//! whole step runs compiled for AVX-512 where the CPU has it (see [`crate::model::gemm::Kernel`]): one
 //! control step of the default planner and model went from 24 to 15 ms of CPU on one core of
 //! this machine, then to about 11 ms with the vectorised sines, the closed-form diagonal, the bulk
 //! random bits and bounds-check-free noise loops.
@@ -19,12 +19,11 @@
 use rand::RngCore;
 use serde::{Deserialize, Serialize};
 
-use super::WorldModel;
-use super::gemm::{Kernel, dispatch};
-use super::layout::{tri_index, tri_len};
+use super::{DynamicsModel, Scratch};
 use crate::env::InputTransform;
 use crate::math::{SplitMix64, exp_f32, fill_standard_normals, softplus};
-use crate::plan::{DynamicsModel, Scratch};
+use crate::model::gemm::{Kernel, dispatch};
+use crate::model::{WorldModel, tri_index, tri_len};
 use crate::{Error, Result};
 
 mod net;
@@ -54,8 +53,8 @@ pub enum RolloutNoise {
 ///
 /// ```
 /// use mneme::env::{Env, InputTransform, Simulator, point_mass::PointMass};
-/// use mneme::model::{Dataset, ModelConfig, RolloutNoise, WorldDynamics, WorldModel};
-/// use mneme::plan::{DynamicsModel, Scratch};
+/// use mneme::model::{Dataset, ModelConfig, WorldModel};
+/// use mneme::plan::{DynamicsModel, RolloutNoise, Scratch, WorldDynamics};
 /// use rand::SeedableRng;
 ///
 /// let env = PointMass::new(Default::default())?;
@@ -142,7 +141,7 @@ impl<'m> WorldDynamics<'m> {
 
     /// Adds `offset` (original target units, one per state dimension) to every predicted
     /// displacement: the constant disturbance of offset-free MPC (see
-    /// [`super::OffsetEstimator`]). Replaces any earlier offset.
+    /// [`crate::model::OffsetEstimator`]). Replaces any earlier offset.
     pub fn set_output_offset(&mut self, offset: &[f64]) -> Result<()> {
         crate::error::check_len("output offset", self.y_mean.len(), offset.len())?;
         if let Some(bad) = offset.iter().find(|v| !v.is_finite()) {
@@ -597,4 +596,4 @@ fn inverse_soft_bounded(a: f32, hi: f32, e_lo: f32, e_hi: f32) -> f32 {
 }
 
 #[cfg(test)]
-mod tests;
+pub(super) mod tests;

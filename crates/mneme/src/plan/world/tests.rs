@@ -5,8 +5,22 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::*;
-use crate::model::synthetic::{sample, synthetic_transform};
+use crate::env::{EnvSpec, InputTransform};
+use crate::model::synthetic::sample;
 use crate::model::{ModelConfig, WorldModel};
+
+/// The synthetic data as the transform of a 2-state, 0-action system (next state = x + y).
+pub(crate) fn synthetic_transform() -> InputTransform {
+    InputTransform::new(&EnvSpec {
+        name: "synthetic".into(),
+        state_dim: 2,
+        action_dim: 0,
+        action_low: vec![],
+        action_high: vec![],
+        dt: 1.0,
+        angle_dims: vec![],
+    })
+}
 
 /// The synthetic data as a 2-state, 0-action system: next = x + y.
 fn fixture() -> Result<(WorldModel, InputTransform)> {
@@ -225,7 +239,7 @@ fn full_step_matches_the_network_forward_pass() -> Result<()> {
         let z_at = |i: usize, j: usize| {
             z[(i / NOISE_ROWS) * p * NOISE_ROWS + j * NOISE_ROWS + i % NOISE_ROWS]
         };
-        let mut ws = super::super::Workspace::default();
+        let mut ws = crate::model::Workspace::default();
         let f = model.network().forward(&states, &mut ws)?;
         let (d, q, m) = (f.feature_dim, tri_len(p), n / np);
         let norm = model.network().normalizer();
