@@ -1,9 +1,10 @@
 //! An agent driven by a system defined here, through the public API only: a velocity-controlled
 //! cart whose actuator polarity flips between regimes (it implements [`Env`] alone; no pure
-//! transition or state setting, as hardware could not give them).
+//! transition or state setting, as hardware could not give them), planning with the built-in
+//! goal cost.
 
 use mneme::agent::{Agent, AgentConfig};
-use mneme::env::{Env, EnvSpec, InputTransform, Task};
+use mneme::env::{Env, EnvSpec, GoalCost, InputTransform};
 use mneme::memory::DecisionKind;
 use rand::{Rng, RngCore, SeedableRng};
 
@@ -50,27 +51,6 @@ impl Env for Cart {
     }
 }
 
-/// Reach a position: cost (x - g)^2 + 0.01 u^2, success within 2 cm.
-struct Reach;
-
-impl Task for Reach {
-    fn goal_dim(&self) -> usize {
-        1
-    }
-    fn sample_goal(&self, rng: &mut dyn RngCore) -> Vec<f64> {
-        vec![rng.random_range(-0.5..=0.5)]
-    }
-    fn stage_cost(&self, state: &[f32], action: &[f32], goal: &[f32]) -> f32 {
-        (state[0] - goal[0]).powi(2) + 0.01 * action[0] * action[0]
-    }
-    fn distance(&self, state: &[f64], goal: &[f64]) -> f64 {
-        (state[0] - goal[0]).abs()
-    }
-    fn success_radius(&self) -> f64 {
-        0.02
-    }
-}
-
 /// Two regimes, three episodes each, then one more of each: the memory keeps one block per
 /// regime, and the last episode of every stay reaches its goal. (Measured on seeds 1-7 at the
 /// default merge test: every seed gave these decisions and reached in episodes 2, 5, 6 and 7;
@@ -81,14 +61,16 @@ fn a_user_system_gets_one_block_per_regime() -> mneme::Result<()> {
     config.memory.model.network.hidden_width = 16;
     config.exploration.steps = 30;
     let spec = Cart::new(1.0).spec().clone();
-    let mut agent = Agent::new(config, &spec, InputTransform::new(&spec), Reach)?;
+    // Reach x = goal: (x - g)^2 + 0.01 u^2; success within 2 cm.
+    let cost = GoalCost::new(vec![0], 0.01)?;
+    let mut agent = Agent::new(config, &spec, InputTransform::new(&spec), cost)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let schedule = [1.0, 1.0, 1.0, -1.0, -1.0, -1.0, 1.0, -1.0];
     let mut blocks_of = [Vec::new(), Vec::new()];
     let mut reached = Vec::new();
     for &sign in &schedule {
         let mut env = Cart::new(sign);
-        let goal = Reach.sample_goal(&mut rng);
+        let goal = vec![rng.random_range(-0.5..=0.5)];
         let mut state = env.reset(&mut rng);
         for _ in 0..30 {
             let u = agent.act(&state, &goal)?;
@@ -96,7 +78,7 @@ fn a_user_system_gets_one_block_per_regime() -> mneme::Result<()> {
             agent.observe(&state, &u, &next)?;
             state = next;
         }
-        reached.push(Reach.is_success(&state, &goal));
+        reached.push((state[0] - goal[0]).abs() <= 0.02);
         let d = agent.end_episode()?;
         blocks_of[usize::from(sign < 0.0)].push((d.action, d.block));
     }

@@ -44,7 +44,7 @@ use std::path::Path;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::env::{EnvSpec, InputTransform, Task};
+use crate::env::{Cost, EnvSpec, InputTransform};
 use crate::error::{check_finite, check_len};
 use crate::memory::{Decision, DecisionKind, Memory, Selector};
 use crate::model::{Dataset, OffsetEstimator};
@@ -109,7 +109,7 @@ pub struct Agent {
     config: AgentConfig,
     spec: EnvSpec,
     transform: InputTransform,
-    task: Box<dyn Task + Send + Sync>,
+    cost: Box<dyn Cost + Send + Sync>,
     memory: Memory,
     mpc: Mpc,
     plan_rng: ChaCha8Rng,
@@ -120,15 +120,17 @@ pub struct Agent {
 
 impl Agent {
     /// An agent with an empty memory for a system of `spec`'s dimensions and action bounds,
-    /// seeing `(state, action)` through `transform` and pursuing `task`.
+    /// seeing `(state, action)` through `transform` and planning to minimise `cost` (a
+    /// [`crate::env::Task`], a [`crate::env::GoalCost`], a [`crate::env::FnCost`] or any
+    /// [`Cost`]).
     pub fn new(
         config: AgentConfig,
         spec: &EnvSpec,
         transform: InputTransform,
-        task: impl Task + Send + Sync + 'static,
+        cost: impl Cost + Send + Sync + 'static,
     ) -> Result<Self> {
         let memory = Memory::new(config.memory.clone())?;
-        Self::with_memory(config, spec, transform, task, memory)
+        Self::with_memory(config, spec, transform, cost, memory)
     }
 
     /// An agent that starts from `memory` (its own settings are the memory's; the config's
@@ -138,7 +140,7 @@ impl Agent {
         mut config: AgentConfig,
         spec: &EnvSpec,
         transform: InputTransform,
-        task: impl Task + Send + Sync + 'static,
+        cost: impl Cost + Send + Sync + 'static,
         memory: Memory,
     ) -> Result<Self> {
         config.memory = memory.config().clone();
@@ -170,7 +172,7 @@ impl Agent {
             config,
             spec: spec.clone(),
             transform,
-            task: Box::new(task),
+            cost: Box::new(cost),
             memory,
             mpc,
             episode,
@@ -183,10 +185,10 @@ impl Agent {
         config: AgentConfig,
         spec: &EnvSpec,
         transform: InputTransform,
-        task: impl Task + Send + Sync + 'static,
+        cost: impl Cost + Send + Sync + 'static,
         dir: &Path,
     ) -> Result<Self> {
-        Self::with_memory(config, spec, transform, task, Memory::load(dir)?)
+        Self::with_memory(config, spec, transform, cost, Memory::load(dir)?)
     }
 
     /// Saves the memory to `dir` (the on-disk format of `mneme memory`).
@@ -267,13 +269,13 @@ impl Agent {
             .ok_or_else(|| Error::config("agent", "no episode"))
     }
 
-    /// The action to apply in `state` (length `state_dim`) towards `goal` (the task's goal
-    /// vector; empty for a task without one): an exploration action while the memory is empty,
+    /// The action to apply in `state` (length `state_dim`) towards `goal` (the cost's goal
+    /// vector; empty for a cost without one): an exploration action while the memory is empty,
     /// else the first action of the plan over the selected block's model.
     pub fn act(&mut self, state: &[f64], goal: &[f64]) -> Result<Vec<f64>> {
         check_len("agent state", self.spec.state_dim, state.len())?;
         check_finite("agent state", state)?;
-        check_len("agent goal", self.task.goal_dim(), goal.len())?;
+        check_len("agent goal", self.cost.goal_dim(), goal.len())?;
         check_finite("agent goal", goal)?;
         let episode = self.episode;
         self.begin_episode()?;
@@ -283,7 +285,7 @@ impl Agent {
             mpc,
             config,
             transform,
-            task,
+            cost,
             plan_rng,
             explore_rng,
             spec,
@@ -311,7 +313,7 @@ impl Agent {
             dynamics.set_output_offset(&cur.offset.offset(model)?)?;
         }
         let u = mpc
-            .act(&mut dynamics, &**task, state, goal, plan_rng)?
+            .act(&mut dynamics, &**cost, state, goal, plan_rng)?
             .to_vec();
         cur.acted += 1;
         Ok(u)

@@ -3,10 +3,12 @@
 //! the 3-dof arm ([`arm`]) and a 1-D point mass for planner tests ([`point_mass`]).
 
 pub mod arm;
+mod cost;
 pub mod point_mass;
 mod task;
 mod transform;
 
+pub use cost::{Cost, FnCost, GoalCost};
 pub use task::Task;
 pub use transform::InputTransform;
 

@@ -3,7 +3,7 @@
 use rand::{Rng, RngCore};
 use serde::{Deserialize, Serialize};
 
-use super::{Env, EnvSpec, Simulator, Task, clip_action};
+use super::{Cost, Env, EnvSpec, Simulator, Task, clip_action};
 use crate::error::{check_finite, check_len};
 use crate::{Error, Result};
 
@@ -154,18 +154,23 @@ impl Default for PointMassTask {
     }
 }
 
-impl Task for PointMassTask {
+impl Cost for PointMassTask {
     fn goal_dim(&self) -> usize {
         1
     }
 
+    fn add_stage_costs(&self, states: &[f32], actions: &[f32], goal: &[f32], costs: &mut [f32]) {
+        let w = self.action_weight as f32;
+        for (r, c) in costs.iter_mut().enumerate() {
+            let (e, u) = (states[2 * r] - goal[0], actions[r]);
+            *c += e * e + w * u * u;
+        }
+    }
+}
+
+impl Task for PointMassTask {
     fn sample_goal(&self, rng: &mut dyn RngCore) -> Vec<f64> {
         vec![rng.random_range(-self.goal_range..=self.goal_range)]
-    }
-
-    fn stage_cost(&self, state: &[f32], action: &[f32], goal: &[f32]) -> f32 {
-        let e = state[0] - goal[0];
-        e * e + self.action_weight as f32 * action[0] * action[0]
     }
 
     fn distance(&self, state: &[f64], goal: &[f64]) -> f64 {

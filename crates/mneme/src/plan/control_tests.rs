@@ -8,7 +8,7 @@ use rand_distr::StandardNormal;
 use super::*;
 use crate::Result;
 use crate::env::point_mass::{PointMass, PointMassParams, PointMassTask};
-use crate::env::{Env, Task};
+use crate::env::{Cost, Env, Task};
 
 fn bounds(a: usize) -> Result<ActionBounds> {
     ActionBounds::new(vec![-1.0; a], vec![1.0; a])

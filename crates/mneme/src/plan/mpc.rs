@@ -10,7 +10,7 @@ use super::planner::{ActionBounds, Planner};
 use super::rollout::{Rollout, RolloutSettings};
 use super::shooting::{RandomShooting, RandomShootingSettings};
 use crate::Result;
-use crate::env::{EnvSpec, Task};
+use crate::env::{Cost, EnvSpec};
 
 /// Which planner, with its settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -109,7 +109,7 @@ impl Mpc {
     ) -> Result<&[f64]>
     where
         M: DynamicsModel + Sync + ?Sized,
-        T: Task + Sync + ?Sized,
+        T: Cost + Sync + ?Sized,
     {
         crate::error::check_len(
             "mpc model action_dim",

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use super::model::{DynamicsModel, Scratch};
 use super::planner::Objective;
-use crate::env::Task;
+use crate::env::Cost;
 use crate::{Error, Result};
 
 /// Settings of [`Rollout`].
@@ -90,7 +90,7 @@ fn grow(v: &mut Vec<f32>, len: usize) -> &mut [f32] {
     &mut v[..len]
 }
 
-/// Rolls action sequences through a [`DynamicsModel`] and scores them with a [`Task`]: the cost of
+/// Rolls action sequences through a [`DynamicsModel`] and scores them with a [`Cost`]: the cost of
 /// a sequence is the mean over particles of the summed stage costs `c(s_{t+1}, u_t, goal)`,
 /// t = 0..H, plus `terminal_weight c(s_H, 0, goal)`.
 #[derive(Debug)]
@@ -131,7 +131,7 @@ impl Rollout {
     ) -> Result<RolloutObjective<'a, M, T>>
     where
         M: DynamicsModel + Sync + ?Sized,
-        T: Task + Sync + ?Sized,
+        T: Cost + Sync + ?Sized,
     {
         crate::error::check_len("rollout start state", model.state_dim(), start.len())?;
         crate::error::check_len("rollout goal", task.goal_dim(), goal.len())?;
@@ -158,7 +158,7 @@ pub struct RolloutObjective<'a, M: ?Sized, T: ?Sized> {
 impl<M, T> Objective for RolloutObjective<'_, M, T>
 where
     M: DynamicsModel + Sync + ?Sized,
-    T: Task + Sync + ?Sized,
+    T: Cost + Sync + ?Sized,
 {
     fn evaluate(
         &mut self,
@@ -245,7 +245,7 @@ struct Job<'a, M: ?Sized, T: ?Sized> {
     next_chunk: AtomicUsize,
 }
 
-impl<M: DynamicsModel + ?Sized, T: Task + ?Sized> Job<'_, M, T> {
+impl<M: DynamicsModel + ?Sized, T: Cost + ?Sized> Job<'_, M, T> {
     /// Runs chunks on `worker` until none is left, recording the first error.
     fn run(&self, worker: &mut Worker) {
         grow(&mut worker.out, self.n);

@@ -7,7 +7,7 @@ use rand_distr::StandardNormal;
 
 use super::*;
 use crate::Result;
-use crate::env::Task;
+use crate::env::Cost;
 use crate::env::point_mass::PointMassTask;
 
 /// x' = x + dt v, v' = v + dt g_j u (+ noise), with particle j's gain g_j = 1 + j / 2.

@@ -5,8 +5,8 @@ use serde::{Deserialize, Serialize};
 
 use super::ArmParams;
 use super::dynamics::DOF;
-use super::kinematics::{LANES, end_effector, end_effector_f32, end_effector_lanes};
-use crate::env::Task;
+use super::kinematics::{LANES, end_effector, end_effector_lanes};
+use crate::env::{Cost, Task};
 use crate::{Error, Result};
 
 /// Settings of the reaching task.
@@ -97,24 +97,13 @@ impl ReachingTask {
     }
 }
 
-impl Task for ReachingTask {
+impl Cost for ReachingTask {
     fn goal_dim(&self) -> usize {
         2
     }
 
-    fn sample_goal(&self, rng: &mut dyn RngCore) -> Vec<f64> {
-        let (lo, hi) = (self.config.radius_min, self.config.radius_max);
-        let r = (lo * lo + rng.random::<f64>() * (hi * hi - lo * lo)).sqrt();
-        let angle = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
-        vec![r * angle.cos(), r * angle.sin()]
-    }
-
-    fn stage_cost(&self, state: &[f32], action: &[f32], goal: &[f32]) -> f32 {
-        self.cost_at(end_effector_f32(&self.lengths_f32, state), action, goal)
-    }
-
-    /// [`Task::stage_cost`] of every row, bitwise, with the forward kinematics [`LANES`] rows
-    /// at a time ([`end_effector_lanes`]).
+    /// The cost of every row, with the forward kinematics [`LANES`] rows at a time
+    /// ([`end_effector_lanes`]); bitwise the row-by-row kinematics ([`end_effector_f32`]).
     fn add_stage_costs(&self, states: &[f32], actions: &[f32], goal: &[f32], costs: &mut [f32]) {
         let n = costs.len();
         if n == 0 {
@@ -135,6 +124,15 @@ impl Task for ReachingTask {
             }
         }
     }
+}
+
+impl Task for ReachingTask {
+    fn sample_goal(&self, rng: &mut dyn RngCore) -> Vec<f64> {
+        let (lo, hi) = (self.config.radius_min, self.config.radius_max);
+        let r = (lo * lo + rng.random::<f64>() * (hi * hi - lo * lo)).sqrt();
+        let angle = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+        vec![r * angle.cos(), r * angle.sin()]
+    }
 
     fn distance(&self, state: &[f64], goal: &[f64]) -> f64 {
         let q = std::array::from_fn(|i| state[i]);
@@ -149,13 +147,14 @@ impl Task for ReachingTask {
 
 #[cfg(test)]
 mod tests {
+    use super::super::kinematics::end_effector_f32;
     use super::*;
     use rand::SeedableRng;
 
     /// The batched costs (37 rows: two whole blocks and a partial one, added to what is there)
-    /// bitwise equal the row-by-row stage cost.
+    /// bitwise equal the cost of the row-by-row forward kinematics.
     #[test]
-    fn batched_costs_match_the_stage_cost() -> Result<()> {
+    fn batched_costs_match_the_row_by_row_kinematics() -> Result<()> {
         let task = ReachingTask::new(ReachConfig::default(), &ArmParams::default())?;
         let n = 37;
         let states: Vec<f32> = (0..n * 6).map(|i| (i as f32 * 0.917).sin() * 4.0).collect();
@@ -164,11 +163,8 @@ mod tests {
         let mut costs: Vec<f32> = (0..n).map(|i| i as f32).collect();
         task.add_stage_costs(&states, &actions, &goal, &mut costs);
         for i in 0..n {
-            let c = task.stage_cost(
-                &states[i * 6..(i + 1) * 6],
-                &actions[i * 3..(i + 1) * 3],
-                &goal,
-            );
+            let ee = end_effector_f32(&task.lengths_f32, &states[i * 6..(i + 1) * 6]);
+            let c = task.cost_at(ee, &actions[i * 3..(i + 1) * 3], &goal);
             assert_eq!(costs[i], i as f32 + c, "row {i}");
         }
         Ok(())
