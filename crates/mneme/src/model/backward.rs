@@ -158,7 +158,7 @@ pub(crate) fn loss_and_grad(
             }
         }
     }
-    debug_assert!(
+    assert!(
         matches!(net.config().precision_diag, PrecisionDiag::SoftBoundedLog) == bounds.is_some()
     );
 

@@ -67,7 +67,7 @@ impl ColoredNoise {
             let w = std::f64::consts::SQRT_2 * amp(n / 2);
             cols.push((0..n).map(|t| if t % 2 == 0 { w } else { -w }).collect());
         }
-        debug_assert_eq!(cols.len(), n);
+        assert_eq!(cols.len(), n);
         // The process is stationary, so every row has the same sum of squares; normalise to 1.
         let var: f64 = cols.iter().map(|c| c[0] * c[0]).sum();
         let scale = 1.0 / var.sqrt();
