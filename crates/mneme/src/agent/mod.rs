@@ -2,34 +2,7 @@
 //! the remembered dynamics, MPC over the selected model and the end-of-episode memory update,
 //! driven from outside by any system that reports its state.
 //!
-//! ```
-//! use mneme::agent::{Agent, AgentConfig};
-//! use mneme::env::point_mass::{PointMass, PointMassTask};
-//! use mneme::env::{Env, InputTransform};
-//! use rand::SeedableRng;
-//!
-//! let mut env = PointMass::new(Default::default())?;
-//! let mut config = AgentConfig::default();
-//! config.memory.model.network.hidden_width = 8; // a small model keeps the example quick
-//! config.exploration.steps = 20;
-//! let spec = env.spec().clone();
-//! let mut agent = Agent::new(config, &spec, InputTransform::new(&spec), PointMassTask::default())?;
-//! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-//! let goal = [0.3];
-//! for _episode in 0..2 {
-//!     let mut state = env.reset(&mut rng);
-//!     for _ in 0..20 {
-//!         let action = agent.act(&state, &goal)?; // explores while the memory is empty
-//!         let next = env.step(&action)?;
-//!         agent.observe(&state, &action, &next)?;
-//!         state = next;
-//!     }
-//!     let decision = agent.end_episode()?; // merge into a block or insert a new one
-//!     println!("{:?} block {}: {}", decision.action, decision.block, decision.reason);
-//! }
-//! assert!(!agent.memory().blocks().is_empty());
-//! # Ok::<(), mneme::Error>(())
-//! ```
+//! The crate documentation opens with the loop on a system of one's own.
 
 mod config;
 mod exploration;

@@ -4,7 +4,7 @@
 //! u in [-1, 1]^3, joint torques tau = P_e diag(tau_max) clip(u, -1, 1) held over each control
 //! period dt and integrated with RK4 sub-steps. Actions outside [-1, 1] are clipped; non-finite
 //! actions are errors. [`Env::step`] adds signal-dependent actuator noise ([`ActuatorNoise`]);
-//! [`Env::transition`] is the noise-free dynamics. The variant's actuation matrix P_e is what changes "behind the agent's back".
+//! [`Simulator::transition`] is the noise-free dynamics. The variant's actuation matrix P_e is what changes "behind the agent's back".
 
 pub mod dynamics;
 pub mod kinematics;
@@ -223,7 +223,7 @@ pub struct ArmDescription {
     pub damping_scale: f64,
     /// Nominal initial joint angles (rad).
     pub initial_q: [f64; DOF],
-    /// Actuator noise drawn by [`Env::step`] (not by the noise-free [`Env::transition`]);
+    /// Actuator noise drawn by [`Env::step`] (not by the noise-free [`Simulator::transition`]);
     /// absent in descriptions written before it existed, which were noise-free.
     #[serde(default)]
     pub actuator_noise: ActuatorNoise,

@@ -103,7 +103,7 @@ impl Cost for ReachingTask {
     }
 
     /// The cost of every row, with the forward kinematics [`LANES`] rows at a time
-    /// ([`end_effector_lanes`]); bitwise the row-by-row kinematics ([`end_effector_f32`]).
+    /// ([`end_effector_lanes`]); bitwise the row-by-row kinematics ([`super::kinematics::end_effector_f32`]).
     fn add_stage_costs(&self, states: &[f32], actions: &[f32], goal: &[f32], costs: &mut [f32]) {
         let n = costs.len();
         if n == 0 {
