@@ -58,6 +58,24 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
+    /// A block id that the memory does not hold (never made, or from another memory).
+    #[error("the memory has no block {id}")]
+    NoBlock {
+        /// The id asked for.
+        id: usize,
+    },
+    /// A worker thread panicked (a bug: the work it was given is lost, the caller's state is not).
+    #[error("{what}: a worker thread panicked")]
+    WorkerPanicked {
+        /// Which work.
+        what: String,
+    },
+    /// A call the object's state does not allow now, e.g. ending an episode with no transition.
+    #[error("{what}")]
+    OutOfOrder {
+        /// What was called and why it cannot run now.
+        what: String,
+    },
     /// A file exists but its content is not what mneme wrote.
     #[error("corrupt or foreign file {}: {reason}", path.display())]
     Corrupt {

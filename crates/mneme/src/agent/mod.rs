@@ -237,9 +237,9 @@ impl Agent {
                 scores: Vec::new(),
             });
         }
-        self.current
-            .as_mut()
-            .ok_or_else(|| Error::config("agent", "no episode"))
+        self.current.as_mut().ok_or_else(|| Error::OutOfOrder {
+            what: "the agent has no episode in progress".into(),
+        })
     }
 
     /// The action to apply in `state` (length `state_dim`) towards `goal` (the cost's goal
@@ -264,9 +264,9 @@ impl Agent {
             spec,
             ..
         } = self;
-        let cur = current
-            .as_mut()
-            .ok_or_else(|| Error::config("agent", "no episode"))?;
+        let cur = current.as_mut().ok_or_else(|| Error::OutOfOrder {
+            what: "the agent has no episode in progress".into(),
+        })?;
         let Some(selector) = &cur.selector else {
             if cur.acted >= cur.exploration.len() {
                 cur.exploration.extend(exploration_actions(
@@ -308,9 +308,9 @@ impl Agent {
         let Self {
             current, memory, ..
         } = self;
-        let cur = current
-            .as_mut()
-            .ok_or_else(|| Error::config("agent", "no episode"))?;
+        let cur = current.as_mut().ok_or_else(|| Error::OutOfOrder {
+            what: "the agent has no episode in progress".into(),
+        })?;
         if let Some(selector) = &mut cur.selector {
             let scores = selector.observe(memory, &x, &y)?;
             cur.offset.push(&x, &y);
@@ -343,24 +343,19 @@ impl Agent {
         &mut self,
         update: impl FnOnce(&mut Memory, Dataset, usize, u64) -> Result<Decision>,
     ) -> Result<Decision> {
-        let cur = self.current.take().ok_or_else(|| {
-            Error::config(
-                "agent",
-                "end_episode with no transition observed in the episode",
-            )
-        })?;
+        let cur = self
+            .current
+            .take()
+            .filter(|c| !c.targets.is_empty())
+            .ok_or_else(|| Error::OutOfOrder {
+                what: "end_episode with no transition observed in the episode".into(),
+            })?;
         let data = Dataset::new(
             cur.inputs,
             cur.targets,
             self.transform.input_dim(),
             self.spec.state_dim,
         )?;
-        if data.rows() == 0 {
-            return Err(Error::config(
-                "agent",
-                "end_episode with no transition observed in the episode",
-            ));
-        }
         let (episode, seed) = (self.episode, training_seed(self.config.seed, self.episode));
         let decision = if self.memory.blocks().is_empty() {
             let id = self.memory.insert(data, episode, seed)?;

@@ -141,7 +141,9 @@ fn bad_input_is_an_error_naming_it() {
     assert!(msg(e.unwrap_err()).contains("observed action"));
     let e = agent.observe(&[0.0, 0.0], &[0.5], &[f64::INFINITY, 0.0]);
     assert!(msg(e.unwrap_err()).contains("observed next state"));
-    assert!(msg(agent.end_episode().unwrap_err()).contains("no transition"));
+    let e = agent.end_episode().unwrap_err();
+    assert!(matches!(e, Error::OutOfOrder { .. }), "{e}");
+    assert!(msg(e).contains("no transition"));
     // Still usable.
     episode(&mut env, &mut agent, 3, 0.1);
     assert!(agent.end_episode().is_ok());

@@ -267,7 +267,7 @@ impl Memory {
             .blocks
             .iter_mut()
             .find(|b| b.id == id)
-            .ok_or_else(|| Error::config("memory", format!("no block {id}")))?;
+            .ok_or(Error::NoBlock { id })?;
         block.last_used_episode = Some(episode);
         self.last_used = Some(id);
         Ok(())
@@ -449,7 +449,7 @@ impl Memory {
                     .blocks
                     .iter()
                     .position(|b| b.id == target)
-                    .ok_or_else(|| Error::config("memory", format!("no block {target}")))?;
+                    .ok_or(Error::NoBlock { id: target })?;
                 let merged = Dataset::concat(&[&self.blocks[index].data, &data])?
                     .ok_or_else(|| Error::config("memory", "nothing to merge"))?;
                 let mut episodes: Vec<usize> = self.blocks[index]

@@ -62,7 +62,7 @@ impl Selector {
         for lane in &mut self.lanes {
             let block = memory
                 .block(lane.id)
-                .ok_or_else(|| Error::config("memory", format!("block {} is gone", lane.id)))?;
+                .ok_or(Error::NoBlock { id: lane.id })?;
             lane.adapted = Some(block.model.clone());
         }
         Ok(self)
@@ -97,7 +97,7 @@ impl Selector {
         memory
             .block(id)
             .map(|b| &b.model)
-            .ok_or_else(|| Error::config("memory", format!("no block {id}")))
+            .ok_or(Error::NoBlock { id })
     }
 
     /// Adds the transition `(x, y)` (model input, state displacement; original units) to every
@@ -109,9 +109,9 @@ impl Selector {
             lanes
                 .iter_mut()
                 .map(|lane| {
-                    let block = memory.block(lane.id).ok_or_else(|| {
-                        Error::config("memory", format!("block {} is gone", lane.id))
-                    })?;
+                    let block = memory
+                        .block(lane.id)
+                        .ok_or(Error::NoBlock { id: lane.id })?;
                     // One forward pass for the window and the adaptation: the adapted model
                     // is a copy of this block's model with another last layer.
                     let (rows, y_z) = block.model.z_transition(x, y, &mut lane.workspace)?;
@@ -136,7 +136,9 @@ impl Selector {
                     .into_iter()
                     .map(|h| {
                         h.join().unwrap_or_else(|_| {
-                            Err(Error::config("memory", "a selection worker panicked"))
+                            Err(Error::WorkerPanicked {
+                                what: "per-step selection".into(),
+                            })
                         })
                     })
                     .collect()

@@ -804,3 +804,13 @@ fn merge_decisions_do_not_depend_on_the_units() -> Result<()> {
     }
     Ok(())
 }
+
+/// A block id the memory does not hold is its own error, naming the id.
+#[test]
+fn unknown_block_ids_are_named() -> Result<()> {
+    let mut memory = Memory::new(small_config())?;
+    let e = memory.mark_used(3, 0).unwrap_err();
+    assert!(matches!(e, Error::NoBlock { id: 3 }), "{e}");
+    assert_eq!(e.to_string(), "the memory has no block 3");
+    Ok(())
+}
