@@ -17,7 +17,7 @@ use std::path::Path;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::env::{Cost, EnvSpec, InputTransform};
+use crate::env::{Cost, EnvSpec, InputTransform, ModelInput};
 use crate::error::{check_finite, check_len};
 use crate::memory::{Decision, DecisionKind, Memory, Selector};
 use crate::model::{Dataset, OffsetEstimator};
@@ -40,7 +40,7 @@ pub(crate) fn training_seed(seed: u64, episode: usize) -> u64 {
 
 /// Model input `x` and target `y = next - state` of one transition (original units).
 fn transition(
-    transform: &InputTransform,
+    transform: &impl ModelInput,
     state: &[f64],
     action: &[f64],
     next: &[f64],
@@ -48,7 +48,7 @@ fn transition(
     let sf: Vec<f32> = state.iter().map(|&v| v as f32).collect();
     let uf: Vec<f32> = action.iter().map(|&v| v as f32).collect();
     let mut x = vec![0.0f32; transform.input_dim()];
-    transform.apply(&sf, &uf, &mut x);
+    transform.apply_batch(&sf, &uf, &mut x);
     (
         x.iter().map(|&v| f64::from(v)).collect(),
         next.iter().zip(state).map(|(a, b)| a - b).collect(),
@@ -78,10 +78,10 @@ struct EpisodeState {
 /// [`ExplorationConfig`]); afterwards every step plans over the block whose window likelihood
 /// is highest. Transitions may also be observed without asking for an action (demonstrations,
 /// or exploration the caller drives).
-pub struct Agent {
+pub struct Agent<I = InputTransform> {
     config: AgentConfig,
     spec: EnvSpec,
-    transform: InputTransform,
+    transform: I,
     cost: Box<dyn Cost + Send + Sync>,
     memory: Memory,
     mpc: Mpc,
@@ -91,15 +91,16 @@ pub struct Agent {
     current: Option<EpisodeState>,
 }
 
-impl Agent {
+impl<I: ModelInput + Clone> Agent<I> {
     /// An agent with an empty memory for a system of `spec`'s dimensions and action bounds,
-    /// seeing `(state, action)` through `transform` and planning to minimise `cost` (a
+    /// seeing `(state, action)` through `transform` (an [`InputTransform`] or any
+    /// [`ModelInput`]) and planning to minimise `cost` (a
     /// [`crate::env::Task`], a [`crate::env::GoalCost`], a [`crate::env::FnCost`] or any
     /// [`Cost`]).
     pub fn new(
         config: AgentConfig,
         spec: &EnvSpec,
-        transform: InputTransform,
+        transform: I,
         cost: impl Cost + Send + Sync + 'static,
     ) -> Result<Self> {
         let memory = Memory::new(config.memory.clone())?;
@@ -112,7 +113,7 @@ impl Agent {
     pub fn with_memory(
         mut config: AgentConfig,
         spec: &EnvSpec,
-        transform: InputTransform,
+        transform: I,
         cost: impl Cost + Send + Sync + 'static,
         memory: Memory,
     ) -> Result<Self> {
@@ -157,7 +158,7 @@ impl Agent {
     pub fn load(
         config: AgentConfig,
         spec: &EnvSpec,
-        transform: InputTransform,
+        transform: I,
         cost: impl Cost + Send + Sync + 'static,
         dir: &Path,
     ) -> Result<Self> {

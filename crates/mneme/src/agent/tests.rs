@@ -39,7 +39,12 @@ fn point_mass_agent(seed: u64) -> (PointMass, Agent) {
 }
 
 /// Runs one episode of `steps` steps towards `goal`; returns the actions.
-fn episode(env: &mut PointMass, agent: &mut Agent, steps: usize, goal: f64) -> Vec<Vec<f64>> {
+fn episode<I: crate::env::ModelInput + Clone>(
+    env: &mut PointMass,
+    agent: &mut Agent<I>,
+    steps: usize,
+    goal: f64,
+) -> Vec<Vec<f64>> {
     let mut rng = ChaCha8Rng::seed_from_u64(agent.episode() as u64);
     let mut state = env.reset(&mut rng);
     let mut actions = Vec::new();
@@ -182,4 +187,64 @@ fn save_and_load_continue_the_memory() {
     assert_eq!(loaded.episode(), 1);
     assert_eq!(loaded.memory().blocks().len(), 1);
     assert_eq!(loaded.selected_block(), Some(0));
+}
+
+/// The model input is the user's: the same transform behind `Arc<dyn ModelInput>` (chosen at
+/// run time) gives the same actions as the concrete one, and a map of one's own drives the loop.
+#[test]
+fn any_model_input_drives_the_agent() {
+    use crate::env::ModelInput;
+    use std::sync::Arc;
+
+    let run = |agent: &mut dyn FnMut(&mut PointMass) -> Vec<Vec<f64>>| {
+        let mut env = PointMass::new(Default::default()).unwrap();
+        agent(&mut env)
+    };
+    let two_episodes = |env: &mut PointMass, agent: &mut Agent<Arc<dyn ModelInput>>| {
+        let mut all = episode(env, agent, 15, 0.2);
+        agent.end_episode().unwrap();
+        all.extend(episode(env, agent, 4, 0.2));
+        all
+    };
+    let (_, mut concrete) = point_mass_agent(4);
+    let spec = concrete.spec.clone();
+    let shared: Arc<dyn ModelInput> = Arc::new(InputTransform::new(&spec));
+    let mut dynamic = Agent::new(small_config(4), &spec, shared, PointMassTask::default()).unwrap();
+    let a = run(&mut |env| {
+        let mut all = episode(env, &mut concrete, 15, 0.2);
+        concrete.end_episode().unwrap();
+        all.extend(episode(env, &mut concrete, 4, 0.2));
+        all
+    });
+    let b = run(&mut |env| two_episodes(env, &mut dynamic));
+    assert_eq!(a, b);
+
+    /// x = [x, v, x v, u]: a feature the standard transform lacks.
+    struct WithProduct;
+    impl ModelInput for WithProduct {
+        fn state_dim(&self) -> usize {
+            2
+        }
+        fn action_dim(&self) -> usize {
+            1
+        }
+        fn input_dim(&self) -> usize {
+            4
+        }
+        fn apply_batch(&self, states: &[f32], actions: &[f32], out: &mut [f32]) {
+            for ((o, s), u) in out
+                .chunks_exact_mut(4)
+                .zip(states.chunks_exact(2))
+                .zip(actions)
+            {
+                o.copy_from_slice(&[s[0], s[1], s[0] * s[1], *u]);
+            }
+        }
+    }
+    let own_map: Arc<dyn ModelInput> = Arc::new(WithProduct);
+    let mut own = Agent::new(small_config(4), &spec, own_map, PointMassTask::default()).unwrap();
+    let mut env = PointMass::new(Default::default()).unwrap();
+    let actions = two_episodes(&mut env, &mut own);
+    assert!(actions.iter().flatten().all(|u| u.is_finite()));
+    assert_eq!(own.memory().blocks()[0].model.input_dim(), 4);
 }

@@ -10,7 +10,7 @@ mod transform;
 
 pub use cost::{Cost, FnCost, GoalCost};
 pub use task::Task;
-pub use transform::InputTransform;
+pub use transform::{InputTransform, ModelInput};
 
 use rand::RngCore;
 use serde::{Deserialize, Serialize};

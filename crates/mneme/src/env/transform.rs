@@ -1,7 +1,81 @@
-//! The model-input transform: state and action to the network input x.
+//! The model input: the map from state and action to the network input x ([`ModelInput`]), and
+//! its usual form ([`InputTransform`]: angles as cosine and sine).
+
+use std::sync::Arc;
 
 use super::EnvSpec;
 use crate::math::{sin_cos, sin_cos_lanes};
+
+/// How a world model sees `(state, action)`: the map to its input `x`, given by the user of an
+/// agent. [`InputTransform`] (angles as cosine and sine, the rest as is) is one implementation.
+/// The model's target stays the raw displacement `s' - s`.
+///
+/// ```
+/// use mneme::env::ModelInput;
+///
+/// /// x = [s, s^2, u] for a 1-D state: a user's own features.
+/// struct Squares;
+/// impl ModelInput for Squares {
+///     fn state_dim(&self) -> usize { 1 }
+///     fn action_dim(&self) -> usize { 1 }
+///     fn input_dim(&self) -> usize { 3 }
+///     fn apply_batch(&self, states: &[f32], actions: &[f32], out: &mut [f32]) {
+///         for ((o, s), u) in out.chunks_exact_mut(3).zip(states).zip(actions) {
+///             o.copy_from_slice(&[*s, s * s, *u]);
+///         }
+///     }
+/// }
+/// let mut x = [0.0f32; 6];
+/// Squares.apply_batch(&[2.0, -1.0], &[0.5, 0.0], &mut x);
+/// assert_eq!(x, [2.0, 4.0, 0.5, -1.0, 1.0, 0.0]);
+/// ```
+pub trait ModelInput: Send + Sync {
+    /// Dimension p of the state.
+    fn state_dim(&self) -> usize;
+    /// Dimension a of the action.
+    fn action_dim(&self) -> usize;
+    /// Dimension D of the model input.
+    fn input_dim(&self) -> usize;
+    /// Writes the inputs of n rows: `states` is n x p, `actions` n x a, `out` n x D, row-major.
+    /// Called once per planned step for the whole population; a row's input must not depend on
+    /// the other rows.
+    fn apply_batch(&self, states: &[f32], actions: &[f32], out: &mut [f32]);
+}
+
+impl ModelInput for InputTransform {
+    #[inline(always)]
+    fn state_dim(&self) -> usize {
+        InputTransform::state_dim(self)
+    }
+    #[inline(always)]
+    fn action_dim(&self) -> usize {
+        InputTransform::action_dim(self)
+    }
+    #[inline(always)]
+    fn input_dim(&self) -> usize {
+        InputTransform::input_dim(self)
+    }
+    #[inline(always)]
+    fn apply_batch(&self, states: &[f32], actions: &[f32], out: &mut [f32]) {
+        InputTransform::apply_batch(self, states, actions, out);
+    }
+}
+
+/// A shared map, e.g. `Arc<dyn ModelInput>` for a map chosen at run time.
+impl<T: ModelInput + ?Sized> ModelInput for Arc<T> {
+    fn state_dim(&self) -> usize {
+        (**self).state_dim()
+    }
+    fn action_dim(&self) -> usize {
+        (**self).action_dim()
+    }
+    fn input_dim(&self) -> usize {
+        (**self).input_dim()
+    }
+    fn apply_batch(&self, states: &[f32], actions: &[f32], out: &mut [f32]) {
+        (**self).apply_batch(states, actions, out);
+    }
+}
 
 /// Maps `(state, action)` to the model input `x = [cos(angles), sin(angles), other state, action]`.
 ///

@@ -20,7 +20,7 @@ use rand::RngCore;
 use serde::{Deserialize, Serialize};
 
 use super::{DynamicsModel, Scratch};
-use crate::env::InputTransform;
+use crate::env::{InputTransform, ModelInput};
 use crate::math::{SplitMix64, exp_f32, fill_standard_normals, softplus};
 use crate::model::gemm::{Kernel, dispatch};
 use crate::model::{WorldModel, tri_index, tri_len};
@@ -83,9 +83,9 @@ pub enum RolloutNoise {
 /// # Ok::<(), mneme::Error>(())
 /// ```
 #[derive(Clone, Debug)]
-pub struct WorldDynamics<'m> {
+pub struct WorldDynamics<'m, I = InputTransform> {
     model: &'m WorldModel,
-    transform: InputTransform,
+    transform: I,
     noise: RolloutNoise,
     net: RolloutNet,
     /// Per-particle fused heads `[B^(k) | W_c | 0]`: `(k_in + 1) x cols` each, bias row last.
@@ -99,14 +99,10 @@ pub struct WorldDynamics<'m> {
     noise_scale: f32,
 }
 
-impl<'m> WorldDynamics<'m> {
+impl<'m, I: ModelInput> WorldDynamics<'m, I> {
     /// Wraps `model`; `transform` maps (state, action) to the model input and must match its
     /// input and output dimensions.
-    pub fn new(
-        model: &'m WorldModel,
-        transform: InputTransform,
-        noise: RolloutNoise,
-    ) -> Result<Self> {
+    pub fn new(model: &'m WorldModel, transform: I, noise: RolloutNoise) -> Result<Self> {
         crate::error::check_len(
             "model input dimension",
             transform.input_dim(),
@@ -188,7 +184,7 @@ impl<'m> WorldDynamics<'m> {
     }
 }
 
-impl DynamicsModel for WorldDynamics<'_> {
+impl<I: ModelInput> DynamicsModel for WorldDynamics<'_, I> {
     fn state_dim(&self) -> usize {
         self.transform.state_dim()
     }
@@ -246,7 +242,7 @@ impl DynamicsModel for WorldDynamics<'_> {
     }
 }
 
-impl WorldDynamics<'_> {
+impl<I: ModelInput> WorldDynamics<'_, I> {
     /// [`DynamicsModel::step`], timing its parts when `times` is given: adds the seconds spent
     /// in the input transform and feature map, in the heads, and in the noise and the output to
     /// `times[0]`, `[1]`, `[2]`. Runs compiled for AVX-512 where the CPU has it.
@@ -450,8 +446,8 @@ fn all_finite(v: &[f32]) -> bool {
 }
 
 /// The arguments of one [`WorldDynamics::step_timed`], as a [`Kernel`].
-struct StepKernel<'a, 'm> {
-    dynamics: &'a WorldDynamics<'m>,
+struct StepKernel<'a, 'm, I> {
+    dynamics: &'a WorldDynamics<'m, I>,
     states: &'a [f32],
     actions: &'a [f32],
     num_particles: usize,
@@ -461,7 +457,7 @@ struct StepKernel<'a, 'm> {
     times: Option<&'a mut [f64; 3]>,
 }
 
-impl Kernel for StepKernel<'_, '_> {
+impl<I: ModelInput> Kernel for StepKernel<'_, '_, I> {
     type Output = Result<()>;
 
     #[inline(always)]
@@ -478,7 +474,7 @@ impl Kernel for StepKernel<'_, '_> {
     }
 }
 
-impl WorldDynamics<'_> {
+impl<I: ModelInput> WorldDynamics<'_, I> {
     /// Writes into `next` the next states from `states` and the p mean outputs of each row of
     /// `out` plus the aleatoric noise `e = C^-T z` (rows of `out` are `cols` long: the means,
     /// then the raw packed lower factor C of the precision, whose diagonal gets the network's
