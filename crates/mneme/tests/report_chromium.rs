@@ -4,7 +4,7 @@
 //! Needs a `chromium` binary (Debian package `chromium`, installed by `.ci/run`); set
 //! `MNEME_CHROMIUM` to use another one. Without one the tests print `SKIPPED: chromium not
 //! installed` and pass.
-
+#![cfg(feature = "report")]
 #![allow(clippy::expect_used, clippy::unwrap_used)] // tests fail by panicking
 
 use std::io::{Read, Write};

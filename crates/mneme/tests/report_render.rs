@@ -1,6 +1,6 @@
 //! The figure and the HTML report rendered from a synthetic run: panels, legend, page content,
 //! self-containment, and the PNG.
-
+#![cfg(feature = "report")]
 #![allow(clippy::expect_used, clippy::unwrap_used)] // tests fail by panicking
 
 use mneme::report::{

@@ -7,7 +7,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 use super::config::ExperimentConfig;
 use super::runner::RunOutput;
 use crate::io::atomic_write;
-use crate::report::{render, save_run};
+use crate::report::save_run;
 use crate::{Error, Result};
 
 /// File name of the resolved configuration inside a run folder.
@@ -53,7 +53,8 @@ pub fn default_run_dir(root: &Path, seed: u64) -> PathBuf {
 }
 
 /// Creates `dir` (which must not exist yet: a run never overwrites another) and writes the
-/// resolved config, `steps.csv`, `summary.json`, the memory, the figure and the report into it.
+/// resolved config, `steps.csv`, `summary.json`, the memory, and (with the `report` feature)
+/// the figure and the report into it.
 pub fn write_run_folder(dir: &Path, config: &ExperimentConfig, output: &RunOutput) -> Result<()> {
     if dir.exists() {
         return Err(Error::io(
@@ -71,7 +72,9 @@ pub fn write_run_folder(dir: &Path, config: &ExperimentConfig, output: &RunOutpu
     atomic_write(&dir.join(CONFIG_FILE), config.to_toml()?.as_bytes())?;
     save_run(dir, &output.record)?;
     output.memory.save(&dir.join(MEMORY_DIR))?;
-    render(&output.record, dir).map(|_| ())
+    #[cfg(feature = "report")]
+    crate::report::render(&output.record, dir)?;
+    Ok(())
 }
 
 #[cfg(test)]

@@ -268,6 +268,69 @@ pub fn likelihood_chart(
     Some(s)
 }
 
+/// Side of a reliability diagram, SVG units.
+const DIAGRAM: f64 = 220.0;
+
+/// A reliability diagram of one environment (inline SVG): observed against nominal coverage on
+/// its later episodes, the joint ellipsoid (solid) and the marginal intervals (dashed), for the
+/// uncalibrated predictive (grey) and the configured calibration (`colour`); the diagonal is a
+/// calibrated predictive. `None` without later episodes.
+pub fn reliability_svg(
+    env: &super::calibration::EnvCalibration,
+    configured: crate::model::Calibration,
+    colour: &str,
+) -> Option<String> {
+    let pick = |m: crate::model::Calibration| env.methods.iter().find(|e| e.method == m);
+    let raw = pick(crate::model::Calibration::None)?.later.as_ref()?;
+    let cal = pick(configured).and_then(|m| m.later.as_ref());
+    let (left, top, side) = (34.0, 22.0, DIAGRAM - 46.0);
+    let at = |level: f64, observed: f64| {
+        format!(
+            "{},{}",
+            px(left + side * level),
+            px(top + side * (1.0 - observed))
+        )
+    };
+    let mut s = String::new();
+    let _ = write!(
+        s,
+        r##"<svg class="reliability" data-env="{}" width="{DIAGRAM}" height="{DIAGRAM}" viewBox="0 0 {DIAGRAM} {DIAGRAM}" font-family="{FONT_FAMILY}, sans-serif" font-size="10"><rect x="0" y="0" width="{DIAGRAM}" height="{DIAGRAM}" fill="#fff" stroke="#ddd"/><rect x="{left}" y="{top}" width="{side}" height="{side}" fill="none" stroke="#ccc"/><path d="M{} L{}" stroke="#999" stroke-dasharray="2 2"/><text x="8" y="14" font-size="11" fill="#222">{} · later episodes</text>"##,
+        escape(&env.env),
+        at(0.0, 0.0),
+        at(1.0, 1.0),
+        escape(&env.env)
+    );
+    let mut line = |e: &crate::model::Evaluation, stroke: &str| {
+        for (joint, dash) in [(true, ""), (false, r#" stroke-dasharray="4 3""#)] {
+            let points: Vec<String> = e
+                .calibration_curve
+                .iter()
+                .map(|c| at(c.level, if joint { c.joint } else { c.marginal }))
+                .collect();
+            let _ = write!(
+                s,
+                r#"<polyline fill="none" stroke="{stroke}" stroke-width="1.5"{dash} points="{}"/>"#,
+                points.join(" ")
+            );
+        }
+    };
+    line(raw, "#aaa");
+    if let Some(cal) = cal {
+        line(cal, colour);
+    }
+    let _ = write!(
+        s,
+        r##"<text x="{left}" y="{}" fill="#555">0</text><text x="{}" y="{}" text-anchor="end" fill="#555">nominal 1</text><text x="{}" y="{}" text-anchor="end" fill="#555">1</text></svg>"##,
+        px(DIAGRAM - 8.0),
+        px(left + side),
+        px(DIAGRAM - 8.0),
+        px(left - 4.0),
+        px(top + 8.0),
+    );
+    s.push('\n');
+    Some(s)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -227,8 +227,7 @@ fn calibration(h: &mut String, run: &RunData) {
     );
     h.push_str("<div class=\"charts\">\n");
     for env in &study.envs {
-        if let Some(svg) =
-            super::calibration::reliability_svg(env, study.configured.shown(), "#0b57d0")
+        if let Some(svg) = super::charts::reliability_svg(env, study.configured.shown(), "#0b57d0")
         {
             h.push_str(&svg);
         }
