@@ -17,7 +17,9 @@ use std::path::Path;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::env::{Cost, EnvSpec, InputTransform, ModelInput};
+use std::sync::Arc;
+
+use crate::env::{Cost, EnvSpec, ModelInput};
 use crate::error::{check_finite, check_len};
 use crate::memory::{Decision, DecisionKind, Memory, Selector};
 use crate::model::{Dataset, OffsetEstimator};
@@ -40,7 +42,7 @@ pub(crate) fn training_seed(seed: u64, episode: usize) -> u64 {
 
 /// Model input `x` and target `y = next - state` of one transition (original units).
 fn transition(
-    transform: &impl ModelInput,
+    transform: &dyn ModelInput,
     state: &[f64],
     action: &[f64],
     next: &[f64],
@@ -78,10 +80,10 @@ struct EpisodeState {
 /// [`ExplorationConfig`]); afterwards every step plans over the block whose window likelihood
 /// is highest. Transitions may also be observed without asking for an action (demonstrations,
 /// or exploration the caller drives).
-pub struct Agent<I = InputTransform> {
+pub struct Agent {
     config: AgentConfig,
     spec: EnvSpec,
-    transform: I,
+    transform: Arc<dyn ModelInput>,
     cost: Box<dyn Cost + Send + Sync>,
     memory: Memory,
     mpc: Mpc,
@@ -91,16 +93,16 @@ pub struct Agent<I = InputTransform> {
     current: Option<EpisodeState>,
 }
 
-impl<I: ModelInput + Clone> Agent<I> {
+impl Agent {
     /// An agent with an empty memory for a system of `spec`'s dimensions and action bounds,
-    /// seeing `(state, action)` through `transform` (an [`InputTransform`] or any
+    /// seeing `(state, action)` through `transform` (an [`crate::env::InputTransform`] or any
     /// [`ModelInput`]) and planning to minimise `cost` (a
     /// [`crate::env::Task`], a [`crate::env::GoalCost`], a [`crate::env::FnCost`] or any
     /// [`Cost`]).
     pub fn new(
         config: AgentConfig,
         spec: &EnvSpec,
-        transform: I,
+        transform: impl ModelInput + 'static,
         cost: impl Cost + Send + Sync + 'static,
     ) -> Result<Self> {
         let memory = Memory::new(config.memory.clone())?;
@@ -113,7 +115,7 @@ impl<I: ModelInput + Clone> Agent<I> {
     pub fn with_memory(
         mut config: AgentConfig,
         spec: &EnvSpec,
-        transform: I,
+        transform: impl ModelInput + 'static,
         cost: impl Cost + Send + Sync + 'static,
         memory: Memory,
     ) -> Result<Self> {
@@ -145,7 +147,7 @@ impl<I: ModelInput + Clone> Agent<I> {
             explore_rng: stream(config.seed, 4),
             config,
             spec: spec.clone(),
-            transform,
+            transform: Arc::new(transform),
             cost: Box::new(cost),
             memory,
             mpc,
@@ -158,7 +160,7 @@ impl<I: ModelInput + Clone> Agent<I> {
     pub fn load(
         config: AgentConfig,
         spec: &EnvSpec,
-        transform: I,
+        transform: impl ModelInput + 'static,
         cost: impl Cost + Send + Sync + 'static,
         dir: &Path,
     ) -> Result<Self> {
@@ -282,7 +284,8 @@ impl<I: ModelInput + Clone> Agent<I> {
         let block = selector.selected();
         memory.mark_used(block, episode)?;
         let model = selector.planning_model(memory, block)?;
-        let mut dynamics = WorldDynamics::new(model, transform.clone(), config.rollout_noise)?;
+        let mut dynamics =
+            WorldDynamics::with_shared(model, Arc::clone(transform), config.rollout_noise)?;
         if config.offset_window > 0 {
             dynamics.set_output_offset(&cur.offset.offset(model)?)?;
         }
@@ -304,7 +307,7 @@ impl<I: ModelInput + Clone> Agent<I> {
         check_finite("observed state", state)?;
         check_finite("observed action", action)?;
         check_finite("observed next state", next_state)?;
-        let (x, y) = transition(&self.transform, state, action, next_state);
+        let (x, y) = transition(&*self.transform, state, action, next_state);
         self.begin_episode()?;
         let Self {
             current, memory, ..

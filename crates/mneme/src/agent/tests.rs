@@ -2,8 +2,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::*;
-use crate::env::Env;
 use crate::env::point_mass::{PointMass, PointMassTask};
+use crate::env::{Env, InputTransform};
 use crate::memory::DecisionKind;
 
 /// A small model and planner: the tests check the loop, not control quality.
@@ -39,12 +39,7 @@ fn point_mass_agent(seed: u64) -> (PointMass, Agent) {
 }
 
 /// Runs one episode of `steps` steps towards `goal`; returns the actions.
-fn episode<I: crate::env::ModelInput + Clone>(
-    env: &mut PointMass,
-    agent: &mut Agent<I>,
-    steps: usize,
-    goal: f64,
-) -> Vec<Vec<f64>> {
+fn episode(env: &mut PointMass, agent: &mut Agent, steps: usize, goal: f64) -> Vec<Vec<f64>> {
     let mut rng = ChaCha8Rng::seed_from_u64(agent.episode() as u64);
     let mut state = env.reset(&mut rng);
     let mut actions = Vec::new();
@@ -200,7 +195,7 @@ fn any_model_input_drives_the_agent() {
         let mut env = PointMass::new(Default::default()).unwrap();
         agent(&mut env)
     };
-    let two_episodes = |env: &mut PointMass, agent: &mut Agent<Arc<dyn ModelInput>>| {
+    let two_episodes = |env: &mut PointMass, agent: &mut Agent| {
         let mut all = episode(env, agent, 15, 0.2);
         agent.end_episode().unwrap();
         all.extend(episode(env, agent, 4, 0.2));

@@ -20,7 +20,9 @@ use rand::RngCore;
 use serde::{Deserialize, Serialize};
 
 use super::{DynamicsModel, Scratch};
-use crate::env::{InputTransform, ModelInput};
+use std::sync::Arc;
+
+use crate::env::ModelInput;
 use crate::math::{SplitMix64, exp_f32, fill_standard_normals, softplus};
 use crate::model::gemm::{Kernel, dispatch};
 use crate::model::{WorldModel, tri_index, tri_len};
@@ -82,10 +84,13 @@ pub enum RolloutNoise {
 /// assert_eq!(next[0..2], next[2..4]); // mean-only: both particles agree
 /// # Ok::<(), mneme::Error>(())
 /// ```
-#[derive(Clone, Debug)]
-pub struct WorldDynamics<'m, I = InputTransform> {
+#[derive(Clone)]
+pub struct WorldDynamics<'m> {
     model: &'m WorldModel,
-    transform: I,
+    /// The model-input map, shared: the rollout's hot loop is compiled here, not in the caller
+    /// (a map generic over the caller's type was compiled with the caller's optimisation level;
+    /// unoptimised, the arm's control-step benchmark test took 90 s instead of 5).
+    transform: Arc<dyn ModelInput>,
     noise: RolloutNoise,
     net: RolloutNet,
     /// Per-particle fused heads `[B^(k) | W_c | 0]`: `(k_in + 1) x cols` each, bias row last.
@@ -99,10 +104,24 @@ pub struct WorldDynamics<'m, I = InputTransform> {
     noise_scale: f32,
 }
 
-impl<'m, I: ModelInput> WorldDynamics<'m, I> {
-    /// Wraps `model`; `transform` maps (state, action) to the model input and must match its
-    /// input and output dimensions.
-    pub fn new(model: &'m WorldModel, transform: I, noise: RolloutNoise) -> Result<Self> {
+impl<'m> WorldDynamics<'m> {
+    /// Wraps `model`; `transform` (an [`crate::env::InputTransform`] or any [`ModelInput`]) maps
+    /// (state, action) to the model input and must match its input and output dimensions.
+    pub fn new(
+        model: &'m WorldModel,
+        transform: impl ModelInput + 'static,
+        noise: RolloutNoise,
+    ) -> Result<Self> {
+        Self::with_shared(model, Arc::new(transform), noise)
+    }
+
+    /// [`WorldDynamics::new`] with a map already shared (no allocation: what an agent does at
+    /// every control step).
+    pub fn with_shared(
+        model: &'m WorldModel,
+        transform: Arc<dyn ModelInput>,
+        noise: RolloutNoise,
+    ) -> Result<Self> {
         crate::error::check_len(
             "model input dimension",
             transform.input_dim(),
@@ -184,7 +203,7 @@ impl<'m, I: ModelInput> WorldDynamics<'m, I> {
     }
 }
 
-impl<I: ModelInput> DynamicsModel for WorldDynamics<'_, I> {
+impl DynamicsModel for WorldDynamics<'_> {
     fn state_dim(&self) -> usize {
         self.transform.state_dim()
     }
@@ -242,7 +261,7 @@ impl<I: ModelInput> DynamicsModel for WorldDynamics<'_, I> {
     }
 }
 
-impl<I: ModelInput> WorldDynamics<'_, I> {
+impl WorldDynamics<'_> {
     /// [`DynamicsModel::step`], timing its parts when `times` is given: adds the seconds spent
     /// in the input transform and feature map, in the heads, and in the noise and the output to
     /// `times[0]`, `[1]`, `[2]`. Runs compiled for AVX-512 where the CPU has it.
@@ -446,8 +465,8 @@ fn all_finite(v: &[f32]) -> bool {
 }
 
 /// The arguments of one [`WorldDynamics::step_timed`], as a [`Kernel`].
-struct StepKernel<'a, 'm, I> {
-    dynamics: &'a WorldDynamics<'m, I>,
+struct StepKernel<'a, 'm> {
+    dynamics: &'a WorldDynamics<'m>,
     states: &'a [f32],
     actions: &'a [f32],
     num_particles: usize,
@@ -457,7 +476,7 @@ struct StepKernel<'a, 'm, I> {
     times: Option<&'a mut [f64; 3]>,
 }
 
-impl<I: ModelInput> Kernel for StepKernel<'_, '_, I> {
+impl Kernel for StepKernel<'_, '_> {
     type Output = Result<()>;
 
     #[inline(always)]
@@ -474,7 +493,7 @@ impl<I: ModelInput> Kernel for StepKernel<'_, '_, I> {
     }
 }
 
-impl<I: ModelInput> WorldDynamics<'_, I> {
+impl WorldDynamics<'_> {
     /// Writes into `next` the next states from `states` and the p mean outputs of each row of
     /// `out` plus the aleatoric noise `e = C^-T z` (rows of `out` are `cols` long: the means,
     /// then the raw packed lower factor C of the precision, whose diagonal gets the network's
