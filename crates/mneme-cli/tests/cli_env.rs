@@ -164,3 +164,34 @@ fn rollout_rejects_bad_files_naming_the_line() -> anyhow::Result<()> {
     assert!(stderr(&bad_q0).contains("three comma-separated"));
     Ok(())
 }
+
+/// Output into a pipe whose reader has gone (`mneme ... | head`) ends the command quietly:
+/// success, no panic message.
+#[test]
+fn output_to_a_closed_pipe_ends_quietly() {
+    use std::process::Stdio;
+    for args in [&["env", "show", "--json"][..], &["env", "show"][..]] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_mneme"))
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("the mneme binary runs");
+        drop(child.stdout.take()); // the reader goes before anything is written
+        let out = child.wait_with_output().expect("it ends");
+        let err = stderr(&out);
+        assert!(out.status.success(), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}
+
+/// An error names its cause once (it was "No such file or directory (os error 2): No such
+/// file or directory (os error 2)").
+#[test]
+fn a_missing_file_is_named_once() {
+    let out = mneme(&["memory", "inspect", "/nonexistent/mneme-memory"]);
+    assert!(!out.status.success());
+    let err = stderr(&out);
+    assert!(err.contains("/nonexistent/mneme-memory"), "{err}");
+    assert_eq!(err.matches("os error 2").count(), 1, "{err}");
+}

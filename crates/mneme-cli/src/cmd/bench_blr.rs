@@ -290,32 +290,36 @@ pub fn run(json: bool) -> anyhow::Result<()> {
         sampling_step: bench_step()?,
     };
     if json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?)?;
         return Ok(());
     }
-    println!("posterior build (Posterior::fit, evidence-maximised alpha), p = {P}:");
-    println!("      n     d   median ms      p95 ms  samples");
+    outln!("posterior build (Posterior::fit, evidence-maximised alpha), p = {P}:")?;
+    outln!("      n     d   median ms      p95 ms  samples")?;
     for r in &report.posterior_fit {
-        println!(
+        outln!(
             "  {:>5} {:>5} {:>11.2} {:>11.2} {:>8}",
-            r.n, r.d, r.timing_ms.median, r.timing_ms.p95, r.timing_ms.samples
-        );
+            r.n,
+            r.d,
+            r.timing_ms.median,
+            r.timing_ms.p95,
+            r.timing_ms.samples
+        )?;
     }
-    println!("joint window log-likelihood, d = 65, p = {P} (median / p95 ms):");
-    println!("      W        direct      woodbury   incremental step");
+    outln!("joint window log-likelihood, d = 65, p = {P} (median / p95 ms):")?;
+    outln!("      W        direct      woodbury   incremental step")?;
     for r in &report.window_log_likelihood {
         let f = |t: &Timing| format!("{:.3}/{:.3}", t.median, t.p95);
-        println!(
+        outln!(
             "  {:>5} {:>13} {:>13} {:>18}",
             r.window,
             f(&r.direct_ms),
             f(&r.woodbury_ms),
             f(&r.incremental_step_ms)
-        );
+        )?;
     }
-    println!("batched sampling step (WorldDynamics::step, default 3x64 network, D = 12, p = 6):");
+    outln!("batched sampling step (WorldDynamics::step, default 3x64 network, D = 12, p = 6):")?;
     for r in &report.sampling_step {
-        println!(
+        outln!(
             "  {:<13} {} particles x {} rows: median {:.3} ms (p95 {:.3}), {:.0} rows/s (mean over repeats {:.0})",
             format!("{:?}", r.noise),
             r.particles,
@@ -324,7 +328,7 @@ pub fn run(json: bool) -> anyhow::Result<()> {
             r.timing_ms.p95,
             r.rows_per_s_median,
             r.rows_per_s_mean
-        );
+        )?;
     }
     Ok(())
 }

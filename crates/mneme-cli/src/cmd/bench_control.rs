@@ -591,16 +591,16 @@ pub fn run(args: &ControlArgs, json: bool) -> anyhow::Result<()> {
         report
     };
     if json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?)?;
         return Ok(());
     }
-    print_table(&report);
+    print_table(&report)?;
     Ok(())
 }
 
-fn print_table(r: &Report) {
+fn print_table(r: &Report) -> std::io::Result<()> {
     let s = &r.settings;
-    println!(
+    outln!(
         "world model {}x{} (D = {}, p = {}), {} rows/control step; single-core GEMM {:.1} GFLOP/s \
          at the rollout's shapes, {:.1} peak",
         s.hidden_layers,
@@ -610,40 +610,45 @@ fn print_table(r: &Report) {
         r.rows_per_control_step,
         r.gemm_gflops_1core,
         r.gemm_gflops_1core_peak
-    );
+    )?;
     for (name, t) in [
         ("1 thread", &r.control_step_ms_1thread),
         ("default threads", &r.control_step_ms),
     ] {
-        println!(
+        outln!(
             "  control step, {name:<16}: median {:>7.2} ms, p95 {:>7.2} ms",
-            t.median, t.p95
-        );
+            t.median,
+            t.p95
+        )?;
     }
-    println!(
+    outln!(
         "  rollout {:.0} rows/s (1 thread) x {:.0} flop/row = {:.1}% of the GEMM rate ({:.1}% of \
          the peak)",
         r.rollout_rows_per_s,
         r.flop_per_row_step,
         100.0 * r.rollout_fraction_of_gemm,
         100.0 * r.rollout_fraction_of_gemm_peak
-    );
+    )?;
     let p = &r.profile_1thread;
-    println!(
+    outln!(
         "  1-thread split (ms): features {:.2}, heads {:.2}, noise+output {:.2}, planner+rest {:.2}",
-        p.features_ms, p.heads_ms, p.noise_and_output_ms, p.planner_and_rest_ms
-    );
+        p.features_ms,
+        p.heads_ms,
+        p.noise_and_output_ms,
+        p.planner_and_rest_ms
+    )?;
     if let Some(d) = &r.oracle_details {
         for (v, row) in d {
-            println!(
+            outln!(
                 "  oracle {v}: {}/{} reached ({:.1}%), median time {:?} s",
                 row.successes,
                 row.targets,
                 100.0 * row.success_rate,
                 row.median_time_s
-            );
+            )?;
         }
     }
+    Ok(())
 }
 
 #[cfg(test)]

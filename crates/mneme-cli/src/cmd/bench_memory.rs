@@ -203,16 +203,17 @@ pub fn run(json: bool) -> anyhow::Result<()> {
         chi_square: bench_chi_square()?,
     };
     if json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?)?;
         return Ok(());
     }
-    println!(
+    outln!(
         "per-step selection (Selector::observe), {}x{} network, D = {INPUT_DIM}, p = {OUTPUT_DIM} (ms):",
-        report.hidden_layers, report.hidden_width
-    );
-    println!("      W  blocks  t<=W median    p95   t>W median    p95   per block");
+        report.hidden_layers,
+        report.hidden_width
+    )?;
+    outln!("      W  blocks  t<=W median    p95   t>W median    p95   per block")?;
     for r in &report.selection {
-        println!(
+        outln!(
             "  {:>5} {:>7} {:>12.3} {:>6.3} {:>12.3} {:>6.3} {:>11.4}",
             r.window,
             r.blocks,
@@ -221,34 +222,36 @@ pub fn run(json: bool) -> anyhow::Result<()> {
             r.full_ms.median,
             r.full_ms.p95,
             r.per_block_ms
-        );
+        )?;
     }
     let a = &report.adaptation_ms_per_block;
-    println!(
+    outln!(
         "in-episode adaptation (WorldModel::condition, one transition), per block: median {:.3} \
          ms, p95 {:.3} ms",
-        a.median, a.p95
-    );
+        a.median,
+        a.p95
+    )?;
     for (name, t) in [
         ("1 thread", &report.step_ms_4_blocks_1thread),
         ("default threads", &report.step_ms_4_blocks_default_threads),
     ] {
-        println!(
+        outln!(
             "per-step memory work at the defaults (4 blocks, W = 100, adaptation), {name}: \
              median {:.3} ms, p95 {:.3} ms",
-            t.median, t.p95
-        );
+            t.median,
+            t.p95
+        )?;
     }
-    println!("end-of-episode chi^2 test (chi_square_test, both directions), n per block (ms):");
+    outln!("end-of-episode chi^2 test (chi_square_test, both directions), n per block (ms):")?;
     for r in &report.chi_square {
-        println!(
+        outln!(
             "  n = {:>5} {:<15} median {:>9.2}  p95 {:>9.2}  ({} samples)",
             r.n,
             format!("{:?}", r.test),
             r.timing_ms.median,
             r.timing_ms.p95,
             r.timing_ms.samples
-        );
+        )?;
     }
     Ok(())
 }

@@ -141,30 +141,35 @@ pub fn run(json: bool) -> anyhow::Result<()> {
         inference,
     };
     if json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?)?;
         return Ok(());
     }
-    println!(
+    outln!(
         "network {}x{} SiLU, D = {INPUT_DIM}, p = {OUTPUT_DIM}; single-core GEMM peak {:.1} GFLOP/s",
-        report.hidden_layers, report.hidden_width, peak
-    );
-    println!("training (default config, early stopping):");
+        report.hidden_layers,
+        report.hidden_width,
+        peak
+    )?;
+    outln!("training (default config, early stopping):")?;
     for r in &report.training {
-        println!(
+        outln!(
             "  {:>6} rows: {:>8.2} s, {:>4} epochs, {:>8.1} ms/epoch",
-            r.rows, r.seconds, r.epochs, r.ms_per_epoch
-        );
+            r.rows,
+            r.seconds,
+            r.epochs,
+            r.ms_per_epoch
+        )?;
     }
-    println!("inference ({:.0} flop/row):", flop);
+    outln!("inference ({:.0} flop/row):", flop)?;
     for r in &report.inference {
-        println!(
+        outln!(
             "  batch {:>6}: {:>12.0} rows/s, {:>6.2} GFLOP/s = {:>5.1}% of GEMM peak (median {:.4} ms/call)",
             r.batch,
             r.rows_per_s,
             r.gflops,
             100.0 * r.fraction_of_gemm_peak,
             r.timing_ms.median
-        );
+        )?;
     }
     Ok(())
 }

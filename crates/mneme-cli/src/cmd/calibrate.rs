@@ -46,18 +46,21 @@ fn row(label: &str, e: Option<&Evaluation>) -> String {
     }
 }
 
-fn print_table(study: &CalibrationStudy) {
+fn print_table(study: &CalibrationStudy) -> std::io::Result<()> {
     for env in &study.envs {
-        println!(
+        outln!(
             "{}: fitted on episodes {:?}, later episodes {:?}",
-            env.env, env.fit_episodes, env.later_episodes
-        );
+            env.env,
+            env.fit_episodes,
+            env.later_episodes
+        )?;
         for m in &env.methods {
-            println!("  {} (kappa {:.3})", m.method.name(), m.scale);
-            println!("{}", row("later", m.later.as_ref()));
-            println!("{}", row("other", m.other.as_ref()));
+            outln!("  {} (kappa {:.3})", m.method.name(), m.scale)?;
+            outln!("{}", row("later", m.later.as_ref()))?;
+            outln!("{}", row("other", m.other.as_ref()))?;
         }
     }
+    Ok(())
 }
 
 /// Runs `mneme calibrate`.
@@ -79,10 +82,10 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     let json = serde_json::to_string_pretty(&study).context("serialising the study")?;
     atomic_write(&dir.join(CALIBRATION_FILE), json.as_bytes())?;
     if args.json {
-        println!("{json}");
+        outln!("{json}")?;
     } else {
-        print_table(&study);
-        println!("wrote {}", dir.join(CALIBRATION_FILE).display());
+        print_table(&study)?;
+        outln!("wrote {}", dir.join(CALIBRATION_FILE).display())?;
     }
     Ok(())
 }

@@ -58,9 +58,9 @@ pub fn run(command: EnvCommand) -> Result<()> {
                     .iter()
                     .map(|(v, r)| Ok((v.to_string(), serde_json::to_value(r)?)))
                     .collect::<Result<_>>()?;
-                println!("{}", serde_json::to_string_pretty(&map)?);
+                outln!("{}", serde_json::to_string_pretty(&map)?)?;
             } else {
-                print_reports(&reports, args.time);
+                print_reports(&reports, args.time)?;
             }
             Ok(())
         }
@@ -74,30 +74,37 @@ fn show(args: ShowArgs) -> Result<()> {
     })?;
     let d = arm.description();
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&d)?);
+        outln!("{}", serde_json::to_string_pretty(&d)?)?;
         return Ok(());
     }
     let row = |name: &str, unit: &str, v: &[f64; 3]| {
-        println!(
+        outln!(
             "{name:<16} {:>10.5} {:>10.5} {:>10.5}  {unit}",
-            v[0], v[1], v[2]
-        );
+            v[0],
+            v[1],
+            v[2]
+        )
     };
-    println!(
+    outln!(
         "arm3, variant {} (dt {} s, {} RK4 sub-steps)",
-        d.variant, d.dt, d.substeps
-    );
-    println!(
+        d.variant,
+        d.dt,
+        d.substeps
+    )?;
+    outln!(
         "{:<16} {:>10} {:>10} {:>10}",
-        "", "link 1", "link 2", "link 3"
-    );
-    row("link_lengths", "m", &d.link_lengths);
-    row("link_masses", "kg", &d.link_masses);
-    row("com_offsets", "m", &d.com_offsets);
-    row("link_inertias", "kg m^2 (about COM)", &d.link_inertias);
-    row("armature", "kg m^2", &d.armature);
-    row("damping", "N m s/rad", &d.damping);
-    row("torque_limits", "N m", &d.torque_limits);
+        "",
+        "link 1",
+        "link 2",
+        "link 3"
+    )?;
+    row("link_lengths", "m", &d.link_lengths)?;
+    row("link_masses", "kg", &d.link_masses)?;
+    row("com_offsets", "m", &d.com_offsets)?;
+    row("link_inertias", "kg m^2 (about COM)", &d.link_inertias)?;
+    row("armature", "kg m^2", &d.armature)?;
+    row("damping", "N m s/rad", &d.damping)?;
+    row("torque_limits", "N m", &d.torque_limits)?;
     for (i, r) in d.actuation.iter().enumerate() {
         let name = if i == 0 { "actuation" } else { "" };
         row(
@@ -108,12 +115,13 @@ fn show(args: ShowArgs) -> Result<()> {
                 ""
             },
             r,
-        );
+        )?;
     }
-    println!(
+    outln!(
         "payload_mass {} kg, damping_scale {}",
-        d.payload_mass, d.damping_scale
-    );
+        d.payload_mass,
+        d.damping_scale
+    )?;
     Ok(())
 }
 
@@ -152,11 +160,11 @@ pub fn calibrate(
 }
 
 /// Prints one line per variant.
-pub fn print_reports(reports: &[(Variant, ReachReport)], time: f64) {
-    println!("variant  success (within {time} s)  median time  max time  mean final distance");
+pub fn print_reports(reports: &[(Variant, ReachReport)], time: f64) -> std::io::Result<()> {
+    outln!("variant  success (within {time} s)  median time  max time  mean final distance")?;
     for (v, r) in reports {
         let fmt = |t: Option<f64>| t.map_or("-".to_string(), |t| format!("{t:.2} s"));
-        println!(
+        outln!(
             "{v:<8} {:>3}/{:<3} = {:>5.1}%        {:>11}  {:>8}  {:.4} m",
             r.successes,
             r.targets,
@@ -164,6 +172,7 @@ pub fn print_reports(reports: &[(Variant, ReachReport)], time: f64) {
             fmt(r.median_time_s),
             fmt(r.max_time_s),
             r.mean_final_distance_m
-        );
+        )?;
     }
+    Ok(())
 }

@@ -41,18 +41,18 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     }
     let e = model.evaluate(&data)?;
     if args.json {
-        println!(
+        outln!(
             "{}",
             serde_json::to_string(&e).context("serialising the evaluation")?
-        );
+        )?;
         return Ok(());
     }
-    println!("rows: {}", e.rows);
-    println!(
+    outln!("rows: {}", e.rows)?;
+    outln!(
         "mean NLL per row (nats, original units, full predictive): {:.4}",
         e.nll
-    );
-    println!("output      rmse   cov50   cov90   cov95");
+    )?;
+    outln!("output      rmse   cov50   cov90   cov95")?;
     for j in 0..model.output_dim() {
         let cov = |k: &str| {
             e.coverage
@@ -61,22 +61,23 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
                 .copied()
                 .unwrap_or(f64::NAN)
         };
-        println!(
+        outln!(
             "y{:<5} {:>10.4} {:>7.3} {:>7.3} {:>7.3}",
             j + 1,
             e.rmse[j],
             cov("50"),
             cov("90"),
             cov("95")
-        );
+        )?;
     }
-    println!(
+    outln!(
         "90% Mahalanobis ellipsoid coverage: {:.3}",
         e.mahalanobis_coverage_90
-    );
-    println!(
+    )?;
+    outln!(
         "mean variance per output (trace / p): aleatoric {:.4e}, epistemic {:.4e}",
-        e.mean_aleatoric_var, e.mean_epistemic_var
-    );
+        e.mean_aleatoric_var,
+        e.mean_epistemic_var
+    )?;
     Ok(())
 }

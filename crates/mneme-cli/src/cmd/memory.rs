@@ -96,14 +96,14 @@ fn inspect(args: &InspectArgs) -> anyhow::Result<()> {
         blocks,
     };
     if args.json {
-        println!(
+        outln!(
             "{}",
             serde_json::to_string_pretty(&report).context("serialising the inspection")?
-        );
+        )?;
         return Ok(());
     }
     let c = &report.config;
-    println!(
+    outln!(
         "{}: {} version {}, generation {}; D = {}, p = {}; {} blocks, last used {}",
         report.dir,
         report.format,
@@ -115,8 +115,8 @@ fn inspect(args: &InspectArgs) -> anyhow::Result<()> {
         report
             .last_used
             .map_or_else(|| "none".to_string(), |b| b.to_string())
-    );
-    println!(
+    )?;
+    outln!(
         "settings: window {}, min_window {}, p_value_threshold {}, merge_test {:?}; candidates {}x{} network, max {} epochs",
         c.window,
         c.min_window,
@@ -125,8 +125,8 @@ fn inspect(args: &InspectArgs) -> anyhow::Result<()> {
         c.model.network.hidden_layers,
         c.model.network.hidden_width,
         c.model.train.max_epochs
-    );
-    println!("block  transitions  created  merged (episodes)   train loss  last used");
+    )?;
+    outln!("block  transitions  created  merged (episodes)   train loss  last used")?;
     let ep = |e: Option<usize>| e.map_or_else(|| "-".to_string(), |v| v.to_string());
     for b in &report.blocks {
         let merged = if b.merged_episodes.is_empty() {
@@ -138,7 +138,7 @@ fn inspect(args: &InspectArgs) -> anyhow::Result<()> {
                 .collect::<Vec<_>>()
                 .join(",")
         };
-        println!(
+        outln!(
             "{:>5} {:>12} {:>8}  {:<18} {:>10.4} {:>10}",
             b.id,
             b.transitions,
@@ -146,7 +146,7 @@ fn inspect(args: &InspectArgs) -> anyhow::Result<()> {
             merged,
             b.train_loss,
             ep(b.last_used_episode)
-        );
+        )?;
     }
     Ok(())
 }

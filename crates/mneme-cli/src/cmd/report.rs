@@ -17,7 +17,7 @@ pub fn run(args: ReportArgs) -> Result<()> {
     let files = mneme::report::render_run(&args.run_dir)
         .with_context(|| format!("cannot render the run folder {}", args.run_dir.display()))?;
     for path in [&files.figure_svg, &files.figure_png, &files.report_html] {
-        println!("wrote {}", path.display());
+        outln!("wrote {}", path.display())?;
     }
     Ok(())
 }

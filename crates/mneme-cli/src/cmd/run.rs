@@ -67,13 +67,13 @@ fn resolve(args: &RunArgs) -> Result<ExperimentConfig> {
 }
 
 /// Prints the per-episode table and the headline metrics.
-fn print_summary(s: &Summary, timing: Option<&RunTiming>) {
-    println!("episode  env  kind     reached   final dist  blocks used            memory");
+fn print_summary(s: &Summary, timing: Option<&RunTiming>) -> std::io::Result<()> {
+    outln!("episode  env  kind     reached   final dist  blocks used            memory")?;
     for e in &s.episodes {
         let mut used: Vec<usize> = e.blocks_used.clone();
         used.dedup();
         let used: Vec<String> = used.iter().map(ToString::to_string).collect();
-        println!(
+        outln!(
             "{:>7}  {:<3}  {:<7}  {:>7}  {:>8.3} m  {:<21}  {} {}",
             e.index,
             e.env,
@@ -84,10 +84,10 @@ fn print_summary(s: &Summary, timing: Option<&RunTiming>) {
             used.join(">"),
             e.memory_decision.action.name(),
             e.memory_decision.block
-        );
+        )?;
     }
     let m = &s.metrics;
-    println!(
+    outln!(
         "success rate {:.0}% | blocks {} (redundant {}) | switch detection median {} | {}",
         100.0 * m.success_rate,
         s.memory.blocks,
@@ -96,15 +96,16 @@ fn print_summary(s: &Summary, timing: Option<&RunTiming>) {
             .median
             .map_or("-".into(), |v| format!("{v} steps")),
         timing.map_or("-".into(), |t| format!("{:.1} s", t.runtime_s))
-    );
+    )?;
     for b in &s.memory.block_envs {
-        println!(
+        outln!(
             "  block {}: {} ({:.0}% pure)",
             b.block,
             b.env,
             100.0 * b.purity
-        );
+        )?;
     }
+    Ok(())
 }
 
 /// Runs `mneme run`.
@@ -130,7 +131,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     })?;
     bar.finish_and_clear();
     write_run_folder(&dir, &config, &output)?;
-    print_summary(&output.record.summary, output.record.timing.as_ref());
-    println!("run folder: {}", dir.display());
+    print_summary(&output.record.summary, output.record.timing.as_ref())?;
+    outln!("run folder: {}", dir.display())?;
     Ok(())
 }

@@ -148,13 +148,13 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         let cross = CrossFit::new(&config, &data, &episodes)
             .with_context(|| format!("calibrating on {}", args.data.display()))?;
         model.set_calibration_scale(cross.scale(config.calibration, data.output_dim())?)?;
-        println!(
+        outln!(
             "calibration {:?} over {} episode(s): kappa = {:.4} from {} held-out rows",
             config.calibration,
             episodes.len(),
             model.calibration_scale(),
             cross.scores.len()
-        );
+        )?;
     }
     model.save(&args.out)?;
     let toml = toml::to_string(&config).context("serialising the resolved config")?;
@@ -163,7 +163,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         serde_json::to_vec_pretty(&report).context("serialising the training report")?;
     atomic_write(&args.out.join("train_report.json"), &report_json)?;
     let post = model.posterior();
-    println!(
+    outln!(
         "trained on {} rows ({} held out): {} inputs, {} outputs; {} epochs, kept epoch {}{}; Bayesian last layer: d = {}, alpha = {:.3e}, log evidence {:.2}; wrote {}",
         report.train_rows,
         report.holdout_rows,
@@ -179,6 +179,6 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         post.alpha(),
         post.log_evidence(),
         args.out.display()
-    );
+    )?;
     Ok(())
 }

@@ -161,8 +161,10 @@ impl Posterior {
         let constant =
             (n * p) as f64 * (2.0 * std::f64::consts::PI).ln() - batch.log_det_precision() + r_s_r;
         let curve = EvidenceCurve::new(&a, &b, l0.l.as_ref(), d, constant)?;
+        // Expected whenever a block holds fewer rows than weights (a single episode): a debug
+        // message, not a warning.
         if curve.rank < dp {
-            tracing::warn!(
+            tracing::debug!(
                 "last-layer data term is rank-deficient (rank {} of {dp}: duplicate features or \
                  fewer rows than weights); the prior keeps the posterior proper",
                 curve.rank
