@@ -58,13 +58,15 @@
 //! `examples/pendulum.rs` does the same for a pendulum whose motor polarity flips between
 //! regimes; the arm experiment ([`experiment`]) drives an [`agent::Agent`] the same way.
 //!
-//! Modules by layer (ARCHITECTURE.md): [`env`](mod@env) (systems, costs and tasks), [`model`] (world models: the probabilistic network and its
-//! Bayesian last layer), [`memory`] (blocks, window selection, merging), [`plan`] (iCEM MPC over
-//! any dynamics model), [`agent`] (the loop), [`report`] (the run record, the figure and the HTML
-//! report), [`experiment`] (the arm experiment), [`io`] (files), [`bench`](mod@bench) (timing
-//! harness).
+//! Modules by layer (ARCHITECTURE.md): [`env`](mod@env) (systems, costs and tasks), [`model`]
+//! (world models: the probabilistic network and its Bayesian last layer), [`memory`] (blocks,
+//! window selection, merging), [`plan`] (iCEM MPC over any dynamics model), [`agent`] (the loop),
+//! [`report`] (the run record; the figure and the HTML report with the default cargo feature
+//! `report`), [`experiment`] (the arm experiment), [`io`] (files), and `bench` (the timing
+//! harness of `mneme bench`, with the cargo feature `bench`).
 
 pub mod agent;
+#[cfg(feature = "bench")]
 pub mod bench;
 pub mod env;
 pub mod error;

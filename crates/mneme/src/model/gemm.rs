@@ -27,6 +27,7 @@
 //! so faer's edge would be ~10-15% end to end. matrixmultiply runs on the calling thread only (its
 //! `threading` feature is off), so results are bitwise reproducible.
 
+#[cfg(feature = "bench")]
 use std::time::Instant;
 
 /// A read-only strided view of a matrix stored in a slice.
@@ -237,6 +238,7 @@ fn run_avx512<K: Kernel>(kernel: K) -> K::Output {
     kernel.run::<true>()
 }
 
+#[cfg(feature = "bench")]
 /// A set of f32 GEMM shapes `(m, k, n)` timed together on the calling thread with the kernel
 /// the network uses (matrixmultiply), operands allocated once: the reference rate the benchmarks
 /// compare against, at shapes they choose (a rollout's layer products, or larger ones for the
@@ -249,6 +251,7 @@ pub struct GemmProbe {
     c: Vec<f32>,
 }
 
+#[cfg(feature = "bench")]
 impl GemmProbe {
     /// A probe of `shapes`, each run once per [`Self::time_once`].
     pub fn new(shapes: &[(usize, usize, usize)]) -> Self {
@@ -311,6 +314,7 @@ impl GemmProbe {
 /// over a tall 64-wide product and two wider square ones (each timed by its median over 7
 /// batches), so the benchmarks can report what fraction of this peak the network reaches. Takes
 /// about half a second.
+#[cfg(feature = "bench")]
 pub fn gemm_gflops_1core() -> f64 {
     [(4096, 64, 64), (1024, 128, 128), (256, 256, 256)]
         .into_iter()
@@ -346,6 +350,7 @@ mod tests {
         }
     }
 
+    #[cfg(feature = "bench")]
     #[test]
     fn probe_counts_its_flop_and_times_them() {
         let mut probe = GemmProbe::new(&[(30, 8, 16), (5, 40, 2)]);

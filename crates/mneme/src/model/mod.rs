@@ -50,6 +50,7 @@ pub use eval::{
     CURVE_LEVELS, CoveragePoint, Evaluation, Predictions, chi2_quantile,
     covariance_from_precision_chol, evaluate, gaussian_nll_precision_chol, predict,
 };
+#[cfg(feature = "bench")]
 pub use gemm::{GemmProbe, gemm_gflops_1core};
 pub use layout::{TensorInfo, tri_index, tri_len};
 pub use network::Network;

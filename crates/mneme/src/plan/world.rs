@@ -416,6 +416,7 @@ impl WorldDynamics<'_> {
     /// machine) seconds per row, over `samples` timed calls of
     /// [`DynamicsModel::step`] on this batch (after one untimed call), of the input transform
     /// and feature map, the per-particle heads, and the noise and output. For `mneme bench`.
+    #[cfg(feature = "bench")]
     #[allow(clippy::too_many_arguments)]
     pub fn profile_step(
         &self,
