@@ -6,6 +6,26 @@ use std::path::Path;
 
 use crate::{Error, Result};
 
+/// Parses TOML text into `T` (unknown keys are errors where `T` denies them): a syntax or type
+/// error names `source_name`, the 1-based line, and quotes that line.
+pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, source_name: &str) -> Result<T> {
+    toml::from_str(text).map_err(|e| {
+        let line = e.span().map_or(1, |s| {
+            text[..s.start.min(text.len())].matches('\n').count() + 1
+        });
+        let quoted = text
+            .lines()
+            .nth(line - 1)
+            .map(str::trim)
+            .unwrap_or_default();
+        Error::Parse {
+            source_name: source_name.to_string(),
+            line,
+            reason: format!("`{quoted}`: {}", e.message()),
+        }
+    })
+}
+
 /// Writes `bytes` to `path` atomically: into a sibling temporary file, fsync, rename, fsync the
 /// directory. A crash or error leaves either the old file or the new one, never a half-written one.
 pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {

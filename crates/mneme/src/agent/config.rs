@@ -53,6 +53,22 @@ impl Default for AgentConfig {
 }
 
 impl AgentConfig {
+    /// Parses TOML text (the keys of this struct; every table optional, unknown keys are
+    /// errors; `source_name` labels errors) and validates it.
+    ///
+    /// ```
+    /// let cfg = mneme::agent::AgentConfig::from_toml("seed = 3\n[memory]\nwindow = 4\n", "agent.toml")?;
+    /// assert_eq!((cfg.seed, cfg.memory.window), (3, 4));
+    /// let err = mneme::agent::AgentConfig::from_toml("sed = 3", "agent.toml").unwrap_err();
+    /// assert!(err.to_string().starts_with("agent.toml:1: `sed = 3`: unknown field `sed`"));
+    /// # Ok::<(), mneme::Error>(())
+    /// ```
+    pub fn from_toml(text: &str, source_name: &str) -> Result<Self> {
+        let cfg: Self = crate::io::parse_toml(text, source_name)?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
     /// Checks the exploration and memory settings (the planner's are checked against the
     /// system's action bounds when the agent is made).
     pub fn validate(&self) -> Result<()> {

@@ -171,21 +171,7 @@ impl Default for ExperimentConfig {
 impl ExperimentConfig {
     /// Parses TOML (unknown keys are errors naming them) and validates.
     pub fn from_toml(text: &str, source_name: &str) -> Result<Self> {
-        let cfg: Self = toml::from_str(text).map_err(|e| {
-            let line = e.span().map_or(1, |s| {
-                text[..s.start.min(text.len())].matches('\n').count() + 1
-            });
-            let quoted = text
-                .lines()
-                .nth(line - 1)
-                .map(str::trim)
-                .unwrap_or_default();
-            Error::Parse {
-                source_name: source_name.to_string(),
-                line,
-                reason: format!("`{quoted}`: {}", e.message()),
-            }
-        })?;
+        let cfg: Self = crate::io::parse_toml(text, source_name)?;
         cfg.validate()?;
         Ok(cfg)
     }

@@ -243,14 +243,7 @@ pub struct ModelConfig {
 impl ModelConfig {
     /// Parses TOML text (`source_name` labels errors) and validates it.
     pub fn from_toml(text: &str, source_name: &str) -> Result<Self> {
-        let cfg: Self = toml::from_str(text).map_err(|e| Error::Parse {
-            source_name: source_name.to_string(),
-            line: e
-                .span()
-                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
-                .unwrap_or(1),
-            reason: e.message().to_string(),
-        })?;
+        let cfg: Self = crate::io::parse_toml(text, source_name)?;
         cfg.validate()?;
         Ok(cfg)
     }
