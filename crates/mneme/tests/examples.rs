@@ -1,5 +1,7 @@
 //! The examples under `examples/`, run end to end.
 
+#[path = "../examples/bring_your_own.rs"]
+mod bring_your_own;
 #[path = "../examples/pendulum.rs"]
 mod pendulum;
 
@@ -40,5 +42,27 @@ fn pendulum_forms_one_block_per_regime() -> mneme::Result<()> {
     }
     assert_eq!(judged, 8);
     assert!(reached >= 7, "{reached} of {judged} reached");
+    Ok(())
+}
+
+/// The point robot of `bring_your_own.rs`: its first episode (exploration) inserted, every later
+/// one, after the memory was saved and loaded, merged into that block, and the last one ending
+/// near its goal. Measured with `cargo run --release -p mneme --example bring_your_own -- SEED`,
+/// seeds 0-5: these decisions in all six, the fourth episode within 0.013-0.049 m; asserted
+/// within 0.1 m.
+#[test]
+fn bring_your_own_system_keeps_one_block_across_sessions() -> mneme::Result<()> {
+    let dir = tempfile::tempdir().map_err(|e| mneme::Error::io("tempdir", e))?;
+    let episodes = bring_your_own::run(0, 4, dir.path())?;
+    assert_eq!(episodes[0].0.action, DecisionKind::Inserted);
+    for (i, (d, _)) in episodes.iter().enumerate().skip(1) {
+        assert_eq!(
+            (d.action, d.block),
+            (DecisionKind::Merged, 0),
+            "episode {i}"
+        );
+    }
+    let last = episodes[3].1;
+    assert!(last <= 0.1, "final distance {last} m");
     Ok(())
 }
