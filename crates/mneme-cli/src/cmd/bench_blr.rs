@@ -7,6 +7,7 @@
 use anyhow::Context;
 use mneme::bench::{Timing, time};
 use mneme::env::arm::{Arm3, ArmConfig};
+use mneme::env::{Env, InputTransform};
 
 use mneme::model::blr::{Batch, BlrConfig, Method, Posterior};
 use mneme::model::{ModelConfig, WorldModel};
@@ -217,7 +218,10 @@ fn bench_step() -> anyhow::Result<Vec<StepRow>> {
     cfg.train.max_epochs = 5;
     let (model, _) = WorldModel::fit(&cfg, &synthetic(2000, 21)?).context("training")?;
     let arm = Arm3::new(ArmConfig::default())?;
-    let transform = arm.input_transform();
+    // The full transform (cos/sin of all three angles, D = 12) the suite was sized for; the arm's
+    // models leave out the base angle (`Arm3::input_transform`, D = 10), which made this check
+    // fail and the suite stop.
+    let transform = InputTransform::new(arm.spec());
     anyhow::ensure!(
         transform.input_dim() == INPUT_DIM && transform.state_dim() == OUTPUT_DIM,
         "the arm's model sizes changed"
