@@ -17,13 +17,15 @@ use crate::plan::{MpcSettings, RolloutNoise};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AgentConfig {
-    /// The one seed of the agent's planning and exploration streams and of its models' training.
+    /// The one seed of the agent's planning and exploration streams and of its models' training
+    /// (any value; default 0). Same seed, same actions.
     pub seed: u64,
     /// Actions while the memory is empty.
     pub exploration: ExplorationConfig,
     /// iCEM and rollouts.
     pub mpc: MpcSettings,
-    /// What the world model samples in rollouts.
+    /// What the world model samples in rollouts (default `full`: a weight sample per particle and
+    /// aleatoric noise every step).
     pub rollout_noise: RolloutNoise,
     /// Offset-free MPC: transitions of the episode whose mean residual under the driving
     /// block is added to every predicted step (see [`crate::model::OffsetEstimator`]); a count

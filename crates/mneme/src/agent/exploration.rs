@@ -12,14 +12,14 @@ use crate::{Error, Result};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ExplorationConfig {
-    /// Control steps of one colored-noise sequence (100 = 1 s on the arm, as in the paper); a
-    /// longer episode draws the next sequence.
+    /// Control steps of one colored-noise sequence, at least 1 (default 100 = 1 s on the arm, as
+    /// in the paper); a longer episode draws the next sequence.
     pub steps: usize,
-    /// Power-law exponent of the colored-noise actions along time (0 white, 2 smooth), so that
-    /// the arm actually moves rather than jittering in place.
+    /// Power-law exponent of the colored-noise actions along time, finite and >= 0 (0 white,
+    /// default 2 smooth), so that the system actually moves rather than jittering in place.
     pub colored_noise_exponent: f64,
-    /// Scale of the unit-variance noise before clipping to [-1, 1]; the action is that value
-    /// mapped onto the action bounds (the bounds' centre plus it times their half-width).
+    /// Scale of the unit-variance noise before clipping to [-1, 1], > 0 (default 0.6); the action
+    /// is that value mapped onto the action bounds (their centre plus it times their half-width).
     pub amplitude: f64,
 }
 
