@@ -4,8 +4,8 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// `module -> allowed modules`, from the table under "## Layers".
-fn layers(text: &str) -> BTreeMap<String, Vec<String>> {
+/// `(module, allowed modules)` in the order of the table under "## Layers" (bottom up).
+fn layers(text: &str) -> Vec<(String, Vec<String>)> {
     let ticked = |cell: &str| -> Vec<String> {
         cell.split('`')
             .skip(1)
@@ -66,28 +66,18 @@ fn modules_use_only_the_layers_below_them() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let doc = std::fs::read_to_string(root.join("../../ARCHITECTURE.md"))
         .unwrap_or_else(|e| panic!("ARCHITECTURE.md: {e}"));
-    let table = layers(&doc);
-    assert!(
-        table.len() >= 10,
-        "the layers table was not found: {table:?}"
-    );
+    let rows = layers(&doc);
+    assert!(rows.len() >= 10, "the layers table was not found: {rows:?}");
     // The table is a layering: a row allows only rows above it (so no cycle can hide in it).
-    let order: Vec<String> = doc
-        .split("## Layers")
-        .nth(1)
-        .unwrap_or_default()
-        .lines()
-        .filter(|l| l.starts_with("| `"))
-        .filter_map(|l| l.split('`').nth(1).map(str::to_string))
-        .collect();
-    for (i, module) in order.iter().enumerate() {
-        for used in &table[module] {
+    for (i, (module, allowed)) in rows.iter().enumerate() {
+        for used in allowed {
             assert!(
-                order[..i].contains(used),
+                rows[..i].iter().any(|(m, _)| m == used),
                 "ARCHITECTURE.md: `{module}` may use `{used}`, which is not below it"
             );
         }
     }
+    let table: BTreeMap<String, Vec<String>> = rows.into_iter().collect();
     let src = root.join("src");
     let mut modules: Vec<String> = std::fs::read_dir(&src)
         .unwrap_or_else(|e| panic!("{e}"))

@@ -217,32 +217,40 @@ impl Agent {
             .map_or(0, |c| c.targets.len() / self.spec.state_dim.max(1))
     }
 
-    fn begin_episode(&mut self) -> Result<&mut EpisodeState> {
-        if self.current.is_none() {
-            let selector = if self.memory.blocks().is_empty() {
-                None
-            } else {
-                let threads = self.config.mpc.rollout.resolved_threads();
-                let mut s = Selector::new(&self.memory)?.with_threads(threads);
-                if self.config.adapt_in_episode {
-                    s = s.with_adaptation(&self.memory)?;
-                }
-                Some(s)
-            };
-            self.mpc.reset();
-            self.current = Some(EpisodeState {
-                selector,
-                offset: OffsetEstimator::new(self.config.offset_window),
-                inputs: Vec::new(),
-                targets: Vec::new(),
-                exploration: Vec::new(),
-                acted: 0,
-                scores: Vec::new(),
-            });
+    /// The episode in progress, begun now when there is none (its selector over `memory`'s
+    /// blocks, the planner's warm start forgotten). Takes the agent's fields apart so that the
+    /// caller keeps the others.
+    fn episode_state<'a>(
+        current: &'a mut Option<EpisodeState>,
+        memory: &Memory,
+        config: &AgentConfig,
+        mpc: &mut Mpc,
+    ) -> Result<&'a mut EpisodeState> {
+        match current {
+            Some(cur) => Ok(cur),
+            None => {
+                let selector = if memory.blocks().is_empty() {
+                    None
+                } else {
+                    let threads = config.mpc.rollout.resolved_threads();
+                    let mut s = Selector::new(memory)?.with_threads(threads);
+                    if config.adapt_in_episode {
+                        s = s.with_adaptation(memory)?;
+                    }
+                    Some(s)
+                };
+                mpc.reset();
+                Ok(current.insert(EpisodeState {
+                    selector,
+                    offset: OffsetEstimator::new(config.offset_window),
+                    inputs: Vec::new(),
+                    targets: Vec::new(),
+                    exploration: Vec::new(),
+                    acted: 0,
+                    scores: Vec::new(),
+                }))
+            }
         }
-        self.current.as_mut().ok_or_else(|| Error::OutOfOrder {
-            what: "the agent has no episode in progress".into(),
-        })
     }
 
     /// The action to apply in `state` (length `state_dim`) towards `goal` (the cost's goal
@@ -253,8 +261,6 @@ impl Agent {
         check_finite("agent state", state)?;
         check_len("agent goal", self.cost.goal_dim(), goal.len())?;
         check_finite("agent goal", goal)?;
-        let episode = self.episode;
-        self.begin_episode()?;
         let Self {
             current,
             memory,
@@ -265,11 +271,9 @@ impl Agent {
             plan_rng,
             explore_rng,
             spec,
-            ..
+            episode,
         } = self;
-        let cur = current.as_mut().ok_or_else(|| Error::OutOfOrder {
-            what: "the agent has no episode in progress".into(),
-        })?;
+        let cur = Self::episode_state(current, memory, config, mpc)?;
         let Some(selector) = &cur.selector else {
             if cur.acted >= cur.exploration.len() {
                 cur.exploration.extend(exploration_actions(
@@ -282,7 +286,7 @@ impl Agent {
             return Ok(cur.exploration[cur.acted - 1].clone());
         };
         let block = selector.selected();
-        memory.mark_used(block, episode)?;
+        memory.mark_used(block, *episode)?;
         let model = selector.planning_model(memory, block)?;
         let mut dynamics =
             WorldDynamics::with_shared(model, Arc::clone(transform), config.rollout_noise)?;
@@ -308,13 +312,14 @@ impl Agent {
         check_finite("observed action", action)?;
         check_finite("observed next state", next_state)?;
         let (x, y) = transition(&*self.transform, state, action, next_state);
-        self.begin_episode()?;
         let Self {
-            current, memory, ..
+            current,
+            memory,
+            config,
+            mpc,
+            ..
         } = self;
-        let cur = current.as_mut().ok_or_else(|| Error::OutOfOrder {
-            what: "the agent has no episode in progress".into(),
-        })?;
+        let cur = Self::episode_state(current, memory, config, mpc)?;
         if let Some(selector) = &mut cur.selector {
             let scores = selector.observe(memory, &x, &y)?;
             cur.offset.push(&x, &y);

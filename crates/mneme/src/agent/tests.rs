@@ -191,28 +191,18 @@ fn any_model_input_drives_the_agent() {
     use crate::env::ModelInput;
     use std::sync::Arc;
 
-    let run = |agent: &mut dyn FnMut(&mut PointMass) -> Vec<Vec<f64>>| {
+    let two_episodes = |agent: &mut Agent| {
         let mut env = PointMass::new(Default::default()).unwrap();
-        agent(&mut env)
-    };
-    let two_episodes = |env: &mut PointMass, agent: &mut Agent| {
-        let mut all = episode(env, agent, 15, 0.2);
+        let mut all = episode(&mut env, agent, 15, 0.2);
         agent.end_episode().unwrap();
-        all.extend(episode(env, agent, 4, 0.2));
+        all.extend(episode(&mut env, agent, 4, 0.2));
         all
     };
     let (_, mut concrete) = point_mass_agent(4);
     let spec = concrete.spec.clone();
     let shared: Arc<dyn ModelInput> = Arc::new(InputTransform::new(&spec));
     let mut dynamic = Agent::new(small_config(4), &spec, shared, PointMassTask::default()).unwrap();
-    let a = run(&mut |env| {
-        let mut all = episode(env, &mut concrete, 15, 0.2);
-        concrete.end_episode().unwrap();
-        all.extend(episode(env, &mut concrete, 4, 0.2));
-        all
-    });
-    let b = run(&mut |env| two_episodes(env, &mut dynamic));
-    assert_eq!(a, b);
+    assert_eq!(two_episodes(&mut concrete), two_episodes(&mut dynamic));
 
     /// x = [x, v, x v, u]: a feature the standard transform lacks.
     struct WithProduct;
@@ -238,8 +228,7 @@ fn any_model_input_drives_the_agent() {
     }
     let own_map: Arc<dyn ModelInput> = Arc::new(WithProduct);
     let mut own = Agent::new(small_config(4), &spec, own_map, PointMassTask::default()).unwrap();
-    let mut env = PointMass::new(Default::default()).unwrap();
-    let actions = two_episodes(&mut env, &mut own);
+    let actions = two_episodes(&mut own);
     assert!(actions.iter().flatten().all(|u| u.is_finite()));
     assert_eq!(own.memory().blocks()[0].model.input_dim(), 4);
 }
