@@ -35,6 +35,11 @@ fn bench_control_json_has_the_latency_throughput_and_oracle_keys() -> Result<()>
         String::from_utf8_lossy(&out.stderr)
     );
     let v: Value = serde_json::from_slice(&out.stdout).context("parsing the JSON")?;
+    // The kernels that ran: a dispatch level this CPU has, and how the binary was built.
+    let level = v["kernels"]["level"].as_str().context("kernels.level")?;
+    let level = mneme::simd::Level::from_name(level).context("a known level")?;
+    ensure!(level.supported(), "{level:?} ran on a CPU without it");
+    ensure!(v["kernels"]["built_with_avx2_fma"].is_boolean());
     for key in ["control_step_ms", "control_step_ms_1thread"] {
         for stat in ["median", "p95"] {
             let x = v[key][stat].as_f64().context(format!("{key}.{stat}"))?;

@@ -77,5 +77,6 @@ pub mod memory;
 pub mod model;
 pub mod plan;
 pub mod report;
+pub mod simd;
 
 pub use error::{Error, Result};

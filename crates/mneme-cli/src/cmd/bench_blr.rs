@@ -90,6 +90,8 @@ struct StepRow {
 
 #[derive(Serialize)]
 struct Report {
+    /// The kernels that ran.
+    kernels: super::Kernels,
     posterior_fit: Vec<FitRow>,
     window_log_likelihood: Vec<WindowRow>,
     sampling_step: Vec<StepRow>,
@@ -289,6 +291,7 @@ fn bench_step() -> anyhow::Result<Vec<StepRow>> {
 /// Runs the suite and prints a table or JSON.
 pub fn run(json: bool) -> anyhow::Result<()> {
     let report = Report {
+        kernels: super::Kernels::current(),
         posterior_fit: bench_fit()?,
         window_log_likelihood: bench_window()?,
         sampling_step: bench_step()?,

@@ -114,6 +114,8 @@ struct OracleRow {
 
 #[derive(Serialize)]
 struct Report {
+    /// The kernels that ran.
+    kernels: super::Kernels,
     control_step_ms: Latency,
     control_step_ms_1thread: Latency,
     /// Model row-steps of one control step (sum over iterations of population x particles x H).
@@ -541,6 +543,7 @@ pub fn run(args: &ControlArgs, json: bool) -> anyhow::Result<()> {
     let model_rows_per_s = 1.0 / (features + heads + noise);
     let step_ms = |per_row_s: f64| per_row_s * 1e3 * rows as f64;
     let report = Report {
+        kernels: super::Kernels::current(),
         control_step_ms: many.into(),
         control_step_ms_1thread: one.into(),
         rows_per_control_step: rows,

@@ -39,6 +39,8 @@ struct TestRow {
 
 #[derive(Serialize)]
 struct Report {
+    /// The kernels that ran.
+    kernels: super::Kernels,
     hidden_layers: usize,
     hidden_width: usize,
     input_dim: usize,
@@ -190,6 +192,7 @@ fn bench_chi_square() -> anyhow::Result<Vec<TestRow>> {
 pub fn run(json: bool) -> anyhow::Result<()> {
     let cfg = ModelConfig::default();
     let report = Report {
+        kernels: super::Kernels::current(),
         hidden_layers: cfg.network.hidden_layers,
         hidden_width: cfg.network.hidden_width,
         input_dim: INPUT_DIM,

@@ -34,6 +34,8 @@ struct InferRow {
 
 #[derive(Serialize)]
 struct Report {
+    /// The kernels that ran.
+    kernels: super::Kernels,
     input_dim: usize,
     output_dim: usize,
     hidden_layers: usize,
@@ -131,6 +133,7 @@ pub fn run(json: bool) -> anyhow::Result<()> {
         });
     }
     let report = Report {
+        kernels: super::Kernels::current(),
         input_dim: INPUT_DIM,
         output_dim: OUTPUT_DIM,
         hidden_layers: cfg.network.hidden_layers,

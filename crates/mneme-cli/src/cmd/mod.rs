@@ -14,6 +14,7 @@ pub mod run;
 pub mod train;
 
 use clap::{Args, ValueEnum};
+use serde::Serialize;
 
 /// Which benchmark suite `mneme bench` runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -42,8 +43,41 @@ pub struct BenchArgs {
     pub control: bench_control::ControlArgs,
 }
 
+/// Which kernels a benchmark ran: the [`mneme::simd`] level the hot loops were dispatched to,
+/// and whether the binary itself was built with AVX2 and FMA (this repository's builds are; a
+/// crate depending on mneme gets plain x86-64 unless it asks). Part of every suite's JSON.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Kernels {
+    /// `avx512`, `avx2` or `baseline` (see `mneme::simd::Level`).
+    pub level: &'static str,
+    /// Whether the build's own target has AVX2 and FMA (`-C target-cpu=x86-64-v3` or higher).
+    pub built_with_avx2_fma: bool,
+}
+
+impl Kernels {
+    /// The kernels of this process.
+    pub fn current() -> Self {
+        Self {
+            level: mneme::simd::level().name(),
+            built_with_avx2_fma: cfg!(all(target_feature = "avx2", target_feature = "fma")),
+        }
+    }
+}
+
 /// Runs `mneme bench`.
 pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
+    if !args.json {
+        let k = Kernels::current();
+        outln!(
+            "kernels: {} (run-time dispatch; MNEME_KERNEL=avx512|avx2|baseline caps it), binary built {} AVX2+FMA",
+            k.level,
+            if k.built_with_avx2_fma {
+                "with"
+            } else {
+                "without"
+            }
+        )?;
+    }
     match args.suite {
         Suite::Control => bench_control::run(&args.control, args.json),
         Suite::Network => bench_network::run(args.json),

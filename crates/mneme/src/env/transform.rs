@@ -5,6 +5,7 @@ use std::sync::Arc;
 
 use super::EnvSpec;
 use crate::math::{sin_cos, sin_cos_lanes};
+use crate::simd::vectorized;
 
 /// How a world model sees `(state, action)`: the map to its input `x`, given by the user of an
 /// agent. [`InputTransform`] (angles as cosine and sine, the rest as is) is one implementation.
@@ -179,6 +180,15 @@ impl InputTransform {
     /// # Panics
     /// If the slices do not hold the same number of rows.
     pub fn apply_batch(&self, states: &[f32], actions: &[f32], out: &mut [f32]) {
+        vectorized(
+            #[inline(always)]
+            || self.apply_batch_body(states, actions, out),
+        );
+    }
+
+    /// The body of [`Self::apply_batch`], inlined into each [`crate::simd`] level.
+    #[inline(always)]
+    fn apply_batch_body(&self, states: &[f32], actions: &[f32], out: &mut [f32]) {
         const LANES: usize = 16;
         let (p, a, d) = (self.state_dim, self.action_dim, self.input_dim());
         let n = states.len() / p.max(1);

@@ -141,7 +141,24 @@ impl WindowScorer {
     /// Adds a transition: features `phi` (d), noise covariance (p x p) and the residual
     /// `y - mean` (p), all in the model's z-scored units; drops the oldest beyond capacity.
     /// Fails, leaving the window as it was, if the joint covariance is not positive definite.
+    /// Compiled for [`crate::simd::level`] (the factor's own products are faer's, which
+    /// dispatches on its own).
     pub fn push(
+        &mut self,
+        posterior: &Posterior,
+        phi: &[f64],
+        noise: &[f64],
+        residual: &[f64],
+    ) -> Result<()> {
+        crate::simd::vectorized(
+            #[inline(always)]
+            || self.push_body(posterior, phi, noise, residual),
+        )
+    }
+
+    /// The body of [`Self::push`], inlined into each [`crate::simd`] level.
+    #[inline(always)]
+    fn push_body(
         &mut self,
         posterior: &Posterior,
         phi: &[f64],
@@ -199,6 +216,7 @@ impl WindowScorer {
 
     /// Stores the columns `g` (p columns of length d p, column j at `g[j d p..]`) in `slot` and
     /// their Gram blocks with every slot (G^T times all columns, one GEMM).
+    #[inline(always)]
     fn set_slot(&mut self, slot: usize, g: &[f64]) {
         let (p, dp) = (self.p, self.cols.nrows());
         let wp = self.capacity * p;
@@ -224,6 +242,7 @@ impl WindowScorer {
 
     /// Covariance between rows `j` of entry `a` and `m` of entry `b` (noise on the diagonal
     /// blocks).
+    #[inline(always)]
     fn cov(&self, a: &Entry, j: usize, b: &Entry, m: usize) -> f64 {
         let g = self.gram[(a.slot * self.p + j, b.slot * self.p + m)];
         if a.slot == b.slot {
@@ -236,6 +255,7 @@ impl WindowScorer {
     /// Extends the factor by the rows of `new` (not yet in `entries`): with the window's
     /// factor L11, L21 = C21 L11^-T, L22 = chol(C22 - L21 L21^T), and the whitened residual
     /// z2 = L22^-1 (r2 - L21 z1). Changes nothing on failure.
+    #[inline(always)]
     fn extend(&mut self, new: &Entry) -> Result<()> {
         let p = self.p;
         let np = self.entries.len() * p;
@@ -291,6 +311,7 @@ impl WindowScorer {
     }
 
     /// Factors the whole window's joint covariance afresh (after a slide).
+    #[inline(always)]
     fn refactor(&mut self) -> Result<()> {
         let p = self.p;
         let np = self.entries.len() * p;

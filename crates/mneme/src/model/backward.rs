@@ -12,6 +12,7 @@ use super::layout::{tri_index, tri_len};
 use super::network::Network;
 use super::workspace::Workspace;
 use crate::math::{sigmoid, softplus};
+use crate::simd::vectorized;
 
 /// What the loss includes.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -68,8 +69,25 @@ pub(crate) fn mean_nll(net: &Network, n: usize, ws: &Workspace, yz: &[f32]) -> f
 }
 
 /// Loss of the `n` rows in `ws` (after [`Network::forward_z`]) and its gradient, written (not
-/// added) into `grad` (same layout as the parameters).
+/// added) into `grad` (same layout as the parameters). Compiled for [`crate::simd::level`].
 pub(crate) fn loss_and_grad(
+    net: &Network,
+    n: usize,
+    ws: &Workspace,
+    yz: &[f32],
+    opts: LossOptions,
+    gws: &mut GradWorkspace,
+    grad: &mut [f32],
+) -> f64 {
+    vectorized(
+        #[inline(always)]
+        || loss_and_grad_body(net, n, ws, yz, opts, gws, grad),
+    )
+}
+
+/// The body of [`loss_and_grad`], inlined into each [`crate::simd`] level.
+#[inline(always)]
+fn loss_and_grad_body(
     net: &Network,
     n: usize,
     ws: &Workspace,

@@ -17,6 +17,7 @@ pub enum Activation {
 }
 
 impl Activation {
+    #[inline(always)]
     pub(crate) fn apply(self, x: f32) -> f32 {
         match self {
             Activation::Silu => crate::math::silu(x),
@@ -26,6 +27,7 @@ impl Activation {
     }
 
     /// Derivative with respect to the pre-activation `x`.
+    #[inline(always)]
     pub(crate) fn derivative(self, x: f32) -> f32 {
         match self {
             Activation::Silu => {

@@ -1,6 +1,5 @@
-//! The audited unsafe code of the f32 kernels: the wrapper around the network's GEMM
-//! (matrixmultiply), the dispatch that runs the rollout's kernels compiled for AVX-512 where the
-//! CPU has it ([`dispatch`]), and the GEMM rate probes.
+//! The audited unsafe code of the network's f32 GEMM: the wrapper around matrixmultiply (which
+//! picks its own kernel for the CPU at run time) and the GEMM rate probes.
 //!
 //! matrixmultiply vs faer, measured on this machine, single core, f32, row-major operands at the
 //! network's shapes (`m x k x n`, GFLOP/s, best of 7, two runs, `target-cpu=x86-64-v3`):
@@ -116,7 +115,9 @@ impl<'a> MatMut<'a> {
 }
 
 /// `c = alpha * a * b + beta * c`. Panics on mismatched shapes (a programming error, never
-/// reachable from user data: every caller sizes its buffers from the network's layout).
+/// reachable from user data: every caller sizes its buffers from the network's layout). Inlined,
+/// so that its few-row loop is compiled for the caller's [`crate::simd`] level.
+#[inline(always)]
 pub(crate) fn gemm(alpha: f32, a: Mat<'_>, b: Mat<'_>, beta: f32, c: MatMut<'_>) {
     assert_eq!(a.cols, b.rows, "gemm inner dimensions");
     assert_eq!(a.rows, c.rows, "gemm output rows");
@@ -172,6 +173,7 @@ const SMALL_M: usize = 4;
 
 /// `c = alpha a b + beta c` for few rows of `a`, with `b` and `c` row-contiguous: each output row
 /// accumulates `a_il * b_l` (a vectorisable axpy over the row).
+#[inline(always)]
 fn small_m(alpha: f32, a: Mat<'_>, b: Mat<'_>, beta: f32, c: MatMut<'_>) {
     let (m, k, n) = (a.rows, a.cols, b.cols);
     for i in 0..m {
@@ -189,53 +191,6 @@ fn small_m(alpha: f32, a: Mat<'_>, b: Mat<'_>, beta: f32, c: MatMut<'_>) {
             }
         }
     }
-}
-
-/// Code that [`dispatch`] runs compiled for the widest vector instruction set this CPU has.
-///
-/// The build targets x86-64-v3 (AVX2 + FMA, 8 f32 lanes); this machine's cores also run AVX-512
-/// (16 lanes, twice the FMA throughput: 170 vs 88 GFLOP/s peak measured on one core), which
-/// matrixmultiply already uses at run time. A kernel is written once, in safe portable code that
-/// auto-vectorises, with its register blocks chosen by `WIDE` (true when compiled for
-/// AVX-512). Only code inlined into [`Kernel::run`] (`#[inline(always)]` all the way down) is
-/// compiled for AVX-512; anything it calls out of line runs as built.
-///
-/// Both instantiations do the same IEEE operations per element in the same order (vector width
-/// does not change a lane's arithmetic), so they give bitwise the same results.
-pub(crate) trait Kernel {
-    /// What the kernel returns.
-    type Output;
-    /// Runs the kernel; `WIDE`: compiled for AVX-512 (16-lane registers, 32 of them).
-    fn run<const WIDE: bool>(self) -> Self::Output;
-}
-
-/// Whether this CPU has the AVX-512 subsets [`dispatch`] compiles for (cached by std).
-#[cfg(target_arch = "x86_64")]
-fn has_avx512() -> bool {
-    std::is_x86_feature_detected!("avx512f")
-        && std::is_x86_feature_detected!("avx512vl")
-        && std::is_x86_feature_detected!("avx512bw")
-        && std::is_x86_feature_detected!("avx512dq")
-}
-
-/// Runs `kernel` compiled for AVX-512 when the CPU has it, else as built.
-#[inline(always)]
-pub(crate) fn dispatch<K: Kernel>(kernel: K) -> K::Output {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx512() {
-        #[allow(unsafe_code)]
-        // SAFETY: `run_avx512` only enables target features, and `has_avx512` just checked that
-        // this CPU supports every one of them; the kernel itself is safe code.
-        return unsafe { run_avx512(kernel) };
-    }
-    kernel.run::<false>()
-}
-
-/// [`Kernel::run`] compiled with AVX-512 enabled.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq")]
-fn run_avx512<K: Kernel>(kernel: K) -> K::Output {
-    kernel.run::<true>()
 }
 
 #[cfg(feature = "bench")]

@@ -9,6 +9,7 @@ use super::layout::{Layout, TensorInfo, tri_index, tri_len};
 use super::norm::Normalizer;
 use super::workspace::{Forward, Workspace};
 use crate::math::{exp_f32, ln_f32, softplus};
+use crate::simd::vectorized;
 use crate::{Error, Result};
 
 /// The probabilistic network `x -> (phi(x), y_hat(x) = Z^T phi(x), C(x))`, with its normaliser.
@@ -225,8 +226,18 @@ impl Network {
         Ok(ws.view(self, n))
     }
 
-    /// Forward pass on the `n` z-scored rows already in `ws.xz`.
+    /// Forward pass on the `n` z-scored rows already in `ws.xz`, compiled for
+    /// [`crate::simd::level`].
     pub(crate) fn forward_z(&self, n: usize, ws: &mut Workspace) {
+        vectorized(
+            #[inline(always)]
+            || self.forward_z_body(n, ws),
+        );
+    }
+
+    /// The body of [`Self::forward_z`], inlined into each [`crate::simd`] level.
+    #[inline(always)]
+    fn forward_z_body(&self, n: usize, ws: &mut Workspace) {
         let (w, d, p) = (
             self.config.hidden_width,
             self.feature_dim(),

@@ -11,6 +11,7 @@ use super::config::ModelConfig;
 use super::network::Network;
 use super::norm::Normalizer;
 use super::workspace::Workspace;
+use crate::simd::vectorized;
 use crate::{Error, Result};
 
 /// Transitions `(x_i, y_i)` in original units, row-major f64, all finite.
@@ -295,18 +296,25 @@ pub fn train(
             batches += 1;
             step += 1;
             let (c1, c2) = (1.0 - ADAM_BETA1.powi(step), 1.0 - ADAM_BETA2.powi(step));
-            for i in 0..np {
-                let g = grad[i];
-                m[i] = ADAM_BETA1 * m[i] + (1.0 - ADAM_BETA1) * g;
-                v[i] = ADAM_BETA2 * v[i] + (1.0 - ADAM_BETA2) * g * g;
-                let update = (m[i] / c1) / ((v[i] / c2).sqrt() + ADAM_EPS);
-                let wd = if decay[i] {
-                    tc.weight_decay * net.params[i]
-                } else {
-                    0.0
-                };
-                net.params[i] -= tc.learning_rate * (update + wd);
-            }
+            let params = &mut net.params[..np];
+            let (lr, weight_decay) = (tc.learning_rate, tc.weight_decay);
+            let (m, v, grad, decay) = (&mut m, &mut v, &grad, &decay);
+            // `move`: the scalars become the closure's own values, so the loop vectorises (read
+            // through references, they were reloaded every iteration).
+            vectorized(
+                #[inline(always)]
+                move || {
+                    let moments = m.iter_mut().zip(v.iter_mut());
+                    let rows = params.iter_mut().zip(grad).zip(decay).zip(moments);
+                    for (((w, &g), &decays), (m, v)) in rows {
+                        *m = ADAM_BETA1 * *m + (1.0 - ADAM_BETA1) * g;
+                        *v = ADAM_BETA2 * *v + (1.0 - ADAM_BETA2) * g * g;
+                        let update = (*m / c1) / ((*v / c2).sqrt() + ADAM_EPS);
+                        let wd = if decays { weight_decay * *w } else { 0.0 };
+                        *w -= lr * (update + wd);
+                    }
+                },
+            );
             net.refresh_heads();
         }
         let holdout_nll = (!hold_idx.is_empty())

@@ -11,7 +11,7 @@
 //! rows, with standard normals in bulk (vectorised Box-Muller) from one SplitMix64 stream per
 //! call seeded from the caller's `rng`, the next states written in the same pass. The input
 //! transform's and the task cost's sines and cosines are vectorised f32 polynomials too. The
-//! whole step runs compiled for AVX-512 where the CPU has it (see [`crate::model::gemm::Kernel`]): one
+//! whole step runs compiled for the CPU's widest vector instructions (see [`crate::simd`]): one
 //! control step of the default planner and model went from 24 to 15 ms of CPU on one core of
 //! this machine, then to about 11 ms with the vectorised sines, the closed-form diagonal, the bulk
 //! random bits and bounds-check-free noise loops.
@@ -24,8 +24,8 @@ use std::sync::Arc;
 
 use crate::env::ModelInput;
 use crate::math::{SplitMix64, exp_f32, fill_standard_normals, softplus};
-use crate::model::gemm::{Kernel, dispatch};
 use crate::model::{WorldModel, tri_index, tri_len};
+use crate::simd::{Kernel, dispatch};
 use crate::{Error, Result};
 
 mod net;
@@ -264,7 +264,7 @@ impl DynamicsModel for WorldDynamics<'_> {
 impl WorldDynamics<'_> {
     /// [`DynamicsModel::step`], timing its parts when `times` is given: adds the seconds spent
     /// in the input transform and feature map, in the heads, and in the noise and the output to
-    /// `times[0]`, `[1]`, `[2]`. Runs compiled for AVX-512 where the CPU has it.
+    /// `times[0]`, `[1]`, `[2]`. Runs compiled for [`crate::simd::level`].
     #[allow(clippy::too_many_arguments)]
     fn step_timed(
         &self,

@@ -51,6 +51,7 @@ pub fn end_effector_f32(lengths: &[f32; DOF], q: &[f32]) -> [f32; 2] {
 /// End-effector positions `(x, y)` of [`LANES`] rows at once from their joint angles (`q[a][r]`:
 /// joint a of row r), as one vectorised pass (row by row with libm's `sin_cos`, the planner's
 /// stage cost took about 1 ms of a 15 ms control step).
+#[inline(always)]
 pub fn end_effector_lanes(
     lengths: &[f32; DOF],
     q: &[[f32; LANES]; DOF],

@@ -7,6 +7,7 @@ use super::ArmParams;
 use super::dynamics::DOF;
 use super::kinematics::{LANES, end_effector, end_effector_lanes};
 use crate::env::{Cost, Task};
+use crate::simd::vectorized;
 use crate::{Error, Result};
 
 /// Settings of the reaching task.
@@ -90,6 +91,7 @@ impl ReachingTask {
     }
 
     /// The stage cost given the end effector's position `p`.
+    #[inline(always)]
     fn cost_at(&self, p: [f32; 2], action: &[f32], goal: &[f32]) -> f32 {
         let (dx, dy) = (p[0] - goal[0], p[1] - goal[1]);
         let u2: f32 = action.iter().map(|u| u * u).sum();
@@ -104,7 +106,25 @@ impl Cost for ReachingTask {
 
     /// The cost of every row, with the forward kinematics [`LANES`] rows at a time
     /// ([`end_effector_lanes`]); bitwise the row-by-row kinematics ([`super::kinematics::end_effector_f32`]).
+    /// Compiled for [`crate::simd::level`].
     fn add_stage_costs(&self, states: &[f32], actions: &[f32], goal: &[f32], costs: &mut [f32]) {
+        vectorized(
+            #[inline(always)]
+            || self.add_stage_costs_body(states, actions, goal, costs),
+        );
+    }
+}
+
+impl ReachingTask {
+    /// The body of [`Cost::add_stage_costs`], inlined into each [`crate::simd`] level.
+    #[inline(always)]
+    fn add_stage_costs_body(
+        &self,
+        states: &[f32],
+        actions: &[f32],
+        goal: &[f32],
+        costs: &mut [f32],
+    ) {
         let n = costs.len();
         if n == 0 {
             return;

@@ -167,7 +167,7 @@ impl RolloutNet {
 
 /// `c = act(a b + bias)` (bias broadcast over rows; no activation for `None`), `a` is `m x k`,
 /// `b` is `k x n` with `n` a multiple of [`NB`], `c` is `m x n`, all row-major; `WIDE`: compiled
-/// for AVX-512 (see [`crate::model::gemm::Kernel`]).
+/// for AVX-512 (see [`crate::simd::Kernel`]).
 ///
 /// Why not matrixmultiply (the network's GEMM): it allocates and packs both operands on every
 /// call, which at a rollout's shapes (a few dozen rows times 64 or 32 columns) cost as much as

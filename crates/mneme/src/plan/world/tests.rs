@@ -270,23 +270,31 @@ fn full_step_matches_the_network_forward_pass() -> Result<()> {
     Ok(())
 }
 
-/// The step compiled for AVX-512 (where this CPU has it) and as built, and the wide and
-/// narrow register blocks, give bitwise the same next states.
+/// The step compiled for every [`crate::simd::Level`] this CPU has and as built, with the
+/// wide and the narrow register blocks, gives bitwise the same next states, over random network
+/// shapes and batch sizes (the portable kernel against the vector ones).
 #[test]
 fn every_instantiation_of_the_step_gives_the_same_bits() -> Result<()> {
+    use crate::simd::{Level, dispatch_at};
+    use rand::Rng;
     let data = sample(400, 83);
-    for (layers, width, skip) in [(3, 64, false), (2, 20, false), (2, 20, true)] {
+    let mut shapes = ChaCha8Rng::seed_from_u64(84);
+    for case in 0..6 {
         let mut cfg = ModelConfig::default();
-        cfg.network.hidden_layers = layers;
-        cfg.network.hidden_width = width;
-        cfg.network.input_skip = skip;
-        cfg.train.max_epochs = 3;
+        cfg.network.hidden_layers = shapes.random_range(1..=3);
+        cfg.network.hidden_width = shapes.random_range(4..=70);
+        cfg.network.input_skip = shapes.random_bool(0.5);
+        cfg.train.max_epochs = 2;
         let (model, _) = WorldModel::fit(&cfg, &data)?;
         let mut dynamics = WorldDynamics::new(&model, synthetic_transform(), RolloutNoise::Full)?;
-        let (n, np) = (45, 3);
+        let (n, np) = (
+            shapes.random_range(1..=60usize),
+            shapes.random_range(1..=4usize),
+        );
+        let n = n.div_ceil(np) * np;
         let states: Vec<f32> = (0..2 * n).map(|i| (i as f32 * 0.29).cos()).collect();
         dynamics.begin_rollout(np, &mut ChaCha8Rng::seed_from_u64(5))?;
-        let run = |how: u8| -> Result<Vec<f32>> {
+        let run = |how: Option<Level>, wide: bool| -> Result<Vec<f32>> {
             let mut next = vec![0.0f32; 2 * n];
             let mut scratch = Scratch::default();
             let mut rng = ChaCha8Rng::seed_from_u64(6);
@@ -300,17 +308,28 @@ fn every_instantiation_of_the_step_gives_the_same_bits() -> Result<()> {
                 rng: &mut rng,
                 times: None,
             };
-            match how {
-                0 => kernel.run::<false>(),
-                1 => kernel.run::<true>(),
-                _ => dispatch(kernel),
+            match (how, wide) {
+                (Some(level), _) => dispatch_at(level, kernel),
+                (None, true) => kernel.run::<true>(),
+                (None, false) => kernel.run::<false>(),
             }?;
             Ok(next)
         };
-        let narrow = run(0)?;
-        assert!(narrow.iter().all(|v| v.is_finite()));
-        assert_eq!(narrow, run(1)?, "{layers}x{width} wide blocks");
-        assert_eq!(narrow, run(2)?, "{layers}x{width} dispatched");
+        let shape = format!(
+            "case {case}: {}x{} skip {}, {n} rows, {np} particles",
+            cfg.network.hidden_layers, cfg.network.hidden_width, cfg.network.input_skip
+        );
+        let narrow = run(None, false)?;
+        assert!(narrow.iter().all(|v| v.is_finite()), "{shape}");
+        assert_eq!(narrow, run(None, true)?, "{shape}: wide blocks as built");
+        for level in Level::ALL {
+            assert_eq!(
+                narrow,
+                run(Some(level), false)?,
+                "{shape}: {}",
+                level.name()
+            );
+        }
     }
     Ok(())
 }
