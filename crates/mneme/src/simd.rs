@@ -23,8 +23,8 @@ use std::sync::OnceLock;
 /// A vector instruction set the hot kernels can run compiled for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Level {
-    /// As built: the compile-time target's features (x86-64-v3 in this repository's own builds,
-    /// plain x86-64 for a crate that depends on mneme, NEON on aarch64).
+    /// As built: the compile-time target's features (plain x86-64, SSE2, unless `RUSTFLAGS`
+    /// asks for more; NEON on aarch64).
     Baseline,
     /// x86-64 AVX2 with FMA (8 f32 lanes, 16 registers).
     Avx2,

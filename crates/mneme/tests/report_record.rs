@@ -169,7 +169,8 @@ fn parse_error(text: &str) -> (usize, String) {
 
 #[test]
 fn bad_steps_csv_names_the_line() -> anyhow::Result<()> {
-    let good = mneme::report::format_steps_csv(&sample_run().steps)?;
+    let run = sample_run();
+    let good = mneme::report::format_steps_csv(&run.state_names, &run.steps)?;
     let lines: Vec<&str> = good.lines().collect();
     // A row with a field missing, on line 3 (after a blank line the numbering still counts it).
     let mut text = format!("{}\n\n{}\n", lines[0], lines[1]);
@@ -241,5 +242,56 @@ fn missing_or_corrupt_run_folders_are_named() -> anyhow::Result<()> {
     save_run(dir.path(), &run)?;
     let e = load_run(dir.path()).unwrap_err().to_string();
     assert!(e.contains("steps.csv") && e.contains("episode 5"), "{e}");
+    Ok(())
+}
+
+/// A record of a system that is not the arm (a pendulum: angle and rate, one torque, the goal an
+/// angle, no steered point): steps.csv names its columns, the folder round-trips, and the
+/// figure draws each episode's distance to the target per step, coloured by block, with no arm
+/// postures; the report's timeline and likelihood charts are there.
+#[test]
+fn a_record_of_any_system_round_trips_and_renders() -> anyhow::Result<()> {
+    let mut run = padded(sample_run());
+    run.summary.link_lengths = None;
+    run.state_names = vec!["theta".into(), "omega".into()];
+    for s in &mut run.steps {
+        s.state.truncate(2);
+        s.action.truncate(1);
+        s.ee.clear();
+        s.target.truncate(1);
+    }
+    for e in &mut run.summary.episodes {
+        e.target.truncate(1);
+    }
+    let dir = tempfile::tempdir()?;
+    save_run(dir.path(), &run)?;
+    let text = fs::read_to_string(dir.path().join(STEPS_FILE))?;
+    assert_eq!(
+        text.lines().next(),
+        Some("episode,step,env,block,ll_0,ll_1,theta,omega,u1,target_x,distance_m,plan_ms")
+    );
+    let summary = fs::read_to_string(dir.path().join(SUMMARY_FILE))?;
+    assert!(!summary.contains("link_lengths"), "no arm, no link lengths");
+    let back = load_run(dir.path())?;
+    assert_eq!(back.state_names, run.state_names);
+    assert!(back.steps == run.steps && back.summary == run.summary);
+
+    #[cfg(feature = "report")]
+    {
+        let svg = mneme::report::figure_svg(&back);
+        assert!(
+            !svg.contains(r#"class="postures""#),
+            "postures drawn for a pendulum"
+        );
+        assert!(svg.contains("distance to target per step"));
+        // Episode 4 switches from block 0 to block 1 mid-episode: two runs of its path.
+        let panel = svg.split(r#"data-episode="4""#).nth(1).unwrap_or_default();
+        let panel = panel.split("</g></g>").next().unwrap_or_default();
+        assert!(panel.contains(r#"data-block="0""#) && panel.contains(r#"data-block="1""#));
+        let files = mneme::report::render(&back, dir.path())?;
+        let html = fs::read_to_string(&files.report_html)?;
+        assert!(html.contains("<th>target</th>") && !html.contains("target (m)"));
+        assert!(fs::metadata(&files.figure_png)?.len() > 0);
+    }
     Ok(())
 }

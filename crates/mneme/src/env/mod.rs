@@ -68,6 +68,18 @@ pub trait Env {
     /// Applies `action` for one control period and returns the new state. Out-of-bounds
     /// actions are clipped; non-finite ones are errors.
     fn step(&mut self, action: &[f64]) -> Result<Vec<f64>>;
+
+    /// Names of the state's components, for records and plots (`steps.csv` columns): distinct,
+    /// without commas, quotes or whitespace, and not of the form `u1`, `ll_0`, `ee_*` or
+    /// `target_*`. Default `x1..xp`.
+    fn state_names(&self) -> Vec<String> {
+        default_state_names(self.spec().state_dim)
+    }
+}
+
+/// The default names of a state's p components, `x1..xp` (see [`Env::state_names`]).
+pub fn default_state_names(p: usize) -> Vec<String> {
+    (1..=p).map(|i| format!("x{i}")).collect()
 }
 
 /// A simulator whose dynamics can be queried without stepping it: what planning over the true

@@ -159,7 +159,7 @@ pub(crate) fn summarise(
             index,
             env: l.env.to_string(),
             kind: l.kind,
-            target: l.target,
+            target: l.target.clone(),
             success: l.time_to_target_s.is_some(),
             time_to_target_s: l.time_to_target_s,
             final_distance_m: l.final_distance_m,
@@ -170,7 +170,7 @@ pub(crate) fn summarise(
     let summary = Summary {
         seed: config.seed,
         schedule: schedule.iter().map(|v| v.to_string()).collect(),
-        link_lengths: probe.params().link_lengths,
+        link_lengths: Some(probe.params().link_lengths.to_vec()),
         dt_s: probe.spec().dt,
         episodes,
         memory: MemorySummary {
@@ -182,6 +182,7 @@ pub(crate) fn summarise(
     let steps = logs.into_iter().flat_map(|l| l.steps).collect();
     RunData {
         summary,
+        state_names: probe.state_names(),
         steps,
         timing: Some(RunTiming { runtime_s }),
         calibration: None,

@@ -23,7 +23,7 @@ pub const CALIBRATION_FIT_EPISODES: usize = 3;
 pub(crate) struct EpisodeLog {
     pub env: Variant,
     pub kind: EpisodeKind,
-    pub target: [f64; 2],
+    pub target: Vec<f64>,
     pub steps: Vec<StepRecord>,
     pub time_to_target_s: Option<f64>,
     pub final_distance_m: f64,
@@ -72,7 +72,7 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
     for (episode, &variant) in schedule.iter().enumerate() {
         let mut env = arm_for(variant)?;
         let goal = task.sample_goal(&mut task_rng);
-        let target = [goal[0], goal[1]];
+        let target = goal.clone();
         let mut state = env.reset(&mut env_rng);
         let mut steps = Vec::new();
         let mut reached = None;
@@ -89,10 +89,10 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
             env: variant.to_string(),
             block,
             log_likelihoods: lls,
-            state: std::array::from_fn(|i| s[i]),
-            action: std::array::from_fn(|i| u[i]),
-            ee: env.end_effector(s),
-            target,
+            state: s.to_vec(),
+            action: u.to_vec(),
+            ee: env.end_effector(s).to_vec(),
+            target: target.clone(),
             distance_m: task.distance(s, &goal),
             plan_ms,
         };

@@ -1,6 +1,7 @@
 //! The paper's Fig. 1 as SVG: one panel per chosen episode with the arm's postures over time,
 //! the end-effector path coloured by the block that chose each step, and the target coloured by
-//! the true environment.
+//! the true environment. Other systems get the same panels without postures when their steered
+//! point and target are planar, else the distance to the target per step, coloured by block.
 
 use std::fmt::Write as _;
 
@@ -94,8 +95,13 @@ pub fn figure_svg(run: &RunData) -> String {
         s,
         r##"<text x="{GAP}" y="20" font-size="14" font-weight="bold" fill="#222">{}</text>"##,
         escape(&format!(
-            "Memory development (seed {}): postures grey→black over time, path by block, target by true environment",
-            summary.seed
+            "Memory development (seed {}): {}",
+            summary.seed,
+            if summary.link_lengths.is_some() {
+                "postures grey→black over time, path by block, target by true environment"
+            } else {
+                "path (or distance to the target) per step by block, target by true environment"
+            }
         ))
     );
     legend(&mut s, blocks, &envs);
@@ -167,6 +173,45 @@ fn grey(t: f64) -> String {
     format!("#{level:02x}{level:02x}{level:02x}")
 }
 
+/// What an episode's panel draws: the arm's postures and end-effector path, any other planar
+/// steered point's path, or (for every other system) the distance to the target per step.
+enum View {
+    /// The arm: its link lengths.
+    Arm([f64; 3]),
+    /// A planar point and target without an arm: half the side of the square shown.
+    Plane(f64),
+    /// Distance per step: the largest distance shown.
+    Distance(f64),
+}
+
+impl View {
+    fn of(summary: &Summary, episode: &EpisodeSummary, steps: &[&StepRecord]) -> Self {
+        let planar = episode.target.len() == 2 && steps.iter().all(|s| s.ee.len() == 2);
+        let arm = summary
+            .link_lengths
+            .as_deref()
+            .and_then(|l| <[f64; 3]>::try_from(l).ok())
+            .filter(|_| planar && steps.iter().all(|s| s.state.len() >= 3));
+        if let Some(lengths) = arm {
+            return View::Arm(lengths);
+        }
+        let finite_max = |values: &mut dyn Iterator<Item = f64>| {
+            values
+                .filter(|v| v.is_finite())
+                .map(f64::abs)
+                .fold(0.0, f64::max)
+        };
+        if planar {
+            let points = steps.iter().flat_map(|s| s.ee.iter().copied());
+            let half = finite_max(&mut points.chain(episode.target.iter().copied()));
+            View::Plane((half * 1.1).max(1e-3))
+        } else {
+            let d = finite_max(&mut steps.iter().map(|s| s.distance_m));
+            View::Distance((d * 1.05).max(1e-9))
+        }
+    }
+}
+
 fn panel(
     s: &mut String,
     summary: &Summary,
@@ -176,13 +221,16 @@ fn panel(
     x0: f64,
     y0: f64,
 ) {
-    let lengths = summary.link_lengths;
-    let reach: f64 = lengths.iter().map(|l| l.abs()).sum::<f64>().max(1e-3);
-    let half = reach * 1.1;
-    let scale = PLOT / (2.0 * half);
+    let view = View::of(summary, episode, steps);
     let cx = x0 + PLOT / 2.0;
     let cy = y0 + TITLE_H + PLOT / 2.0;
-    let to_px = |p: [f64; 2]| (cx + p[0] * scale, cy - p[1] * scale);
+    let half = match view {
+        View::Arm(lengths) => lengths.iter().map(|l| l.abs()).sum::<f64>().max(1e-3) * 1.1,
+        View::Plane(half) => half,
+        View::Distance(_) => 1.0,
+    };
+    let scale = PLOT / (2.0 * half);
+    let to_px = |p: &[f64]| (cx + p[0] * scale, cy - p[1] * scale);
     let _ = write!(s, r#"<g class="panel" data-episode="{}">"#, episode.index);
     let _ = write!(
         s,
@@ -197,24 +245,6 @@ fn panel(
         px(x0),
         px(y0 + TITLE_H)
     );
-    let _ = write!(
-        s,
-        r##"<circle cx="{}" cy="{}" r="{}" fill="none" stroke="#e2e2e2" stroke-dasharray="3 3"/>"##,
-        px(cx),
-        px(cy),
-        px(reach * scale)
-    );
-    // Scale bar: 10 cm.
-    let (bx, by) = (x0 + 10.0, y0 + TITLE_H + PLOT - 10.0);
-    let _ = write!(
-        s,
-        r##"<path d="M{} {}H{}" stroke="#666" stroke-width="2"/><text x="{}" y="{}" font-size="10" fill="#666">10 cm</text>"##,
-        px(bx),
-        px(by),
-        px(bx + 0.1 * scale),
-        px(bx),
-        px(by - 4.0)
-    );
     if steps.is_empty() {
         let _ = write!(
             s,
@@ -222,10 +252,55 @@ fn panel(
             px(cx),
             px(cy - 20.0)
         );
-    } else {
-        postures(s, steps, &lengths, &to_px);
-        path_by_block(s, steps, &to_px);
-        let (sx, sy) = to_px(steps[0].ee);
+    }
+    match view {
+        View::Arm(lengths) => {
+            let reach = half / 1.1;
+            let _ = write!(
+                s,
+                r##"<circle cx="{}" cy="{}" r="{}" fill="none" stroke="#e2e2e2" stroke-dasharray="3 3"/>"##,
+                px(cx),
+                px(cy),
+                px(reach * scale)
+            );
+            // Scale bar: 10 cm.
+            let (bx, by) = (x0 + 10.0, y0 + TITLE_H + PLOT - 10.0);
+            let _ = write!(
+                s,
+                r##"<path d="M{} {}H{}" stroke="#666" stroke-width="2"/><text x="{}" y="{}" font-size="10" fill="#666">10 cm</text>"##,
+                px(bx),
+                px(by),
+                px(bx + 0.1 * scale),
+                px(bx),
+                px(by - 4.0)
+            );
+            if !steps.is_empty() {
+                postures(s, steps, &lengths, &to_px);
+            }
+        }
+        View::Plane(_) => {}
+        View::Distance(top) => {
+            distance_axes(s, top, x0, y0);
+        }
+    }
+    let points: Vec<(f64, f64)> = match view {
+        View::Distance(top) => {
+            let n = steps.len().max(2) - 1;
+            let bottom = y0 + TITLE_H + PLOT - 8.0;
+            let span = PLOT - 16.0;
+            steps
+                .iter()
+                .enumerate()
+                .map(|(t, st)| {
+                    let x = x0 + 8.0 + (PLOT - 16.0) * t as f64 / n as f64;
+                    (x, bottom - span * (st.distance_m / top).clamp(0.0, 1.0))
+                })
+                .collect()
+        }
+        _ => steps.iter().map(|st| to_px(&st.ee)).collect(),
+    };
+    if let Some(&(sx, sy)) = points.first() {
+        path_by_block(s, steps, &points);
         let _ = write!(
             s,
             r##"<circle cx="{}" cy="{}" r="2.5" fill="#ffffff" stroke="#333" stroke-width="1"/>"##,
@@ -233,24 +308,42 @@ fn panel(
             px(sy)
         );
     }
-    let _ = write!(
-        s,
-        r##"<rect x="{}" y="{}" width="6" height="6" fill="#333"/>"##,
-        px(cx - 3.0),
-        px(cy - 3.0)
-    );
-    if episode.target.iter().all(|v| v.is_finite()) {
-        let (tx, ty) = to_px(episode.target);
-        s.push_str(&target_marker(tx, ty, envs.colour(&episode.env)));
+    if !matches!(view, View::Distance(_)) {
+        let _ = write!(
+            s,
+            r##"<rect x="{}" y="{}" width="6" height="6" fill="#333"/>"##,
+            px(cx - 3.0),
+            px(cy - 3.0)
+        );
+        if episode.target.iter().all(|v| v.is_finite()) {
+            let (tx, ty) = to_px(&episode.target);
+            s.push_str(&target_marker(tx, ty, envs.colour(&episode.env)));
+        }
     }
     s.push_str("</g>");
+}
+
+/// The distance panel's axis: the target at the bottom (distance 0), the largest distance
+/// shown at the top.
+fn distance_axes(s: &mut String, top: f64, x0: f64, y0: f64) {
+    let bottom = y0 + TITLE_H + PLOT - 8.0;
+    let _ = write!(
+        s,
+        r##"<path d="M{} {}H{}" stroke="#bbbbbb" stroke-dasharray="3 3"/><text x="{}" y="{}" font-size="10" fill="#666">distance to target per step, 0 to {}</text>"##,
+        px(x0 + 8.0),
+        px(bottom),
+        px(x0 + PLOT - 8.0),
+        px(x0 + 10.0),
+        px(y0 + TITLE_H + 14.0),
+        escape(&format!("{top:.3}"))
+    );
 }
 
 fn postures(
     s: &mut String,
     steps: &[&StepRecord],
     lengths: &[f64; 3],
-    to_px: &impl Fn([f64; 2]) -> (f64, f64),
+    to_px: &impl Fn(&[f64]) -> (f64, f64),
 ) {
     let n = steps.len();
     let stride = POSTURE_STRIDE.max(n.div_ceil(MAX_POSTURES));
@@ -269,7 +362,7 @@ fn postures(
         };
         let points: Vec<String> = joints
             .iter()
-            .map(|&p| {
+            .map(|p| {
                 let (x, y) = to_px(p);
                 format!("{},{}", px(x), px(y))
             })
@@ -284,7 +377,9 @@ fn postures(
     s.push_str("</g>");
 }
 
-fn path_by_block(s: &mut String, steps: &[&StepRecord], to_px: &impl Fn([f64; 2]) -> (f64, f64)) {
+/// The path through `points` (one per step, in pixels), each run of steps in the colour of the
+/// block that drove it.
+fn path_by_block(s: &mut String, steps: &[&StepRecord], points: &[(f64, f64)]) {
     s.push_str(r#"<g class="ee-path" fill="none" stroke-width="2.2" stroke-linecap="round" stroke-linejoin="round">"#);
     let mut start = 0;
     while start < steps.len() {
@@ -295,12 +390,9 @@ fn path_by_block(s: &mut String, steps: &[&StepRecord], to_px: &impl Fn([f64; 2]
         }
         // Each run begins at the previous run's last point so the path has no gaps.
         let from = start.saturating_sub(1);
-        let points: Vec<String> = steps[from..=end]
+        let points: Vec<String> = points[from..=end]
             .iter()
-            .map(|st| {
-                let (x, y) = to_px(st.ee);
-                format!("{},{}", px(x), px(y))
-            })
+            .map(|&(x, y)| format!("{},{}", px(x), px(y)))
             .collect();
         let points = if points.len() == 1 {
             format!("{p} {p}", p = points[0])
@@ -346,11 +438,29 @@ mod tests {
         assert_eq!(postures, 16);
     }
 
+    /// Without link lengths a planar run draws the same paths and targets, no postures.
+    #[test]
+    fn a_planar_system_without_an_arm_draws_paths_only() {
+        let mut run = sample_run();
+        let arm = figure_svg(&run);
+        run.summary.link_lengths = None;
+        let plane = figure_svg(&run);
+        assert!(arm.contains(r#"class="postures""#) && !plane.contains(r#"class="postures""#));
+        assert_eq!(
+            arm.matches("<polyline data-block=").count(),
+            plane.matches("<polyline data-block=").count()
+        );
+        assert_eq!(
+            arm.matches("r=\"6\"").count(),
+            plane.matches("r=\"6\"").count()
+        );
+    }
+
     #[test]
     fn a_missing_target_draws_no_marker() {
         let mut run = sample_run();
         let with = figure_svg(&run).matches("r=\"6\"").count();
-        run.summary.episodes[0].target = [f64::NAN, f64::NAN];
+        run.summary.episodes[0].target = vec![f64::NAN, f64::NAN];
         let without = figure_svg(&run).matches("r=\"6\"").count();
         assert_eq!(without + 1, with);
     }

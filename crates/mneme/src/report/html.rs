@@ -366,20 +366,31 @@ fn outcome(e: &EpisodeSummary) -> String {
 }
 
 fn episodes(h: &mut String, run: &RunData) {
+    // The arm's targets are in metres and its distances read best in centimetres; another
+    // system's are in its own units.
+    let arm = run.summary.link_lengths.is_some();
+    let (target_unit, distance_unit, distance_scale, digits) = if arm {
+        (" (m)", " (cm)", 100.0, 1)
+    } else {
+        ("", "", 1.0, 3)
+    };
     h.push_str("<section id=\"episodes\">\n<h2>Episodes</h2>\n");
-    h.push_str("<table class=\"episodes\"><tr><th>episode</th><th>env</th><th>kind</th><th>target (m)</th><th>outcome</th><th>final distance (cm)</th><th>blocks used (block×steps)</th><th>memory</th></tr>\n");
+    let _ = writeln!(
+        h,
+        "<table class=\"episodes\"><tr><th>episode</th><th>env</th><th>kind</th><th>target{target_unit}</th><th>outcome</th><th>final distance{distance_unit}</th><th>blocks used (block×steps)</th><th>memory</th></tr>"
+    );
     for e in &run.summary.episodes {
         let d = &e.memory_decision;
+        let target: Vec<String> = e.target.iter().map(|&v| num(v, 3)).collect();
         let _ = writeln!(
             h,
-            "<tr><td class=\"num\">{}</td><td>{}</td><td>{}</td><td class=\"num\">({}, {})</td>{}<td class=\"num\">{}</td><td>{}</td><td>{} {}</td></tr>",
+            "<tr><td class=\"num\">{}</td><td>{}</td><td>{}</td><td class=\"num\">({})</td>{}<td class=\"num\">{}</td><td>{}</td><td>{} {}</td></tr>",
             e.index,
             escape(&e.env),
             e.kind.name(),
-            num(e.target[0], 3),
-            num(e.target[1], 3),
+            target.join(", "),
             outcome(e),
-            fixed(100.0 * e.final_distance_m, 1),
+            fixed(distance_scale * e.final_distance_m, digits),
             escape(&runs(&e.blocks_used)),
             d.action.name(),
             d.block

@@ -55,8 +55,8 @@ pub use render::{
 };
 pub use sample::sample_run;
 pub use steps::{
-    StepRecord, block_columns, format_steps_csv, parse_steps_csv, read_steps_csv, steps_header,
-    write_steps_csv,
+    StepRecord, StepsCsv, block_columns, format_steps_csv, parse_steps_csv, read_steps_csv,
+    steps_header, write_steps_csv,
 };
 #[cfg(feature = "report")]
 pub use style::{BLOCK_PALETTE, ENV_PALETTE, block_colour};

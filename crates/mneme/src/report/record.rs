@@ -10,7 +10,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::steps::{StepRecord, read_steps_csv, write_steps_csv};
+use super::steps::{StepRecord, StepsCsv, read_steps_csv, write_steps_csv};
 use crate::io::atomic_write;
 use crate::{Error, Result};
 
@@ -29,8 +29,9 @@ pub struct Summary {
     pub seed: u64,
     /// Environment name of every episode, in order (episode 0 first), e.g. `["e1", "e1", "e2"]`.
     pub schedule: Vec<String>,
-    /// Arm link lengths in metres (used to draw postures).
-    pub link_lengths: [f64; 3],
+    /// The arm's link lengths in metres, for drawing its postures; absent for other systems.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link_lengths: Option<Vec<f64>>,
     /// Control period in seconds (one step of `steps.csv`); 0.01 when absent from the file.
     #[serde(default = "default_dt_s")]
     pub dt_s: f64,
@@ -79,8 +80,8 @@ pub struct EpisodeSummary {
     pub env: String,
     /// Exploration or MPC.
     pub kind: EpisodeKind,
-    /// Target position of the end effector in metres.
-    pub target: [f64; 2],
+    /// The episode's target in the task's units (the arm's end-effector position in metres).
+    pub target: Vec<f64>,
     /// Whether the end effector came within the success radius of the target.
     pub success: bool,
     /// Time from the episode's start until the target was first reached; `None` if never.
@@ -202,6 +203,8 @@ pub struct SwitchEpisode {
 pub struct RunData {
     /// `summary.json`.
     pub summary: Summary,
+    /// Names of the state's columns in `steps.csv` (the arm's `q1..qd3`).
+    pub state_names: Vec<String>,
     /// `steps.csv`, in file order.
     pub steps: Vec<StepRecord>,
     /// `timing.json`, when the folder has one.
@@ -268,7 +271,7 @@ pub fn read_summary(path: &Path) -> Result<Summary> {
 /// into `dir` (which must exist).
 pub fn save_run(dir: &Path, run: &RunData) -> Result<()> {
     write_summary(&dir.join(SUMMARY_FILE), &run.summary)?;
-    write_steps_csv(&dir.join(STEPS_FILE), &run.steps)?;
+    write_steps_csv(&dir.join(STEPS_FILE), &run.state_names, &run.steps)?;
     if let Some(study) = &run.calibration {
         write_json(
             &dir.join(super::CALIBRATION_FILE),
@@ -296,7 +299,7 @@ pub fn load_run(dir: &Path) -> Result<RunData> {
     let summary_path = dir.join(SUMMARY_FILE);
     let steps_path = dir.join(STEPS_FILE);
     let summary = read_summary(&summary_path)?;
-    let steps = read_steps_csv(&steps_path)?;
+    let StepsCsv { state_names, steps } = read_steps_csv(&steps_path)?;
     check_consistent(&summary, &steps, &summary_path, &steps_path)?;
     let timing_path = dir.join(TIMING_FILE);
     let timing = if timing_path.exists() {
@@ -312,6 +315,7 @@ pub fn load_run(dir: &Path) -> Result<RunData> {
     };
     Ok(RunData {
         summary,
+        state_names,
         steps,
         timing,
         calibration,

@@ -56,7 +56,7 @@ pub fn sample_run() -> RunData {
     let summary = Summary {
         seed: 7,
         schedule: plans.iter().map(|p| p.env.to_string()).collect(),
-        link_lengths: LENGTHS,
+        link_lengths: Some(LENGTHS.to_vec()),
         dt_s: DT,
         episodes,
         memory: MemorySummary {
@@ -84,6 +84,9 @@ pub fn sample_run() -> RunData {
     };
     RunData {
         summary,
+        state_names: ["q1", "q2", "q3", "qd1", "qd2", "qd3"]
+            .map(String::from)
+            .to_vec(),
         steps,
         timing: Some(RunTiming { runtime_s: 12.5 }),
         calibration: None,
@@ -200,10 +203,12 @@ fn episode(k: usize, p: &Plan) -> (EpisodeSummary, Vec<StepRecord>) {
             env: p.env.to_string(),
             block,
             log_likelihoods,
-            state: [q[0], q[1], q[2], qd[0], qd[1], qd[2]],
-            action: std::array::from_fn(|j| (0.3 * (t + j) as f64).sin().clamp(-1.0, 1.0)),
-            ee,
-            target,
+            state: vec![q[0], q[1], q[2], qd[0], qd[1], qd[2]],
+            action: (0..3)
+                .map(|j| (0.3 * (t + j) as f64).sin().clamp(-1.0, 1.0))
+                .collect(),
+            ee: ee.to_vec(),
+            target: target.to_vec(),
             distance_m,
             plan_ms: if p.kind == EpisodeKind::Mpc {
                 7.0 + (t % 5) as f64 * 0.4
@@ -251,7 +256,7 @@ fn episode(k: usize, p: &Plan) -> (EpisodeSummary, Vec<StepRecord>) {
         index: k,
         env: p.env.to_string(),
         kind: p.kind,
-        target,
+        target: target.to_vec(),
         success: first_hit.is_some(),
         time_to_target_s: first_hit.map(|t| t as f64 * DT),
         final_distance_m,

@@ -244,6 +244,13 @@ impl Env for Arm3 {
         &self.spec
     }
 
+    /// `q1..q3` (joint angles, rad) and `qd1..qd3` (joint rates, rad/s).
+    fn state_names(&self) -> Vec<String> {
+        ["q1", "q2", "q3", "qd1", "qd2", "qd3"]
+            .map(String::from)
+            .to_vec()
+    }
+
     fn state(&self) -> &[f64] {
         &self.state
     }
