@@ -8,14 +8,11 @@
 //! rendering (and its dependency, resvg) is the cargo feature `report`, on by default; without
 //! it the run record is still written and read.
 //!
-//! ```
+//! ```no_run
 //! # #[cfg(feature = "report")] {
-//! use mneme::report::{render_run, sample_run, save_run};
-//!
-//! let dir = tempfile::tempdir().map_err(|e| mneme::Error::io("tempdir", e))?;
-//! save_run(dir.path(), &sample_run())?;
-//! let files = render_run(dir.path())?;
-//! assert!(files.report_html.exists() && files.figure_png.exists());
+//! // Re-render a run folder written by `mneme run` (or by `save_run`).
+//! let files = mneme::report::render_run(std::path::Path::new("runs/my-run"))?;
+//! println!("{}", files.report_html.display());
 //! # }
 //! # Ok::<(), mneme::Error>(())
 //! ```
@@ -32,6 +29,7 @@ mod png;
 mod record;
 #[cfg(feature = "report")]
 mod render;
+#[cfg(any(test, feature = "bench"))]
 mod sample;
 mod steps;
 #[cfg(feature = "report")]
@@ -53,6 +51,7 @@ pub use record::{
 pub use render::{
     FIGURE_PNG, FIGURE_SVG, PNG_SCALE, REPORT_HTML, RenderedFiles, render, render_run,
 };
+#[cfg(any(test, feature = "bench"))]
 pub use sample::sample_run;
 pub use steps::{
     StepRecord, StepsCsv, block_columns, format_steps_csv, parse_steps_csv, read_steps_csv,

@@ -1,4 +1,5 @@
-//! A small synthetic run record for examples, tests and trying the report out.
+//! A small synthetic run record for tests and for trying the report out (the cargo feature
+//! `bench`).
 //!
 //! Nothing here is simulated or learned: the postures are smooth interpolations and the
 //! likelihoods are made up to tell the paper's story (8 episodes, 3 blocks).
