@@ -45,6 +45,8 @@ enum Command {
     /// Inspect a saved memory of world models.
     #[command(subcommand)]
     Memory(cmd::memory::MemoryCommand),
+    /// Gather run folders into one row of the multi-seed table (Markdown or JSON).
+    Table(cmd::table::TableArgs),
 }
 
 fn main() -> ExitCode {
@@ -65,6 +67,7 @@ fn main() -> ExitCode {
         Command::Report(args) => cmd::report::run(args),
         Command::Calibrate(args) => cmd::calibrate::run(args),
         Command::Memory(command) => cmd::memory::run(&command),
+        Command::Table(args) => cmd::table::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

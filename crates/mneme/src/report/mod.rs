@@ -34,6 +34,7 @@ mod sample;
 mod steps;
 #[cfg(feature = "report")]
 mod style;
+mod table;
 
 pub use calibration::{CALIBRATION_FILE, CalibrationStudy, EnvCalibration, MethodEvaluation};
 #[cfg(feature = "report")]
@@ -59,3 +60,4 @@ pub use steps::{
 };
 #[cfg(feature = "report")]
 pub use style::{BLOCK_PALETTE, ENV_PALETTE, block_colour};
+pub use table::{Count, PURE, RunFigures, Spread, TableRow};
