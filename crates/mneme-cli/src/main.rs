@@ -47,6 +47,8 @@ enum Command {
     Memory(cmd::memory::MemoryCommand),
     /// Gather run folders into one row of the multi-seed table (Markdown or JSON).
     Table(cmd::table::TableArgs),
+    /// Run the experiment for many seeds, one run folder each; resumable.
+    Sweep(cmd::sweep::SweepArgs),
 }
 
 fn main() -> ExitCode {
@@ -68,6 +70,7 @@ fn main() -> ExitCode {
         Command::Calibrate(args) => cmd::calibrate::run(args),
         Command::Memory(command) => cmd::memory::run(&command),
         Command::Table(args) => cmd::table::run(args),
+        Command::Sweep(args) => cmd::sweep::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

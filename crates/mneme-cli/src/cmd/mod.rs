@@ -11,6 +11,7 @@ pub mod memory;
 pub mod report;
 pub mod rollout;
 pub mod run;
+pub mod sweep;
 pub mod table;
 pub mod train;
 

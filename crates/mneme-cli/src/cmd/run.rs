@@ -14,25 +14,33 @@ use mneme::report::{RunTiming, Summary};
 /// Arguments of `mneme run`.
 #[derive(Args)]
 pub struct RunArgs {
-    /// Experiment configuration (TOML); defaults need no file.
-    #[arg(long)]
-    config: Option<PathBuf>,
+    /// The experiment's settings.
+    #[command(flatten)]
+    pub(crate) settings: Settings,
     /// Seed (overrides the config's).
     #[arg(long)]
     seed: Option<u64>,
+    /// Run folder (must not exist); default `runs/<UTC time>-seed<seed>`.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+/// The settings `mneme run` and `mneme sweep` share.
+#[derive(Args, Clone)]
+pub struct Settings {
+    /// Experiment configuration (TOML); defaults need no file.
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// Explicit schedule, e.g. `e1,e1,e2,e2,e3` (episode 0 explores the first).
     #[arg(long, value_delimiter = ',')]
     schedule: Option<Vec<Variant>>,
     /// Number of episodes: truncates the schedule, or sets a random schedule's length.
     #[arg(long)]
     episodes: Option<usize>,
-    /// Run folder (must not exist); default `runs/<UTC time>-seed<seed>`.
-    #[arg(long)]
-    out: Option<PathBuf>,
 }
 
-/// Builds the configuration from the file and the flags.
-fn resolve(args: &RunArgs) -> Result<ExperimentConfig> {
+/// Builds the configuration from the file and the flags, with `seed` overriding the config's.
+pub(crate) fn resolve(args: &Settings, seed: Option<u64>) -> Result<ExperimentConfig> {
     let mut config = match &args.config {
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -41,7 +49,7 @@ fn resolve(args: &RunArgs) -> Result<ExperimentConfig> {
         }
         None => ExperimentConfig::default(),
     };
-    if let Some(seed) = args.seed {
+    if let Some(seed) = seed {
         config.seed = seed;
     }
     if let Some(envs) = &args.schedule {
@@ -110,7 +118,7 @@ fn print_summary(s: &Summary, timing: Option<&RunTiming>) -> std::io::Result<()>
 
 /// Runs `mneme run`.
 pub fn run(args: RunArgs) -> Result<()> {
-    let config = resolve(&args)?;
+    let config = resolve(&args.settings, args.seed)?;
     let dir = args
         .out
         .clone()

@@ -1,0 +1,184 @@
+//! `mneme sweep --seeds 0..9 --out DIR`: one run folder per seed (`DIR/seed-N`), resumable.
+//!
+//! Each run is written into `DIR/.seed-N.partial` and renamed to `DIR/seed-N` when complete, so
+//! a finished folder is never half-written. Run again, a sweep skips the seeds whose folder
+//! loads (summary.json, steps.csv and the seed they name), redoes those whose folder was
+//! deleted, truncated or left partial by a killed sweep, and never touches anything else.
+//! `mneme table DIR` gathers the folders. On a cluster, one `mneme run --seed N --out
+//! DIR/seed-N` per task does the same (README, "Sweeps").
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use anyhow::{Context, Result, bail, ensure};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use mneme::experiment::{run as run_experiment, write_run_folder};
+use mneme::report::load_run;
+
+use super::run::{Settings, resolve};
+
+/// Arguments of `mneme sweep`.
+#[derive(Args)]
+pub struct SweepArgs {
+    /// The seeds: `A..B` (A to B, both included: `0..9` is ten seeds) or a list `0,3,7`.
+    #[arg(long)]
+    seeds: String,
+    /// The experiment's settings, the same for every seed.
+    #[command(flatten)]
+    settings: Settings,
+    /// The sweep folder (created if missing); one `seed-N` folder per seed.
+    #[arg(long)]
+    out: PathBuf,
+    /// Runs at once (each run plans on all cores too; more jobs help when the cores are many).
+    #[arg(long, default_value_t = 1)]
+    jobs: usize,
+}
+
+/// The seeds `spec` names, in order, without repeats.
+fn parse_seeds(spec: &str) -> Result<Vec<u64>> {
+    let bad = || format!("--seeds {spec:?}: expected A..B (both included) or a list like 0,3,7");
+    let mut seeds: Vec<u64> = if let Some((a, b)) = spec.split_once("..") {
+        let (a, b): (u64, u64) = (
+            a.trim().parse().with_context(bad)?,
+            b.trim().parse().with_context(bad)?,
+        );
+        ensure!(a <= b, "--seeds {spec:?}: the first seed is above the last");
+        (a..=b).collect()
+    } else {
+        spec.split(',')
+            .map(|s| s.trim().parse().with_context(bad))
+            .collect::<Result<_>>()?
+    };
+    let mut seen = std::collections::BTreeSet::new();
+    seeds.retain(|s| seen.insert(*s));
+    Ok(seeds)
+}
+
+/// Why the folder of `seed` must be (re)done, or `None` when it holds that seed's finished run.
+fn unfinished(dir: &Path, seed: u64) -> Option<String> {
+    if !dir.exists() {
+        return Some("not run yet".into());
+    }
+    match load_run(dir) {
+        Ok(run) if run.summary.seed == seed => None,
+        Ok(run) => Some(format!("its summary names seed {}", run.summary.seed)),
+        Err(e) => Some(format!("it does not load ({e})")),
+    }
+}
+
+/// Runs one seed into `out/seed-N` through a partial folder; returns a line about it.
+fn run_seed(args: &SweepArgs, seed: u64) -> Result<String> {
+    let config = resolve(&args.settings, Some(seed))?;
+    let (done, partial) = (
+        args.out.join(format!("seed-{seed}")),
+        args.out.join(format!(".seed-{seed}.partial")),
+    );
+    if partial.exists() {
+        std::fs::remove_dir_all(&partial)
+            .with_context(|| format!("removing the partial run {}", partial.display()))?;
+    }
+    let output = run_experiment(&config, &mut |_| {}).with_context(|| format!("seed {seed}"))?;
+    write_run_folder(&partial, &config, &output)?;
+    if done.exists() {
+        std::fs::remove_dir_all(&done)
+            .with_context(|| format!("removing the unfinished run {}", done.display()))?;
+    }
+    std::fs::rename(&partial, &done)
+        .with_context(|| format!("moving {} to {}", partial.display(), done.display()))?;
+    let s = &output.record.summary;
+    Ok(format!(
+        "seed {seed}: success {:.0}%, {} blocks (redundant {}), {}",
+        100.0 * s.metrics.success_rate,
+        s.memory.blocks,
+        s.metrics.redundant_blocks,
+        done.display()
+    ))
+}
+
+/// Runs `mneme sweep`.
+pub fn run(args: SweepArgs) -> Result<()> {
+    let seeds = parse_seeds(&args.seeds)?;
+    ensure!(args.jobs >= 1, "--jobs must be at least 1");
+    // Every seed's configuration is checked before the first run starts.
+    for &seed in &seeds {
+        resolve(&args.settings, Some(seed))?;
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating the sweep folder {}", args.out.display()))?;
+    let mut todo = Vec::new();
+    for &seed in &seeds {
+        match unfinished(&args.out.join(format!("seed-{seed}")), seed) {
+            Some(why) => todo.push((seed, why)),
+            None => {
+                // A sweep killed while redoing a finished seed's folder (only a truncated one is
+                // redone) may leave its partial copy.
+                let partial = args.out.join(format!(".seed-{seed}.partial"));
+                if partial.exists() {
+                    std::fs::remove_dir_all(&partial)
+                        .with_context(|| format!("removing {}", partial.display()))?;
+                }
+                outln!("seed {seed}: done already, skipped")?;
+            }
+        }
+    }
+    let bar = ProgressBar::new(todo.len() as u64).with_style(
+        ProgressStyle::with_template("{elapsed:>4} [{bar:30}] {pos}/{len} runs  {msg}")?
+            .progress_chars("=> "),
+    );
+    let next = AtomicUsize::new(0);
+    let failures = Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..args.jobs.min(todo.len()) {
+            scope.spawn(|| {
+                while let Some((seed, why)) = todo.get(next.fetch_add(1, Ordering::Relaxed)) {
+                    bar.println(format!("seed {seed}: running ({why})"));
+                    match run_seed(&args, *seed) {
+                        Ok(line) => bar.println(line),
+                        Err(e) => {
+                            bar.println(format!("seed {seed}: failed: {e:#}"));
+                            if let Ok(mut f) = failures.lock() {
+                                f.push(*seed);
+                            }
+                        }
+                    }
+                    bar.inc(1);
+                }
+            });
+        }
+    });
+    bar.finish_and_clear();
+    let failures = failures.into_inner().unwrap_or_default();
+    if !failures.is_empty() {
+        bail!(
+            "{} of {} runs failed (seeds {failures:?}); run the sweep again to retry them",
+            failures.len(),
+            todo.len()
+        );
+    }
+    outln!(
+        "sweep folder: {} ({} runs, {} new); `mneme table {}` gathers them",
+        args.out.display(),
+        seeds.len(),
+        todo.len(),
+        args.out.display()
+    )?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seeds_are_ranges_or_lists() -> Result<()> {
+        assert_eq!(parse_seeds("0..3")?, vec![0, 1, 2, 3]);
+        assert_eq!(parse_seeds("7")?, vec![7]);
+        assert_eq!(parse_seeds("5, 2,5,9")?, vec![5, 2, 9]);
+        for bad in ["", "a..3", "3..1", "1,,2", "-1"] {
+            assert!(parse_seeds(bad).is_err(), "{bad}");
+        }
+        Ok(())
+    }
+}
