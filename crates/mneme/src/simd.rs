@@ -2,9 +2,9 @@
 //!
 //! A crate that depends on mneme is built for its target's baseline (plain x86-64: SSE2, no
 //! FMA) unless it asks for more, so the network's training and inference and the rollout are
-//! written once, in safe portable code that auto-vectorises, and [`dispatch`] runs them compiled
+//! written once, in safe portable code that auto-vectorises, and `dispatch` runs them compiled
 //! for the widest [`Level`] this CPU has: AVX-512, else AVX2 with FMA, else as built. Only code
-//! inlined into [`Kernel::run`] (`#[inline(always)]` all the way down) is compiled for the
+//! inlined into `Kernel::run` (`#[inline(always)]` all the way down) is compiled for the
 //! chosen level; anything it calls out of line runs as built (matrixmultiply and faer dispatch
 //! on their own).
 //!
@@ -72,7 +72,7 @@ impl Level {
     }
 }
 
-/// The level [`dispatch`] runs the kernels at: the highest this CPU supports, capped by
+/// The level `dispatch` runs the kernels at: the highest this CPU supports, capped by
 /// `MNEME_KERNEL` where that names a level (an unknown name is logged and ignored). Detected
 /// once per process.
 pub fn level() -> Level {
@@ -99,7 +99,7 @@ pub fn level() -> Level {
     })
 }
 
-/// Code that [`dispatch`] runs compiled for a [`Level`].
+/// Code that `dispatch` runs compiled for a [`Level`].
 pub(crate) trait Kernel {
     /// What the kernel returns.
     type Output;
@@ -108,7 +108,7 @@ pub(crate) trait Kernel {
     fn run<const WIDE: bool>(self) -> Self::Output;
 }
 
-/// A closure as a [`Kernel`] that does not depend on the vector width: see [`vectorized`].
+/// A closure as a [`Kernel`] that does not depend on the vector width: see `vectorized`.
 struct Closure<F>(F);
 
 impl<R, F: FnOnce() -> R> Kernel for Closure<F> {
@@ -154,14 +154,14 @@ pub(crate) fn dispatch_at<K: Kernel>(level: Level, kernel: K) -> K::Output {
     kernel.run::<false>()
 }
 
-/// [`Kernel::run`] compiled with AVX-512 (and the AVX2 and FMA it extends) enabled.
+/// `Kernel::run` compiled with AVX-512 (and the AVX2 and FMA it extends) enabled.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512bw,avx512dq")]
 fn run_avx512<K: Kernel>(kernel: K) -> K::Output {
     kernel.run::<true>()
 }
 
-/// [`Kernel::run`] compiled with AVX2 and FMA enabled.
+/// `Kernel::run` compiled with AVX2 and FMA enabled.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn run_avx2<K: Kernel>(kernel: K) -> K::Output {
