@@ -3,30 +3,8 @@
 
 #![allow(clippy::expect_used, clippy::unwrap_used)] // tests fail by panicking
 
-use std::process::{Command, Output};
-
-fn mneme(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_mneme"))
-        .args(args)
-        .output()
-        .expect("the mneme binary runs")
-}
-
-/// A cheap experiment: 20-step episodes, a small planner and short training.
-const CHEAP: &str = r#"
-[task]
-episode_steps = 20
-[exploration]
-steps = 20
-[mpc.planner.icem]
-population_size = 16
-num_elites = 4
-horizon = 8
-[mpc.rollout]
-num_particles = 2
-[memory.model.train]
-max_epochs = 15
-"#;
+mod common;
+use common::{CHEAP, mneme};
 
 #[test]
 fn calibrate_writes_the_study_of_a_run() {

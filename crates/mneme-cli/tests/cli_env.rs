@@ -5,12 +5,8 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-fn mneme(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_mneme"))
-        .args(args)
-        .output()
-        .expect("the mneme binary runs")
-}
+mod common;
+use common::mneme;
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()

@@ -5,30 +5,10 @@
 
 use std::fs;
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn mneme(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_mneme"))
-        .args(args)
-        .output()
-        .expect("the mneme binary runs")
-}
-
-/// A cheap experiment: 15-step episodes, a small planner and short training.
-const CHEAP: &str = r#"
-[task]
-episode_steps = 15
-[exploration]
-steps = 15
-[mpc.planner.icem]
-population_size = 12
-num_elites = 3
-horizon = 6
-[mpc.rollout]
-num_particles = 2
-[memory.model.train]
-max_epochs = 10
-"#;
+mod common;
+use common::{CHEAP, mneme};
 
 fn ok(out: &Output) -> String {
     assert!(

@@ -4,16 +4,10 @@
 #![allow(clippy::expect_used, clippy::unwrap_used)] // tests fail by panicking
 
 use std::fs;
-use std::process::{Command, Output};
+mod common;
+use common::mneme;
 
 use mneme::report::{RunFigures, TableRow, sample_run, save_run};
-
-fn mneme(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_mneme"))
-        .args(args)
-        .output()
-        .expect("the mneme binary runs")
-}
 
 #[test]
 fn table_gathers_run_folders_and_sweeps() -> anyhow::Result<()> {

@@ -14,7 +14,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use anyhow::{Context, Result, bail, ensure};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use mneme::experiment::{run as run_experiment, write_run_folder};
+use mneme::experiment::{ExperimentConfig, run as run_experiment, write_run_folder};
 use mneme::report::load_run;
 
 use super::run::{Settings, resolve};
@@ -68,9 +68,9 @@ fn unfinished(dir: &Path, seed: u64) -> Option<String> {
     }
 }
 
-/// Runs one seed into `out/seed-N` through a partial folder; returns a line about it.
-fn run_seed(args: &SweepArgs, seed: u64) -> Result<String> {
-    let config = resolve(&args.settings, Some(seed))?;
+/// Runs one seed with its `config` into `out/seed-N` through a partial folder; returns a line
+/// about it.
+fn run_seed(args: &SweepArgs, seed: u64, config: &ExperimentConfig) -> Result<String> {
     let (done, partial) = (
         args.out.join(format!("seed-{seed}")),
         args.out.join(format!(".seed-{seed}.partial")),
@@ -79,8 +79,8 @@ fn run_seed(args: &SweepArgs, seed: u64) -> Result<String> {
         std::fs::remove_dir_all(&partial)
             .with_context(|| format!("removing the partial run {}", partial.display()))?;
     }
-    let output = run_experiment(&config, &mut |_| {}).with_context(|| format!("seed {seed}"))?;
-    write_run_folder(&partial, &config, &output)?;
+    let output = run_experiment(config, &mut |_| {}).with_context(|| format!("seed {seed}"))?;
+    write_run_folder(&partial, config, &output)?;
     if done.exists() {
         std::fs::remove_dir_all(&done)
             .with_context(|| format!("removing the unfinished run {}", done.display()))?;
@@ -102,15 +102,16 @@ pub fn run(args: SweepArgs) -> Result<()> {
     let seeds = parse_seeds(&args.seeds)?;
     ensure!(args.jobs >= 1, "--jobs must be at least 1");
     // Every seed's configuration is checked before the first run starts.
-    for &seed in &seeds {
-        resolve(&args.settings, Some(seed))?;
-    }
+    let configs = seeds
+        .iter()
+        .map(|&seed| resolve(&args.settings, Some(seed)))
+        .collect::<Result<Vec<_>>>()?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating the sweep folder {}", args.out.display()))?;
     let mut todo = Vec::new();
-    for &seed in &seeds {
+    for (&seed, config) in seeds.iter().zip(&configs) {
         match unfinished(&args.out.join(format!("seed-{seed}")), seed) {
-            Some(why) => todo.push((seed, why)),
+            Some(why) => todo.push((seed, config, why)),
             None => {
                 // A sweep killed while redoing a finished seed's folder (only a truncated one is
                 // redone) may leave its partial copy.
@@ -132,9 +133,10 @@ pub fn run(args: SweepArgs) -> Result<()> {
     std::thread::scope(|scope| {
         for _ in 0..args.jobs.min(todo.len()) {
             scope.spawn(|| {
-                while let Some((seed, why)) = todo.get(next.fetch_add(1, Ordering::Relaxed)) {
+                while let Some((seed, config, why)) = todo.get(next.fetch_add(1, Ordering::Relaxed))
+                {
                     bar.println(format!("seed {seed}: running ({why})"));
-                    match run_seed(&args, *seed) {
+                    match run_seed(&args, *seed, config) {
                         Ok(line) => bar.println(line),
                         Err(e) => {
                             bar.println(format!("seed {seed}: failed: {e:#}"));

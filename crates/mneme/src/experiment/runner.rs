@@ -72,7 +72,6 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
     for (episode, &variant) in schedule.iter().enumerate() {
         let mut env = arm_for(variant)?;
         let goal = task.sample_goal(&mut task_rng);
-        let target = goal.clone();
         let mut state = env.reset(&mut env_rng);
         let mut steps = Vec::new();
         let mut reached = None;
@@ -92,7 +91,7 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
             state: s.to_vec(),
             action: u.to_vec(),
             ee: env.end_effector(s).to_vec(),
-            target: target.clone(),
+            target: goal.clone(),
             distance_m: task.distance(s, &goal),
             plan_ms,
         };
@@ -158,7 +157,7 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
         logs.push(EpisodeLog {
             env: variant,
             kind,
-            target,
+            target: goal,
             steps,
             time_to_target_s: reached,
             final_distance_m,

@@ -9,6 +9,8 @@
 //! included); the median switch-detection steps. A row gives the median over runs with the
 //! range, and pooled counts.
 
+use std::collections::BTreeMap;
+
 use serde::Serialize;
 
 use super::record::{EpisodeKind, MemoryAction, Summary};
@@ -77,27 +79,19 @@ impl RunFigures {
         };
         let (mut cross_merges, mut false_inserts) = (0, 0);
         let mut existing: Vec<usize> = Vec::new();
-        let mut visits: Vec<(&str, usize)> = Vec::new();
+        let mut visits: BTreeMap<&str, usize> = BTreeMap::new();
         let (mut mpc_success, mut late_success) = (Count::default(), Count::default());
         for e in &summary.episodes {
             let env = e.env.as_str();
-            let seen = match visits.iter_mut().find(|(name, _)| *name == env) {
-                Some((_, count)) => {
-                    *count += 1;
-                    *count
-                }
-                None => {
-                    visits.push((env, 1));
-                    1
-                }
-            };
+            let seen = visits.entry(env).or_default();
+            *seen += 1;
             if e.kind == EpisodeKind::Mpc {
                 let this = Count {
                     ok: usize::from(e.success),
                     n: 1,
                 };
                 mpc_success = mpc_success.add(this);
-                if seen > 2 {
+                if *seen > 2 {
                     late_success = late_success.add(this);
                 }
             }
@@ -234,7 +228,7 @@ impl TableRow {
     pub fn markdown(&self) -> String {
         let spread = |s: Option<Spread>| {
             s.map_or("-".to_string(), |s| {
-                format!("{} ({}-{})", g(s.median), g(s.min), g(s.max))
+                format!("{} ({}-{})", s.median, s.min, s.max)
             })
         };
         let pooled = |c: Count| {
@@ -258,11 +252,6 @@ impl TableRow {
             spread(self.detection)
         )
     }
-}
-
-/// A number in its shortest form: `4`, `1.5`.
-fn g(v: f64) -> String {
-    format!("{v}")
 }
 
 #[cfg(test)]
