@@ -3,30 +3,62 @@
 
 use std::collections::BTreeMap;
 
-use super::config::ExperimentConfig;
-use super::runner::EpisodeLog;
-use crate::env::Env;
-use crate::env::arm::{Arm3, Variant};
 use crate::memory::{Decision, DecisionKind, MergeTest};
 use crate::report::{
     BlockEnv, EpisodeKind, EpisodeSummary, MemoryAction, MemoryDecision, MemorySummary, Metrics,
-    RunData, RunTiming, Summary, SwitchDetection, SwitchEpisode,
+    RunData, RunTiming, StepRecord, Summary, SwitchDetection, SwitchEpisode,
 };
 
+/// Everything one episode produced: what [`summarise`] turns into the run record. Any runner
+/// fills it (the arm experiment's, or a caller's loop over its own system).
+#[derive(Clone, Debug)]
+pub struct EpisodeRecord {
+    /// The name of the episode's true dynamics (the schedule's entry, e.g. `e2`): the label
+    /// the metrics score blocks against; the agent never sees it.
+    pub env: String,
+    /// Exploration or MPC.
+    pub kind: EpisodeKind,
+    /// The episode's goal vector.
+    pub target: Vec<f64>,
+    /// Its steps, in order.
+    pub steps: Vec<StepRecord>,
+    /// Seconds until the goal was first reached; `None` if it never was.
+    pub time_to_target_s: Option<f64>,
+    /// Distance to the goal at the end of the episode (the task's units).
+    pub final_distance_m: f64,
+    /// The memory's decision at the end of the episode.
+    pub decision: Decision,
+}
+
+/// What a run record says about the run beyond its episodes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunInfo {
+    /// The run's seed.
+    pub seed: u64,
+    /// Control period in seconds.
+    pub dt_s: f64,
+    /// Names of the state's components (the columns of `steps.csv`).
+    pub state_names: Vec<String>,
+    /// The arm's link lengths, for drawing postures; `None` for other systems.
+    pub link_lengths: Option<Vec<f64>>,
+    /// The memory's merge test (it orders the tests an insert reports).
+    pub merge_test: MergeTest,
+}
+
 /// Transitions per environment in each block, after the first `episodes` episodes.
-fn composition(logs: &[EpisodeLog], episodes: usize) -> BTreeMap<usize, BTreeMap<Variant, usize>> {
-    let mut out: BTreeMap<usize, BTreeMap<Variant, usize>> = BTreeMap::new();
+fn composition(logs: &[EpisodeRecord], episodes: usize) -> BTreeMap<usize, BTreeMap<&str, usize>> {
+    let mut out: BTreeMap<usize, BTreeMap<&str, usize>> = BTreeMap::new();
     for log in &logs[..episodes] {
         *out.entry(log.decision.block)
             .or_default()
-            .entry(log.env)
+            .entry(log.env.as_str())
             .or_default() += log.steps.len();
     }
     out
 }
 
 /// Majority environment and its share of a block's transitions.
-fn majority(counts: &BTreeMap<Variant, usize>) -> Option<(Variant, f64)> {
+fn majority<'a>(counts: &BTreeMap<&'a str, usize>) -> Option<(&'a str, f64)> {
     let total: usize = counts.values().sum();
     counts
         .iter()
@@ -71,10 +103,10 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
 /// Episodes that follow a change into an environment seen before, with the first step from
 /// which that environment's block (majority env among the blocks existing then) drives every
 /// remaining step.
-fn switch_detection(logs: &[EpisodeLog]) -> SwitchDetection {
+fn switch_detection(logs: &[EpisodeRecord]) -> SwitchDetection {
     let mut episodes = Vec::new();
     for e in 1..logs.len() {
-        let env = logs[e].env;
+        let env = logs[e].env.as_str();
         let changed = logs[e - 1].env != env;
         let remembered = logs[..e].iter().any(|l| l.env == env);
         if !(changed && remembered && logs[e].kind == EpisodeKind::Mpc) {
@@ -116,14 +148,9 @@ fn switch_detection(logs: &[EpisodeLog]) -> SwitchDetection {
     SwitchDetection { episodes, median }
 }
 
-/// Assembles the run record.
-pub(crate) fn summarise(
-    config: &ExperimentConfig,
-    probe: &Arm3,
-    schedule: &[Variant],
-    logs: Vec<EpisodeLog>,
-    runtime_s: f64,
-) -> RunData {
+/// Assembles the run record (`summary.json`'s metrics, blocks scored against each episode's
+/// `env` label, and the steps) from the episodes in order and the run's wall-clock time.
+pub fn summarise(info: RunInfo, logs: Vec<EpisodeRecord>, runtime_s: f64) -> RunData {
     let final_blocks = composition(&logs, logs.len());
     let block_envs: Vec<BlockEnv> = final_blocks
         .iter()
@@ -136,12 +163,12 @@ pub(crate) fn summarise(
         })
         .collect();
     let distinct_envs = {
-        let mut v: Vec<Variant> = logs.iter().map(|l| l.env).collect();
+        let mut v: Vec<&str> = logs.iter().map(|l| l.env.as_str()).collect();
         v.sort();
         v.dedup();
         v.len()
     };
-    let mpc: Vec<&EpisodeLog> = logs.iter().filter(|l| l.kind == EpisodeKind::Mpc).collect();
+    let mpc: Vec<&EpisodeRecord> = logs.iter().filter(|l| l.kind == EpisodeKind::Mpc).collect();
     let success_rate = if mpc.is_empty() {
         f64::NAN
     } else {
@@ -157,21 +184,21 @@ pub(crate) fn summarise(
         .enumerate()
         .map(|(index, l)| EpisodeSummary {
             index,
-            env: l.env.to_string(),
+            env: l.env.clone(),
             kind: l.kind,
             target: l.target.clone(),
             success: l.time_to_target_s.is_some(),
             time_to_target_s: l.time_to_target_s,
             final_distance_m: l.final_distance_m,
             blocks_used: l.steps.iter().map(|s| s.block).collect(),
-            memory_decision: decision_record(&l.decision, config.memory.merge_test),
+            memory_decision: decision_record(&l.decision, info.merge_test),
         })
         .collect();
     let summary = Summary {
-        seed: config.seed,
-        schedule: schedule.iter().map(|v| v.to_string()).collect(),
-        link_lengths: Some(probe.params().link_lengths.to_vec()),
-        dt_s: probe.spec().dt,
+        seed: info.seed,
+        schedule: logs.iter().map(|l| l.env.clone()).collect(),
+        link_lengths: info.link_lengths,
+        dt_s: info.dt_s,
         episodes,
         memory: MemorySummary {
             blocks: final_blocks.len(),
@@ -182,7 +209,7 @@ pub(crate) fn summarise(
     let steps = logs.into_iter().flat_map(|l| l.steps).collect();
     RunData {
         summary,
-        state_names: probe.state_names(),
+        state_names: info.state_names,
         steps,
         timing: Some(RunTiming { runtime_s }),
         calibration: None,

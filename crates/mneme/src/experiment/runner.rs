@@ -5,30 +5,19 @@ use std::time::Instant;
 
 use super::calibrate::calibration_study;
 use super::config::{ExperimentConfig, MergeBy};
-use super::metrics::summarise;
+use super::metrics::{EpisodeRecord, RunInfo, summarise};
 use crate::Result;
 use crate::agent::{Agent, exploration_actions, stream, training_seed};
 use crate::env::arm::reach::ReachingTask;
 use crate::env::arm::{Arm3, ArmConfig, Variant};
 use crate::env::{Env, Task};
-use crate::memory::{Decision, Memory};
+use crate::memory::Memory;
 use crate::report::{EpisodeKind, RunData, StepRecord};
 
 /// Episodes of each environment the run's calibration study fits on (the default of
 /// `mneme calibrate --fit-episodes`): three, as a block of the default schedule holds after
 /// its environment's first stay.
 pub const CALIBRATION_FIT_EPISODES: usize = 3;
-
-/// Everything one episode produced, before the memory update.
-pub(crate) struct EpisodeLog {
-    pub env: Variant,
-    pub kind: EpisodeKind,
-    pub target: Vec<f64>,
-    pub steps: Vec<StepRecord>,
-    pub time_to_target_s: Option<f64>,
-    pub final_distance_m: f64,
-    pub decision: Decision,
-}
 
 /// What a run produced: the record (summary + steps) and the final memory.
 pub struct RunOutput {
@@ -66,7 +55,7 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
     let agent_config = config.agent();
     let mut agent = Agent::new(agent_config, &spec, probe.input_transform(), task.clone())?;
     let (mut env_rng, mut task_rng) = (stream(config.seed, 1), stream(config.seed, 2));
-    let mut logs: Vec<EpisodeLog> = Vec::with_capacity(schedule.len());
+    let mut logs: Vec<EpisodeRecord> = Vec::with_capacity(schedule.len());
     // The block of each environment, for the known-environment baseline only.
     let mut env_blocks: Vec<(Variant, usize)> = Vec::new();
     for (episode, &variant) in schedule.iter().enumerate() {
@@ -154,8 +143,8 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
                 decision.block
             ),
         });
-        logs.push(EpisodeLog {
-            env: variant,
+        logs.push(EpisodeRecord {
+            env: variant.to_string(),
             kind,
             target: goal,
             steps,
@@ -176,13 +165,14 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
         CALIBRATION_FIT_EPISODES,
         training_seed(config.seed, schedule.len()),
     )?;
-    let mut record = summarise(
-        config,
-        &probe,
-        &schedule,
-        logs,
-        started.elapsed().as_secs_f64(),
-    );
+    let info = RunInfo {
+        seed: config.seed,
+        dt_s: spec.dt,
+        state_names: probe.state_names(),
+        link_lengths: Some(probe.params().link_lengths.to_vec()),
+        merge_test: config.memory.merge_test,
+    };
+    let mut record = summarise(info, logs, started.elapsed().as_secs_f64());
     record.calibration = Some(calibration);
     Ok(RunOutput { record, memory })
 }
