@@ -32,7 +32,7 @@ impl Default for PlannerSettings {
 
 impl PlannerSettings {
     /// Builds the planner for the given action bounds (validating the settings).
-    pub fn build(&self, bounds: ActionBounds) -> Result<Box<dyn Planner + Send>> {
+    pub fn build(&self, bounds: ActionBounds) -> Result<Box<dyn Planner + Send + Sync>> {
         Ok(match self {
             Self::Icem(s) => Box::new(Icem::new(s.clone(), bounds)?),
             Self::Cem(s) => Box::new(Icem::new(s.to_icem(), bounds)?),
@@ -77,7 +77,7 @@ pub struct MpcSettings {
 /// # Ok::<(), mneme::Error>(())
 /// ```
 pub struct Mpc {
-    planner: Box<dyn Planner + Send>,
+    planner: Box<dyn Planner + Send + Sync>,
     rollout: Rollout,
     action: Vec<f64>,
 }

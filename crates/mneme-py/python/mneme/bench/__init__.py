@@ -1,0 +1,1 @@
+"""Benchmarks on systems mneme was not written for."""

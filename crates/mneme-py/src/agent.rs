@@ -1,0 +1,304 @@
+//! `mneme.Agent`: the agent loop of `mneme::agent::Agent` driven from a Python loop.
+
+use std::sync::{Arc, Mutex};
+
+use mneme::agent::AgentConfig;
+use mneme::env::{EnvSpec, InputTransform};
+use mneme::memory::Decision;
+use numpy::{AllowTypeChange, PyArray1, PyArrayLike1};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyString};
+
+use crate::array::{out1, vector};
+use crate::cost::{CallableCost, GoalCost};
+use crate::memory::Memory;
+use crate::{MnemeError, to_py, to_python};
+
+/// Where the goal of each `act` comes from.
+enum Goal {
+    /// The cost has none (a callable).
+    None,
+    /// Fixed at construction.
+    Fixed(Vec<f64>),
+    /// Read from these observation components.
+    FromObservation(Vec<usize>),
+}
+
+/// The settings from `config`: `None` (defaults), a dict (the keys of the experiment TOML's
+/// agent tables: `mpc`, `memory`, `exploration`, ...), or the path of a TOML file.
+pub(crate) fn parse_config(py: Python<'_>, config: Option<&Bound<'_, PyAny>>) -> PyResult<AgentConfig> {
+    let Some(config) = config.filter(|c| !c.is_none()) else {
+        return Ok(AgentConfig::default());
+    };
+    if let Ok(dict) = config.cast::<PyDict>() {
+        let text: String = py
+            .import("json")?
+            .call_method1("dumps", (dict,))?
+            .extract()?;
+        let cfg: AgentConfig = serde_json::from_str(&text)
+            .map_err(|e| MnemeError::new_err(format!("agent config: {e}")))?;
+        cfg.validate().map_err(to_py)?;
+        return Ok(cfg);
+    }
+    let path: std::path::PathBuf = config.extract().map_err(|_| {
+        MnemeError::new_err("agent config: expected a dict, the path of a TOML file, or None")
+    })?;
+    let text = std::fs::read_to_string(&path).map_err(|e| to_py(mneme::Error::io(&path, e)))?;
+    AgentConfig::from_toml(&text, &path.display().to_string()).map_err(to_py)
+}
+
+/// A new agent, or one that starts from `memory`.
+fn build(
+    config: AgentConfig,
+    spec: &EnvSpec,
+    transform: InputTransform,
+    cost: impl mneme::env::Cost + Send + Sync + 'static,
+    memory: Option<mneme::memory::Memory>,
+) -> mneme::Result<mneme::agent::Agent> {
+    match memory {
+        Some(m) => mneme::agent::Agent::with_memory(config, spec, transform, cost, m),
+        None => mneme::agent::Agent::new(config, spec, transform, cost),
+    }
+}
+
+/// The default settings as a dict (the keys `config` accepts).
+#[pyfunction]
+pub fn default_config(py: Python<'_>) -> PyResult<Py<PyAny>> {
+    to_python(py, &AgentConfig::default())
+}
+
+/// The agent: a memory of world models, per-step selection of the remembered dynamics, MPC
+/// over the selected model, and the end-of-episode memory update.
+///
+/// Drive it with `act(obs)`, `observe(obs, action, next_obs)` after every step, and
+/// `end_episode()` at the end of each episode. While the memory is empty it explores.
+#[pyclass(module = "mneme._mneme")]
+pub struct Agent {
+    inner: mneme::agent::Agent,
+    goal: Goal,
+    /// The callable cost's first error in the current `act`, if the cost is a callable.
+    cost_error: Option<Arc<Mutex<Option<PyErr>>>>,
+    last_decision: Option<Decision>,
+    observation_dim: usize,
+}
+
+#[pymethods]
+impl Agent {
+    #[new]
+    #[pyo3(signature = (observation_dim, action_dim, action_low, action_high, cost, *, config = None, seed = None, angle_dims = None, memory = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        observation_dim: usize,
+        action_dim: usize,
+        action_low: PyArrayLike1<'_, f64, AllowTypeChange>,
+        action_high: PyArrayLike1<'_, f64, AllowTypeChange>,
+        cost: &Bound<'_, PyAny>,
+        config: Option<&Bound<'_, PyAny>>,
+        seed: Option<u64>,
+        angle_dims: Option<Vec<usize>>,
+        memory: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        if observation_dim == 0 || action_dim == 0 {
+            return Err(MnemeError::new_err(format!(
+                "agent: observation_dim and action_dim must be >= 1, got {observation_dim} and {action_dim}"
+            )));
+        }
+        let mut config = parse_config(py, config)?;
+        if let Some(seed) = seed {
+            config.seed = seed;
+        }
+        let angle_dims = angle_dims.unwrap_or_default();
+        if let Some(&d) = angle_dims.iter().find(|&&d| d >= observation_dim) {
+            return Err(MnemeError::new_err(format!(
+                "agent: angle dimension {d} is outside the observation's {observation_dim}"
+            )));
+        }
+        let spec = EnvSpec {
+            name: "python".into(),
+            state_dim: observation_dim,
+            action_dim,
+            action_low: vector("action_low", action_low, Some(action_dim))?,
+            action_high: vector("action_high", action_high, Some(action_dim))?,
+            // The agent never reads the control period (only run records do).
+            dt: 1.0,
+            angle_dims,
+        };
+        let transform = InputTransform::new(&spec);
+        let memory = match memory.filter(|m| !m.is_none()) {
+            None => None,
+            Some(m) => Some(match m.cast::<Memory>() {
+                Ok(m) => m.borrow().inner.clone(),
+                Err(_) => {
+                    let path: std::path::PathBuf = m.extract().map_err(|_| {
+                        MnemeError::new_err("agent: memory must be a mneme.Memory or a folder path")
+                    })?;
+                    mneme::memory::Memory::load(&path).map_err(to_py)?
+                }
+            }),
+        };
+        if let Ok(goal_cost) = cost.cast::<GoalCost>() {
+            let goal_cost = goal_cost.get().clone();
+            if goal_cost.max_index() >= observation_dim {
+                return Err(MnemeError::new_err(format!(
+                    "goal cost: index {} is outside the observation's {observation_dim}",
+                    goal_cost.max_index()
+                )));
+            }
+            let goal = match (&goal_cost.goal, &goal_cost.goal_indices) {
+                (Some(g), _) => Goal::Fixed(g.clone()),
+                (None, Some(gi)) => Goal::FromObservation(gi.clone()),
+                (None, None) => Goal::Fixed(vec![0.0; goal_cost.cost.indices().len()]),
+            };
+            let rust_cost = goal_cost.cost.clone();
+            let inner = build(config, &spec, transform, rust_cost, memory).map_err(to_py)?;
+            return Ok(Self {
+                inner,
+                goal,
+                cost_error: None,
+                last_decision: None,
+                observation_dim,
+            });
+        }
+        if !cost.is_callable() || cost.is_instance_of::<PyString>() {
+            return Err(MnemeError::new_err(
+                "agent: cost must be a mneme.GoalCost or a callable f(states, actions) -> costs",
+            ));
+        }
+        // One chunk: the callable sees the whole population at every predicted step.
+        config.mpc.rollout.num_chunks = 1;
+        let callable = CallableCost::new(cost.clone().unbind(), observation_dim, action_dim);
+        let error = Arc::clone(&callable.error);
+        let inner = build(config, &spec, transform, callable, memory).map_err(to_py)?;
+        Ok(Self {
+            inner,
+            goal: Goal::None,
+            cost_error: Some(error),
+            last_decision: None,
+            observation_dim,
+        })
+    }
+
+    /// The action for observation `obs` (`observation_dim` values): an exploration action
+    /// while the memory is empty, else the first action of the plan over the selected
+    /// block's model. `goal` overrides the cost's goal for this step.
+    #[pyo3(signature = (obs, goal = None))]
+    fn act<'py>(
+        &mut self,
+        py: Python<'py>,
+        obs: PyArrayLike1<'py, f64, AllowTypeChange>,
+        goal: Option<PyArrayLike1<'py, f64, AllowTypeChange>>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let obs = vector("observation", obs, Some(self.observation_dim))?;
+        let goal = match (goal, &self.goal) {
+            (Some(g), _) => vector("goal", g, None)?,
+            (None, Goal::None) => Vec::new(),
+            (None, Goal::Fixed(g)) => g.clone(),
+            (None, Goal::FromObservation(idx)) => idx.iter().map(|&i| obs[i]).collect(),
+        };
+        let inner = &mut self.inner;
+        let result = py.detach(|| inner.act(&obs, &goal));
+        if let Some(e) = self
+            .cost_error
+            .as_ref()
+            .and_then(|slot| slot.lock().unwrap_or_else(|p| p.into_inner()).take())
+        {
+            return Err(e);
+        }
+        Ok(out1(py, result.map_err(to_py)?))
+    }
+
+    /// Records the transition `obs --action--> next_obs` (call after every step, also for
+    /// actions the agent did not choose).
+    fn observe(
+        &mut self,
+        py: Python<'_>,
+        obs: PyArrayLike1<'_, f64, AllowTypeChange>,
+        action: PyArrayLike1<'_, f64, AllowTypeChange>,
+        next_obs: PyArrayLike1<'_, f64, AllowTypeChange>,
+    ) -> PyResult<()> {
+        let p = Some(self.observation_dim);
+        let (s, u, n) = (
+            vector("observation", obs, p)?,
+            vector("action", action, None)?,
+            vector("next observation", next_obs, p)?,
+        );
+        let inner = &mut self.inner;
+        py.detach(|| inner.observe(&s, &u, &n)).map_err(to_py)
+    }
+
+    /// Ends the episode and returns the memory's decision: a dict with `action` (`"merged"`
+    /// or `"inserted"`), `block`, `reason` and `tests` (the test against every block).
+    fn end_episode(&mut self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        let inner = &mut self.inner;
+        let decision = py.detach(|| inner.end_episode()).map_err(to_py)?;
+        let out = to_python(py, &decision)?;
+        self.last_decision = Some(decision);
+        Ok(out)
+    }
+
+    /// A copy of the memory (its blocks and their episodes; `save` writes it).
+    #[getter]
+    fn memory(&self) -> Memory {
+        Memory {
+            inner: self.inner.memory().clone(),
+        }
+    }
+
+    /// Saves the memory to folder `path` (the format of `mneme memory`; never half-written).
+    fn save(&self, path: std::path::PathBuf) -> PyResult<()> {
+        self.inner.save(&path).map_err(to_py)
+    }
+
+    /// The block that drives the next action; `None` while the memory is empty.
+    #[getter]
+    fn selected_block(&self) -> Option<usize> {
+        self.inner.selected_block()
+    }
+
+    /// Each block's window log-likelihood (nats) after the last observed transition, by
+    /// block id (`None` for ids without a block).
+    #[getter]
+    fn scores(&self) -> Vec<Option<f64>> {
+        self.inner.scores().to_vec()
+    }
+
+    /// The index of the current (or next) episode.
+    #[getter]
+    fn episode(&self) -> usize {
+        self.inner.episode()
+    }
+
+    /// Transitions observed in the current episode.
+    #[getter]
+    fn transitions(&self) -> usize {
+        self.inner.transitions()
+    }
+
+    /// The settings in use, as a dict.
+    #[getter]
+    fn config(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        to_python(py, self.inner.config())
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Agent(observation_dim={}, blocks={}, episode={})",
+            self.observation_dim,
+            self.inner.memory().blocks().len(),
+            self.inner.episode()
+        )
+    }
+}
+
+impl Agent {
+    /// The agent's library object.
+    pub(crate) fn inner(&self) -> &mneme::agent::Agent {
+        &self.inner
+    }
+
+    /// The decision of the last `end_episode`.
+    pub(crate) fn last_decision(&self) -> Option<&Decision> {
+        self.last_decision.as_ref()
+    }
+}

@@ -1,0 +1,162 @@
+//! The planner's cost from Python: the built-in goal cost, or a callable over the whole
+//! population's predicted states and actions.
+
+use std::sync::{Arc, Mutex};
+
+use mneme::env::Cost;
+use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+
+use crate::{MnemeError, to_py};
+
+/// Goal reaching on chosen observation components:
+/// `sum_k (obs[indices[k]] - goal[k])^2 + action_weight * |u|^2`.
+///
+/// The goal is `goal` (fixed), or read from the observation at `goal_indices` on every
+/// `Agent.act`, or passed to `Agent.act(obs, goal=...)`.
+#[pyclass(module = "mneme._mneme", frozen)]
+#[derive(Clone, Debug)]
+pub struct GoalCost {
+    pub(crate) cost: mneme::env::GoalCost,
+    pub(crate) goal: Option<Vec<f64>>,
+    pub(crate) goal_indices: Option<Vec<usize>>,
+}
+
+#[pymethods]
+impl GoalCost {
+    #[new]
+    #[pyo3(signature = (indices, *, goal = None, goal_indices = None, action_weight = 0.0))]
+    fn new(
+        indices: Vec<usize>,
+        goal: Option<Vec<f64>>,
+        goal_indices: Option<Vec<usize>>,
+        action_weight: f64,
+    ) -> PyResult<Self> {
+        let cost = mneme::env::GoalCost::new(indices.clone(), action_weight).map_err(to_py)?;
+        let n = indices.len();
+        match (&goal, &goal_indices) {
+            (Some(_), Some(_)) => {
+                return Err(MnemeError::new_err(
+                    "goal cost: give the goal or goal_indices, not both",
+                ));
+            }
+            (Some(g), None) if g.len() != n => {
+                return Err(MnemeError::new_err(format!(
+                    "goal cost: goal has {} values for {n} indices",
+                    g.len()
+                )));
+            }
+            (Some(g), None) if g.iter().any(|v| !v.is_finite()) => {
+                return Err(MnemeError::new_err("goal cost: goal has non-finite values"));
+            }
+            (None, Some(gi)) if gi.len() != n => {
+                return Err(MnemeError::new_err(format!(
+                    "goal cost: goal_indices has {} entries for {n} indices",
+                    gi.len()
+                )));
+            }
+            _ => {}
+        }
+        Ok(Self {
+            cost,
+            goal,
+            goal_indices,
+        })
+    }
+
+    /// The observation components compared with the goal.
+    #[getter]
+    fn indices(&self) -> Vec<usize> {
+        self.cost.indices().to_vec()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "GoalCost(indices={:?}, goal={:?}, goal_indices={:?})",
+            self.cost.indices(),
+            self.goal,
+            self.goal_indices
+        )
+    }
+}
+
+impl GoalCost {
+    /// The largest observation index the cost reads (for checking it against the agent).
+    pub(crate) fn max_index(&self) -> usize {
+        self.cost
+            .indices()
+            .iter()
+            .chain(self.goal_indices.iter().flatten())
+            .copied()
+            .max()
+            .unwrap_or(0)
+    }
+}
+
+/// A Python callable `f(states, actions) -> costs` as a mneme [`Cost`]: `states` is a float32
+/// array `(N, observation_dim)`, `actions` `(N, action_dim)`, the result any array-like of N
+/// finite costs. The first error it raises (or a wrong result) is kept for the agent to raise
+/// once the planner returns; meanwhile its rows cost +inf.
+pub(crate) struct CallableCost {
+    f: Py<PyAny>,
+    state_dim: usize,
+    action_dim: usize,
+    pub(crate) error: Arc<Mutex<Option<PyErr>>>,
+}
+
+impl CallableCost {
+    pub(crate) fn new(f: Py<PyAny>, state_dim: usize, action_dim: usize) -> Self {
+        Self {
+            f,
+            state_dim,
+            action_dim,
+            error: Arc::new(Mutex::new(None)),
+        }
+    }
+
+    fn call(&self, py: Python<'_>, states: &[f32], actions: &[f32], n: usize) -> PyResult<Vec<f32>> {
+        let s = PyArray1::from_slice(py, states).reshape([n, self.state_dim])?;
+        let u = PyArray1::from_slice(py, actions).reshape([n, self.action_dim])?;
+        let out = self.f.bind(py).call1((s, u))?;
+        let np = py.import("numpy")?;
+        let arr = np
+            .call_method1("asarray", (out,))?
+            .call_method1("astype", ("float32",))?;
+        let arr = arr.cast_into::<PyArray1<f32>>().map_err(|_| {
+            MnemeError::new_err(format!("cost callable: must return {n} costs as a 1-D array"))
+        })?;
+        if arr.len() != n {
+            return Err(MnemeError::new_err(format!(
+                "cost callable: returned {} costs for {n} rows",
+                arr.len()
+            )));
+        }
+        let v = arr.to_vec()?;
+        if let Some(i) = v.iter().position(|c| !c.is_finite()) {
+            return Err(MnemeError::new_err(format!(
+                "cost callable: cost of row {i} is {}",
+                v[i]
+            )));
+        }
+        Ok(v)
+    }
+}
+
+impl Cost for CallableCost {
+    fn goal_dim(&self) -> usize {
+        0
+    }
+
+    fn add_stage_costs(&self, states: &[f32], actions: &[f32], _goal: &[f32], costs: &mut [f32]) {
+        let n = costs.len();
+        let result = Python::attach(|py| self.call(py, states, actions, n));
+        match result {
+            Ok(v) => costs.iter_mut().zip(v).for_each(|(c, v)| *c += v),
+            Err(e) => {
+                costs.fill(f32::INFINITY);
+                let mut slot = self.error.lock().unwrap_or_else(|p| p.into_inner());
+                slot.get_or_insert(e);
+            }
+        }
+    }
+}

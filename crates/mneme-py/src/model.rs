@@ -1,0 +1,147 @@
+//! `mneme.WorldModel`: a network with an exact Bayesian last layer, fitted and queried from
+//! NumPy.
+
+use mneme::model::{Dataset, ModelConfig};
+use numpy::{AllowTypeChange, PyArray1, PyArray2, PyArray3, PyArrayLike2};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::array::{matrix, out1, out2, out3};
+use crate::{MnemeError, to_py};
+
+/// The model settings from `config`: `None` (defaults), a dict (the keys of `model.toml`:
+/// `network`, `train`, `blr`, `calibration`) or the path of a TOML file.
+fn parse_config(py: Python<'_>, config: Option<&Bound<'_, PyAny>>) -> PyResult<ModelConfig> {
+    let Some(config) = config.filter(|c| !c.is_none()) else {
+        return Ok(ModelConfig::default());
+    };
+    if let Ok(dict) = config.cast::<PyDict>() {
+        let text: String = py.import("json")?.call_method1("dumps", (dict,))?.extract()?;
+        let cfg: ModelConfig = serde_json::from_str(&text)
+            .map_err(|e| MnemeError::new_err(format!("model config: {e}")))?;
+        cfg.validate().map_err(to_py)?;
+        return Ok(cfg);
+    }
+    let path: std::path::PathBuf = config.extract().map_err(|_| {
+        MnemeError::new_err("model config: expected a dict, the path of a TOML file, or None")
+    })?;
+    let text = std::fs::read_to_string(&path).map_err(|e| to_py(mneme::Error::io(&path, e)))?;
+    ModelConfig::from_toml(&text, &path.display().to_string()).map_err(to_py)
+}
+
+/// A world model `y = f(x) + noise`: a feature network whose last layer is an exact Bayesian
+/// linear regression with heteroskedastic noise, so its predictive splits into aleatoric
+/// (noise) and epistemic (model) covariance.
+#[pyclass(module = "mneme._mneme", frozen)]
+pub struct WorldModel {
+    inner: mneme::model::WorldModel,
+}
+
+#[pymethods]
+impl WorldModel {
+    /// Fits a model to inputs `X` `(n, D)` and targets `Y` `(n, p)`. `episodes` lists the
+    /// lengths in rows of the consecutive episodes in the data (for the calibration's
+    /// cross-fit; default: one episode). `seed` overrides `config`'s training seed.
+    #[staticmethod]
+    #[pyo3(signature = (x, y, *, config = None, seed = None, episodes = None))]
+    fn fit(
+        py: Python<'_>,
+        x: PyArrayLike2<'_, f64, AllowTypeChange>,
+        y: PyArrayLike2<'_, f64, AllowTypeChange>,
+        config: Option<&Bound<'_, PyAny>>,
+        seed: Option<u64>,
+        episodes: Option<Vec<usize>>,
+    ) -> PyResult<Self> {
+        let mut config = parse_config(py, config)?;
+        if let Some(seed) = seed {
+            config.train.seed = seed;
+        }
+        let (x, n, d) = matrix("X", x, None)?;
+        let (y, m, p) = matrix("Y", y, None)?;
+        if n != m {
+            return Err(MnemeError::new_err(format!(
+                "X has {n} rows but Y has {m}"
+            )));
+        }
+        let data = Dataset::new(x, y, d, p).map_err(to_py)?;
+        let episodes = episodes.unwrap_or_else(|| vec![n]);
+        let (inner, _, _) = py
+            .detach(|| mneme::model::WorldModel::fit_calibrated(&config, &data, &episodes))
+            .map_err(to_py)?;
+        Ok(Self { inner })
+    }
+
+    /// The predictive at inputs `X` `(n, D)`: `(mean (n, p), aleatoric (n, p, p),
+    /// epistemic (n, p, p))`, in the targets' units.
+    #[allow(clippy::type_complexity)]
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        x: PyArrayLike2<'py, f64, AllowTypeChange>,
+    ) -> PyResult<(
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray3<f64>>,
+        Bound<'py, PyArray3<f64>>,
+    )> {
+        let (x, n, _) = matrix("X", x, Some(self.inner.input_dim()))?;
+        let pred = py.detach(|| self.inner.predict(&x)).map_err(to_py)?;
+        let p = pred.output_dim;
+        Ok((
+            out2(py, pred.mean, n, p)?,
+            out3(py, pred.aleatoric, n, p)?,
+            out3(py, pred.epistemic, n, p)?,
+        ))
+    }
+
+    /// Per-row predictive log-density (nats) of targets `Y` `(n, p)` at inputs `X` `(n, D)`.
+    fn log_likelihood<'py>(
+        &self,
+        py: Python<'py>,
+        x: PyArrayLike2<'py, f64, AllowTypeChange>,
+        y: PyArrayLike2<'py, f64, AllowTypeChange>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let (x, n, _) = matrix("X", x, Some(self.inner.input_dim()))?;
+        let (y, m, _) = matrix("Y", y, Some(self.inner.output_dim()))?;
+        if n != m {
+            return Err(MnemeError::new_err(format!("X has {n} rows but Y has {m}")));
+        }
+        let ll = self
+            .inner
+            .row_log_likelihoods(&x, &y, None)
+            .map_err(to_py)?;
+        Ok(out1(py, ll))
+    }
+
+    /// Saves the model to folder `path` (the format of `mneme train`).
+    fn save(&self, path: std::path::PathBuf) -> PyResult<()> {
+        self.inner.save(&path).map_err(to_py)
+    }
+
+    /// Reads a model saved by `save` or `mneme train`.
+    #[staticmethod]
+    fn load(path: std::path::PathBuf) -> PyResult<Self> {
+        Ok(Self {
+            inner: mneme::model::WorldModel::load(&path).map_err(to_py)?,
+        })
+    }
+
+    /// Input dimension D.
+    #[getter]
+    fn input_dim(&self) -> usize {
+        self.inner.input_dim()
+    }
+
+    /// Output dimension p.
+    #[getter]
+    fn output_dim(&self) -> usize {
+        self.inner.output_dim()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "WorldModel(input_dim={}, output_dim={})",
+            self.inner.input_dim(),
+            self.inner.output_dim()
+        )
+    }
+}
