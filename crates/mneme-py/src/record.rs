@@ -124,9 +124,11 @@ impl RunRecorder {
         reached_s: Option<f64>,
         final_distance: f64,
     ) -> PyResult<()> {
-        let cur = self.current.take().ok_or_else(|| {
-            MnemeError::new_err("run recorder: end_episode before any step of the episode")
-        })?;
+        if self.current.is_none() {
+            return Err(MnemeError::new_err(
+                "run recorder: end_episode before any step of the episode",
+            ));
+        }
         let decision = agent
             .last_decision()
             .filter(|_| agent.inner().episode() == self.episodes.len() + 1)
@@ -135,6 +137,9 @@ impl RunRecorder {
                     "run recorder: call agent.end_episode() before recorder.end_episode()",
                 )
             })?;
+        let cur = self.current.take().ok_or_else(|| {
+            MnemeError::new_err("run recorder: end_episode before any step of the episode")
+        })?;
         self.episodes.push(EpisodeRecord {
             env: cur.env,
             kind: if cur.explored {

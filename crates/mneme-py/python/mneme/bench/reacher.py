@@ -1,0 +1,129 @@
+"""The external benchmark: Gymnasium's ``Reacher-v5`` (MuJoCo) with its actuators' polarity
+switched between episodes, the joint-malfunction context of MBCD (Alegre et al. 2021).
+
+Four regimes: ``none`` (as built), ``both``, ``first`` and ``second`` (those joints' actuators
+reversed), on a schedule of the paper's shape (``PAPER_SCHEDULE``: the arm's schedule with its
+environments e1..e4 mapped to these regimes in order). Each episode is Gymnasium's 50 steps;
+the agent observes the 10-dimensional observation, plans on the cost
+``|fingertip - target|^2 + 0.01 |u|^2`` (observation components 8 and 9 are
+``fingertip - target``), and an episode succeeds when the fingertip comes within 1 cm of the
+target. No setting is tuned to Reacher: the agent runs at mneme's defaults.
+
+    python -m mneme.bench.reacher --seed 0 --out runs/reacher/seed-0
+
+writes a run folder like ``mneme run``'s (``summary.json``, ``steps.csv``, the memory, the
+figure and the report), which ``mneme table`` and ``mneme report`` read.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+import gymnasium as gym
+import numpy as np
+
+import mneme
+from mneme.envs import PolaritySchedule
+
+__all__ = ["REGIMES", "PAPER_SCHEDULE", "SUCCESS_RADIUS", "STATE_NAMES", "run"]
+
+#: Sign of each actuator per regime.
+REGIMES = {"none": (1.0, 1.0), "both": (-1.0, -1.0), "first": (-1.0, 1.0), "second": (1.0, -1.0)}
+#: The arm experiment's schedule (e1 e1 e1 e2 e2 e2 e1 e3 ...) over the four regimes.
+PAPER_SCHEDULE = [
+    ["none", "both", "first", "second"][int(e[1]) - 1]
+    for e in "e1 e1 e1 e2 e2 e2 e1 e3 e3 e3 e1 e4 e4 e4 e2 e3 e4 e1".split()
+]
+#: Success: the fingertip within this distance of the target (m).
+SUCCESS_RADIUS = 0.01
+#: Reacher-v5's observation components.
+STATE_NAMES = ["cos_q1", "cos_q2", "sin_q1", "sin_q2", "goal_x", "goal_y",
+               "qd1", "qd2", "dx", "dy"]
+#: The task's cost: observation components ``fingertip - target``, goal 0, action weight 0.01.
+COST = dict(indices=[8, 9], goal=[0.0, 0.0], action_weight=0.01)
+
+
+def distance(obs: np.ndarray) -> float:
+    """Fingertip-to-target distance (m) from a Reacher-v5 observation."""
+    return float(np.hypot(obs[8], obs[9]))
+
+
+def run(
+    seed: int,
+    out: Path | None,
+    schedule: Sequence[str] = PAPER_SCHEDULE,
+    config: dict | str | None = None,
+    progress: bool = True,
+) -> tuple[mneme.Agent, mneme.RunRecorder]:
+    """Runs the benchmark for ``seed`` on ``schedule`` (regime names) and, when ``out`` is
+    given, writes the run folder there. Returns the agent and the recorder."""
+    env = PolaritySchedule(gym.make("Reacher-v5"), REGIMES, schedule)
+    space = env.action_space
+    agent = mneme.Agent(
+        env.observation_space.shape[0],
+        space.shape[0],
+        space.low,
+        space.high,
+        mneme.GoalCost(**COST),
+        config=config,
+        seed=seed,
+    )
+    dt = float(env.unwrapped.dt)
+    recorder = mneme.RunRecorder(dt, state_names=STATE_NAMES)
+    started = time.perf_counter()
+    for episode in range(len(schedule)):
+        obs, info = env.reset(seed=seed if episode == 0 else None)
+        regime, target = info["regime"], obs[4:6].copy()
+        reached = None
+        for t in range(env.spec.max_episode_steps or 50):
+            clock = time.perf_counter()
+            action = agent.act(obs)
+            plan_ms = (time.perf_counter() - clock) * 1e3
+            recorder.step(agent, regime, obs, action, target, distance(obs),
+                          plan_ms=plan_ms, point=target + obs[8:10])
+            next_obs, _, terminated, truncated, info = env.step(action)
+            agent.observe(obs, action, next_obs)
+            obs = next_obs
+            if reached is None and distance(obs) < SUCCESS_RADIUS:
+                reached = (t + 1) * dt
+            if terminated or truncated:
+                break
+        decision = agent.end_episode()
+        recorder.end_episode(agent, reached, distance(obs))
+        if progress:
+            print(f"ep {episode} {regime}: "
+                  f"{'reached in %.2f s' % reached if reached is not None else 'missed'} "
+                  f"({distance(obs):.3f} m), {decision['action']} block {decision['block']} "
+                  f"[{time.perf_counter() - started:.0f} s]", file=sys.stderr, flush=True)
+    if out is not None:
+        recorder.save(out, agent)
+    return agent, recorder
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m mneme.bench.reacher", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seed", type=int, default=0, help="the run's one seed (default 0)")
+    parser.add_argument("--out", type=Path, required=True,
+                        help="the run folder to write (must not exist)")
+    parser.add_argument("--schedule", default=None,
+                        help="comma-separated regimes (default: the paper's 18 episodes)")
+    parser.add_argument("--config", default=None, help="agent settings (a TOML file)")
+    parser.add_argument("--quiet", action="store_true", help="no line per episode")
+    args = parser.parse_args(argv)
+    schedule = args.schedule.split(",") if args.schedule else PAPER_SCHEDULE
+    try:
+        run(args.seed, args.out, schedule, args.config, progress=not args.quiet)
+    except (ValueError, OSError, RuntimeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    print(args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
