@@ -26,7 +26,10 @@ enum Goal {
 
 /// The settings from `config`: `None` (defaults), a dict (the keys of the experiment TOML's
 /// agent tables: `mpc`, `memory`, `exploration`, ...), or the path of a TOML file.
-pub(crate) fn parse_config(py: Python<'_>, config: Option<&Bound<'_, PyAny>>) -> PyResult<AgentConfig> {
+pub(crate) fn parse_config(
+    py: Python<'_>,
+    config: Option<&Bound<'_, PyAny>>,
+) -> PyResult<AgentConfig> {
     let Some(config) = config.filter(|c| !c.is_none()) else {
         return Ok(AgentConfig::default());
     };
@@ -80,6 +83,8 @@ pub struct Agent {
     cost_error: Option<Arc<Mutex<Option<PyErr>>>>,
     last_decision: Option<Decision>,
     observation_dim: usize,
+    /// Seconds the library spent in the last `act` (planning only, no binding overhead).
+    last_act_s: f64,
 }
 
 #[pymethods]
@@ -158,6 +163,7 @@ impl Agent {
                 cost_error: None,
                 last_decision: None,
                 observation_dim,
+                last_act_s: 0.0,
             });
         }
         if !cost.is_callable() || cost.is_instance_of::<PyString>() {
@@ -176,6 +182,7 @@ impl Agent {
             cost_error: Some(error),
             last_decision: None,
             observation_dim,
+            last_act_s: 0.0,
         })
     }
 
@@ -197,7 +204,12 @@ impl Agent {
             (None, Goal::FromObservation(idx)) => idx.iter().map(|&i| obs[i]).collect(),
         };
         let inner = &mut self.inner;
-        let result = py.detach(|| inner.act(&obs, &goal));
+        let (result, seconds) = py.detach(|| {
+            let clock = std::time::Instant::now();
+            let result = inner.act(&obs, &goal);
+            (result, clock.elapsed().as_secs_f64())
+        });
+        self.last_act_s = seconds;
         if let Some(e) = self
             .cost_error
             .as_ref()
@@ -261,6 +273,14 @@ impl Agent {
     #[getter]
     fn scores(&self) -> Vec<Option<f64>> {
         self.inner.scores().to_vec()
+    }
+
+    /// Seconds the Rust library spent in the last `act` (the plan itself, without converting
+    /// arrays or crossing into Python): compare with the call's wall time to see the binding's
+    /// overhead.
+    #[getter]
+    fn last_act_seconds(&self) -> f64 {
+        self.last_act_s
     }
 
     /// The index of the current (or next) episode.

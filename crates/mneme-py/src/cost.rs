@@ -114,7 +114,13 @@ impl CallableCost {
         }
     }
 
-    fn call(&self, py: Python<'_>, states: &[f32], actions: &[f32], n: usize) -> PyResult<Vec<f32>> {
+    fn call(
+        &self,
+        py: Python<'_>,
+        states: &[f32],
+        actions: &[f32],
+        n: usize,
+    ) -> PyResult<Vec<f32>> {
         let s = PyArray1::from_slice(py, states).reshape([n, self.state_dim])?;
         let u = PyArray1::from_slice(py, actions).reshape([n, self.action_dim])?;
         let out = self.f.bind(py).call1((s, u))?;
@@ -123,7 +129,9 @@ impl CallableCost {
             .call_method1("asarray", (out,))?
             .call_method1("astype", ("float32",))?;
         let arr = arr.cast_into::<PyArray1<f32>>().map_err(|_| {
-            MnemeError::new_err(format!("cost callable: must return {n} costs as a 1-D array"))
+            MnemeError::new_err(format!(
+                "cost callable: must return {n} costs as a 1-D array"
+            ))
         })?;
         if arr.len() != n {
             return Err(MnemeError::new_err(format!(

@@ -16,7 +16,10 @@ fn parse_config(py: Python<'_>, config: Option<&Bound<'_, PyAny>>) -> PyResult<M
         return Ok(ModelConfig::default());
     };
     if let Ok(dict) = config.cast::<PyDict>() {
-        let text: String = py.import("json")?.call_method1("dumps", (dict,))?.extract()?;
+        let text: String = py
+            .import("json")?
+            .call_method1("dumps", (dict,))?
+            .extract()?;
         let cfg: ModelConfig = serde_json::from_str(&text)
             .map_err(|e| MnemeError::new_err(format!("model config: {e}")))?;
         cfg.validate().map_err(to_py)?;
@@ -59,9 +62,7 @@ impl WorldModel {
         let (x, n, d) = matrix("X", x, None)?;
         let (y, m, p) = matrix("Y", y, None)?;
         if n != m {
-            return Err(MnemeError::new_err(format!(
-                "X has {n} rows but Y has {m}"
-            )));
+            return Err(MnemeError::new_err(format!("X has {n} rows but Y has {m}")));
         }
         let data = Dataset::new(x, y, d, p).map_err(to_py)?;
         let episodes = episodes.unwrap_or_else(|| vec![n]);

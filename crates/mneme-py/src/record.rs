@@ -107,7 +107,10 @@ impl RunRecorder {
             log_likelihoods: inner.scores().to_vec(),
             state,
             action: vector("action", action, None)?,
-            ee: point.map(|p| vector("point", p, None)).transpose()?.unwrap_or_default(),
+            ee: point
+                .map(|p| vector("point", p, None))
+                .transpose()?
+                .unwrap_or_default(),
             target,
             distance_m: distance,
             plan_ms,

@@ -75,6 +75,9 @@ class Agent:
     def scores(self) -> list[Optional[float]]:
         """Each block's window log-likelihood (nats) after the last transition, by block id."""
     @property
+    def last_act_seconds(self) -> float:
+        """Seconds the Rust library spent in the last ``act`` (no binding overhead)."""
+    @property
     def episode(self) -> int: ...
     @property
     def transitions(self) -> int: ...

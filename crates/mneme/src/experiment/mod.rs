@@ -12,8 +12,8 @@ pub use calibrate::calibration_study;
 pub use config::{
     ExperimentConfig, ExplorationConfig, MergeBy, PAPER_SCHEDULE, ScheduleConfig, ScheduleKind,
 };
-pub use metrics::{EpisodeRecord, RunInfo, summarise};
 pub use folder::{CONFIG_FILE, MEMORY_DIR, default_run_dir, write_run_folder};
+pub use metrics::{EpisodeRecord, RunInfo, summarise};
 pub use runner::{CALIBRATION_FIT_EPISODES, Progress, RunOutput, run};
 #[cfg(test)]
 mod tests;
