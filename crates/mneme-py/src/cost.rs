@@ -95,7 +95,7 @@ impl GoalCost {
 
 /// A Python callable `f(states, actions) -> costs` as a mneme [`Cost`]: `states` is a float32
 /// array `(N, observation_dim)`, `actions` `(N, action_dim)`, the result any array-like of N
-/// finite costs. The first error it raises (or a wrong result) is kept for the agent to raise
+/// costs (a NaN ranks last, as from the built-in costs). The first error it raises (or a wrong result) is kept for the agent to raise
 /// once the planner returns; meanwhile its rows cost +inf.
 pub(crate) struct CallableCost {
     f: Py<PyAny>,
@@ -139,14 +139,9 @@ impl CallableCost {
                 arr.len()
             )));
         }
-        let v = arr.to_vec()?;
-        if let Some(i) = v.iter().position(|c| !c.is_finite()) {
-            return Err(MnemeError::new_err(format!(
-                "cost callable: cost of row {i} is {}",
-                v[i]
-            )));
-        }
-        Ok(v)
+        // Non-finite costs pass through as the built-in costs' do (a diverged rollout's NaN
+        // ranks last).
+        Ok(arr.to_vec()?)
     }
 }
 

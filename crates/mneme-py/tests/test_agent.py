@@ -140,10 +140,15 @@ def test_callable_cost_errors_become_exceptions():
     drive(agent, PointMass())
     with pytest.raises(mneme.MnemeError, match="returned 3 costs"):
         agent.act([0.5, 0.0])
-    agent = make(lambda s, u: np.full(len(s), np.nan))
-    drive(agent, PointMass())
-    with pytest.raises(mneme.MnemeError, match="cost of row 0 is NaN"):
+    with pytest.raises(mneme.MnemeError, match="1-D array"):
+        agent = make(lambda s, u: np.zeros((len(s), 2)))
+        drive(agent, PointMass())
         agent.act([0.5, 0.0])
+    # NaN costs rank last, as a diverged rollout's do with the built-in costs.
+    agent = make(lambda s, u: np.where(u[:, 0] > 0, np.nan, s[:, 0] ** 2))
+    drive(agent, PointMass())
+    u = agent.act([0.5, 0.0])
+    assert np.all(np.isfinite(u)) and -1.0 <= u[0] <= 1.0
 
 
 def test_memory_save_load_and_continue(tmp_path):
