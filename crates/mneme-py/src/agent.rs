@@ -7,9 +7,10 @@ use mneme::env::{EnvSpec, InputTransform};
 use mneme::memory::Decision;
 use numpy::{AllowTypeChange, PyArray1, PyArrayLike1};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyString};
+use pyo3::types::PyString;
 
 use crate::array::{out1, vector};
+use crate::config::parse_config;
 use crate::cost::{CallableCost, GoalCost};
 use crate::memory::Memory;
 use crate::{MnemeError, to_py, to_python};
@@ -22,32 +23,6 @@ enum Goal {
     Fixed(Vec<f64>),
     /// Read from these observation components.
     FromObservation(Vec<usize>),
-}
-
-/// The settings from `config`: `None` (defaults), a dict (the keys of the experiment TOML's
-/// agent tables: `mpc`, `memory`, `exploration`, ...), or the path of a TOML file.
-pub(crate) fn parse_config(
-    py: Python<'_>,
-    config: Option<&Bound<'_, PyAny>>,
-) -> PyResult<AgentConfig> {
-    let Some(config) = config.filter(|c| !c.is_none()) else {
-        return Ok(AgentConfig::default());
-    };
-    if let Ok(dict) = config.cast::<PyDict>() {
-        let text: String = py
-            .import("json")?
-            .call_method1("dumps", (dict,))?
-            .extract()?;
-        let cfg: AgentConfig = serde_json::from_str(&text)
-            .map_err(|e| MnemeError::new_err(format!("agent config: {e}")))?;
-        cfg.validate().map_err(to_py)?;
-        return Ok(cfg);
-    }
-    let path: std::path::PathBuf = config.extract().map_err(|_| {
-        MnemeError::new_err("agent config: expected a dict, the path of a TOML file, or None")
-    })?;
-    let text = std::fs::read_to_string(&path).map_err(|e| to_py(mneme::Error::io(&path, e)))?;
-    AgentConfig::from_toml(&text, &path.display().to_string()).map_err(to_py)
 }
 
 /// A new agent, or one that starts from `memory`.
@@ -109,7 +84,13 @@ impl Agent {
                 "agent: observation_dim and action_dim must be >= 1, got {observation_dim} and {action_dim}"
             )));
         }
-        let mut config = parse_config(py, config)?;
+        let mut config: AgentConfig = parse_config(
+            py,
+            config,
+            "agent config",
+            AgentConfig::from_toml,
+            AgentConfig::validate,
+        )?;
         if let Some(seed) = seed {
             config.seed = seed;
         }

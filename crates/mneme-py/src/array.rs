@@ -1,8 +1,7 @@
 //! NumPy arrays in and out: shapes checked with messages that name the argument.
 
-use numpy::{
-    AllowTypeChange, PyArray1, PyArray2, PyArray3, PyArrayLike1, PyArrayLike2, PyArrayMethods,
-};
+use numpy::ndarray::IntoDimension;
+use numpy::{AllowTypeChange, PyArray, PyArray1, PyArrayLike1, PyArrayLike2, PyArrayMethods};
 use pyo3::prelude::*;
 
 use crate::MnemeError;
@@ -45,22 +44,11 @@ pub(crate) fn out1(py: Python<'_>, v: Vec<f64>) -> Bound<'_, PyArray1<f64>> {
     PyArray1::from_vec(py, v)
 }
 
-/// Row-major `v` as an `(n, p)` array.
-pub(crate) fn out2(
+/// Row-major `v` as an array of shape `dims` (e.g. `[n, p]` or `[n, p, p]`).
+pub(crate) fn shaped<D: IntoDimension>(
     py: Python<'_>,
     v: Vec<f64>,
-    n: usize,
-    p: usize,
-) -> PyResult<Bound<'_, PyArray2<f64>>> {
-    PyArray1::from_vec(py, v).reshape([n, p])
-}
-
-/// Row-major `v` as an `(n, p, p)` array.
-pub(crate) fn out3(
-    py: Python<'_>,
-    v: Vec<f64>,
-    n: usize,
-    p: usize,
-) -> PyResult<Bound<'_, PyArray3<f64>>> {
-    PyArray1::from_vec(py, v).reshape([n, p, p])
+    dims: D,
+) -> PyResult<Bound<'_, PyArray<f64, D::Dim>>> {
+    PyArray1::from_vec(py, v).reshape(dims)
 }

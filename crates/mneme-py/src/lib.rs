@@ -4,6 +4,7 @@
 
 mod agent;
 mod array;
+mod config;
 mod cost;
 mod memory;
 mod model;

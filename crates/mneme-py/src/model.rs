@@ -4,33 +4,10 @@
 use mneme::model::{Dataset, ModelConfig};
 use numpy::{AllowTypeChange, PyArray1, PyArray2, PyArray3, PyArrayLike2};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
 
-use crate::array::{matrix, out1, out2, out3};
+use crate::array::{matrix, out1, shaped};
+use crate::config::parse_config;
 use crate::{MnemeError, to_py};
-
-/// The model settings from `config`: `None` (defaults), a dict (the keys of `model.toml`:
-/// `network`, `train`, `blr`, `calibration`) or the path of a TOML file.
-fn parse_config(py: Python<'_>, config: Option<&Bound<'_, PyAny>>) -> PyResult<ModelConfig> {
-    let Some(config) = config.filter(|c| !c.is_none()) else {
-        return Ok(ModelConfig::default());
-    };
-    if let Ok(dict) = config.cast::<PyDict>() {
-        let text: String = py
-            .import("json")?
-            .call_method1("dumps", (dict,))?
-            .extract()?;
-        let cfg: ModelConfig = serde_json::from_str(&text)
-            .map_err(|e| MnemeError::new_err(format!("model config: {e}")))?;
-        cfg.validate().map_err(to_py)?;
-        return Ok(cfg);
-    }
-    let path: std::path::PathBuf = config.extract().map_err(|_| {
-        MnemeError::new_err("model config: expected a dict, the path of a TOML file, or None")
-    })?;
-    let text = std::fs::read_to_string(&path).map_err(|e| to_py(mneme::Error::io(&path, e)))?;
-    ModelConfig::from_toml(&text, &path.display().to_string()).map_err(to_py)
-}
 
 /// A world model `y = f(x) + noise`: a feature network whose last layer is an exact Bayesian
 /// linear regression with heteroskedastic noise, so its predictive splits into aleatoric
@@ -55,7 +32,13 @@ impl WorldModel {
         seed: Option<u64>,
         episodes: Option<Vec<usize>>,
     ) -> PyResult<Self> {
-        let mut config = parse_config(py, config)?;
+        let mut config: ModelConfig = parse_config(
+            py,
+            config,
+            "model config",
+            ModelConfig::from_toml,
+            ModelConfig::validate,
+        )?;
         if let Some(seed) = seed {
             config.train.seed = seed;
         }
@@ -88,9 +71,9 @@ impl WorldModel {
         let pred = py.detach(|| self.inner.predict(&x)).map_err(to_py)?;
         let p = pred.output_dim;
         Ok((
-            out2(py, pred.mean, n, p)?,
-            out3(py, pred.aleatoric, n, p)?,
-            out3(py, pred.epistemic, n, p)?,
+            shaped(py, pred.mean, [n, p])?,
+            shaped(py, pred.aleatoric, [n, p, p])?,
+            shaped(py, pred.epistemic, [n, p, p])?,
         ))
     }
 
