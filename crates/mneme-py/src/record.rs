@@ -15,6 +15,8 @@ use crate::{MnemeError, to_py};
 
 /// The episode being recorded.
 struct Episode {
+    /// The agent's index of the episode (it counts on from a loaded memory's episodes).
+    agent_episode: usize,
     env: String,
     target: Vec<f64>,
     steps: Vec<StepRecord>,
@@ -32,6 +34,8 @@ pub struct RunRecorder {
     dt: f64,
     state_names: Option<Vec<String>>,
     episodes: Vec<EpisodeRecord>,
+    /// The agent's index of the first recorded episode (0 unless it began from a memory).
+    first_agent_episode: Option<usize>,
     current: Option<Episode>,
     started: Instant,
 }
@@ -50,6 +54,7 @@ impl RunRecorder {
             dt,
             state_names,
             episodes: Vec::new(),
+            first_agent_episode: None,
             current: None,
             started: Instant::now(),
         })
@@ -83,8 +88,9 @@ impl RunRecorder {
                 )));
             }
         }
-        let episode = inner.episode();
+        let (episode, recorded) = (inner.episode(), self.episodes.len());
         let cur = self.current.get_or_insert_with(|| Episode {
+            agent_episode: episode,
             env: env.clone(),
             target: target.clone(),
             steps: Vec::new(),
@@ -100,7 +106,8 @@ impl RunRecorder {
         let selected = inner.selected_block();
         cur.explored |= selected.is_none();
         cur.steps.push(StepRecord {
-            episode,
+            // The record numbers its own episodes from 0.
+            episode: recorded,
             step: cur.steps.len(),
             env,
             block: selected.unwrap_or(inner.memory().next_id()),
@@ -127,14 +134,15 @@ impl RunRecorder {
         reached_s: Option<f64>,
         final_distance: f64,
     ) -> PyResult<()> {
-        if self.current.is_none() {
+        let Some(open) = self.current.as_ref() else {
             return Err(MnemeError::new_err(
                 "run recorder: end_episode before any step of the episode",
             ));
-        }
+        };
+        // The agent's episode counter has moved past the recorded episode's.
         let decision = agent
             .last_decision()
-            .filter(|_| agent.inner().episode() == self.episodes.len() + 1)
+            .filter(|_| agent.inner().episode() == open.agent_episode + 1)
             .ok_or_else(|| {
                 MnemeError::new_err(
                     "run recorder: call agent.end_episode() before recorder.end_episode()",
@@ -143,6 +151,7 @@ impl RunRecorder {
         let cur = self.current.take().ok_or_else(|| {
             MnemeError::new_err("run recorder: end_episode before any step of the episode")
         })?;
+        self.first_agent_episode.get_or_insert(cur.agent_episode);
         self.episodes.push(EpisodeRecord {
             env: cur.env,
             kind: if cur.explored {
@@ -168,7 +177,8 @@ impl RunRecorder {
     /// Writes the run folder `path` (which must not exist; it appears complete or not at all):
     /// `summary.json`, `steps.csv`, `config.toml` (the agent's settings), the memory, the
     /// calibration study of environments with at least `calibration_fit_episodes + 1`
-    /// episodes, the figure and the report.
+    /// episodes (when the agent began with an empty memory, so that the memory's episodes are
+    /// the recorded ones), the figure and the report.
     #[pyo3(signature = (path, agent, *, calibration_fit_episodes = 3))]
     fn save(
         &self,
@@ -198,6 +208,7 @@ impl RunRecorder {
             merge_test: inner.memory().config().merge_test,
         };
         let episodes = self.episodes.clone();
+        let from_empty = self.first_agent_episode == Some(0);
         let runtime = self.started.elapsed().as_secs_f64();
         let config = toml::to_string(inner.config())
             .map_err(|e| MnemeError::new_err(format!("agent config as TOML: {e}")))?;
@@ -205,13 +216,15 @@ impl RunRecorder {
             let names: Vec<String> = episodes.iter().map(|e| e.env.clone()).collect();
             let mut record = summarise(info, episodes, runtime);
             let memory = inner.memory();
-            record.calibration = Some(calibration_study(
-                memory,
-                &names,
-                &memory.config().model,
-                calibration_fit_episodes,
-                inner.config().seed,
-            )?);
+            if from_empty {
+                record.calibration = Some(calibration_study(
+                    memory,
+                    &names,
+                    &memory.config().model,
+                    calibration_fit_episodes,
+                    inner.config().seed,
+                )?);
+            }
             write_folder(&path, &config, &record, memory)
         })
         .map_err(to_py)

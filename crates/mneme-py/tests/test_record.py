@@ -60,6 +60,31 @@ def test_recorder_errors():
         rec.save("/tmp/never", agent)
 
 
+def test_recorder_follows_an_agent_that_starts_from_a_memory(tmp_path):
+    first = mneme.Agent(2, 1, [-1.0], [1.0], mneme.GoalCost([0], goal=[0.0]), config=CHEAP)
+    from conftest import drive
+    drive(first, PointMass())
+    agent = mneme.Agent(2, 1, [-1.0], [1.0], mneme.GoalCost([0], goal=[0.0]), config=CHEAP,
+                        memory=first.memory)
+    rec = mneme.RunRecorder(0.1)
+    env = PointMass()
+    obs = env.reset(0.5)
+    for _ in range(20):
+        u = agent.act(obs)
+        rec.step(agent, "a", obs, u, [0.0], abs(obs[0]))
+        nxt = env.step(u)
+        agent.observe(obs, u, nxt)
+        obs = nxt
+    agent.end_episode()
+    rec.end_episode(agent, None, abs(obs[0]))
+    assert rec.episodes == 1
+    rec.save(tmp_path / "run", agent)
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert [e["index"] for e in summary["episodes"]] == [0]
+    assert summary["episodes"][0]["kind"] == "mpc"
+    assert not (tmp_path / "run" / "calibration.json").exists()
+
+
 def test_reacher_benchmark_runs_end_to_end(tmp_path):
     from mneme.bench import reacher
 
