@@ -385,21 +385,28 @@ impl Memory {
                     None => CrossFit::new(&self.model_config(seed), &data, &[data.rows()])?,
                 };
                 let [first, second] = cross.folds;
-                Some(HeldOutFolds::new(
-                    [second, first],
-                    HeldOutSettings {
-                        student_dof: self.config.held_out_dof,
-                        tolerance: self.config.held_out_tolerance,
-                        start_rows: self.config.held_out_start_rows,
-                    },
-                )?)
+                let settings = HeldOutSettings {
+                    student_dof: self.config.held_out_dof,
+                    tolerance: self.config.held_out_tolerance,
+                    start_rows: self.config.held_out_start_rows,
+                };
+                // Half-models that cannot score the other half leave nothing to test against:
+                // every block is untestable and the episode becomes a block of its own.
+                match HeldOutFolds::new([second, first], settings) {
+                    Ok(folds) => Some(Ok(folds)),
+                    Err(Error::NonFinite { what }) => Some(Err(format!(
+                        "the episode's half-models give a non-finite value in their {what}"
+                    ))),
+                    Err(e) => return Err(e),
+                }
             }
             _ => None,
         };
         let mut tests = Vec::with_capacity(self.blocks.len());
         for b in &self.blocks {
             tests.push(match &folds {
-                Some(folds) => held_out_test(folds, b.id, &b.model)?,
+                Some(Ok(folds)) => held_out_test(folds, b.id, &b.model)?,
+                Some(Err(fault)) => ChiSquareTest::untestable(b.id, fault.clone()),
                 None => chi_square_test(
                     &candidate,
                     &data,

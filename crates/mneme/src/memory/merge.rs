@@ -95,9 +95,30 @@ pub struct ChiSquareTest {
     /// tolerance. `None` (absent from the JSON) otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub start_effect: Option<f64>,
+    /// Why the block could not be tested (its predictive is not finite on the episode's
+    /// rows, e.g. far outside its data): it fails. `None` (absent from the JSON) otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fault: Option<String>,
 }
 
 impl ChiSquareTest {
+    /// The record of a block that could not be tested (`fault` says why): it fails, ranks
+    /// last (effect -inf) and its statistics are NaN.
+    pub fn untestable(block: usize, fault: String) -> Self {
+        Self {
+            block,
+            stat_forward: f64::NAN,
+            stat_backward: f64::NAN,
+            dof_forward: 0,
+            dof_backward: 0,
+            p_forward: 0.0,
+            p_backward: 0.0,
+            effect: f64::NEG_INFINITY,
+            start_effect: None,
+            fault: Some(fault),
+        }
+    }
+
     /// The smaller of the two p-values.
     pub fn min_p(&self) -> f64 {
         self.p_forward.min(self.p_backward)
@@ -114,6 +135,9 @@ impl ChiSquareTest {
     /// Why the block passes (`Ok`) or fails (`Err`), in words that name the rule that decided
     /// and its numbers (see [`ChiSquareTest::passes`]).
     pub fn verdict(&self, threshold: f64, tolerance: f64) -> std::result::Result<String, String> {
+        if let Some(fault) = &self.fault {
+            return Err(format!("it could not be tested: {fault}"));
+        }
         let folds = format!(
             "p-values {:.3} (forward) and {:.3} (backward)",
             self.p_forward, self.p_backward
@@ -319,8 +343,27 @@ pub fn held_out_test(
     let mut start_effect = None;
     for (fold, ((o, held), own)) in out.iter_mut().zip(&folds.held).zip(&folds.own).enumerate() {
         let theirs =
-            block.row_log_likelihoods(held.inputs(), held.targets(), settings.student_dof)?;
+            match block.row_log_likelihoods(held.inputs(), held.targets(), settings.student_dof) {
+                Ok(v) => v,
+                Err(Error::NonFinite { what }) => {
+                    return Ok(ChiSquareTest::untestable(
+                        block_id,
+                        format!("non-finite value in its {what} on the held-out half"),
+                    ));
+                }
+                Err(e) => return Err(e),
+            };
         let d: Vec<f64> = theirs.iter().zip(own).map(|(a, b)| a - b).collect();
+        if let Some(i) = d.iter().position(|v| !v.is_finite()) {
+            return Ok(ChiSquareTest::untestable(
+                block_id,
+                format!(
+                    "the log-densities of held-out row {i} are not both finite (the block's {}, \
+                     the episode's half-model's {})",
+                    theirs[i], own[i]
+                ),
+            ));
+        }
         let (z, p) = vuong(&d, settings.tolerance)?;
         *o = (z, held.rows(), p, d.iter().sum::<f64>() / d.len() as f64);
         if fold == 1 && settings.start_rows > 0 {
@@ -338,6 +381,7 @@ pub fn held_out_test(
         p_backward: out[1].2,
         effect: 0.5 * (out[0].3 + out[1].3),
         start_effect,
+        fault: None,
     })
 }
 
@@ -421,6 +465,7 @@ pub fn chi_square_test(
         p_backward: p(stat_backward, dof_backward)?,
         effect: -ratio(stat_forward, dof_forward).max(ratio(stat_backward, dof_backward)),
         start_effect: None,
+        fault: None,
         stat_forward,
         dof_forward,
         stat_backward,

@@ -464,6 +464,7 @@ fn held_out_start_check_is_the_mean_over_the_first_transitions() -> Result<()> {
     assert!(good_start.passes(0.05, 0.0));
     let no_check = ChiSquareTest {
         start_effect: None,
+        fault: None,
         ..good_start
     };
     assert!(!no_check.passes(0.05, 1e9));
@@ -714,6 +715,7 @@ fn decision_reasons_state_what_decided() -> Result<()> {
         p_backward: 0.4,
         effect: -1.0,
         start_effect: None,
+        fault: None,
     };
     let with = |p: f64, start: Option<f64>| ChiSquareTest {
         p_forward: p,
@@ -812,5 +814,52 @@ fn unknown_block_ids_are_named() -> Result<()> {
     let e = memory.mark_used(3, 0).unwrap_err();
     assert!(matches!(e, Error::NoBlock { id: 3 }), "{e}");
     assert_eq!(e.to_string(), "the memory has no block 3");
+    Ok(())
+}
+
+/// A block whose predictive cannot be evaluated on the episode's rows (here a covariance
+/// scaled to underflow, as a block far from its data can overflow) is untestable: it fails
+/// with the fault as its reason and ranks below every testable block, and the memory goes on.
+#[test]
+fn an_untestable_block_fails_with_its_fault_and_ranks_last() -> Result<()> {
+    let cfg = small_config();
+    let fit = |d: &Dataset| -> Result<WorldModel> { Ok(WorldModel::fit(&cfg.model, d)?.0) };
+    let good = fit(&flip_data(1.0, 300, 3))?;
+    let mut broken = good.clone();
+    broken.set_calibration_scale(1e-320)?;
+    let [a, b] = halves(&flip_data(1.0, 100, 4))?;
+    let (on_a, on_b) = (fit(&a)?, fit(&b)?);
+    let folds = HeldOutFolds::new(
+        [(b, on_a), (a, on_b)],
+        HeldOutSettings {
+            student_dof: None,
+            tolerance: cfg.held_out_tolerance,
+            start_rows: cfg.held_out_start_rows,
+        },
+    )?;
+    let bad = held_out_test(&folds, 1, &broken)?;
+    let fault = bad.fault.clone().expect("a fault");
+    assert!(
+        fault.contains("non-finite") || fault.contains("log-density"),
+        "{fault}"
+    );
+    let why = bad
+        .verdict(cfg.p_value_threshold, cfg.held_out_tolerance)
+        .expect_err("an untestable block fails");
+    assert!(
+        why.starts_with(&format!("it could not be tested: {fault}")),
+        "{why}"
+    );
+    let ok = held_out_test(&folds, 0, &good)?;
+    assert!(ok.fault.is_none() && ok.passes(cfg.p_value_threshold, cfg.held_out_tolerance));
+    assert_eq!(
+        bad.compare(&ok, MergeTest::HeldOut),
+        std::cmp::Ordering::Less
+    );
+    // Its record round-trips through summary.json (NaN and -inf as null, read back as NaN).
+    let json = serde_json::to_string(&bad).map_err(|e| Error::config("json", e.to_string()))?;
+    let back: ChiSquareTest =
+        serde_json::from_str(&json).map_err(|e| Error::config("json", e.to_string()))?;
+    assert_eq!(back.fault, bad.fault);
     Ok(())
 }
