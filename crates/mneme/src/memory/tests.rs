@@ -840,7 +840,7 @@ fn an_untestable_block_fails_with_its_fault_and_ranks_last() -> Result<()> {
     let bad = held_out_test(&folds, 1, &broken)?;
     let fault = bad.fault.clone().expect("a fault");
     assert!(
-        fault.contains("non-finite") || fault.contains("log-density"),
+        fault.contains("non-finite") || fault.contains("not both finite"),
         "{fault}"
     );
     let why = bad
