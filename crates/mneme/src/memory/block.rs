@@ -380,19 +380,22 @@ impl Memory {
             MergeTest::HeldOut if !self.blocks.is_empty() => {
                 // The candidate's cross-fit: the episode's halves, each with the model of the
                 // other (calibrated like the candidate).
-                let cross = match cross {
-                    Some(c) => c,
-                    None => CrossFit::new(&self.model_config(seed), &data, &[data.rows()])?,
-                };
-                let [first, second] = cross.folds;
                 let settings = HeldOutSettings {
                     student_dof: self.config.held_out_dof,
                     tolerance: self.config.held_out_tolerance,
                     start_rows: self.config.held_out_start_rows,
                 };
+                let folds = match cross {
+                    Some(c) => Ok(c),
+                    None => CrossFit::new(&self.model_config(seed), &data, &[data.rows()]),
+                }
+                .and_then(|cross| {
+                    let [first, second] = cross.folds;
+                    HeldOutFolds::new([second, first], settings)
+                });
                 // Half-models that cannot score the other half leave nothing to test against:
                 // every block is untestable and the episode becomes a block of its own.
-                match HeldOutFolds::new([second, first], settings) {
+                match folds {
                     Ok(folds) => Some(Ok(folds)),
                     Err(Error::NonFinite { what }) => Some(Err(format!(
                         "the episode's half-models give a non-finite value in their {what}"
