@@ -1,7 +1,6 @@
 """Shared fixtures: a cheap agent config and a 1-D point mass to drive it."""
 
 import numpy as np
-import pytest
 
 #: Small planner and short training: the tests check behaviour, not control quality.
 CHEAP = {
@@ -42,7 +41,3 @@ def drive(agent, env: PointMass, steps: int = 20, x0: float = 0.5) -> dict:
         obs = nxt
     return agent.end_episode()
 
-
-@pytest.fixture
-def cheap():
-    return {k: (dict(v) if isinstance(v, dict) else v) for k, v in CHEAP.items()}

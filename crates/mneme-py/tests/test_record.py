@@ -2,11 +2,10 @@
 
 import json
 
-import numpy as np
 import pytest
 
 import mneme
-from conftest import CHEAP, PointMass
+from conftest import CHEAP, PointMass, drive
 
 
 def test_recorder_writes_a_run_folder(tmp_path):
@@ -62,7 +61,6 @@ def test_recorder_errors():
 
 def test_recorder_follows_an_agent_that_starts_from_a_memory(tmp_path):
     first = mneme.Agent(2, 1, [-1.0], [1.0], mneme.GoalCost([0], goal=[0.0]), config=CHEAP)
-    from conftest import drive
     drive(first, PointMass())
     agent = mneme.Agent(2, 1, [-1.0], [1.0], mneme.GoalCost([0], goal=[0.0]), config=CHEAP,
                         memory=first.memory)
