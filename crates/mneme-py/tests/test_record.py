@@ -8,20 +8,25 @@ import mneme
 from conftest import CHEAP, PointMass, drive
 
 
+def recorded_episode(agent, rec, sign: float = 1.0, steps: int = 20) -> None:
+    """One point-mass episode driven by `agent` and recorded by `rec` (env "s+1" or "s-1")."""
+    env = PointMass(sign)
+    obs = env.reset(0.5)
+    for _ in range(steps):
+        u = agent.act(obs)
+        rec.step(agent, f"s{sign:+.0f}", obs, u, [0.0], abs(obs[0]), plan_ms=1.0)
+        nxt = env.step(u)
+        agent.observe(obs, u, nxt)
+        obs = nxt
+    agent.end_episode()
+    rec.end_episode(agent, None, abs(obs[0]))
+
+
 def test_recorder_writes_a_run_folder(tmp_path):
     agent = mneme.Agent(2, 1, [-1.0], [1.0], mneme.GoalCost([0], goal=[0.0]), config=CHEAP)
     rec = mneme.RunRecorder(0.1, state_names=["x", "v"])
-    for episode, sign in enumerate([1.0, 1.0, -1.0, -1.0]):
-        env = PointMass(sign)
-        obs = env.reset(0.5)
-        for t in range(20):
-            u = agent.act(obs)
-            rec.step(agent, f"s{sign:+.0f}", obs, u, [0.0], abs(obs[0]), plan_ms=1.0)
-            nxt = env.step(u)
-            agent.observe(obs, u, nxt)
-            obs = nxt
-        agent.end_episode()
-        rec.end_episode(agent, None, abs(obs[0]))
+    for sign in [1.0, 1.0, -1.0, -1.0]:
+        recorded_episode(agent, rec, sign)
     assert rec.episodes == 4
     out = tmp_path / "run"
     rec.save(out, agent)
@@ -65,16 +70,7 @@ def test_recorder_follows_an_agent_that_starts_from_a_memory(tmp_path):
     agent = mneme.Agent(2, 1, [-1.0], [1.0], mneme.GoalCost([0], goal=[0.0]), config=CHEAP,
                         memory=first.memory)
     rec = mneme.RunRecorder(0.1)
-    env = PointMass()
-    obs = env.reset(0.5)
-    for _ in range(20):
-        u = agent.act(obs)
-        rec.step(agent, "a", obs, u, [0.0], abs(obs[0]))
-        nxt = env.step(u)
-        agent.observe(obs, u, nxt)
-        obs = nxt
-    agent.end_episode()
-    rec.end_episode(agent, None, abs(obs[0]))
+    recorded_episode(agent, rec)
     assert rec.episodes == 1
     rec.save(tmp_path / "run", agent)
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
