@@ -348,6 +348,14 @@ impl Agent {
         })
     }
 
+    /// [`Agent::end_episode`] as the latest-model baseline: block `block`'s data and model are
+    /// replaced by this episode's (every test still run and recorded); `None` inserts.
+    pub fn end_episode_replacing(&mut self, block: Option<usize>) -> Result<Decision> {
+        self.finish(|memory, data, episode, seed| {
+            memory.end_episode_replacing(data, episode, seed, block)
+        })
+    }
+
     fn finish(
         &mut self,
         update: impl FnOnce(&mut Memory, Dataset, usize, u64) -> Result<Decision>,

@@ -119,6 +119,25 @@ pub enum MergeBy {
     KnownEnv,
 }
 
+/// Which agent drives the MPC episodes (`agent = "..."`): the method, or a baseline run on the
+/// identical episodes (the same environments, targets, start states and exploration, all from
+/// the run's seed) for comparison.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AgentKind {
+    /// The method: the memory of blocks, per-step selection, merging by `merge_by`.
+    #[default]
+    Memory,
+    /// MPC over the true simulator of the episode's environment: an upper bound for control.
+    /// The memory still develops from the transitions (its decisions are recorded), but plans
+    /// never use it.
+    OracleDynamics,
+    /// One model, refitted on all transitions so far after every episode: no memory.
+    SingleModel,
+    /// One model, fitted on the last episode's transitions only.
+    LatestModel,
+}
+
 /// The whole experiment: the arm, its targets and the schedule, and the agent's settings
 /// ([`AgentConfig`], the same keys at the top level; [`ExperimentConfig::agent`] gathers them).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -146,6 +165,10 @@ pub struct ExperimentConfig {
     pub memory: MemoryConfig,
     /// Merge decisions by the test (the method) or by the true environment (a baseline).
     pub merge_by: MergeBy,
+    /// The agent: the method (`memory`, default) or a baseline (`oracle_dynamics`,
+    /// `single_model`, `latest_model`); the baselines ignore `merge_by`.
+    #[serde(rename = "agent")]
+    pub agent_kind: AgentKind,
 }
 
 // The agent's defaults are AgentConfig's: the experiment holds the same keys at its top level.
@@ -164,6 +187,7 @@ impl Default for ExperimentConfig {
             adapt_in_episode: agent.adapt_in_episode,
             memory: agent.memory,
             merge_by: MergeBy::default(),
+            agent_kind: AgentKind::default(),
         }
     }
 }

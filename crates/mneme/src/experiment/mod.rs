@@ -10,7 +10,8 @@ mod runner;
 
 pub use calibrate::calibration_study;
 pub use config::{
-    ExperimentConfig, ExplorationConfig, MergeBy, PAPER_SCHEDULE, ScheduleConfig, ScheduleKind,
+    AgentKind, ExperimentConfig, ExplorationConfig, MergeBy, PAPER_SCHEDULE, ScheduleConfig,
+    ScheduleKind,
 };
 pub use folder::{CONFIG_FILE, MEMORY_DIR, default_run_dir, write_run_folder};
 pub use metrics::{EpisodeRecord, RunInfo, summarise};

@@ -4,7 +4,7 @@
 use std::time::Instant;
 
 use super::calibrate::calibration_study;
-use super::config::{ExperimentConfig, MergeBy};
+use super::config::{AgentKind, ExperimentConfig, MergeBy};
 use super::metrics::{EpisodeRecord, RunInfo, summarise};
 use crate::Result;
 use crate::agent::{Agent, exploration_actions, stream, training_seed};
@@ -55,6 +55,17 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
     let agent_config = config.agent();
     let mut agent = Agent::new(agent_config, &spec, probe.input_transform(), task.clone())?;
     let (mut env_rng, mut task_rng) = (stream(config.seed, 1), stream(config.seed, 2));
+    // The oracle baseline plans over the true simulator with its own planner (the agent's
+    // planning stream), the agent only observing.
+    let mut oracle = match config.agent_kind {
+        AgentKind::OracleDynamics => Some((
+            crate::plan::Mpc::new(&config.mpc, &spec)?,
+            stream(config.seed, 3),
+        )),
+        _ => None,
+    };
+    // The single block of the one-model baselines.
+    let mut only_block: Option<usize> = None;
     let mut logs: Vec<EpisodeRecord> = Vec::with_capacity(schedule.len());
     // The block of each environment, for the known-environment baseline only.
     let mut env_blocks: Vec<(Variant, usize)> = Vec::new();
@@ -62,6 +73,9 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
         let mut env = arm_for(variant)?;
         let goal = task.sample_goal(&mut task_rng);
         let mut state = env.reset(&mut env_rng);
+        if let Some((mpc, _)) = &mut oracle {
+            mpc.reset();
+        }
         let mut steps = Vec::new();
         let mut reached = None;
         let dt = env.spec().dt;
@@ -100,7 +114,13 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
                 Some(actions) => (actions[t].clone(), agent.memory().next_id(), 0.0),
                 None => {
                     let clock = Instant::now();
-                    let u = agent.act(&state, &goal)?;
+                    let u = match &mut oracle {
+                        Some((mpc, rng)) => {
+                            let mut truth = crate::plan::Oracle::new(env.clone());
+                            mpc.act(&mut truth, &task, &state, &goal, rng)?.to_vec()
+                        }
+                        None => agent.act(&state, &goal)?,
+                    };
                     let plan_ms = clock.elapsed().as_secs_f64() * 1e3;
                     let block = agent.selected_block().unwrap_or(0);
                     (u, block, plan_ms)
@@ -122,12 +142,18 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
                 reached = Some((t + 1) as f64 * dt);
             }
         }
-        let decision = if config.merge_by == MergeBy::KnownEnv {
-            let same_as = env_blocks.iter().find(|(v, _)| *v == variant).map(|e| e.1);
-            agent.end_episode_known(same_as)?
-        } else {
-            agent.end_episode()?
+        let decision = match config.agent_kind {
+            AgentKind::SingleModel => agent.end_episode_known(only_block)?,
+            AgentKind::LatestModel => agent.end_episode_replacing(only_block)?,
+            AgentKind::Memory | AgentKind::OracleDynamics
+                if config.merge_by == MergeBy::KnownEnv =>
+            {
+                let same_as = env_blocks.iter().find(|(v, _)| *v == variant).map(|e| e.1);
+                agent.end_episode_known(same_as)?
+            }
+            AgentKind::Memory | AgentKind::OracleDynamics => agent.end_episode()?,
         };
+        only_block.get_or_insert(decision.block);
         if !env_blocks.iter().any(|(v, _)| *v == variant) {
             env_blocks.push((variant, decision.block));
         }

@@ -224,3 +224,82 @@ fn merge_test_configs_parse() -> Result<()> {
     }
     Ok(())
 }
+
+/// Every agent runs the identical episodes (environments, targets, start states, exploration),
+/// and each one-model baseline keeps one block: all transitions (`single_model`) or the last
+/// episode's (`latest_model`).
+#[test]
+fn every_agent_runs_the_identical_episodes() -> Result<()> {
+    let run_as = |kind: AgentKind| -> Result<RunOutput> {
+        let mut c = tiny_config(5);
+        c.agent_kind = kind;
+        run(&c, &mut |_| {})
+    };
+    let kinds = [
+        AgentKind::Memory,
+        AgentKind::OracleDynamics,
+        AgentKind::SingleModel,
+        AgentKind::LatestModel,
+    ];
+    let outs: Vec<RunOutput> = kinds.into_iter().map(run_as).collect::<Result<_>>()?;
+    let first_states = |o: &RunOutput| -> Vec<(String, Vec<f64>, Vec<f64>)> {
+        o.record
+            .steps
+            .iter()
+            .filter(|s| s.step == 0)
+            .map(|s| (s.env.clone(), s.target.clone(), s.state.clone()))
+            .collect()
+    };
+    let explore = |o: &RunOutput| -> Vec<Vec<f64>> {
+        o.record
+            .episode_steps(0)
+            .map(|s| s.action.clone())
+            .collect()
+    };
+    for o in &outs[1..] {
+        assert_eq!(first_states(o), first_states(&outs[0]));
+        assert_eq!(explore(o), explore(&outs[0]));
+        assert_eq!(o.record.summary.schedule, outs[0].record.summary.schedule);
+    }
+    // The one-model baselines: one block, holding everything or the last episode.
+    let rows: usize = outs[0].record.steps.len();
+    let single = &outs[2].memory;
+    assert_eq!(single.blocks().len(), 1);
+    assert_eq!(single.blocks()[0].data.rows(), rows);
+    let latest = &outs[3].memory;
+    assert_eq!(latest.blocks().len(), 1);
+    assert_eq!(latest.blocks()[0].data.rows(), 20);
+    assert_eq!(latest.blocks()[0].history.len(), 1);
+    assert_eq!(latest.episodes()?.len(), 1);
+    // The oracle's actions differ from the method's (it plans over the true arm).
+    assert_ne!(
+        outs[1].record.steps[60].action,
+        outs[0].record.steps[60].action
+    );
+    Ok(())
+}
+
+/// After a switch (e1, e1, then e2, e2) MPC over the true simulator ends the e2 episodes
+/// nearer the target than one model refitted on everything. Measured with this tiny config over
+/// seeds 0-7: the oracle's mean final distance over the two e2 episodes was 0.40-0.61 of the
+/// single model's (0.30-0.67 m against 0.59-1.18 m), so the test asks for below 0.8.
+#[test]
+fn the_oracle_beats_a_single_model_after_a_switch() -> Result<()> {
+    let mean_after_switch = |kind: AgentKind| -> Result<f64> {
+        let mut c = tiny_config(3);
+        c.schedule.envs = vec![Variant::E1, Variant::E1, Variant::E2, Variant::E2];
+        c.agent_kind = kind;
+        let o = run(&c, &mut |_| {})?;
+        let after = &o.record.summary.episodes[2..];
+        Ok(after.iter().map(|e| e.final_distance_m).sum::<f64>() / after.len() as f64)
+    };
+    let (oracle, single) = (
+        mean_after_switch(AgentKind::OracleDynamics)?,
+        mean_after_switch(AgentKind::SingleModel)?,
+    );
+    assert!(
+        oracle < 0.8 * single,
+        "oracle {oracle} m, single model {single} m"
+    );
+    Ok(())
+}

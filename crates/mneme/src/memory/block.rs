@@ -184,6 +184,9 @@ enum Target {
     ByTest,
     /// The given block (the known-environment baseline); `None`: insert.
     Known(Option<usize>),
+    /// The given block's data and model are replaced by the episode's (the latest-model
+    /// baseline); `None`: insert.
+    Replace(Option<usize>),
 }
 
 impl Memory {
@@ -349,6 +352,19 @@ impl Memory {
         self.update(data, episode, seed, Target::Known(same_as))
     }
 
+    /// The latest-model baseline of [`Memory::end_episode`]: the tests are run and recorded as
+    /// usual, then block `block`'s data become the episode's alone and its model is refitted on
+    /// them (its history restarts at this episode); `None` inserts. For comparison only.
+    pub fn end_episode_replacing(
+        &mut self,
+        data: Dataset,
+        episode: usize,
+        seed: u64,
+        block: Option<usize>,
+    ) -> Result<Decision> {
+        self.update(data, episode, seed, Target::Replace(block))
+    }
+
     /// [`Memory::end_episode`] or [`Memory::end_episode_known`], as `target` says.
     fn update(
         &mut self,
@@ -425,10 +441,17 @@ impl Memory {
             self.config.held_out_tolerance,
         );
         let test = self.config.merge_test;
+        let replace = matches!(target, Target::Replace(_));
         let best = match target {
             Target::Known(same_as) => {
                 same_as.map(|id| (id, "known environment: its block".to_string()))
             }
+            Target::Replace(block) => block.map(|id| {
+                (
+                    id,
+                    "latest model: the block is refitted on this episode alone".to_string(),
+                )
+            }),
             Target::ByTest => {
                 let passing: Vec<&ChiSquareTest> = tests
                     .iter()
@@ -460,21 +483,35 @@ impl Memory {
                     .iter()
                     .position(|b| b.id == target)
                     .ok_or(Error::NoBlock { id: target })?;
-                let merged = Dataset::concat(&[&self.blocks[index].data, &data])?
-                    .ok_or_else(|| Error::config("memory", "nothing to merge"))?;
-                let mut episodes: Vec<usize> = self.blocks[index]
-                    .history
-                    .iter()
-                    .map(|e| e.transitions)
-                    .collect();
-                episodes.push(data.rows());
+                let (merged, episodes) = if replace {
+                    (data.clone(), vec![data.rows()])
+                } else {
+                    let merged = Dataset::concat(&[&self.blocks[index].data, &data])?
+                        .ok_or_else(|| Error::config("memory", "nothing to merge"))?;
+                    let mut episodes: Vec<usize> = self.blocks[index]
+                        .history
+                        .iter()
+                        .map(|e| e.transitions)
+                        .collect();
+                    episodes.push(data.rows());
+                    (merged, episodes)
+                };
                 let (model, loss, _) = self.train(&merged, &episodes, seed)?;
                 let block = &mut self.blocks[index];
-                block.history.push(BlockEvent {
-                    kind: EventKind::Merged,
+                let event = BlockEvent {
+                    kind: if replace {
+                        EventKind::Created
+                    } else {
+                        EventKind::Merged
+                    },
                     episode,
                     transitions: data.rows(),
-                });
+                };
+                if replace {
+                    block.history = vec![event];
+                } else {
+                    block.history.push(event);
+                }
                 block.model = model;
                 block.data = merged;
                 block.train_loss = loss;
@@ -489,6 +526,8 @@ impl Memory {
             None => {
                 let reason = if matches!(target, Target::Known(_)) {
                     "known environment: not met before".to_string()
+                } else if replace {
+                    "latest model: the first model".to_string()
                 } else if tests.is_empty() {
                     "the memory was empty".to_string()
                 } else {
