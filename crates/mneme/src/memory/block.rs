@@ -365,7 +365,8 @@ impl Memory {
         self.update(data, episode, seed, Target::Replace(block))
     }
 
-    /// [`Memory::end_episode`] or [`Memory::end_episode_known`], as `target` says.
+    /// [`Memory::end_episode`], [`Memory::end_episode_known`] or
+    /// [`Memory::end_episode_replacing`], as `target` says.
     fn update(
         &mut self,
         data: Dataset,
