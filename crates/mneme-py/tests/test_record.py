@@ -90,3 +90,8 @@ def test_reacher_benchmark_runs_end_to_end(tmp_path):
     assert summary["episodes"][0]["kind"] == "explore"
     assert reacher.PAPER_SCHEDULE[:4] == ["none", "none", "none", "both"]
     assert len(reacher.PAPER_SCHEDULE) == 18 and set(reacher.PAPER_SCHEDULE) == set(reacher.REGIMES)
+    assert reacher.paper_schedule(2)[:8] == ["none"] * 6 + ["both"] * 2
+    assert len(reacher.paper_schedule(3)) == 54
+    with pytest.raises(ValueError, match="at least 1"):
+        reacher.paper_schedule(0)
+    assert reacher.main(["--out", str(tmp_path / "x"), "--schedule", "none", "--repeat", "2"]) == 1

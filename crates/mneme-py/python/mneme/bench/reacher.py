@@ -29,7 +29,9 @@ import numpy as np
 import mneme
 from mneme.envs import PolaritySchedule
 
-__all__ = ["REGIMES", "PAPER_SCHEDULE", "SUCCESS_RADIUS", "STATE_NAMES", "run"]
+__all__ = [
+    "REGIMES", "PAPER_SCHEDULE", "SUCCESS_RADIUS", "STATE_NAMES", "paper_schedule", "run",
+]
 
 #: Sign of each actuator per regime.
 REGIMES = {"none": (1.0, 1.0), "both": (-1.0, -1.0), "first": (-1.0, 1.0), "second": (1.0, -1.0)}
@@ -38,6 +40,17 @@ PAPER_SCHEDULE = [
     ["none", "both", "first", "second"][int(e[1]) - 1]
     for e in "e1 e1 e1 e2 e2 e2 e1 e3 e3 e3 e1 e4 e4 e4 e2 e3 e4 e1".split()
 ]
+
+
+def paper_schedule(repeat: int = 1) -> list[str]:
+    """The paper-shaped schedule with every episode repeated ``repeat`` times (stays ``repeat``
+    times longer: a Reacher regime needs about 1000 transitions before MPC over its model
+    reaches the target, see docs/EXPERIMENTS.md)."""
+    if repeat < 1:
+        raise ValueError(f"repeat must be at least 1, got {repeat}")
+    return [regime for regime in PAPER_SCHEDULE for _ in range(repeat)]
+
+
 #: Success: the fingertip within this distance of the target (m).
 SUCCESS_RADIUS = 0.01
 #: Reacher-v5's observation components.
@@ -112,11 +125,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="the run folder to write (must not exist)")
     parser.add_argument("--schedule", default=None,
                         help="comma-separated regimes (default: the paper's 18 episodes)")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="repeat every episode of the paper's schedule this many times "
+                             "(longer stays; default 1)")
     parser.add_argument("--config", default=None, help="agent settings (a TOML file)")
     parser.add_argument("--quiet", action="store_true", help="no line per episode")
     args = parser.parse_args(argv)
-    schedule = args.schedule.split(",") if args.schedule else PAPER_SCHEDULE
     try:
+        if args.schedule and args.repeat != 1:
+            raise ValueError("give --schedule or --repeat, not both")
+        schedule = args.schedule.split(",") if args.schedule else paper_schedule(args.repeat)
         run(args.seed, args.out, schedule, args.config, progress=not args.quiet)
     except (ValueError, OSError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
