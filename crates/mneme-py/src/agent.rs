@@ -123,8 +123,8 @@ impl Agent {
                 }
             }),
         };
-        if let Ok(goal_cost) = cost.cast::<GoalCost>() {
-            let goal_cost = goal_cost.get().clone();
+        let (inner, goal, cost_error) = if let Ok(goal_cost) = cost.cast::<GoalCost>() {
+            let goal_cost = goal_cost.get();
             if goal_cost.max_index() >= observation_dim {
                 return Err(MnemeError::new_err(format!(
                     "goal cost: index {} is outside the observation's {observation_dim}",
@@ -138,29 +138,24 @@ impl Agent {
             };
             let rust_cost = goal_cost.cost.clone();
             let inner = build(config, &spec, transform, rust_cost, memory).map_err(to_py)?;
-            return Ok(Self {
-                inner,
-                goal,
-                cost_error: None,
-                last_decision: None,
-                observation_dim,
-                last_act_s: 0.0,
-            });
-        }
-        if !cost.is_callable() || cost.is_instance_of::<PyString>() {
-            return Err(MnemeError::new_err(
-                "agent: cost must be a mneme.GoalCost or a callable f(states, actions) -> costs",
-            ));
-        }
-        // One chunk: the callable sees the whole population at every predicted step.
-        config.mpc.rollout.num_chunks = 1;
-        let callable = CallableCost::new(cost.clone().unbind(), observation_dim, action_dim);
-        let error = Arc::clone(&callable.error);
-        let inner = build(config, &spec, transform, callable, memory).map_err(to_py)?;
+            (inner, goal, None)
+        } else {
+            if !cost.is_callable() || cost.is_instance_of::<PyString>() {
+                return Err(MnemeError::new_err(
+                    "agent: cost must be a mneme.GoalCost or a callable f(states, actions) -> costs",
+                ));
+            }
+            // One chunk: the callable sees the whole population at every predicted step.
+            config.mpc.rollout.num_chunks = 1;
+            let callable = CallableCost::new(cost.clone().unbind(), observation_dim, action_dim);
+            let error = Arc::clone(&callable.error);
+            let inner = build(config, &spec, transform, callable, memory).map_err(to_py)?;
+            (inner, Goal::None, Some(error))
+        };
         Ok(Self {
             inner,
-            goal: Goal::None,
-            cost_error: Some(error),
+            goal,
+            cost_error,
             last_decision: None,
             observation_dim,
             last_act_s: 0.0,

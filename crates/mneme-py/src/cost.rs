@@ -4,7 +4,7 @@
 use std::sync::{Arc, Mutex};
 
 use mneme::env::Cost;
-use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
+use numpy::{AllowTypeChange, PyArray1, PyArrayLike1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
 use crate::{MnemeError, to_py};
@@ -124,15 +124,13 @@ impl CallableCost {
         let s = PyArray1::from_slice(py, states).reshape([n, self.state_dim])?;
         let u = PyArray1::from_slice(py, actions).reshape([n, self.action_dim])?;
         let out = self.f.bind(py).call1((s, u))?;
-        let np = py.import("numpy")?;
-        let arr = np
-            .call_method1("asarray", (out,))?
-            .call_method1("astype", ("float32",))?;
-        let arr = arr.cast_into::<PyArray1<f32>>().map_err(|_| {
-            MnemeError::new_err(format!(
-                "cost callable: must return {n} costs as a 1-D array"
-            ))
-        })?;
+        let arr = out
+            .extract::<PyArrayLike1<'_, f32, AllowTypeChange>>()
+            .map_err(|_| {
+                MnemeError::new_err(format!(
+                    "cost callable: must return {n} costs as a 1-D array"
+                ))
+            })?;
         if arr.len() != n {
             return Err(MnemeError::new_err(format!(
                 "cost callable: returned {} costs for {n} rows",
@@ -141,7 +139,7 @@ impl CallableCost {
         }
         // Non-finite costs pass through as the built-in costs' do (a diverged rollout's NaN
         // ranks last).
-        Ok(arr.to_vec()?)
+        Ok(arr.as_array().to_vec())
     }
 }
 

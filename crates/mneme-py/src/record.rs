@@ -134,23 +134,19 @@ impl RunRecorder {
         reached_s: Option<f64>,
         final_distance: f64,
     ) -> PyResult<()> {
-        let Some(open) = self.current.as_ref() else {
-            return Err(MnemeError::new_err(
-                "run recorder: end_episode before any step of the episode",
-            ));
-        };
-        // The agent's episode counter has moved past the recorded episode's.
-        let decision = agent
-            .last_decision()
-            .filter(|_| agent.inner().episode() == open.agent_episode + 1)
-            .ok_or_else(|| {
-                MnemeError::new_err(
-                    "run recorder: call agent.end_episode() before recorder.end_episode()",
-                )
-            })?;
         let cur = self.current.take().ok_or_else(|| {
             MnemeError::new_err("run recorder: end_episode before any step of the episode")
         })?;
+        // The agent's episode counter has moved past the recorded episode's.
+        let Some(decision) = agent
+            .last_decision()
+            .filter(|_| agent.inner().episode() == cur.agent_episode + 1)
+        else {
+            self.current = Some(cur);
+            return Err(MnemeError::new_err(
+                "run recorder: call agent.end_episode() before recorder.end_episode()",
+            ));
+        };
         self.first_agent_episode.get_or_insert(cur.agent_episode);
         self.episodes.push(EpisodeRecord {
             env: cur.env,

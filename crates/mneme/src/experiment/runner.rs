@@ -73,9 +73,11 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
         let mut env = arm_for(variant)?;
         let goal = task.sample_goal(&mut task_rng);
         let mut state = env.reset(&mut env_rng);
-        if let Some((mpc, _)) = &mut oracle {
+        // The oracle's model of this episode: only the simulator's pure transition is used.
+        let mut truth = oracle.as_mut().map(|(mpc, _)| {
             mpc.reset();
-        }
+            crate::plan::Oracle::new(env.clone())
+        });
         let mut steps = Vec::new();
         let mut reached = None;
         let dt = env.spec().dt;
@@ -114,12 +116,11 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
                 Some(actions) => (actions[t].clone(), agent.memory().next_id(), 0.0),
                 None => {
                     let clock = Instant::now();
-                    let u = match &mut oracle {
-                        Some((mpc, rng)) => {
-                            let mut truth = crate::plan::Oracle::new(env.clone());
-                            mpc.act(&mut truth, &task, &state, &goal, rng)?.to_vec()
+                    let u = match (&mut oracle, &mut truth) {
+                        (Some((mpc, rng)), Some(truth)) => {
+                            mpc.act(truth, &task, &state, &goal, rng)?.to_vec()
                         }
-                        None => agent.act(&state, &goal)?,
+                        _ => agent.act(&state, &goal)?,
                     };
                     let plan_ms = clock.elapsed().as_secs_f64() * 1e3;
                     let block = agent.selected_block().unwrap_or(0);

@@ -484,35 +484,26 @@ impl Memory {
                     .iter()
                     .position(|b| b.id == target)
                     .ok_or(Error::NoBlock { id: target })?;
-                let (merged, episodes) = if replace {
-                    (data.clone(), vec![data.rows()])
-                } else {
-                    let merged = Dataset::concat(&[&self.blocks[index].data, &data])?
-                        .ok_or_else(|| Error::config("memory", "nothing to merge"))?;
-                    let mut episodes: Vec<usize> = self.blocks[index]
-                        .history
-                        .iter()
-                        .map(|e| e.transitions)
-                        .collect();
-                    episodes.push(data.rows());
-                    (merged, episodes)
-                };
-                let (model, loss, _) = self.train(&merged, &episodes, seed)?;
-                let block = &mut self.blocks[index];
-                let event = BlockEvent {
-                    kind: if replace {
+                // The latest-model baseline starts the block afresh from this episode.
+                let kept = (!replace).then(|| &self.blocks[index]);
+                let mut parts: Vec<&Dataset> = kept.map(|b| &b.data).into_iter().collect();
+                parts.push(&data);
+                let merged = Dataset::concat(&parts)?
+                    .ok_or_else(|| Error::config("memory", "nothing to merge"))?;
+                let mut history = kept.map_or_else(Vec::new, |b| b.history.clone());
+                history.push(BlockEvent {
+                    kind: if history.is_empty() {
                         EventKind::Created
                     } else {
                         EventKind::Merged
                     },
                     episode,
                     transitions: data.rows(),
-                };
-                if replace {
-                    block.history = vec![event];
-                } else {
-                    block.history.push(event);
-                }
+                });
+                let episodes: Vec<usize> = history.iter().map(|e| e.transitions).collect();
+                let (model, loss, _) = self.train(&merged, &episodes, seed)?;
+                let block = &mut self.blocks[index];
+                block.history = history;
                 block.model = model;
                 block.data = merged;
                 block.train_loss = loss;
