@@ -8,7 +8,7 @@ use crate::agent::AgentConfig;
 pub use crate::agent::ExplorationConfig;
 use crate::env::arm::reach::ReachConfig;
 use crate::env::arm::{ArmConfig, Variant};
-use crate::memory::MemoryConfig;
+use crate::memory::{MemoryConfig, WindowLikelihood};
 use crate::plan::{MpcSettings, RolloutNoise};
 use crate::{Error, Result};
 
@@ -136,6 +136,27 @@ pub enum AgentKind {
     SingleModel,
     /// One model, fitted on the last episode's transitions only.
     LatestModel,
+    /// The method, selecting by the product of per-step predictives instead of the joint
+    /// window (`memory.window_likelihood = "independent"`).
+    IndependentWindow,
+    /// The method, selecting by the aleatoric term alone
+    /// (`memory.window_likelihood = "aleatoric_only"`).
+    AleatoricOnly,
+    /// The method, selecting by the epistemic term alone
+    /// (`memory.window_likelihood = "epistemic_only"`).
+    EpistemicOnly,
+}
+
+impl AgentKind {
+    /// The window likelihood this agent selects with: the ablations' own, else the config's.
+    fn window_likelihood(self, configured: WindowLikelihood) -> WindowLikelihood {
+        match self {
+            Self::IndependentWindow => WindowLikelihood::Independent,
+            Self::AleatoricOnly => WindowLikelihood::AleatoricOnly,
+            Self::EpistemicOnly => WindowLikelihood::EpistemicOnly,
+            _ => configured,
+        }
+    }
 }
 
 /// The whole experiment: the arm, its targets and the schedule, and the agent's settings
@@ -165,8 +186,10 @@ pub struct ExperimentConfig {
     pub memory: MemoryConfig,
     /// Merge decisions by the test (the method) or by the true environment (a baseline).
     pub merge_by: MergeBy,
-    /// The agent: the method (`memory`, default) or a baseline (`oracle_dynamics`,
-    /// `single_model`, `latest_model`); the baselines ignore `merge_by`.
+    /// The agent: the method (`memory`, default), a baseline (`oracle_dynamics`,
+    /// `single_model`, `latest_model`; they ignore `merge_by`) or an ablation of the
+    /// selection (`independent_window`, `aleatoric_only`, `epistemic_only`: they override
+    /// `memory.window_likelihood`).
     #[serde(rename = "agent")]
     pub agent_kind: AgentKind,
 }
@@ -216,7 +239,12 @@ impl ExperimentConfig {
             rollout_noise: self.rollout_noise,
             offset_window: self.offset_window,
             adapt_in_episode: self.adapt_in_episode,
-            memory: self.memory.clone(),
+            memory: MemoryConfig {
+                window_likelihood: self
+                    .agent_kind
+                    .window_likelihood(self.memory.window_likelihood),
+                ..self.memory.clone()
+            },
         }
     }
 

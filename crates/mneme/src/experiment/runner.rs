@@ -146,13 +146,11 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
         let decision = match config.agent_kind {
             AgentKind::SingleModel => agent.end_episode_known(only_block)?,
             AgentKind::LatestModel => agent.end_episode_replacing(only_block)?,
-            AgentKind::Memory | AgentKind::OracleDynamics
-                if config.merge_by == MergeBy::KnownEnv =>
-            {
+            _ if config.merge_by == MergeBy::KnownEnv => {
                 let same_as = env_blocks.iter().find(|(v, _)| *v == variant).map(|e| e.1);
                 agent.end_episode_known(same_as)?
             }
-            AgentKind::Memory | AgentKind::OracleDynamics => agent.end_episode()?,
+            _ => agent.end_episode()?,
         };
         only_block.get_or_insert(decision.block);
         if !env_blocks.iter().any(|(v, _)| *v == variant) {

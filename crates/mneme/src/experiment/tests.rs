@@ -226,7 +226,8 @@ fn merge_test_configs_parse() -> Result<()> {
 }
 
 /// Every agent runs the identical episodes (environments, targets, start states, exploration),
-/// and each one-model baseline keeps one block: all transitions (`single_model`) or the last
+/// the selection ablations score with their own likelihoods, and each one-model baseline keeps
+/// one block: all transitions (`single_model`) or the last
 /// episode's (`latest_model`).
 #[test]
 fn every_agent_runs_the_identical_episodes() -> Result<()> {
@@ -240,6 +241,9 @@ fn every_agent_runs_the_identical_episodes() -> Result<()> {
         AgentKind::OracleDynamics,
         AgentKind::SingleModel,
         AgentKind::LatestModel,
+        AgentKind::IndependentWindow,
+        AgentKind::AleatoricOnly,
+        AgentKind::EpistemicOnly,
     ];
     let outs: Vec<RunOutput> = kinds.into_iter().map(run_as).collect::<Result<_>>()?;
     let first_states = |o: &RunOutput| -> Vec<(String, Vec<f64>, Vec<f64>)> {
@@ -276,6 +280,14 @@ fn every_agent_runs_the_identical_episodes() -> Result<()> {
         outs[1].record.steps[60].action,
         outs[0].record.steps[60].action
     );
+    // The ablations score the same first block (episode 0 is the same for all) each its own
+    // way, and all differently from the joint window.
+    let score = |o: &RunOutput| o.record.steps[60].log_likelihoods[0].expect("scored");
+    let ablated: Vec<f64> = outs[4..].iter().map(score).collect();
+    for (i, a) in ablated.iter().enumerate() {
+        assert_ne!(*a, score(&outs[0]), "{:?}", kinds[4 + i]);
+        assert!(ablated[..i].iter().all(|b| b != a), "{:?}", kinds[4 + i]);
+    }
     Ok(())
 }
 

@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::WindowLikelihood;
 use super::merge::{
     ChiSquareTest, HeldOutFolds, HeldOutSettings, MergeTest, chi_square_test, held_out_test,
 };
@@ -21,6 +22,9 @@ pub struct MemoryConfig {
     pub window: usize,
     /// Transitions needed in the window before selection may leave the last-used block.
     pub min_window: usize,
+    /// The covariance the window's likelihood uses: `joint` (the method, default) or an
+    /// ablation (`independent`, `aleatoric_only`, `epistemic_only`; see [`WindowLikelihood`]).
+    pub window_likelihood: WindowLikelihood,
     /// A candidate merges into a block when both chi^2 p-values exceed this.
     pub p_value_threshold: f64,
     /// Which test decides a merge (see [`MergeTest`]).
@@ -55,6 +59,7 @@ impl Default for MemoryConfig {
         Self {
             window: 100,
             min_window: 1,
+            window_likelihood: WindowLikelihood::Joint,
             p_value_threshold: 0.05,
             merge_test: MergeTest::default(),
             held_out_dof: None,

@@ -20,6 +20,6 @@ pub use persist::{
     read_manifest,
 };
 pub use select::Selector;
-pub use window::WindowScorer;
+pub use window::{WindowLikelihood, WindowScorer};
 #[cfg(test)]
 mod tests;

@@ -35,14 +35,14 @@ impl Selector {
         let selected = memory
             .last_used()
             .ok_or_else(|| Error::config("memory", "selection needs at least one block"))?;
-        let window = memory.config().window;
+        let (window, form) = (memory.config().window, memory.config().window_likelihood);
         let lanes = memory
             .blocks()
             .iter()
             .map(|b| {
                 Ok(Lane {
                     id: b.id,
-                    scorer: WindowScorer::for_model(&b.model, window)?,
+                    scorer: WindowScorer::for_model(&b.model, window)?.with_likelihood(form),
                     adapted: None,
                     workspace: Workspace::default(),
                 })

@@ -10,6 +10,8 @@
 
 use std::collections::VecDeque;
 
+use serde::{Deserialize, Serialize};
+
 use faer::linalg::matmul::matmul;
 use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
 use faer::{Accum, Mat, Par, Side};
@@ -17,6 +19,28 @@ use faer::{Accum, Mat, Par, Side};
 use crate::model::blr::Posterior;
 use crate::model::{Workspace, WorldModel, ZRows};
 use crate::{Error, Result};
+
+/// Which covariance the window's likelihood uses: the method's joint predictive, or an ablation
+/// of it (`agent = "independent_window" | "aleatoric_only" | "epistemic_only"` in an
+/// experiment). All four cost the same per step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WindowLikelihood {
+    /// The joint predictive of the window (seed eq. 3): the aleatoric covariance of each step
+    /// plus the epistemic covariance of all steps together, which correlates them (the method).
+    #[default]
+    Joint,
+    /// The product of the per-step predictives: each step's aleatoric plus epistemic
+    /// covariance, no cross-step terms.
+    Independent,
+    /// The product of per-step densities under the aleatoric covariance alone (the posterior
+    /// mean as a point estimate).
+    AleatoricOnly,
+    /// The product of per-step densities under the epistemic covariance alone. Per step, since
+    /// the joint epistemic covariance of W steps has rank at most the last layer's d p weights
+    /// and is singular for windows longer than d steps.
+    EpistemicOnly,
+}
 
 /// One transition in the window, in the model's z-scored units.
 #[derive(Clone, Debug)]
@@ -37,6 +61,8 @@ pub struct WindowScorer {
     log_jacobian: f64,
     /// kappa, the model's calibration factor of the joint covariance.
     scale: f64,
+    /// Which terms of the covariance the likelihood uses.
+    form: WindowLikelihood,
     entries: VecDeque<Entry>,
     /// G columns by ring slot, d p x W p (slot s in columns s p..(s + 1) p).
     cols: Mat<f64>,
@@ -110,6 +136,7 @@ impl WindowScorer {
             p,
             log_jacobian: log_jacobian_per_row,
             scale,
+            form: WindowLikelihood::Joint,
             entries: VecDeque::with_capacity(capacity),
             cols: Mat::zeros(posterior.feature_dim() * p, wp),
             gram: Mat::zeros(wp, wp),
@@ -118,6 +145,12 @@ impl WindowScorer {
             quad: 0.0,
             log_det: 0.0,
         })
+    }
+
+    /// Scores with `form` instead of the joint predictive (call before the first transition).
+    pub fn with_likelihood(mut self, form: WindowLikelihood) -> Self {
+        self.form = form;
+        self
     }
 
     /// Transitions currently in the window.
@@ -240,12 +273,23 @@ impl WindowScorer {
             .copy_from(cross.transpose());
     }
 
-    /// Covariance between rows `j` of entry `a` and `m` of entry `b` (noise on the diagonal
-    /// blocks).
+    /// Covariance between rows `j` of entry `a` and `m` of entry `b` under the window's
+    /// [`WindowLikelihood`]: the epistemic Gram block, plus the noise on the diagonal blocks.
     #[inline(always)]
     fn cov(&self, a: &Entry, j: usize, b: &Entry, m: usize) -> f64 {
-        let g = self.gram[(a.slot * self.p + j, b.slot * self.p + m)];
-        if a.slot == b.slot {
+        let same = a.slot == b.slot;
+        let (epistemic, aleatoric) = match self.form {
+            WindowLikelihood::Joint => (true, same),
+            WindowLikelihood::Independent => (same, same),
+            WindowLikelihood::AleatoricOnly => (false, same),
+            WindowLikelihood::EpistemicOnly => (same, false),
+        };
+        let g = if epistemic {
+            self.gram[(a.slot * self.p + j, b.slot * self.p + m)]
+        } else {
+            0.0
+        };
+        if aleatoric {
             g + a.noise[j * self.p + m]
         } else {
             g
@@ -463,6 +507,75 @@ mod tests {
             (got - want).abs() < 1e-9 * want.abs().max(1.0),
             "{got} vs {want}"
         );
+        Ok(())
+    }
+
+    /// log N(r; 0, c) for a p x p row-major covariance.
+    fn gaussian_ll(r: &[f64], c: &[f64]) -> f64 {
+        let p = r.len();
+        let m = Mat::from_fn(p, p, |i, j| c[i * p + j]);
+        let llt = m.llt(Side::Lower).expect("positive definite");
+        let mut z = Mat::from_fn(p, 1, |i, _| r[i]);
+        solve_lower_triangular_in_place(llt.L(), z.as_mut(), Par::Seq);
+        let log_det: f64 = (0..p).map(|i| 2.0 * llt.L()[(i, i)].ln()).sum();
+        let quad: f64 = (0..p).map(|i| z[(i, 0)].powi(2)).sum();
+        -0.5 * (p as f64 * (2.0 * std::f64::consts::PI).ln() + log_det + quad)
+    }
+
+    #[test]
+    fn each_ablated_window_is_the_product_of_its_per_step_densities() -> Result<()> {
+        let (d, p, w) = (3, 2, 4);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let (phi, chol, y) = rows(&mut rng, 20, d, p);
+        let post = Posterior::fit(
+            &Batch::new(d, p, &phi, &chol)?,
+            &y,
+            None,
+            &BlrConfig::default(),
+        )?;
+        let (phi2, chol2, y2) = rows(&mut rng, 7, d, p);
+        let scale = 1.7;
+        for form in [
+            WindowLikelihood::Independent,
+            WindowLikelihood::AleatoricOnly,
+            WindowLikelihood::EpistemicOnly,
+        ] {
+            let mut scorer = WindowScorer::new(&post, w, 0.0, scale)?.with_likelihood(form);
+            let mut per_step = Vec::new();
+            for t in 0..7 {
+                let row = Batch::new(
+                    d,
+                    p,
+                    &phi2[t * d..(t + 1) * d],
+                    &chol2[t * p * p..(t + 1) * p * p],
+                )?;
+                let mean = post.predict_mean(&row)?;
+                let mut noise = vec![0.0; p * p];
+                row.covariance_row(0, &mut noise);
+                let resid: Vec<f64> = (0..p).map(|j| y2[t * p + j] - mean[j]).collect();
+                scorer.push(&post, &phi2[t * d..(t + 1) * d], &noise, &resid)?;
+                // The step's covariance from the posterior's per-row predictive.
+                let pred = &post.predict(&row)?[0];
+                let c: Vec<f64> = (0..p * p)
+                    .map(|t| {
+                        scale
+                            * match form {
+                                WindowLikelihood::AleatoricOnly => pred.aleatoric[t],
+                                WindowLikelihood::EpistemicOnly => pred.epistemic[t],
+                                _ => pred.aleatoric[t] + pred.epistemic[t],
+                            }
+                    })
+                    .collect();
+                per_step.push(gaussian_ll(&resid, &c));
+                let lo = (t + 1).saturating_sub(w);
+                let want: f64 = per_step[lo..].iter().sum();
+                let got = scorer.log_likelihood()?;
+                assert!(
+                    (got - want).abs() < 1e-9 * want.abs().max(1.0),
+                    "{form:?} t={t}: {got} vs {want}"
+                );
+            }
+        }
         Ok(())
     }
 }
