@@ -49,6 +49,8 @@ enum Command {
     Table(cmd::table::TableArgs),
     /// Run the experiment for many seeds, one run folder each; resumable.
     Sweep(cmd::sweep::SweepArgs),
+    /// Run several agents on the identical episodes of many seeds and tabulate them; resumable.
+    Compare(cmd::compare::CompareArgs),
 }
 
 fn main() -> ExitCode {
@@ -71,6 +73,7 @@ fn main() -> ExitCode {
         Command::Memory(command) => cmd::memory::run(&command),
         Command::Table(args) => cmd::table::run(args),
         Command::Sweep(args) => cmd::sweep::run(args),
+        Command::Compare(args) => cmd::compare::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -5,6 +5,7 @@ pub mod bench_control;
 pub mod bench_memory;
 pub mod bench_network;
 pub mod calibrate;
+pub mod compare;
 pub mod env;
 pub mod eval;
 pub mod memory;

@@ -37,7 +37,7 @@ pub struct SweepArgs {
 }
 
 /// The seeds `spec` names, in order, without repeats.
-fn parse_seeds(spec: &str) -> Result<Vec<u64>> {
+pub(crate) fn parse_seeds(spec: &str) -> Result<Vec<u64>> {
     let bad = || format!("--seeds {spec:?}: expected A..B (both included) or a list like 0,3,7");
     let mut seeds: Vec<u64> = if let Some((a, b)) = spec.split_once("..") {
         let (a, b): (u64, u64) = (
@@ -68,59 +68,75 @@ fn unfinished(dir: &Path, seed: u64) -> Option<String> {
     }
 }
 
-/// Runs one seed with its `config` into `out/seed-N` through a partial folder; returns a line
-/// about it.
-fn run_seed(args: &SweepArgs, seed: u64, config: &ExperimentConfig) -> Result<String> {
-    let (done, partial) = (
-        args.out.join(format!("seed-{seed}")),
-        args.out.join(format!(".seed-{seed}.partial")),
-    );
-    if partial.exists() {
-        std::fs::remove_dir_all(&partial)
-            .with_context(|| format!("removing the partial run {}", partial.display()))?;
-    }
-    let output = run_experiment(config, &mut |_| {}).with_context(|| format!("seed {seed}"))?;
-    write_run_folder(&partial, config, &output)?;
-    if done.exists() {
-        std::fs::remove_dir_all(&done)
-            .with_context(|| format!("removing the unfinished run {}", done.display()))?;
-    }
-    std::fs::rename(&partial, &done)
-        .with_context(|| format!("moving {} to {}", partial.display(), done.display()))?;
-    let s = &output.record.summary;
-    Ok(format!(
-        "seed {seed}: success {:.0}%, {} blocks (redundant {}), {}",
-        100.0 * s.metrics.success_rate,
-        s.memory.blocks,
-        s.metrics.redundant_blocks,
-        done.display()
-    ))
+/// One run of a sweep: its config (seed included) and its folder.
+pub(crate) struct Job {
+    /// What progress lines call it (`seed 3`, `memory seed 3`).
+    pub label: String,
+    /// The run's settings.
+    pub config: ExperimentConfig,
+    /// Its folder; the run is written to `.NAME.partial` beside it first.
+    pub dir: PathBuf,
 }
 
-/// Runs `mneme sweep`.
-pub fn run(args: SweepArgs) -> Result<()> {
-    let seeds = parse_seeds(&args.seeds)?;
-    ensure!(args.jobs >= 1, "--jobs must be at least 1");
-    // Every seed's configuration is checked before the first run starts.
-    let configs = seeds
-        .iter()
-        .map(|&seed| resolve(&args.settings, Some(seed)))
-        .collect::<Result<Vec<_>>>()?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating the sweep folder {}", args.out.display()))?;
+impl Job {
+    /// The partial folder the run is written to before it is renamed to `dir`.
+    fn partial(&self) -> PathBuf {
+        let name = self
+            .dir
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        self.dir.with_file_name(format!(".{name}.partial"))
+    }
+
+    /// Runs it into its folder through the partial one; returns a line about it.
+    fn run(&self) -> Result<String> {
+        let partial = self.partial();
+        if partial.exists() {
+            std::fs::remove_dir_all(&partial)
+                .with_context(|| format!("removing the partial run {}", partial.display()))?;
+        }
+        let output =
+            run_experiment(&self.config, &mut |_| {}).with_context(|| self.label.clone())?;
+        write_run_folder(&partial, &self.config, &output)?;
+        if self.dir.exists() {
+            std::fs::remove_dir_all(&self.dir)
+                .with_context(|| format!("removing the unfinished run {}", self.dir.display()))?;
+        }
+        std::fs::rename(&partial, &self.dir).with_context(|| {
+            format!("moving {} to {}", partial.display(), self.dir.display())
+        })?;
+        let s = &output.record.summary;
+        Ok(format!(
+            "{}: success {:.0}%, {} blocks (redundant {}), {}",
+            self.label,
+            100.0 * s.metrics.success_rate,
+            s.memory.blocks,
+            s.metrics.redundant_blocks,
+            self.dir.display()
+        ))
+    }
+}
+
+/// Runs the jobs whose folder does not hold their finished run, `parallel` at once, with a
+/// progress bar; the others are skipped (and a partial copy a killed redo left is removed).
+/// Returns how many ran; an error names the jobs that failed, after all have been tried.
+pub(crate) fn run_jobs(jobs: &[Job], parallel: usize) -> Result<usize> {
+    ensure!(parallel >= 1, "--jobs must be at least 1");
     let mut todo = Vec::new();
-    for (&seed, config) in seeds.iter().zip(&configs) {
-        match unfinished(&args.out.join(format!("seed-{seed}")), seed) {
-            Some(why) => todo.push((seed, config, why)),
+    for job in jobs {
+        let seed = job.config.seed;
+        match unfinished(&job.dir, seed) {
+            Some(why) => todo.push((job, why)),
             None => {
                 // A sweep killed while redoing a finished seed's folder (only a truncated one is
                 // redone) may leave its partial copy.
-                let partial = args.out.join(format!(".seed-{seed}.partial"));
+                let partial = job.partial();
                 if partial.exists() {
                     std::fs::remove_dir_all(&partial)
                         .with_context(|| format!("removing {}", partial.display()))?;
                 }
-                outln!("seed {seed}: done already, skipped")?;
+                outln!("{}: done already, skipped", job.label)?;
             }
         }
     }
@@ -131,17 +147,16 @@ pub fn run(args: SweepArgs) -> Result<()> {
     let next = AtomicUsize::new(0);
     let failures = Mutex::new(Vec::new());
     std::thread::scope(|scope| {
-        for _ in 0..args.jobs.min(todo.len()) {
+        for _ in 0..parallel.min(todo.len()) {
             scope.spawn(|| {
-                while let Some((seed, config, why)) = todo.get(next.fetch_add(1, Ordering::Relaxed))
-                {
-                    bar.println(format!("seed {seed}: running ({why})"));
-                    match run_seed(&args, *seed, config) {
+                while let Some((job, why)) = todo.get(next.fetch_add(1, Ordering::Relaxed)) {
+                    bar.println(format!("{}: running ({why})", job.label));
+                    match job.run() {
                         Ok(line) => bar.println(line),
                         Err(e) => {
-                            bar.println(format!("seed {seed}: failed: {e:#}"));
+                            bar.println(format!("{}: failed: {e:#}", job.label));
                             if let Ok(mut f) = failures.lock() {
-                                f.push(*seed);
+                                f.push(job.label.clone());
                             }
                         }
                     }
@@ -154,16 +169,36 @@ pub fn run(args: SweepArgs) -> Result<()> {
     let failures = failures.into_inner().unwrap_or_default();
     if !failures.is_empty() {
         bail!(
-            "{} of {} runs failed (seeds {failures:?}); run the sweep again to retry them",
+            "{} of {} runs failed ({}); run again to retry them",
             failures.len(),
-            todo.len()
+            todo.len(),
+            failures.join(", ")
         );
     }
+    Ok(todo.len())
+}
+
+/// Runs `mneme sweep`.
+pub fn run(args: SweepArgs) -> Result<()> {
+    let seeds = parse_seeds(&args.seeds)?;
+    // Every seed's configuration is checked before the first run starts.
+    let jobs = seeds
+        .iter()
+        .map(|&seed| {
+            Ok(Job {
+                label: format!("seed {seed}"),
+                config: resolve(&args.settings, Some(seed))?,
+                dir: args.out.join(format!("seed-{seed}")),
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating the sweep folder {}", args.out.display()))?;
+    let ran = run_jobs(&jobs, args.jobs)?;
     outln!(
-        "sweep folder: {} ({} runs, {} new); `mneme table {}` gathers them",
+        "sweep folder: {} ({} runs, {ran} new); `mneme table {}` gathers them",
         args.out.display(),
         seeds.len(),
-        todo.len(),
         args.out.display()
     )?;
     Ok(())

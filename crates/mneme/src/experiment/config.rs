@@ -148,6 +148,30 @@ pub enum AgentKind {
 }
 
 impl AgentKind {
+    /// Every agent, the method first.
+    pub const ALL: [AgentKind; 7] = [
+        Self::Memory,
+        Self::OracleDynamics,
+        Self::SingleModel,
+        Self::LatestModel,
+        Self::IndependentWindow,
+        Self::AleatoricOnly,
+        Self::EpistemicOnly,
+    ];
+
+    /// The name `agent = "..."` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Memory => "memory",
+            Self::OracleDynamics => "oracle_dynamics",
+            Self::SingleModel => "single_model",
+            Self::LatestModel => "latest_model",
+            Self::IndependentWindow => "independent_window",
+            Self::AleatoricOnly => "aleatoric_only",
+            Self::EpistemicOnly => "epistemic_only",
+        }
+    }
+
     /// The window likelihood this agent selects with: the ablations' own, else the config's.
     fn window_likelihood(self, configured: WindowLikelihood) -> WindowLikelihood {
         match self {
@@ -156,6 +180,24 @@ impl AgentKind {
             Self::EpistemicOnly => WindowLikelihood::EpistemicOnly,
             _ => configured,
         }
+    }
+}
+
+impl std::str::FromStr for AgentKind {
+    type Err = Error;
+
+    /// The agent named `name` (as in `agent = "..."`).
+    fn from_str(name: &str) -> Result<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.name() == name)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Self::ALL.iter().map(|k| k.name()).collect();
+                Error::config(
+                    "agent",
+                    format!("unknown agent {name:?}; expected one of {}", names.join(", ")),
+                )
+            })
     }
 }
 

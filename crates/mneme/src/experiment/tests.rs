@@ -291,6 +291,19 @@ fn every_agent_runs_the_identical_episodes() -> Result<()> {
     Ok(())
 }
 
+/// Every agent's name parses back to it and is the one its config key takes.
+#[test]
+fn agent_names_round_trip() -> Result<()> {
+    for kind in AgentKind::ALL {
+        assert_eq!(kind.name().parse::<AgentKind>()?, kind);
+        let c = ExperimentConfig::from_toml(&format!("agent = {:?}", kind.name()), "test")?;
+        assert_eq!(c.agent_kind, kind);
+    }
+    let err = "memroy".parse::<AgentKind>().expect_err("a typo");
+    assert!(err.to_string().contains("memroy") && err.to_string().contains("single_model"));
+    Ok(())
+}
+
 /// After a switch (e1, e1, then e2, e2) MPC over the true simulator ends the e2 episodes
 /// nearer the target than one model refitted on everything. Measured with this tiny config over
 /// seeds 0-7: the oracle's mean final distance over the two e2 episodes was 0.40-0.61 of the

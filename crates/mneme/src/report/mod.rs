@@ -20,6 +20,7 @@
 mod calibration;
 #[cfg(feature = "report")]
 mod charts;
+mod comparison;
 #[cfg(feature = "report")]
 mod figure;
 #[cfg(feature = "report")]
@@ -37,6 +38,7 @@ mod style;
 mod table;
 
 pub use calibration::{CALIBRATION_FILE, CalibrationStudy, EnvCalibration, MethodEvaluation};
+pub use comparison::{AgentFigures, COMPARISON_JSON, Comparison, Quantiles};
 #[cfg(feature = "report")]
 pub use figure::{ALL_EPISODES_UP_TO, MAX_PANELS, figure_svg, panel_title, select_episodes};
 #[cfg(feature = "report")]

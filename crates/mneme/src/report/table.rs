@@ -28,7 +28,8 @@ pub struct Count {
 }
 
 impl Count {
-    fn add(self, other: Count) -> Count {
+    /// The two counts pooled.
+    pub(crate) fn add(self, other: Count) -> Count {
         Count {
             ok: self.ok + other.ok,
             n: self.n + other.n,

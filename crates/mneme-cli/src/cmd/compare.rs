@@ -1,0 +1,109 @@
+//! `mneme compare --agents a,b --seeds 0..9 --out DIR`: every agent on the identical episodes
+//! of every seed (one sweep per agent, `DIR/AGENT/seed-N`, resumable like `mneme sweep`), then
+//! `DIR/comparison.json`, `DIR/comparison.md` and the chart `DIR/comparison.svg` (and `.png`).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, ensure};
+use clap::Args;
+use mneme::experiment::AgentKind;
+use mneme::report::{AgentFigures, COMPARISON_JSON, Comparison, load_run, svg_to_png};
+
+use super::run::{Settings, resolve};
+use super::sweep::{Job, parse_seeds, run_jobs};
+
+/// Arguments of `mneme compare`.
+#[derive(Args)]
+pub struct CompareArgs {
+    /// The agents, comma-separated (default: all: memory, oracle_dynamics, single_model,
+    /// latest_model, independent_window, aleatoric_only, epistemic_only).
+    #[arg(long, value_delimiter = ',')]
+    agents: Option<Vec<AgentKind>>,
+    /// The seeds: `A..B` (both included) or a list `0,3,7`.
+    #[arg(long)]
+    seeds: String,
+    /// The experiment's settings, the same for every agent and seed (the config's own `agent`
+    /// is replaced by each agent in turn).
+    #[command(flatten)]
+    settings: Settings,
+    /// The comparison folder (created if missing): `AGENT/seed-N` run folders and the tables.
+    #[arg(long)]
+    out: PathBuf,
+    /// Runs at once. With more than one, runs whose config leaves `mpc.rollout.threads` at 0
+    /// (all cores) get an equal share of the cores each; results never depend on the threads,
+    /// but the time per control step is measured under the load of the other runs.
+    #[arg(long, default_value_t = 1)]
+    jobs: usize,
+}
+
+/// Runs `mneme compare`.
+pub fn run(args: CompareArgs) -> Result<()> {
+    let agents = args.agents.clone().unwrap_or_else(|| AgentKind::ALL.to_vec());
+    ensure!(!agents.is_empty(), "--agents names no agent");
+    let mut unique = Vec::new();
+    for a in agents {
+        if !unique.contains(&a) {
+            unique.push(a);
+        }
+    }
+    let seeds = parse_seeds(&args.seeds)?;
+    ensure!(args.jobs >= 1, "--jobs must be at least 1");
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut jobs = Vec::new();
+    for &agent in &unique {
+        for &seed in &seeds {
+            let mut config = resolve(&args.settings, Some(seed))?;
+            config.agent_kind = agent;
+            if args.jobs > 1 && config.mpc.rollout.threads == 0 {
+                config.mpc.rollout.threads = (cores / args.jobs).max(1);
+            }
+            jobs.push(Job {
+                label: format!("{} seed {seed}", agent.name()),
+                config,
+                dir: args.out.join(agent.name()).join(format!("seed-{seed}")),
+            });
+        }
+    }
+    for agent in &unique {
+        let dir = args.out.join(agent.name());
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    run_jobs(&jobs, args.jobs)?;
+    let mut figures = Vec::new();
+    for (k, &agent) in unique.iter().enumerate() {
+        let runs = jobs[k * seeds.len()..(k + 1) * seeds.len()]
+            .iter()
+            .map(|job| {
+                let run = load_run(&job.dir)
+                    .with_context(|| format!("reading the run {}", job.dir.display()))?;
+                Ok((job.dir.display().to_string(), run))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        figures.push(AgentFigures::new(agent.name(), &runs));
+    }
+    let comparison = Comparison {
+        seeds,
+        jobs: args.jobs,
+        agents: figures,
+    };
+    let markdown = comparison.markdown();
+    let svg = comparison.chart_svg();
+    let write = |name: &str, bytes: &[u8]| -> Result<()> {
+        let path = args.out.join(name);
+        mneme::io::atomic_write(&path, bytes).with_context(|| format!("writing {}", path.display()))
+    };
+    write(
+        COMPARISON_JSON,
+        serde_json::to_string_pretty(&comparison)?.as_bytes(),
+    )?;
+    write("comparison.md", markdown.as_bytes())?;
+    write("comparison.svg", svg.as_bytes())?;
+    write("comparison.png", &svg_to_png(&svg, 2.0)?)?;
+    outln!("{markdown}")?;
+    outln!(
+        "comparison: {} ({}, comparison.md, comparison.svg, comparison.png)",
+        args.out.display(),
+        COMPARISON_JSON
+    )?;
+    Ok(())
+}
