@@ -144,17 +144,26 @@ pub(crate) fn run_jobs(jobs: &[Job], parallel: usize) -> Result<usize> {
         ProgressStyle::with_template("{elapsed:>4} [{bar:30}] {pos}/{len} runs  {msg}")?
             .progress_chars("=> "),
     );
+    // Progress lines go above the bar, or to stderr when there is no terminal to draw it on
+    // (a cluster job's log).
+    let say = |line: String| {
+        if bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            bar.println(line);
+        }
+    };
     let next = AtomicUsize::new(0);
     let failures = Mutex::new(Vec::new());
     std::thread::scope(|scope| {
         for _ in 0..parallel.min(todo.len()) {
             scope.spawn(|| {
                 while let Some((job, why)) = todo.get(next.fetch_add(1, Ordering::Relaxed)) {
-                    bar.println(format!("{}: running ({why})", job.label));
+                    say(format!("{}: running ({why})", job.label));
                     match job.run() {
-                        Ok(line) => bar.println(line),
+                        Ok(line) => say(line),
                         Err(e) => {
-                            bar.println(format!("{}: failed: {e:#}", job.label));
+                            say(format!("{}: failed: {e:#}", job.label));
                             if let Ok(mut f) = failures.lock() {
                                 f.push(job.label.clone());
                             }
