@@ -16,7 +16,7 @@ use super::sweep::{Job, parse_seeds, run_jobs};
 #[derive(Args)]
 pub struct CompareArgs {
     /// The agents, comma-separated (default: all: memory, oracle_dynamics, single_model,
-    /// latest_model, independent_window, aleatoric_only, epistemic_only).
+    /// latest_model, independent_window, aleatoric_only, epistemic_only, cusum).
     #[arg(long, value_delimiter = ',')]
     agents: Option<Vec<AgentKind>>,
     /// The seeds: `A..B` (both included) or a list `0,3,7`.
@@ -49,9 +49,11 @@ pub fn run(args: CompareArgs) -> Result<()> {
     let seeds = parse_seeds(&args.seeds)?;
     ensure!(args.jobs >= 1, "--jobs must be at least 1");
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    // Seed by seed, every agent on each: a comparison cut short holds all agents on the
+    // seeds it finished.
     let mut jobs = Vec::new();
-    for &agent in &unique {
-        for &seed in &seeds {
+    for &seed in &seeds {
+        for &agent in &unique {
             let mut config = resolve(&args.settings, Some(seed))?;
             config.agent_kind = agent;
             if args.jobs > 1 && config.mpc.rollout.threads == 0 {
@@ -70,9 +72,10 @@ pub fn run(args: CompareArgs) -> Result<()> {
     }
     run_jobs(&jobs, args.jobs)?;
     let mut figures = Vec::new();
-    for (k, &agent) in unique.iter().enumerate() {
-        let runs = jobs[k * seeds.len()..(k + 1) * seeds.len()]
+    for &agent in &unique {
+        let runs = jobs
             .iter()
+            .filter(|job| job.config.agent_kind == agent)
             .map(|job| {
                 let run = load_run(&job.dir)
                     .with_context(|| format!("reading the run {}", job.dir.display()))?;

@@ -192,12 +192,13 @@ impl Agent {
         self.episode
     }
 
-    /// The block that drives the next action; `None` while the memory is empty.
+    /// The block that drives the next action; `None` while the memory is empty (or while the
+    /// `cusum` detector's new-dynamics hypothesis drives).
     pub fn selected_block(&self) -> Option<usize> {
         match &self.current {
             Some(EpisodeState {
                 selector: Some(s), ..
-            }) => Some(s.selected()),
+            }) => s.selected(),
             Some(_) => None,
             None => self.memory.last_used(),
         }
@@ -285,9 +286,10 @@ impl Agent {
             cur.acted += 1;
             return Ok(cur.exploration[cur.acted - 1].clone());
         };
-        let block = selector.selected();
-        memory.mark_used(block, *episode)?;
-        let model = selector.planning_model(memory, block)?;
+        if let Some(block) = selector.selected() {
+            memory.mark_used(block, *episode)?;
+        }
+        let (_, model) = selector.planning(memory)?;
         let mut dynamics =
             WorldDynamics::with_shared(model, Arc::clone(transform), config.rollout_noise)?;
         if config.offset_window > 0 {
@@ -334,9 +336,20 @@ impl Agent {
     }
 
     /// Ends the episode: the memory merges its transitions into the block the merge test
-    /// accepts, or inserts them as a new block (always, while the memory is empty).
+    /// accepts, or inserts them as a new block (always, while the memory is empty). With
+    /// `memory.change_detection = "cusum"` the hypothesis CUSUM holds active decides instead.
     pub fn end_episode(&mut self) -> Result<Decision> {
-        self.finish(|memory, data, episode, seed| memory.end_episode(data, episode, seed))
+        let verdict = self
+            .current
+            .as_ref()
+            .and_then(|c| c.selector.as_ref())
+            .and_then(Selector::verdict);
+        match verdict {
+            Some((block, reason)) => self.finish(|memory, data, episode, seed| {
+                memory.end_episode_chosen(data, episode, seed, block, reason)
+            }),
+            None => self.finish(|memory, data, episode, seed| memory.end_episode(data, episode, seed)),
+        }
     }
 
     /// [`Agent::end_episode`] told the episode's dynamics: merge into block `same_as`, or

@@ -8,7 +8,7 @@ use crate::agent::AgentConfig;
 pub use crate::agent::ExplorationConfig;
 use crate::env::arm::reach::ReachConfig;
 use crate::env::arm::{ArmConfig, Variant};
-use crate::memory::{MemoryConfig, WindowLikelihood};
+use crate::memory::{ChangeDetection, MemoryConfig, WindowLikelihood};
 use crate::plan::{MpcSettings, RolloutNoise};
 use crate::{Error, Result};
 
@@ -145,11 +145,14 @@ pub enum AgentKind {
     /// The method, selecting by the epistemic term alone
     /// (`memory.window_likelihood = "epistemic_only"`).
     EpistemicOnly,
+    /// The memory with MBCD's CUSUM change detection instead of the window argmax and the
+    /// merge test (`memory.change_detection = "cusum"`).
+    Cusum,
 }
 
 impl AgentKind {
     /// Every agent, the method first.
-    pub const ALL: [AgentKind; 7] = [
+    pub const ALL: [AgentKind; 8] = [
         Self::Memory,
         Self::OracleDynamics,
         Self::SingleModel,
@@ -157,6 +160,7 @@ impl AgentKind {
         Self::IndependentWindow,
         Self::AleatoricOnly,
         Self::EpistemicOnly,
+        Self::Cusum,
     ];
 
     /// The name `agent = "..."` takes.
@@ -169,17 +173,22 @@ impl AgentKind {
             Self::IndependentWindow => "independent_window",
             Self::AleatoricOnly => "aleatoric_only",
             Self::EpistemicOnly => "epistemic_only",
+            Self::Cusum => "cusum",
         }
     }
 
-    /// The window likelihood this agent selects with: the ablations' own, else the config's.
-    fn window_likelihood(self, configured: WindowLikelihood) -> WindowLikelihood {
+    /// The memory settings this agent runs with: `configured`, with the ablations' window
+    /// likelihood or CUSUM's change detection in place of the configured one.
+    fn memory(self, configured: &MemoryConfig) -> MemoryConfig {
+        let mut m = configured.clone();
         match self {
-            Self::IndependentWindow => WindowLikelihood::Independent,
-            Self::AleatoricOnly => WindowLikelihood::AleatoricOnly,
-            Self::EpistemicOnly => WindowLikelihood::EpistemicOnly,
-            _ => configured,
+            Self::IndependentWindow => m.window_likelihood = WindowLikelihood::Independent,
+            Self::AleatoricOnly => m.window_likelihood = WindowLikelihood::AleatoricOnly,
+            Self::EpistemicOnly => m.window_likelihood = WindowLikelihood::EpistemicOnly,
+            Self::Cusum => m.change_detection = ChangeDetection::Cusum,
+            _ => {}
         }
+        m
     }
 }
 
@@ -231,7 +240,7 @@ pub struct ExperimentConfig {
     /// The agent: the method (`memory`, default), a baseline (`oracle_dynamics`,
     /// `single_model`, `latest_model`; they ignore `merge_by`) or an ablation of the
     /// selection (`independent_window`, `aleatoric_only`, `epistemic_only`: they override
-    /// `memory.window_likelihood`).
+    /// `memory.window_likelihood`; `cusum` overrides `memory.change_detection`).
     #[serde(rename = "agent")]
     pub agent_kind: AgentKind,
 }
@@ -281,12 +290,7 @@ impl ExperimentConfig {
             rollout_noise: self.rollout_noise,
             offset_window: self.offset_window,
             adapt_in_episode: self.adapt_in_episode,
-            memory: MemoryConfig {
-                window_likelihood: self
-                    .agent_kind
-                    .window_likelihood(self.memory.window_likelihood),
-                ..self.memory.clone()
-            },
+            memory: self.agent_kind.memory(&self.memory),
         }
     }
 

@@ -123,7 +123,10 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
                         _ => agent.act(&state, &goal)?,
                     };
                     let plan_ms = clock.elapsed().as_secs_f64() * 1e3;
-                    let block = agent.selected_block().unwrap_or(0);
+                    // No block drives while CUSUM's new dynamics do: the id they would get.
+                    let block = agent
+                        .selected_block()
+                        .unwrap_or_else(|| agent.memory().next_id());
                     (u, block, plan_ms)
                 }
             };

@@ -244,6 +244,7 @@ fn every_agent_runs_the_identical_episodes() -> Result<()> {
         AgentKind::IndependentWindow,
         AgentKind::AleatoricOnly,
         AgentKind::EpistemicOnly,
+        AgentKind::Cusum,
     ];
     let outs: Vec<RunOutput> = kinds.into_iter().map(run_as).collect::<Result<_>>()?;
     let first_states = |o: &RunOutput| -> Vec<(String, Vec<f64>, Vec<f64>)> {
@@ -283,7 +284,7 @@ fn every_agent_runs_the_identical_episodes() -> Result<()> {
     // The ablations score the same first block (episode 0 is the same for all) each its own
     // way, and all differently from the joint window.
     let score = |o: &RunOutput| o.record.steps[60].log_likelihoods[0].expect("scored");
-    let ablated: Vec<f64> = outs[4..].iter().map(score).collect();
+    let ablated: Vec<f64> = outs[4..7].iter().map(score).collect();
     for (i, a) in ablated.iter().enumerate() {
         assert_ne!(*a, score(&outs[0]), "{:?}", kinds[4 + i]);
         assert!(ablated[..i].iter().all(|b| b != a), "{:?}", kinds[4 + i]);

@@ -25,6 +25,9 @@ pub struct MemoryConfig {
     /// The covariance the window's likelihood uses: `joint` (the method, default) or an
     /// ablation (`independent`, `aleatoric_only`, `epistemic_only`; see [`WindowLikelihood`]).
     pub window_likelihood: WindowLikelihood,
+    /// How the block that drives is chosen and the episode's block decided (see
+    /// [`ChangeDetection`]); `window`, the method, by default.
+    pub change_detection: ChangeDetection,
     /// A candidate merges into a block when both chi^2 p-values exceed this.
     pub p_value_threshold: f64,
     /// Which test decides a merge (see [`MergeTest`]).
@@ -54,12 +57,28 @@ pub struct MemoryConfig {
     pub model: ModelConfig,
 }
 
+/// How the memory tells which dynamics it is in.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ChangeDetection {
+    /// The method: every step the block with the highest window likelihood drives, and at the
+    /// episode's end the merge test decides.
+    #[default]
+    Window,
+    /// A baseline after MBCD (Alegre et al. 2021): CUSUM on one-step log-likelihood ratios
+    /// against the active hypothesis, the blocks and new dynamics, with the threshold
+    /// -ln(`p_value_threshold`); the hypothesis active at the episode's end decides (the merge
+    /// tests are still run and recorded). See the `memory::cusum` module.
+    Cusum,
+}
+
 impl Default for MemoryConfig {
     fn default() -> Self {
         Self {
             window: 100,
             min_window: 1,
             window_likelihood: WindowLikelihood::Joint,
+            change_detection: ChangeDetection::Window,
             p_value_threshold: 0.05,
             merge_test: MergeTest::default(),
             held_out_dof: None,
@@ -183,12 +202,12 @@ pub struct Memory {
 }
 
 /// How the end-of-episode update picks the block a candidate merges into.
-#[derive(Clone, Copy)]
+#[derive(Clone)]
 enum Target {
     /// The block with the best passing chi^2 test, if any.
     ByTest,
-    /// The given block (the known-environment baseline); `None`: insert.
-    Known(Option<usize>),
+    /// The given block, chosen by the caller for the reason given; `None`: insert.
+    Chosen(Option<usize>, String),
     /// The given block's data and model are replaced by the episode's (the latest-model
     /// baseline); `None`: insert.
     Replace(Option<usize>),
@@ -354,7 +373,24 @@ impl Memory {
         seed: u64,
         same_as: Option<usize>,
     ) -> Result<Decision> {
-        self.update(data, episode, seed, Target::Known(same_as))
+        let reason = match same_as {
+            Some(_) => "known environment: its block",
+            None => "known environment: not met before",
+        };
+        self.end_episode_chosen(data, episode, seed, same_as, reason)
+    }
+
+    /// The end-of-episode update decided by the caller: the candidate merges into `block` (or
+    /// is inserted when `None`), with `reason` recorded; the tests are still run and recorded.
+    pub fn end_episode_chosen(
+        &mut self,
+        data: Dataset,
+        episode: usize,
+        seed: u64,
+        block: Option<usize>,
+        reason: impl Into<String>,
+    ) -> Result<Decision> {
+        self.update(data, episode, seed, Target::Chosen(block, reason.into()))
     }
 
     /// The latest-model baseline of [`Memory::end_episode`]: the tests are run and recorded as
@@ -448,10 +484,12 @@ impl Memory {
         );
         let test = self.config.merge_test;
         let replace = matches!(target, Target::Replace(_));
+        let chosen_reason = match &target {
+            Target::Chosen(_, reason) => Some(reason.clone()),
+            _ => None,
+        };
         let best = match target {
-            Target::Known(same_as) => {
-                same_as.map(|id| (id, "known environment: its block".to_string()))
-            }
+            Target::Chosen(block, reason) => block.map(|id| (id, reason)),
             Target::Replace(block) => block.map(|id| {
                 (
                     id,
@@ -521,8 +559,8 @@ impl Memory {
                 })
             }
             None => {
-                let reason = if matches!(target, Target::Known(_)) {
-                    "known environment: not met before".to_string()
+                let reason = if let Some(reason) = chosen_reason {
+                    reason
                 } else if replace {
                     "latest model: the first model".to_string()
                 } else if tests.is_empty() {

@@ -3,13 +3,16 @@
 //! likelihood-ratio test (or the bidirectional chi^2 tests), and a crash-safe directory format.
 
 mod block;
+mod cusum;
 mod merge;
 mod npy;
 mod persist;
 mod select;
 mod window;
 
-pub use block::{Block, BlockEvent, Decision, DecisionKind, EventKind, Memory, MemoryConfig};
+pub use block::{
+    Block, BlockEvent, ChangeDetection, Decision, DecisionKind, EventKind, Memory, MemoryConfig,
+};
 pub use merge::{
     ChiSquareTest, HeldOutFolds, HeldOutSettings, MergeTest, chi_square_test, chi2_sf, halves,
     held_out_test,

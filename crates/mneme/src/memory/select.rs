@@ -4,7 +4,8 @@
 //! the selected block plans with its conditioned model. The blocks' per-step work is
 //! independent, so it is spread over threads (results do not depend on how many).
 
-use super::block::Memory;
+use super::block::{ChangeDetection, Memory};
+use super::cusum::Cusum;
 use super::window::WindowScorer;
 use crate::model::{Workspace, WorldModel};
 use crate::{Error, Result};
@@ -26,6 +27,9 @@ pub struct Selector {
     selected: usize,
     min_window: usize,
     threads: usize,
+    /// The CUSUM detector, when the memory detects changes that way (the windows then hold
+    /// one transition: each block's one-step density).
+    cusum: Option<Cusum>,
 }
 
 impl Selector {
@@ -35,24 +39,41 @@ impl Selector {
         let selected = memory
             .last_used()
             .ok_or_else(|| Error::config("memory", "selection needs at least one block"))?;
-        let (window, form) = (memory.config().window, memory.config().window_likelihood);
-        let lanes = memory
+        let config = memory.config();
+        let cusum = config.change_detection == ChangeDetection::Cusum;
+        let window = if cusum { 1 } else { config.window };
+        let lanes: Vec<Lane> = memory
             .blocks()
             .iter()
             .map(|b| {
                 Ok(Lane {
                     id: b.id,
-                    scorer: WindowScorer::for_model(&b.model, window)?.with_likelihood(form),
+                    scorer: WindowScorer::for_model(&b.model, window)?
+                        .with_likelihood(config.window_likelihood),
                     adapted: None,
                     workspace: Workspace::default(),
                 })
             })
             .collect::<Result<_>>()?;
+        let cusum = if cusum {
+            let lane = lanes
+                .iter()
+                .position(|l| l.id == selected)
+                .ok_or(Error::NoBlock { id: selected })?;
+            let model = &memory
+                .block(selected)
+                .ok_or(Error::NoBlock { id: selected })?
+                .model;
+            Some(Cusum::new(model, lanes.len(), lane, config.p_value_threshold)?)
+        } else {
+            None
+        };
         Ok(Self {
             lanes,
             selected,
-            min_window: memory.config().min_window,
+            min_window: config.min_window,
             threads: 1,
+            cusum,
         })
     }
 
@@ -74,9 +95,12 @@ impl Selector {
         self
     }
 
-    /// The block that drives the next step.
-    pub fn selected(&self) -> usize {
-        self.selected
+    /// The block that drives the next step; `None` while CUSUM's new-dynamics hypothesis does.
+    pub fn selected(&self) -> Option<usize> {
+        match &self.cusum {
+            Some(c) if c.active().is_none() => None,
+            _ => Some(self.selected),
+        }
     }
 
     /// Block ids in scoring order.
@@ -98,6 +122,24 @@ impl Selector {
             .block(id)
             .map(|b| &b.model)
             .ok_or(Error::NoBlock { id })
+    }
+
+    /// What drives the next step: the selected block and its planning model, or (no block)
+    /// CUSUM's new-dynamics model.
+    pub fn planning<'a>(&'a self, memory: &'a Memory) -> Result<(Option<usize>, &'a WorldModel)> {
+        match (self.selected(), &self.cusum) {
+            (Some(id), _) => Ok((Some(id), self.planning_model(memory, id)?)),
+            (None, Some(c)) => Ok((None, c.fresh_model())),
+            (None, None) => Err(Error::NoBlock { id: self.selected }),
+        }
+    }
+
+    /// CUSUM's end-of-episode verdict: the active block (`None`: new dynamics, insert) and why.
+    /// `None` when changes are detected by the window (the merge test decides).
+    pub fn verdict(&self) -> Option<(Option<usize>, String)> {
+        let c = self.cusum.as_ref()?;
+        let reason = c.reason(|lane| format!("block {}", self.lanes[lane].id));
+        Some((c.active().map(|lane| self.lanes[lane].id), reason))
     }
 
     /// Adds the transition `(x, y)` (model input, state displacement; original units) to every
@@ -147,6 +189,13 @@ impl Selector {
         let mut lls = Vec::with_capacity(self.lanes.len());
         for r in results {
             lls.extend(r?);
+        }
+        if let Some(c) = &mut self.cusum {
+            c.observe(&lls, x, y)?;
+            if let Some(lane) = c.active() {
+                self.selected = self.lanes[lane].id;
+            }
+            return Ok(lls);
         }
         let filled = self.lanes.first().map_or(0, |l| l.scorer.len());
         if filled >= self.min_window {

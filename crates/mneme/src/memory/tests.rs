@@ -58,7 +58,7 @@ fn selection_finds_the_remembered_dynamics_within_two_steps() -> Result<()> {
     {
         memory.mark_used(start, 2)?;
         let mut selector = Selector::new(&memory)?;
-        assert_eq!(selector.selected(), start);
+        assert_eq!(selector.selected(), Some(start));
         let sign = if truth == plus { 1.0 } else { -1.0 };
         let episode = flip_data(sign, 10, 100 + trial as u64);
         let mut first = None;
@@ -67,13 +67,13 @@ fn selection_finds_the_remembered_dynamics_within_two_steps() -> Result<()> {
             let y = &episode.targets()[2 * t..2 * t + 2];
             let lls = selector.observe(&memory, x, y)?;
             assert_eq!(lls.len(), 2);
-            if selector.selected() == truth && first.is_none() {
+            if selector.selected() == Some(truth) && first.is_none() {
                 first = Some(t + 1);
             }
         }
         assert_eq!(
             selector.selected(),
-            truth,
+            Some(truth),
             "trial {trial}: ends on the right block"
         );
         switched_within.push(first.unwrap_or(usize::MAX));
@@ -82,6 +82,50 @@ fn selection_finds_the_remembered_dynamics_within_two_steps() -> Result<()> {
         switched_within.iter().all(|&t| t <= 2),
         "steps to switch: {switched_within:?}"
     );
+    Ok(())
+}
+
+/// CUSUM change detection (the `cusum` baseline): from the `plus` block, an episode of the
+/// remembered `minus` dynamics switches to its block within two steps and ends there; one of
+/// `plus` stays on `plus` with no alarm; one whose action has no effect (dynamics no block
+/// has seen) ends on the new-dynamics hypothesis, which then plans with its own model.
+#[test]
+fn cusum_switches_to_the_remembered_block_or_to_new_dynamics() -> Result<()> {
+    let mut memory = Memory::new(MemoryConfig {
+        change_detection: ChangeDetection::Cusum,
+        ..small_config()
+    })?;
+    let plus = memory.insert(flip_data(1.0, 400, 1), 0, 1)?;
+    let minus = memory.insert(flip_data(-1.0, 400, 2), 1, 2)?;
+    for (sign, want) in [(-1.0, Some(minus)), (1.0, Some(plus)), (0.0, None)] {
+        memory.mark_used(plus, 2)?;
+        let mut selector = Selector::new(&memory)?;
+        let episode = flip_data(sign, 30, 50);
+        let mut first = None;
+        for t in 0..30 {
+            let x = &episode.inputs()[3 * t..3 * t + 3];
+            let y = &episode.targets()[2 * t..2 * t + 2];
+            // The windows hold one transition: each block's one-step density.
+            let lls = selector.observe(&memory, x, y)?;
+            let (block, _) = selector.planning(&memory)?;
+            if block == want && first.is_none() {
+                first = Some(t + 1);
+            }
+            if t == 0 {
+                let one = memory.block(plus).map(|b| &b.model).ok_or(Error::NoBlock { id: plus })?;
+                assert!((lls[0] - one.log_likelihood(x, y)?).abs() < 1e-9);
+            }
+        }
+        let (block, reason) = selector.verdict().expect("CUSUM decides");
+        assert_eq!(block, want, "sign {sign}: {reason}");
+        assert!(first.is_some_and(|t| t <= 2), "sign {sign}: first at {first:?}; {reason}");
+        if sign == 1.0 {
+            assert!(reason.contains("no CUSUM statistic passed"), "{reason}");
+        } else {
+            assert!(reason.contains("switched to"), "{reason}");
+        }
+        assert_eq!(selector.selected(), want);
+    }
     Ok(())
 }
 
@@ -96,7 +140,7 @@ fn adapting_selector_is_the_same_on_any_threads() -> Result<()> {
     let minus = memory.insert(flip_data(-1.0, 200, 12), 1, 12)?;
     let _third = memory.insert(flip_data(0.5, 200, 13), 2, 13)?;
     let episode = flip_data(-1.0, 12, 14);
-    let run = |threads: usize| -> Result<(Vec<Vec<f64>>, Vec<usize>, Selector)> {
+    let run = |threads: usize| -> Result<(Vec<Vec<f64>>, Vec<Option<usize>>, Selector)> {
         let mut selector = Selector::new(&memory)?
             .with_threads(threads)
             .with_adaptation(&memory)?;
@@ -115,7 +159,7 @@ fn adapting_selector_is_the_same_on_any_threads() -> Result<()> {
     let (two, picks_two, sel_two) = run(2)?;
     assert_eq!(one, two);
     assert_eq!(picks_one, picks_two);
-    assert_eq!(picks_one.last(), Some(&minus));
+    assert_eq!(picks_one.last(), Some(&Some(minus)));
     let stored = |id: usize| {
         memory
             .block(id)

@@ -381,6 +381,15 @@ impl WorldModel {
         self.condition_z(&rows, &y_z)
     }
 
+    /// This model with a last layer that has seen nothing: the same network, calibration and
+    /// prior ([`Posterior::prior`]), for [`WorldModel::condition`] to teach from scratch.
+    pub fn with_prior_last_layer(&self) -> Result<Self> {
+        Ok(Self {
+            posterior: self.posterior.prior()?,
+            ..self.clone()
+        })
+    }
+
     /// [`WorldModel::condition`] on rows already through the network ([`WorldModel::z_transition`]
     /// of a model with this network) and z-scored targets.
     pub(crate) fn condition_z(&mut self, rows: &ZRows, y_z: &[f64]) -> Result<()> {

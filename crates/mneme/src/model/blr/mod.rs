@@ -174,18 +174,9 @@ impl Posterior {
             Some(a) => a,
             None => curve.maximise(config.alpha_min, config.alpha_max),
         };
-        // Lambda = A + alpha I (x) V0^-1, with V0^-1 from its factor.
-        let mut v0_inv = Mat::identity(p, p);
-        solve_lower(l0.l.as_ref(), &mut v0_inv);
-        solve_lower_transpose(l0.l.as_ref(), &mut v0_inv);
+        // Lambda = A + alpha I (x) V0^-1.
         let mut lambda = a;
-        for k in 0..d {
-            for j in 0..p {
-                for m in 0..p {
-                    lambda[(k * p + j, k * p + m)] += alpha * v0_inv[(j, m)];
-                }
-            }
-        }
+        add_prior_precision(&mut lambda, alpha, &l0, d);
         let factor = cholesky(lambda.as_ref(), "posterior precision Lambda")?;
         for i in 0..dp {
             lambda[(i, i)] += factor.jitter;
@@ -210,6 +201,31 @@ impl Posterior {
             v0,
             log_evidence,
             rank: curve.rank,
+        })
+    }
+
+    /// The prior this posterior was fitted from (the same alpha, V0 and prior mean) with no
+    /// data: a last layer that has seen nothing, for [`Posterior::condition_row`] to update.
+    pub fn prior(&self) -> Result<Self> {
+        let (d, p) = (self.d, self.p);
+        let l0 = cholesky(self.v0.as_ref(), "prior output covariance V0")?;
+        let mut lambda = Mat::zeros(d * p, d * p);
+        add_prior_precision(&mut lambda, self.alpha, &l0, d);
+        let factor = cholesky(lambda.as_ref(), "prior precision")?;
+        for i in 0..d * p {
+            lambda[(i, i)] += factor.jitter;
+        }
+        Ok(Self {
+            d,
+            p,
+            mean: self.prior_mean.clone(),
+            prior_mean: self.prior_mean.clone(),
+            lambda,
+            factor,
+            alpha: self.alpha,
+            v0: self.v0.clone(),
+            log_evidence: 0.0,
+            rank: 0,
         })
     }
 
@@ -267,6 +283,22 @@ impl Posterior {
         solve_lower(self.factor.l.as_ref(), &mut inv);
         solve_lower_transpose(self.factor.l.as_ref(), &mut inv);
         (0..dp * dp).map(|i| inv[(i / dp, i % dp)]).collect()
+    }
+}
+
+/// Adds the prior precision alpha I_d (x) V0^-1 to `lambda` (d p x d p), V0 given by its
+/// Cholesky factor.
+fn add_prior_precision(lambda: &mut Mat<f64>, alpha: f64, v0: &Factor, d: usize) {
+    let p = v0.l.nrows();
+    let mut v0_inv = Mat::identity(p, p);
+    solve_lower(v0.l.as_ref(), &mut v0_inv);
+    solve_lower_transpose(v0.l.as_ref(), &mut v0_inv);
+    for k in 0..d {
+        for j in 0..p {
+            for m in 0..p {
+                lambda[(k * p + j, k * p + m)] += alpha * v0_inv[(j, m)];
+            }
+        }
     }
 }
 

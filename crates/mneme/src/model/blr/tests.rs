@@ -663,3 +663,32 @@ fn conditioning_on_rows_equals_the_posterior_of_all_rows() -> Result<()> {
     }
     Ok(())
 }
+
+/// The prior of a fit, conditioned on the fit's own rows one at a time, is the fit (at the
+/// fitted alpha and V0), and before any row it has the prior mean and covariance.
+#[test]
+fn the_prior_conditioned_on_the_data_is_the_posterior() -> Result<()> {
+    let (n, d, p) = (12, 3, 2);
+    let pr = problem(8, n, d, p);
+    let config = BlrConfig {
+        prior_mean: PriorMean::TrainedHead,
+        prior_output_cov: PriorOutputCov::MeanNoise,
+        ..Default::default()
+    };
+    let post = fit(&pr, &config)?;
+    let mut prior = post.prior()?;
+    assert_eq!(prior.mean(), post.prior_mean());
+    let v0 = post.prior_output_cov();
+    let want: Vec<f64> = prior_cov(d, &v0, p, post.alpha()).into_iter().flatten().collect();
+    assert_close(&prior.covariance(), &want, 1e-9, "prior covariance");
+    for i in 0..n {
+        prior.condition_row(
+            &pr.phi[i * d..(i + 1) * d],
+            &pr.chol[i * p * p..(i + 1) * p * p],
+            &pr.y[i * p..(i + 1) * p],
+        )?;
+    }
+    assert_close(prior.mean(), post.mean(), 1e-9, "conditioned prior mean");
+    assert_close(&prior.covariance(), &post.covariance(), 1e-9, "conditioned prior covariance");
+    Ok(())
+}
