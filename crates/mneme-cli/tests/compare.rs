@@ -53,10 +53,9 @@ fn compare_runs_each_agent_on_the_same_episodes_and_resumes() {
     }
     // The identical episodes: both agents' runs have the same schedule and targets.
     let episodes = |agent: &str| {
-        let s: serde_json::Value = serde_json::from_slice(
-            &fs::read(out.join(agent).join("seed-4/summary.json")).unwrap(),
-        )
-        .unwrap();
+        let s: serde_json::Value =
+            serde_json::from_slice(&fs::read(out.join(agent).join("seed-4/summary.json")).unwrap())
+                .unwrap();
         let e: Vec<(String, String)> = s["episodes"]
             .as_array()
             .unwrap()
@@ -71,7 +70,10 @@ fn compare_runs_each_agent_on_the_same_episodes_and_resumes() {
     let again = mneme(&args);
     assert!(again.status.success());
     let stdout = String::from_utf8_lossy(&again.stdout);
-    assert!(stdout.contains("memory seed 4: done already, skipped"), "{stdout}");
+    assert!(
+        stdout.contains("memory seed 4: done already, skipped"),
+        "{stdout}"
+    );
     assert_eq!(fs::read(out.join("comparison.md")).unwrap(), table);
 }
 
@@ -90,6 +92,9 @@ fn an_unknown_agent_is_named_in_the_error() {
     ]);
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("oracel") && stderr.contains("oracle_dynamics"), "{stderr}");
+    assert!(
+        stderr.contains("oracel") && stderr.contains("oracle_dynamics"),
+        "{stderr}"
+    );
     assert!(!out_dir.exists(), "nothing is created for a bad comparison");
 }

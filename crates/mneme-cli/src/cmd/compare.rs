@@ -38,7 +38,10 @@ pub struct CompareArgs {
 
 /// Runs `mneme compare`.
 pub fn run(args: CompareArgs) -> Result<()> {
-    let agents = args.agents.clone().unwrap_or_else(|| AgentKind::ALL.to_vec());
+    let agents = args
+        .agents
+        .clone()
+        .unwrap_or_else(|| AgentKind::ALL.to_vec());
     ensure!(!agents.is_empty(), "--agents names no agent");
     let mut unique = Vec::new();
     for a in agents {

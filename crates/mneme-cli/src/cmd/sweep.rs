@@ -103,9 +103,8 @@ impl Job {
             std::fs::remove_dir_all(&self.dir)
                 .with_context(|| format!("removing the unfinished run {}", self.dir.display()))?;
         }
-        std::fs::rename(&partial, &self.dir).with_context(|| {
-            format!("moving {} to {}", partial.display(), self.dir.display())
-        })?;
+        std::fs::rename(&partial, &self.dir)
+            .with_context(|| format!("moving {} to {}", partial.display(), self.dir.display()))?;
         let s = &output.record.summary;
         Ok(format!(
             "{}: success {:.0}%, {} blocks (redundant {}), {}",

@@ -348,7 +348,9 @@ impl Agent {
             Some((block, reason)) => self.finish(|memory, data, episode, seed| {
                 memory.end_episode_chosen(data, episode, seed, block, reason)
             }),
-            None => self.finish(|memory, data, episode, seed| memory.end_episode(data, episode, seed)),
+            None => {
+                self.finish(|memory, data, episode, seed| memory.end_episode(data, episode, seed))
+            }
         }
     }
 

@@ -204,7 +204,10 @@ impl std::str::FromStr for AgentKind {
                 let names: Vec<&str> = Self::ALL.iter().map(|k| k.name()).collect();
                 Error::config(
                     "agent",
-                    format!("unknown agent {name:?}; expected one of {}", names.join(", ")),
+                    format!(
+                        "unknown agent {name:?}; expected one of {}",
+                        names.join(", ")
+                    ),
                 )
             })
     }

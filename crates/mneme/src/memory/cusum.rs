@@ -39,7 +39,12 @@ pub(crate) struct Cusum {
 impl Cusum {
     /// Starts an episode over `blocks` block hypotheses with block `active` (a lane index)
     /// active, whose `model` gives new dynamics their network; `alpha` in (0, 1) sets h*.
-    pub(crate) fn new(model: &WorldModel, blocks: usize, active: usize, alpha: f64) -> Result<Self> {
+    pub(crate) fn new(
+        model: &WorldModel,
+        blocks: usize,
+        active: usize,
+        alpha: f64,
+    ) -> Result<Self> {
         if !(alpha > 0.0 && alpha < 1.0) || active >= blocks {
             return Err(Error::config(
                 "memory.change_detection",

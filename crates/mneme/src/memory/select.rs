@@ -64,7 +64,12 @@ impl Selector {
                 .block(selected)
                 .ok_or(Error::NoBlock { id: selected })?
                 .model;
-            Some(Cusum::new(model, lanes.len(), lane, config.p_value_threshold)?)
+            Some(Cusum::new(
+                model,
+                lanes.len(),
+                lane,
+                config.p_value_threshold,
+            )?)
         } else {
             None
         };

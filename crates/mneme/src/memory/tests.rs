@@ -112,13 +112,19 @@ fn cusum_switches_to_the_remembered_block_or_to_new_dynamics() -> Result<()> {
                 first = Some(t + 1);
             }
             if t == 0 {
-                let one = memory.block(plus).map(|b| &b.model).ok_or(Error::NoBlock { id: plus })?;
+                let one = memory
+                    .block(plus)
+                    .map(|b| &b.model)
+                    .ok_or(Error::NoBlock { id: plus })?;
                 assert!((lls[0] - one.log_likelihood(x, y)?).abs() < 1e-9);
             }
         }
         let (block, reason) = selector.verdict().expect("CUSUM decides");
         assert_eq!(block, want, "sign {sign}: {reason}");
-        assert!(first.is_some_and(|t| t <= 2), "sign {sign}: first at {first:?}; {reason}");
+        assert!(
+            first.is_some_and(|t| t <= 2),
+            "sign {sign}: first at {first:?}; {reason}"
+        );
         if sign == 1.0 {
             assert!(reason.contains("no CUSUM statistic passed"), "{reason}");
         } else {
@@ -140,7 +146,8 @@ fn adapting_selector_is_the_same_on_any_threads() -> Result<()> {
     let minus = memory.insert(flip_data(-1.0, 200, 12), 1, 12)?;
     let _third = memory.insert(flip_data(0.5, 200, 13), 2, 13)?;
     let episode = flip_data(-1.0, 12, 14);
-    let run = |threads: usize| -> Result<(Vec<Vec<f64>>, Vec<Option<usize>>, Selector)> {
+    type Picks = Vec<Option<usize>>;
+    let run = |threads: usize| -> Result<(Vec<Vec<f64>>, Picks, Selector)> {
         let mut selector = Selector::new(&memory)?
             .with_threads(threads)
             .with_adaptation(&memory)?;

@@ -679,7 +679,10 @@ fn the_prior_conditioned_on_the_data_is_the_posterior() -> Result<()> {
     let mut prior = post.prior()?;
     assert_eq!(prior.mean(), post.prior_mean());
     let v0 = post.prior_output_cov();
-    let want: Vec<f64> = prior_cov(d, &v0, p, post.alpha()).into_iter().flatten().collect();
+    let want: Vec<f64> = prior_cov(d, &v0, p, post.alpha())
+        .into_iter()
+        .flatten()
+        .collect();
     assert_close(&prior.covariance(), &want, 1e-9, "prior covariance");
     for i in 0..n {
         prior.condition_row(
@@ -689,6 +692,11 @@ fn the_prior_conditioned_on_the_data_is_the_posterior() -> Result<()> {
         )?;
     }
     assert_close(prior.mean(), post.mean(), 1e-9, "conditioned prior mean");
-    assert_close(&prior.covariance(), &post.covariance(), 1e-9, "conditioned prior covariance");
+    assert_close(
+        &prior.covariance(),
+        &post.covariance(),
+        1e-9,
+        "conditioned prior covariance",
+    );
     Ok(())
 }
