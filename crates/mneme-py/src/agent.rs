@@ -238,7 +238,8 @@ impl Agent {
         self.inner.save(&path).map_err(to_py)
     }
 
-    /// The block that drives the next action; `None` while the memory is empty.
+    /// The block that drives the next action; `None` while the memory is empty (or while the
+    /// `cusum` detector's new-dynamics hypothesis drives).
     #[getter]
     fn selected_block(&self) -> Option<usize> {
         self.inner.selected_block()

@@ -104,7 +104,7 @@ impl RunRecorder {
             )));
         }
         let selected = inner.selected_block();
-        cur.explored |= selected.is_none();
+        cur.explored |= inner.exploring();
         cur.steps.push(StepRecord {
             // The record numbers its own episodes from 0.
             episode: recorded,

@@ -70,7 +70,9 @@ class Agent:
     def memory(self) -> "Memory":
         """A copy of the memory."""
     @property
-    def selected_block(self) -> Optional[int]: ...
+    def selected_block(self) -> Optional[int]:
+        """The block that drives the next action; None while the memory is empty (or while
+        the ``cusum`` detector's new-dynamics hypothesis drives)."""
     @property
     def scores(self) -> list[Optional[float]]:
         """Each block's window log-likelihood (nats) after the last transition, by block id."""

@@ -204,6 +204,15 @@ impl Agent {
         }
     }
 
+    /// Whether the episode in progress explores (the memory was empty when it began); before
+    /// an episode begins, whether the next one would.
+    pub fn exploring(&self) -> bool {
+        match &self.current {
+            Some(cur) => cur.selector.is_none(),
+            None => self.memory.blocks().is_empty(),
+        }
+    }
+
     /// Each block's window log-likelihood (nats, original units) after the last observed
     /// transition, indexed by block id (`None` for ids without a block); empty before the
     /// episode's first transition and while exploring.
