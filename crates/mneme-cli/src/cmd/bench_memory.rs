@@ -1,6 +1,7 @@
-//! `mneme bench --suite memory`: per-step selection cost (`Selector::observe`) for 1/4/16/64
-//! blocks at W = 10 and 50 and 1/4/16 blocks at W = 100, split into the steps that fill the
-//! window (t <= W) and the steps after (t > W); the per-step in-episode adaptation
+//! `mneme bench --suite memory`: per-step selection cost (`Selector::observe`) for 4/16/32/64
+//! blocks at W = 100 (the default: the whole episode) and for 4 blocks over episodes (and
+//! windows) of 1000 and 10 000 steps, split into the steps that fill the window (t <= W) and 40
+//! steps after (t > W, the window sliding); the per-step in-episode adaptation
 //! (`WorldModel::condition` on one transition, per block); the whole per-step memory work at the
 //! experiment's defaults on one and on the default threads; and the end-of-episode chi^2 test
 //! (`chi_square_test`, both variants) for n = 100/1000/10000 transitions per block. Models have
@@ -88,18 +89,20 @@ fn transition(stream: &Dataset, r: usize) -> (&[f64], &[f64]) {
 fn bench_selection() -> anyhow::Result<Vec<SelectRow>> {
     let stream = synthetic(1000, 7)?;
     let mut out = Vec::new();
-    let cases = [10, 50]
+    // Blocks at the default window (the whole 100-step episode), then episodes (and windows)
+    // of 100, 1000 and 10 000 steps at 4 blocks.
+    let cases = [4, 16, 32, 64]
+        .map(|b| (100, b))
         .into_iter()
-        .flat_map(|w| [1, 4, 16, 64].map(|b| (w, b)))
-        .chain([1, 4, 16].map(|b| (100, b)));
+        .chain([(1000, 4), (10000, 4)]);
     for (window, blocks) in cases {
         let memory = memory_of(blocks, window)?;
         let (mut filling, mut full) = (Vec::new(), Vec::new());
-        // Enough episodes for ~30 samples of each phase on the small cases.
-        let episodes = (30 / window).max(1) * if blocks <= 4 { 3 } else { 1 };
-        // The window fills, then slides for up to 40 steps (a W = 100 window refactors a
-        // 600 x 600 covariance per block each step once full).
-        let steps = window + (2 * window).min(40);
+        // Three episodes for the small cases, one for the long ones.
+        let episodes = if blocks <= 4 && window <= 100 { 3 } else { 1 };
+        // The window fills (every step of an episode as long as the window), then slides for
+        // 40 steps.
+        let steps = window + 40;
         for e in 0..episodes {
             let mut selector = Selector::new(&memory)?;
             for t in 0..steps {

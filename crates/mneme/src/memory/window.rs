@@ -1,20 +1,29 @@
-//! The joint predictive log-likelihood of a sliding window of transitions under one model,
-//! updated incrementally: each step adds p columns G_t = R^-1 (phi_t (x) I_p) and their cross
-//! products with the window's other columns (one GEMM). While the window grows (every step of
-//! an episode shorter than the window), the joint covariance's Cholesky factor is extended by
-//! the new p rows (a triangular solve, O((n p)^2 p)) and the likelihood follows from the
-//! running quadratic form and log-determinant; once the window is full and slides, its
-//! (W p x W p) covariance is refactored each step. Either way the per-step cost does not grow
-//! with t. The products run in faer: as plain loops, their f64 dot products (which the compiler
-//! may not reorder into vector lanes) took about 1 ms per block and step at W = 100.
+//! The joint predictive log-likelihood of a sliding window of transitions under one model, at a
+//! cost per step that depends on neither the window's length nor the episode's.
+//!
+//! In the block posterior's whitened weights u = R^T (beta - mu) (prior N(0, I)), row t's
+//! displacement is y_t = Phi_t^T mu + G_t^T u + e_t with G_t = R^-1 (phi_t (x) I_p) and noise
+//! e_t ~ N(0, S_t). The window's joint density (seed eq. 3) is the evidence of a Bayesian
+//! linear regression on u, in information form: with S_t = L_t L_t^T, z_t = L_t^-1 r_t for the
+//! residual r_t = y_t - Phi_t^T mu, W_t = G_t L_t^-T (d p x p), Lambda = I + sum_t W_t W_t^T and
+//! b = sum_t W_t z_t,
+//!
+//!   log p(window) = -1/2 [n p log 2 pi + sum_t log|S_t| + sum_t |z_t|^2 + log|Lambda|
+//!                         - b^T Lambda^-1 b].
+//!
+//! A transition entering the window is a rank-p update of Lambda's Cholesky factor, one leaving
+//! it a rank-p downdate (faer's `rank_r_update_clobber`), and the sums are running sums: each
+//! step costs O((d p)^2 p) whether the window holds 10 transitions or 10 000 (the direct joint
+//! factor of the (n p x n p) covariance costs O((n p)^3)). A downdate that fails to factor (only
+//! through rounding) rebuilds the factor from the window's transitions. The ablations of
+//! [`WindowLikelihood`] are products of per-step densities: running sums of those.
 
 use std::collections::VecDeque;
 
-use serde::{Deserialize, Serialize};
-
-use faer::linalg::matmul::matmul;
+use faer::linalg::cholesky::llt::update::rank_r_update_clobber;
 use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
-use faer::{Accum, Mat, Par, Side};
+use faer::{Col, Mat, Par, Side};
+use serde::{Deserialize, Serialize};
 
 use crate::model::blr::Posterior;
 use crate::model::{Workspace, WorldModel, ZRows};
@@ -22,7 +31,7 @@ use crate::{Error, Result};
 
 /// Which covariance the window's likelihood uses: the method's joint predictive, or an ablation
 /// of it (`agent = "independent_window" | "aleatoric_only" | "epistemic_only"` in an
-/// experiment). All four cost the same per step.
+/// experiment).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum WindowLikelihood {
@@ -45,12 +54,16 @@ pub enum WindowLikelihood {
 /// One transition in the window, in the model's z-scored units.
 #[derive(Clone, Debug)]
 struct Entry {
-    /// Ring slot this entry occupies in the cached columns and Gram matrix.
-    slot: usize,
-    /// Residual y_t - mean_t.
-    residual: Vec<f64>,
-    /// Noise covariance Sigma(x_t), p x p row-major.
-    noise: Vec<f64>,
+    /// Its features (to recompute G_t when it leaves a joint window).
+    phi: Vec<f64>,
+    /// The lower Cholesky factor L_t of its noise covariance, p x p row-major (joint only).
+    noise_factor: Vec<f64>,
+    /// z_t = L_t^-1 r_t (joint only).
+    z: Vec<f64>,
+    /// log det of its covariance (the noise for the joint form, the step's own otherwise).
+    log_det: f64,
+    /// Its whitened residual |C^-1/2 r|^2 under that covariance.
+    quad: f64,
 }
 
 /// Sliding-window joint log-likelihood of one model (seed eq. 3 on the last W transitions).
@@ -64,19 +77,13 @@ pub struct WindowScorer {
     /// Which terms of the covariance the likelihood uses.
     form: WindowLikelihood,
     entries: VecDeque<Entry>,
-    /// G columns by ring slot, d p x W p (slot s in columns s p..(s + 1) p).
-    cols: Mat<f64>,
-    /// Epistemic Gram blocks G_s^T G_t between ring slots, W p x W p.
-    gram: Mat<f64>,
-    /// Lower Cholesky factor of the window's joint covariance, rows and columns in entry order
-    /// (the leading n p x n p part is in use).
+    /// Lower Cholesky factor of Lambda = I + sum_t W_t W_t^T (d p x d p; joint only).
     factor: Mat<f64>,
-    /// The whitened residuals L^-1 r (n p).
-    white: Vec<f64>,
-    /// |L^-1 r|^2.
-    quad: f64,
-    /// log det of the joint covariance.
+    /// b = sum_t W_t z_t (d p; joint only).
+    b: Vec<f64>,
+    /// sum_t of the entries' `log_det` and `quad`.
     log_det: f64,
+    quad: f64,
 }
 
 impl WindowScorer {
@@ -129,21 +136,18 @@ impl WindowScorer {
                 format!("must be finite and > 0, got {scale}"),
             ));
         }
-        let p = posterior.output_dim();
-        let wp = capacity * p;
+        let dp = posterior.feature_dim() * posterior.output_dim();
         Ok(Self {
             capacity,
-            p,
+            p: posterior.output_dim(),
             log_jacobian: log_jacobian_per_row,
             scale,
             form: WindowLikelihood::Joint,
-            entries: VecDeque::with_capacity(capacity),
-            cols: Mat::zeros(posterior.feature_dim() * p, wp),
-            gram: Mat::zeros(wp, wp),
-            factor: Mat::zeros(wp, wp),
-            white: Vec::with_capacity(wp),
-            quad: 0.0,
+            entries: VecDeque::with_capacity(capacity.min(1 << 12)),
+            factor: Mat::identity(dp, dp),
+            b: vec![0.0; dp],
             log_det: 0.0,
+            quad: 0.0,
         })
     }
 
@@ -166,15 +170,21 @@ impl WindowScorer {
     /// Empties the window (start of an episode).
     pub fn clear(&mut self) {
         self.entries.clear();
-        self.white.clear();
-        self.quad = 0.0;
+        self.reset_sums();
+    }
+
+    fn reset_sums(&mut self) {
+        let dp = self.b.len();
+        self.factor = Mat::identity(dp, dp);
+        self.b.fill(0.0);
         self.log_det = 0.0;
+        self.quad = 0.0;
     }
 
     /// Adds a transition: features `phi` (d), noise covariance (p x p) and the residual
     /// `y - mean` (p), all in the model's z-scored units; drops the oldest beyond capacity.
-    /// Fails, leaving the window as it was, if the joint covariance is not positive definite.
-    /// Compiled for [`crate::simd::level`] (the factor's own products are faer's, which
+    /// Fails, leaving the window as it was, if the step's covariance is not positive definite.
+    /// Compiled for [`crate::simd::level`] (the factor's own updates are faer's, which
     /// dispatches on its own).
     pub fn push(
         &mut self,
@@ -202,187 +212,130 @@ impl WindowScorer {
         crate::error::check_len("window residual", p, residual.len())?;
         crate::error::check_len("window noise covariance", p * p, noise.len())?;
         let g = posterior.whitened_columns(phi)?;
-        let full = self.entries.len() == self.capacity;
-        // Entries only leave by a clear or by sliding a full window, so a window that is not
-        // full holds slots 0..len in order and the next free slot is its length.
-        let slot = if full {
-            self.entries.front().map_or(0, |e| e.slot)
+        let entry = if self.form == WindowLikelihood::Joint {
+            let l = small_cholesky(noise, p)?;
+            let z = forward(&l, residual, p);
+            Entry {
+                phi: phi.to_vec(),
+                log_det: log_det_of(&l, p),
+                quad: z.iter().map(|v| v * v).sum(),
+                noise_factor: l,
+                z,
+            }
         } else {
-            self.entries.len()
+            let dp = g.len() / p;
+            let (epistemic, aleatoric) = match self.form {
+                WindowLikelihood::EpistemicOnly => (true, false),
+                WindowLikelihood::AleatoricOnly => (false, true),
+                _ => (true, true),
+            };
+            let mut cov = vec![0.0; p * p];
+            for j in 0..p {
+                for m in 0..p {
+                    let e = if epistemic {
+                        (0..dp).map(|k| g[j * dp + k] * g[m * dp + k]).sum()
+                    } else {
+                        0.0
+                    };
+                    cov[j * p + m] = e + if aleatoric { noise[j * p + m] } else { 0.0 };
+                }
+            }
+            let l = small_cholesky(&cov, p)?;
+            let z = forward(&l, residual, p);
+            Entry {
+                phi: Vec::new(),
+                noise_factor: Vec::new(),
+                log_det: log_det_of(&l, p),
+                quad: z.iter().map(|v| v * v).sum(),
+                z: Vec::new(),
+            }
         };
-        // The slot of a full window's oldest entry is reused: keep what it held, so that a
-        // failed slide can be undone.
-        let saved = full.then(|| {
-            (
-                self.cols.subcols(slot * p, p).to_owned(),
-                self.gram.subrows(slot * p, p).to_owned(),
-            )
-        });
-        self.set_slot(slot, &g);
-        let entry = Entry {
-            slot,
-            residual: residual.to_vec(),
-            noise: noise.to_vec(),
+        if self.form == WindowLikelihood::Joint {
+            let w = self.columns(&g, &entry.noise_factor);
+            if let Err(e) = self.update(&w, 1.0) {
+                // The update may have clobbered the factor: restore the window as it was.
+                self.rebuild(posterior)?;
+                return Err(e);
+            }
+            for (bi, wz) in self.b.iter_mut().zip(times(&w, &entry.z, p)) {
+                *bi += wz;
+            }
+        }
+        self.log_det += entry.log_det;
+        self.quad += entry.quad;
+        self.entries.push_back(entry);
+        if self.entries.len() > self.capacity {
+            self.drop_oldest(posterior)?;
+        }
+        Ok(())
+    }
+
+    /// W_t = G_t L_t^-T (d p x p) from G_t (`g`, column j at `g[j d p..]`) and L_t.
+    #[inline(always)]
+    fn columns(&self, g: &[f64], l: &[f64]) -> Mat<f64> {
+        let p = self.p;
+        let dp = g.len() / p;
+        // Row k of W solves L_t w = (row k of G_t) by forward substitution.
+        let mut w = Mat::zeros(dp, p);
+        let mut row = vec![0.0; p];
+        for k in 0..dp {
+            for (j, r) in row.iter_mut().enumerate() {
+                *r = g[j * dp + k];
+            }
+            for (j, v) in forward(l, &row, p).into_iter().enumerate() {
+                w[(k, j)] = v;
+            }
+        }
+        w
+    }
+
+    /// Lambda's factor after Lambda + sign W W^T.
+    #[inline(always)]
+    fn update(&mut self, w: &Mat<f64>, sign: f64) -> Result<()> {
+        let mut w = w.clone();
+        let mut alpha = Col::<f64>::full(w.ncols(), sign);
+        rank_r_update_clobber(self.factor.as_mut(), w.as_mut(), alpha.as_diagonal_mut()).map_err(
+            |_| Error::NotPositiveDefinite {
+                what: "window information matrix".into(),
+            },
+        )
+    }
+
+    /// Removes the oldest transition: a downdate of Lambda and its terms out of the sums; a
+    /// downdate lost to rounding rebuilds Lambda from the transitions left.
+    #[inline(always)]
+    fn drop_oldest(&mut self, posterior: &Posterior) -> Result<()> {
+        let Some(old) = self.entries.pop_front() else {
+            return Ok(());
         };
-        if !full {
-            self.extend(&entry)?;
-            self.entries.push_back(entry);
+        self.log_det -= old.log_det;
+        self.quad -= old.quad;
+        if self.form != WindowLikelihood::Joint {
             return Ok(());
         }
-        let oldest = self.entries.pop_front();
-        self.entries.push_back(entry);
-        if let Err(e) = self.refactor() {
-            self.entries.pop_back();
-            if let (Some(o), Some((cols, rows))) = (oldest, saved) {
-                self.entries.push_front(o);
-                self.cols.subcols_mut(slot * p, p).copy_from(&cols);
-                self.gram.subrows_mut(slot * p, p).copy_from(&rows);
-                self.gram
-                    .subcols_mut(slot * p, p)
-                    .copy_from(rows.transpose());
-            }
-            self.refactor()?;
-            return Err(e);
+        let w = self.columns(&posterior.whitened_columns(&old.phi)?, &old.noise_factor);
+        for (bi, wz) in self.b.iter_mut().zip(times(&w, &old.z, self.p)) {
+            *bi -= wz;
+        }
+        if self.update(&w, -1.0).is_err() {
+            self.rebuild(posterior)?;
         }
         Ok(())
     }
 
-    /// Stores the columns `g` (p columns of length d p, column j at `g[j d p..]`) in `slot` and
-    /// their Gram blocks with every slot (G^T times all columns, one GEMM).
-    #[inline(always)]
-    fn set_slot(&mut self, slot: usize, g: &[f64]) {
-        let (p, dp) = (self.p, self.cols.nrows());
-        let wp = self.capacity * p;
-        for j in 0..p {
-            for (i, v) in g[j * dp..(j + 1) * dp].iter().enumerate() {
-                self.cols[(i, slot * p + j)] = *v;
+    /// Lambda, b and the sums afresh from the window's transitions.
+    fn rebuild(&mut self, posterior: &Posterior) -> Result<()> {
+        self.reset_sums();
+        let entries: Vec<Entry> = self.entries.iter().cloned().collect();
+        for e in &entries {
+            let w = self.columns(&posterior.whitened_columns(&e.phi)?, &e.noise_factor);
+            self.update(&w, 1.0)?;
+            for (bi, wz) in self.b.iter_mut().zip(times(&w, &e.z, self.p)) {
+                *bi += wz;
             }
+            self.log_det += e.log_det;
+            self.quad += e.quad;
         }
-        let mut cross = Mat::zeros(p, wp);
-        matmul(
-            cross.as_mut(),
-            Accum::Replace,
-            self.cols.subcols(slot * p, p).transpose(),
-            self.cols.as_ref(),
-            1.0,
-            Par::Seq,
-        );
-        self.gram.subrows_mut(slot * p, p).copy_from(&cross);
-        self.gram
-            .subcols_mut(slot * p, p)
-            .copy_from(cross.transpose());
-    }
-
-    /// Covariance between rows `j` of entry `a` and `m` of entry `b` under the window's
-    /// [`WindowLikelihood`]: the epistemic Gram block, plus the noise on the diagonal blocks.
-    #[inline(always)]
-    fn cov(&self, a: &Entry, j: usize, b: &Entry, m: usize) -> f64 {
-        let same = a.slot == b.slot;
-        let (epistemic, aleatoric) = match self.form {
-            WindowLikelihood::Joint => (true, same),
-            WindowLikelihood::Independent => (same, same),
-            WindowLikelihood::AleatoricOnly => (false, same),
-            WindowLikelihood::EpistemicOnly => (same, false),
-        };
-        let g = if epistemic {
-            self.gram[(a.slot * self.p + j, b.slot * self.p + m)]
-        } else {
-            0.0
-        };
-        if aleatoric {
-            g + a.noise[j * self.p + m]
-        } else {
-            g
-        }
-    }
-
-    /// Extends the factor by the rows of `new` (not yet in `entries`): with the window's
-    /// factor L11, L21 = C21 L11^-T, L22 = chol(C22 - L21 L21^T), and the whitened residual
-    /// z2 = L22^-1 (r2 - L21 z1). Changes nothing on failure.
-    #[inline(always)]
-    fn extend(&mut self, new: &Entry) -> Result<()> {
-        let p = self.p;
-        let np = self.entries.len() * p;
-        // X = L21^T (np x p) from L11 X = C21^T.
-        let mut x = Mat::zeros(np, p);
-        for (b, eb) in self.entries.iter().enumerate() {
-            for m in 0..p {
-                for j in 0..p {
-                    x[(b * p + m, j)] = self.cov(eb, m, new, j);
-                }
-            }
-        }
-        solve_lower_triangular_in_place(self.factor.submatrix(0, 0, np, np), x.as_mut(), Par::Seq);
-        // L22 from the Schur complement, and the new whitened residuals.
-        let mut l22 = vec![0.0; p * p];
-        let mut log_det = 0.0;
-        for j in 0..p {
-            for m in 0..=j {
-                let cross: f64 = (0..np).map(|c| x[(c, j)] * x[(c, m)]).sum();
-                let inner: f64 = (0..m).map(|k| l22[j * p + k] * l22[m * p + k]).sum();
-                let s = self.cov(new, j, new, m) - cross - inner;
-                if j == m {
-                    if s.is_nan() || s <= 0.0 {
-                        return Err(Error::NotPositiveDefinite {
-                            what: "window joint predictive covariance".into(),
-                        });
-                    }
-                    l22[j * p + j] = s.sqrt();
-                    log_det += 2.0 * s.sqrt().ln();
-                } else {
-                    l22[j * p + m] = s / l22[m * p + m];
-                }
-            }
-        }
-        let mut z2 = vec![0.0; p];
-        for j in 0..p {
-            let known: f64 = (0..np).map(|c| x[(c, j)] * self.white[c]).sum::<f64>()
-                + (0..j).map(|k| l22[j * p + k] * z2[k]).sum::<f64>();
-            z2[j] = (new.residual[j] - known) / l22[j * p + j];
-        }
-        for j in 0..p {
-            for c in 0..np {
-                self.factor[(np + j, c)] = x[(c, j)];
-            }
-            for m in 0..p {
-                self.factor[(np + j, np + m)] = if m <= j { l22[j * p + m] } else { 0.0 };
-            }
-        }
-        self.quad += z2.iter().map(|v| v * v).sum::<f64>();
-        self.log_det += log_det;
-        self.white.extend(z2);
-        Ok(())
-    }
-
-    /// Factors the whole window's joint covariance afresh (after a slide).
-    #[inline(always)]
-    fn refactor(&mut self) -> Result<()> {
-        let p = self.p;
-        let np = self.entries.len() * p;
-        let mut cov = Mat::zeros(np, np);
-        let mut r = Mat::zeros(np, 1);
-        for (a, ea) in self.entries.iter().enumerate() {
-            for j in 0..p {
-                r[(a * p + j, 0)] = ea.residual[j];
-                for (b, eb) in self.entries.iter().enumerate() {
-                    for m in 0..p {
-                        cov[(a * p + j, b * p + m)] = self.cov(ea, j, eb, m);
-                    }
-                }
-            }
-        }
-        let llt = cov
-            .llt(Side::Lower)
-            .map_err(|_| Error::NotPositiveDefinite {
-                what: "window joint predictive covariance".into(),
-            })?;
-        let l = llt.L();
-        solve_lower_triangular_in_place(l, r.as_mut(), Par::Seq);
-        self.factor.submatrix_mut(0, 0, np, np).copy_from(l);
-        self.white.clear();
-        self.white.extend((0..np).map(|i| r[(i, 0)]));
-        self.quad = self.white.iter().map(|v| v * v).sum();
-        self.log_det = 2.0 * (0..np).map(|i| l[(i, i)].ln()).sum::<f64>();
         Ok(())
     }
 
@@ -392,11 +345,17 @@ impl WindowScorer {
         if n == 0 {
             return Ok(0.0);
         }
+        let (mut log_det, mut quad) = (self.log_det, self.quad);
+        if self.form == WindowLikelihood::Joint {
+            let dp = self.b.len();
+            let mut y = Mat::from_fn(dp, 1, |i, _| self.b[i]);
+            solve_lower_triangular_in_place(self.factor.as_ref(), y.as_mut(), Par::Seq);
+            quad -= (0..dp).map(|i| y[(i, 0)] * y[(i, 0)]).sum::<f64>();
+            log_det += 2.0 * (0..dp).map(|i| self.factor[(i, i)].ln()).sum::<f64>();
+        }
         let np = (n * self.p) as f64;
         let ll = -0.5
-            * (np * (2.0 * std::f64::consts::PI * self.scale).ln()
-                + self.log_det
-                + self.quad / self.scale)
+            * (np * (2.0 * std::f64::consts::PI * self.scale).ln() + log_det + quad / self.scale)
             + n as f64 * self.log_jacobian;
         if ll.is_finite() {
             Ok(ll)
@@ -404,6 +363,47 @@ impl WindowScorer {
             Err(Error::non_finite("window log-likelihood"))
         }
     }
+}
+
+/// The lower Cholesky factor of a p x p row-major covariance; an error when it is not positive
+/// definite.
+fn small_cholesky(c: &[f64], p: usize) -> Result<Vec<f64>> {
+    let m = Mat::from_fn(p, p, |i, j| c[i * p + j]);
+    let llt = m.llt(Side::Lower).map_err(|_| Error::NotPositiveDefinite {
+        what: "window step covariance".into(),
+    })?;
+    let l = llt.L();
+    Ok((0..p * p)
+        .map(|t| {
+            if t % p <= t / p {
+                l[(t / p, t % p)]
+            } else {
+                0.0
+            }
+        })
+        .collect())
+}
+
+/// L^-1 v for a p x p row-major lower-triangular L.
+#[inline(always)]
+fn forward(l: &[f64], v: &[f64], p: usize) -> Vec<f64> {
+    let mut out = vec![0.0; p];
+    for j in 0..p {
+        let known: f64 = (0..j).map(|k| l[j * p + k] * out[k]).sum();
+        out[j] = (v[j] - known) / l[j * p + j];
+    }
+    out
+}
+
+/// log det of L L^T for a p x p row-major lower-triangular L.
+fn log_det_of(l: &[f64], p: usize) -> f64 {
+    2.0 * (0..p).map(|j| l[j * p + j].ln()).sum::<f64>()
+}
+
+/// W z for W (d p x p) and z (p).
+#[inline(always)]
+fn times<'a>(w: &'a Mat<f64>, z: &'a [f64], p: usize) -> impl Iterator<Item = f64> + 'a {
+    (0..w.nrows()).map(move |k| (0..p).map(|j| w[(k, j)] * z[j]).sum())
 }
 
 #[cfg(test)]
@@ -444,7 +444,8 @@ mod tests {
                 ..Default::default()
             },
         )?;
-        let (phi2, chol2, y2) = rows(&mut rng, 12, d, p);
+        // 60 rows through a window of 5: it grows, then slides 55 times (each slide a downdate).
+        let (phi2, chol2, y2) = rows(&mut rng, 60, d, p);
         let jac = -0.25;
         let mut scorer = WindowScorer::new(&post, w, jac, 1.0)?;
         let push = |scorer: &mut WindowScorer, t: usize| -> Result<()> {
@@ -469,7 +470,7 @@ mod tests {
             )
         };
         // Growing (t < w), then sliding.
-        for t in 0..12 {
+        for t in 0..60 {
             push(&mut scorer, t)?;
             let lo = (t + 1).saturating_sub(w);
             let (got, want) = (scorer.log_likelihood()?, direct(lo, t + 1)?);
