@@ -1,14 +1,16 @@
 //! `mneme run`: the paper's experiment with a progress bar, a summary table and a run folder.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use mneme::env::arm::Variant;
 use mneme::experiment::{
-    ExperimentConfig, ScheduleKind, default_run_dir, run as run_experiment, write_run_folder,
+    CONFIG_FILE, ExperimentConfig, ScheduleKind, default_run_dir, run_checkpointed,
+    write_run_folder,
 };
+use mneme::io::atomic_write;
 use mneme::report::{RunTiming, Summary};
 
 /// Arguments of `mneme run`.
@@ -23,6 +25,10 @@ pub struct RunArgs {
     /// Run folder (must not exist); default `runs/<UTC time>-seed<seed>`.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Continue the killed run of this folder (its config and its checkpoint after the last
+    /// finished episode are in `.NAME.partial` beside it): it ends as the uninterrupted run would.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["seed", "out", "config", "schedule", "episodes"])]
+    resume: Option<PathBuf>,
 }
 
 /// The settings `mneme run` and `mneme sweep` share.
@@ -116,29 +122,81 @@ fn print_summary(s: &Summary, timing: Option<&RunTiming>) -> std::io::Result<()>
     Ok(())
 }
 
+/// The folder a run of `dir` works in until it is complete: `.NAME.partial` beside it.
+fn work_folder(dir: &Path) -> PathBuf {
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    dir.with_file_name(format!(".{name}.partial"))
+}
+
 /// Runs `mneme run`.
 pub fn run(args: RunArgs) -> Result<()> {
-    let config = resolve(&args.settings, args.seed)?;
-    let dir = args
-        .out
-        .clone()
-        .unwrap_or_else(|| default_run_dir(std::path::Path::new("runs"), config.seed));
-    anyhow::ensure!(
-        !dir.exists(),
-        "{} exists already: runs are never overwritten",
-        dir.display()
-    );
+    let (dir, config) = match &args.resume {
+        Some(dir) => {
+            let work = work_folder(dir);
+            anyhow::ensure!(
+                !dir.exists(),
+                "{} is a finished run already: nothing to resume",
+                dir.display()
+            );
+            let path = work.join(CONFIG_FILE);
+            let text = std::fs::read_to_string(&path).with_context(|| {
+                format!(
+                    "no run of {} to resume: cannot read {}",
+                    dir.display(),
+                    path.display()
+                )
+            })?;
+            let config = ExperimentConfig::from_toml(&text, &path.display().to_string())?;
+            (dir.clone(), config)
+        }
+        None => {
+            let config = resolve(&args.settings, args.seed)?;
+            let dir = args
+                .out
+                .clone()
+                .unwrap_or_else(|| default_run_dir(Path::new("runs"), config.seed));
+            anyhow::ensure!(
+                !dir.exists(),
+                "{} exists already: runs are never overwritten",
+                dir.display()
+            );
+            let work = work_folder(&dir);
+            anyhow::ensure!(
+                !work.exists(),
+                "a killed run of {} is in {}: `mneme run --resume {}` continues it (or delete it)",
+                dir.display(),
+                work.display(),
+                dir.display()
+            );
+            std::fs::create_dir_all(&work)
+                .with_context(|| format!("creating {}", work.display()))?;
+            atomic_write(&work.join(CONFIG_FILE), config.to_toml()?.as_bytes())?;
+            (dir, config)
+        }
+    };
+    let work = work_folder(&dir);
     let total = config.schedule.resolve(config.seed)?.len();
     let bar = ProgressBar::new(total as u64).with_style(
         ProgressStyle::with_template("{elapsed:>4} [{bar:30}] {pos}/{len} episodes  {msg}")?
             .progress_chars("=> "),
     );
-    let output = run_experiment(&config, &mut |p| {
+    let output = run_checkpointed(&config, Some(&work.join("checkpoint")), &mut |p| {
         bar.set_position(p.done as u64);
         bar.println(p.message);
     })?;
     bar.finish_and_clear();
-    write_run_folder(&dir, &config, &output)?;
+    // The run's files go into the work folder first and become the run folder by a rename.
+    let out = work.join("run");
+    if out.exists() {
+        std::fs::remove_dir_all(&out).with_context(|| format!("removing {}", out.display()))?;
+    }
+    write_run_folder(&out, &config, &output)?;
+    std::fs::rename(&out, &dir)
+        .with_context(|| format!("moving {} to {}", out.display(), dir.display()))?;
+    std::fs::remove_dir_all(&work).with_context(|| format!("removing {}", work.display()))?;
     print_summary(&output.record.summary, output.record.timing.as_ref())?;
     outln!("run folder: {}", dir.display())?;
     Ok(())

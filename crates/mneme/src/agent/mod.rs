@@ -204,6 +204,11 @@ impl Agent {
         }
     }
 
+    /// The agent's planning and exploration streams, for a checkpoint between episodes.
+    pub(crate) fn streams_mut(&mut self) -> [&mut ChaCha8Rng; 2] {
+        [&mut self.plan_rng, &mut self.explore_rng]
+    }
+
     /// Whether the episode in progress explores (the memory was empty when it began); before
     /// an episode begins, whether the next one would.
     pub fn exploring(&self) -> bool {

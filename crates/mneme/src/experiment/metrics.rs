@@ -11,7 +11,7 @@ use crate::report::{
 
 /// Everything one episode produced: what [`summarise`] turns into the run record. Any runner
 /// fills it (the arm experiment's, or a caller's loop over its own system).
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct EpisodeRecord {
     /// The name of the episode's true dynamics (the schedule's entry, e.g. `e2`): the label
     /// the metrics score blocks against; the agent never sees it.

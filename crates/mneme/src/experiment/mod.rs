@@ -3,6 +3,7 @@
 //! arm with MPC over the selected model.
 
 mod calibrate;
+mod checkpoint;
 mod config;
 mod folder;
 mod metrics;
@@ -15,6 +16,6 @@ pub use config::{
 };
 pub use folder::{CONFIG_FILE, MEMORY_DIR, default_run_dir, write_run_folder};
 pub use metrics::{EpisodeRecord, RunInfo, summarise};
-pub use runner::{CALIBRATION_FIT_EPISODES, Progress, RunOutput, run};
+pub use runner::{CALIBRATION_FIT_EPISODES, Progress, RunOutput, run, run_checkpointed};
 #[cfg(test)]
 mod tests;

@@ -1,9 +1,11 @@
 //! The episode runner (DESIGN.md §1): exploration, then MPC with per-step model selection and
 //! an end-of-episode memory update, while the environment changes without notice.
 
+use std::path::Path;
 use std::time::Instant;
 
 use super::calibrate::calibration_study;
+use super::checkpoint::{self, RunState, Streams};
 use super::config::{AgentKind, ExperimentConfig, MergeBy};
 use super::metrics::{EpisodeRecord, RunInfo, summarise};
 use crate::Result;
@@ -40,6 +42,17 @@ pub struct Progress {
 
 /// Runs the experiment; `progress` is called after every episode.
 pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Result<RunOutput> {
+    run_checkpointed(config, None, progress)
+}
+
+/// [`run`], continuing from the checkpoint in folder `checkpoint` when there is one, and
+/// writing one there after every episode: a run killed at any point and run again with the
+/// same config and folder ends with the same record (`summary.json`) as one never interrupted.
+pub fn run_checkpointed(
+    config: &ExperimentConfig,
+    checkpoint: Option<&Path>,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<RunOutput> {
     config.validate()?;
     let started = Instant::now();
     let schedule = config.schedule.resolve(config.seed)?;
@@ -53,7 +66,26 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
     let task = ReachingTask::new(config.task.clone(), probe.params())?;
     let spec = probe.spec().clone();
     let agent_config = config.agent();
-    let mut agent = Agent::new(agent_config, &spec, probe.input_transform(), task.clone())?;
+    let resumed = match checkpoint {
+        Some(dir) => checkpoint::load(dir, config.seed)?,
+        None => None,
+    };
+    let (mut agent, state) = match resumed {
+        Some((state, memory)) => (
+            Agent::with_memory(
+                agent_config,
+                &spec,
+                probe.input_transform(),
+                task.clone(),
+                memory,
+            )?,
+            Some(state),
+        ),
+        None => (
+            Agent::new(agent_config, &spec, probe.input_transform(), task.clone())?,
+            None,
+        ),
+    };
     let (mut env_rng, mut task_rng) = (stream(config.seed, 1), stream(config.seed, 2));
     // The oracle baseline plans over the true simulator with its own planner (the agent's
     // planning stream), the agent only observing.
@@ -69,7 +101,31 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
     let mut logs: Vec<EpisodeRecord> = Vec::with_capacity(schedule.len());
     // The block of each environment, for the known-environment baseline only.
     let mut env_blocks: Vec<(Variant, usize)> = Vec::new();
-    for (episode, &variant) in schedule.iter().enumerate() {
+    if let Some(state) = state {
+        let s = &state.streams;
+        Streams::seek(&mut env_rng, &s.env)?;
+        Streams::seek(&mut task_rng, &s.task)?;
+        let [plan, explore] = agent.streams_mut();
+        Streams::seek(plan, &s.plan)?;
+        Streams::seek(explore, &s.explore)?;
+        if let (Some((_, rng)), Some(pos)) = (&mut oracle, &s.oracle) {
+            Streams::seek(rng, pos)?;
+        }
+        only_block = state.only_block;
+        env_blocks = state.env_blocks;
+        logs = state.logs;
+        if logs.len() > schedule.len() {
+            return Err(crate::Error::config(
+                "checkpoint",
+                format!(
+                    "it holds {} episodes, the schedule has {}",
+                    logs.len(),
+                    schedule.len()
+                ),
+            ));
+        }
+    }
+    for (episode, &variant) in schedule.iter().enumerate().skip(logs.len()) {
         let mut env = arm_for(variant)?;
         let goal = task.sample_goal(&mut task_rng);
         let mut state = env.reset(&mut env_rng);
@@ -180,6 +236,24 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
             final_distance_m,
             decision,
         });
+        if let Some(dir) = checkpoint {
+            let [plan, explore] = agent.streams_mut();
+            let streams = Streams {
+                env: Streams::position(&env_rng),
+                task: Streams::position(&task_rng),
+                plan: Streams::position(plan),
+                explore: Streams::position(explore),
+                oracle: oracle.as_ref().map(|(_, rng)| Streams::position(rng)),
+            };
+            let state = RunState {
+                seed: config.seed,
+                streams,
+                only_block,
+                env_blocks: env_blocks.clone(),
+                logs: logs.clone(),
+            };
+            checkpoint::save(dir, &state, agent.memory())?;
+        }
     }
     // How calibrated the models are on later episodes of each environment (the report's
     // reliability diagrams): the first CALIBRATION_FIT_EPISODES of each, fitted as the memory
