@@ -52,7 +52,11 @@ fn a_run_killed_anywhere_resumes_to_the_same_summary() {
         args.extend_from_slice(&common);
         let start = Instant::now();
         let out = mneme(&args);
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let duration = start.elapsed();
         let want = fs::read(full.join("summary.json")).unwrap();
         for trial in 0..2 {
@@ -91,7 +95,10 @@ fn resume_refuses_what_it_cannot_continue() {
     let out = mneme(&["run", "--resume", dir.to_str().unwrap()]);
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("no run of") && stderr.contains("to resume"), "{stderr}");
+    assert!(
+        stderr.contains("no run of") && stderr.contains("to resume"),
+        "{stderr}"
+    );
     // A killed run's work folder is never started over by a new run of the same folder.
     fs::create_dir_all(partial(&dir)).unwrap();
     let out = mneme(&["run", "--out", dir.to_str().unwrap(), "--episodes", "2"]);

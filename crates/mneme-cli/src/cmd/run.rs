@@ -7,8 +7,8 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use mneme::env::arm::Variant;
 use mneme::experiment::{
-    CONFIG_FILE, ExperimentConfig, ScheduleKind, default_run_dir, run_checkpointed,
-    write_run_folder,
+    CONFIG_FILE, ExperimentConfig, Progress, RunOutput, ScheduleKind, default_run_dir,
+    run_checkpointed, write_run_folder,
 };
 use mneme::io::atomic_write;
 use mneme::report::{RunTiming, Summary};
@@ -123,12 +123,54 @@ fn print_summary(s: &Summary, timing: Option<&RunTiming>) -> std::io::Result<()>
 }
 
 /// The folder a run of `dir` works in until it is complete: `.NAME.partial` beside it.
-fn work_folder(dir: &Path) -> PathBuf {
+pub(crate) fn work_folder(dir: &Path) -> PathBuf {
     let name = dir
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     dir.with_file_name(format!(".{name}.partial"))
+}
+
+/// A progress bar over the episodes of `config`'s schedule.
+fn episode_bar(config: &ExperimentConfig) -> Result<ProgressBar> {
+    let total = config.schedule.resolve(config.seed)?.len();
+    Ok(ProgressBar::new(total as u64).with_style(
+        ProgressStyle::with_template("{elapsed:>4} [{bar:30}] {pos}/{len} episodes  {msg}")?
+            .progress_chars("=> "),
+    ))
+}
+
+/// Runs `config` into the run folder `dir` through its work folder (which holds `config`
+/// already): continues from the checkpoint there, if any; the finished run's files are
+/// written into the work folder, which then becomes `dir` by a rename.
+pub(crate) fn run_in_work_folder(
+    dir: &Path,
+    config: &ExperimentConfig,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<RunOutput> {
+    let work = work_folder(dir);
+    let output = run_checkpointed(config, Some(&work.join("checkpoint")), progress)?;
+    let out = work.join("run");
+    if out.exists() {
+        std::fs::remove_dir_all(&out).with_context(|| format!("removing {}", out.display()))?;
+    }
+    write_run_folder(&out, config, &output)?;
+    if dir.exists() {
+        // A folder that did not load (a sweep redoes those): replaced only now.
+        std::fs::remove_dir_all(dir).with_context(|| format!("removing {}", dir.display()))?;
+    }
+    std::fs::rename(&out, dir)
+        .with_context(|| format!("moving {} to {}", out.display(), dir.display()))?;
+    std::fs::remove_dir_all(&work).with_context(|| format!("removing {}", work.display()))?;
+    Ok(output)
+}
+
+/// Starts the work folder of a run of `config` into `dir`: `config.toml` in `.NAME.partial`.
+pub(crate) fn start_work_folder(dir: &Path, config: &ExperimentConfig) -> Result<()> {
+    let work = work_folder(dir);
+    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    atomic_write(&work.join(CONFIG_FILE), config.to_toml()?.as_bytes())?;
+    Ok(())
 }
 
 /// Runs `mneme run`.
@@ -171,32 +213,16 @@ pub fn run(args: RunArgs) -> Result<()> {
                 work.display(),
                 dir.display()
             );
-            std::fs::create_dir_all(&work)
-                .with_context(|| format!("creating {}", work.display()))?;
-            atomic_write(&work.join(CONFIG_FILE), config.to_toml()?.as_bytes())?;
+            start_work_folder(&dir, &config)?;
             (dir, config)
         }
     };
-    let work = work_folder(&dir);
-    let total = config.schedule.resolve(config.seed)?.len();
-    let bar = ProgressBar::new(total as u64).with_style(
-        ProgressStyle::with_template("{elapsed:>4} [{bar:30}] {pos}/{len} episodes  {msg}")?
-            .progress_chars("=> "),
-    );
-    let output = run_checkpointed(&config, Some(&work.join("checkpoint")), &mut |p| {
+    let bar = episode_bar(&config)?;
+    let output = run_in_work_folder(&dir, &config, &mut |p| {
         bar.set_position(p.done as u64);
         bar.println(p.message);
     })?;
     bar.finish_and_clear();
-    // The run's files go into the work folder first and become the run folder by a rename.
-    let out = work.join("run");
-    if out.exists() {
-        std::fs::remove_dir_all(&out).with_context(|| format!("removing {}", out.display()))?;
-    }
-    write_run_folder(&out, &config, &output)?;
-    std::fs::rename(&out, &dir)
-        .with_context(|| format!("moving {} to {}", out.display(), dir.display()))?;
-    std::fs::remove_dir_all(&work).with_context(|| format!("removing {}", work.display()))?;
     print_summary(&output.record.summary, output.record.timing.as_ref())?;
     outln!("run folder: {}", dir.display())?;
     Ok(())

@@ -1,9 +1,11 @@
 //! `mneme sweep --seeds 0..9 --out DIR`: one run folder per seed (`DIR/seed-N`), resumable.
 //!
-//! Each run is written into `DIR/.seed-N.partial` and renamed to `DIR/seed-N` when complete, so
-//! a finished folder is never half-written. Run again, a sweep skips the seeds whose folder
-//! loads (summary.json, steps.csv and the seed they name), redoes those whose folder was
-//! deleted, truncated or left partial by a killed sweep, and never touches anything else.
+//! Each run works in `DIR/.seed-N.partial` (with a checkpoint after every episode, as `mneme
+//! run` does) and is renamed to `DIR/seed-N` when complete, so a finished folder is never
+//! half-written. Run again, a sweep skips the seeds whose folder loads (summary.json, steps.csv
+//! and the seed they name), continues those a killed sweep left partial from their last
+//! episode, redoes those whose folder was deleted or truncated, and never touches anything
+//! else.
 //! `mneme table DIR` gathers the folders. On a cluster, one `mneme run --seed N --out
 //! DIR/seed-N` per task does the same (README, "Sweeps").
 
@@ -14,10 +16,10 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use anyhow::{Context, Result, bail, ensure};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use mneme::experiment::{ExperimentConfig, run as run_experiment, write_run_folder};
+use mneme::experiment::{CONFIG_FILE, ExperimentConfig};
 use mneme::report::load_run;
 
-use super::run::{Settings, resolve};
+use super::run::{Settings, resolve, run_in_work_folder, start_work_folder, work_folder};
 
 /// Arguments of `mneme sweep`.
 #[derive(Args)]
@@ -74,37 +76,28 @@ pub(crate) struct Job {
     pub label: String,
     /// The run's settings.
     pub config: ExperimentConfig,
-    /// Its folder; the run is written to `.NAME.partial` beside it first.
+    /// Its folder; the run works in `.NAME.partial` beside it until complete.
     pub dir: PathBuf,
 }
 
 impl Job {
-    /// The partial folder the run is written to before it is renamed to `dir`.
-    fn partial(&self) -> PathBuf {
-        let name = self
-            .dir
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        self.dir.with_file_name(format!(".{name}.partial"))
-    }
-
-    /// Runs it into its folder through the partial one; returns a line about it.
+    /// Runs it into its folder through its work folder (`.NAME.partial`: continued when it
+    /// holds this config's checkpoint, started afresh otherwise); returns a line about it.
     fn run(&self) -> Result<String> {
-        let partial = self.partial();
-        if partial.exists() {
-            std::fs::remove_dir_all(&partial)
-                .with_context(|| format!("removing the partial run {}", partial.display()))?;
+        let work = work_folder(&self.dir);
+        let same_config = std::fs::read_to_string(work.join(CONFIG_FILE))
+            .ok()
+            .zip(self.config.to_toml().ok())
+            .is_some_and(|(saved, ours)| saved == ours);
+        if !same_config {
+            if work.exists() {
+                std::fs::remove_dir_all(&work)
+                    .with_context(|| format!("removing the partial run {}", work.display()))?;
+            }
+            start_work_folder(&self.dir, &self.config)?;
         }
-        let output =
-            run_experiment(&self.config, &mut |_| {}).with_context(|| self.label.clone())?;
-        write_run_folder(&partial, &self.config, &output)?;
-        if self.dir.exists() {
-            std::fs::remove_dir_all(&self.dir)
-                .with_context(|| format!("removing the unfinished run {}", self.dir.display()))?;
-        }
-        std::fs::rename(&partial, &self.dir)
-            .with_context(|| format!("moving {} to {}", partial.display(), self.dir.display()))?;
+        let output = run_in_work_folder(&self.dir, &self.config, &mut |_| {})
+            .with_context(|| self.label.clone())?;
         let s = &output.record.summary;
         Ok(format!(
             "{}: success {:.0}%, {} blocks (redundant {}), {}",
@@ -130,7 +123,7 @@ pub(crate) fn run_jobs(jobs: &[Job], parallel: usize) -> Result<usize> {
             None => {
                 // A sweep killed while redoing a finished seed's folder (only a truncated one is
                 // redone) may leave its partial copy.
-                let partial = job.partial();
+                let partial = work_folder(&job.dir);
                 if partial.exists() {
                     std::fs::remove_dir_all(&partial)
                         .with_context(|| format!("removing {}", partial.display()))?;
