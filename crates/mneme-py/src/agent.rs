@@ -57,6 +57,8 @@ pub struct Agent {
     /// The callable cost's first error in the current `act`, if the cost is a callable.
     cost_error: Option<Arc<Mutex<Option<PyErr>>>>,
     last_decision: Option<Decision>,
+    /// The numerical faults of the last finished episode.
+    last_faults: Vec<String>,
     observation_dim: usize,
     /// Seconds the library spent in the last `act` (planning only, no binding overhead).
     last_act_s: f64,
@@ -157,6 +159,7 @@ impl Agent {
             goal,
             cost_error,
             last_decision: None,
+            last_faults: Vec::new(),
             observation_dim,
             last_act_s: 0.0,
         })
@@ -216,12 +219,16 @@ impl Agent {
     }
 
     /// Ends the episode and returns the memory's decision: a dict with `action` (`"merged"`
-    /// or `"inserted"`), `block`, `reason` and `tests` (the test against every block).
+    /// or `"inserted"`), `block`, `reason`, `tests` (the test against every block) and
+    /// `faults` (the numerical faults met in the episode: blocks that skipped a step).
     fn end_episode(&mut self, py: Python<'_>) -> PyResult<Py<PyAny>> {
         let inner = &mut self.inner;
+        let faults = inner.faults().to_vec();
         let decision = py.detach(|| inner.end_episode()).map_err(to_py)?;
         let out = to_python(py, &decision)?;
+        out.bind(py).set_item("faults", faults.clone())?;
         self.last_decision = Some(decision);
+        self.last_faults = faults;
         Ok(out)
     }
 
@@ -297,5 +304,10 @@ impl Agent {
     /// The decision of the last `end_episode`.
     pub(crate) fn last_decision(&self) -> Option<&Decision> {
         self.last_decision.as_ref()
+    }
+
+    /// The numerical faults of the last finished episode.
+    pub(crate) fn last_faults(&self) -> &[String] {
+        &self.last_faults
     }
 }

@@ -159,6 +159,7 @@ impl RunRecorder {
             steps: cur.steps,
             time_to_target_s: reached_s,
             final_distance_m: final_distance,
+            faults: agent.last_faults().to_vec(),
             decision: decision.clone(),
         });
         Ok(())

@@ -63,7 +63,9 @@ class Agent:
     def observe(self, obs: ArrayLike, action: ArrayLike, next_obs: ArrayLike) -> None:
         """Records one transition (after every step)."""
     def end_episode(self) -> dict[str, Any]:
-        """Ends the episode: ``{"action": "merged"|"inserted", "block", "reason", "tests"}``."""
+        """Ends the episode: ``{"action": "merged"|"inserted", "block", "reason", "tests",
+        "faults"}`` (``faults``: the numerical faults met in the episode, blocks that skipped a
+        step)."""
     def save(self, path: Path) -> None:
         """Saves the memory (the format of ``mneme memory``)."""
     @property

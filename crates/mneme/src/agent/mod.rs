@@ -70,6 +70,8 @@ struct EpisodeState {
     acted: usize,
     /// Each block's window log-likelihood after the last observed transition, by block id.
     scores: Vec<Option<f64>>,
+    /// The numerical faults met in the episode so far (`step N: block B skipped the step: ...`).
+    faults: Vec<String>,
 }
 
 /// The agent: a memory of world models, the per-step selector and the MPC planner, driven from
@@ -209,6 +211,12 @@ impl Agent {
         [&mut self.plan_rng, &mut self.explore_rng]
     }
 
+    /// The numerical faults met in the episode in progress (`step N: block B skipped the step:
+    /// why`), each also logged as a warning; empty before it begins.
+    pub fn faults(&self) -> &[String] {
+        self.current.as_ref().map_or(&[], |c| &c.faults)
+    }
+
     /// Whether the episode in progress explores (the memory was empty when it began); before
     /// an episode begins, whether the next one would.
     pub fn exploring(&self) -> bool {
@@ -263,6 +271,7 @@ impl Agent {
                     exploration: Vec::new(),
                     acted: 0,
                     scores: Vec::new(),
+                    faults: Vec::new(),
                 }))
             }
         }
@@ -303,15 +312,43 @@ impl Agent {
         if let Some(block) = selector.selected() {
             memory.mark_used(block, *episode)?;
         }
-        let (_, model) = selector.planning(memory)?;
-        let mut dynamics =
-            WorldDynamics::with_shared(model, Arc::clone(transform), config.rollout_noise)?;
-        if config.offset_window > 0 {
-            dynamics.set_output_offset(&cur.offset.offset(model)?)?;
-        }
-        let u = mpc
-            .act(&mut dynamics, &**cost, state, goal, plan_rng)?
-            .to_vec();
+        let (block, model) = selector.planning(memory)?;
+        let planned = (|| {
+            let mut dynamics =
+                WorldDynamics::with_shared(model, Arc::clone(transform), config.rollout_noise)?;
+            if config.offset_window > 0 {
+                dynamics.set_output_offset(&cur.offset.offset(model)?)?;
+            }
+            let u = mpc
+                .act(&mut dynamics, &**cost, state, goal, plan_rng)?
+                .to_vec();
+            if mpc.planner().cost() >= crate::plan::NON_FINITE_COST {
+                return Err(Error::non_finite("the cost of every planned sample"));
+            }
+            Ok(u)
+        })();
+        let u = match planned {
+            Ok(u) => u,
+            // A model whose predictions are not finite here: the centre of the action bounds
+            // is sent, the planner's warm start is dropped, and the fault is recorded.
+            Err(e @ (Error::NonFinite { .. } | Error::NotPositiveDefinite { .. })) => {
+                let fault = format!(
+                    "step {}: planning over {} failed ({e}); the centre of the action bounds \
+                     was sent",
+                    cur.acted + 1,
+                    block.map_or("new dynamics".to_string(), |b| format!("block {b}"))
+                );
+                tracing::warn!("{fault}");
+                cur.faults.push(fault);
+                mpc.reset();
+                spec.action_low
+                    .iter()
+                    .zip(&spec.action_high)
+                    .map(|(lo, hi)| 0.5 * (lo + hi))
+                    .collect()
+            }
+            Err(e) => return Err(e),
+        };
         cur.acted += 1;
         Ok(u)
     }
@@ -340,8 +377,15 @@ impl Agent {
             let scores = selector.observe(memory, &x, &y)?;
             cur.offset.push(&x, &y);
             cur.scores = vec![None; memory.next_id()];
-            for (id, ll) in selector.block_ids().zip(scores) {
-                cur.scores[id] = Some(ll);
+            for (id, score) in selector.block_ids().zip(scores) {
+                match score {
+                    Ok(ll) => cur.scores[id] = Some(ll),
+                    Err(fault) => {
+                        let fault = format!("step {}: {fault}", cur.targets.len() / p + 1);
+                        tracing::warn!("{fault}");
+                        cur.faults.push(fault);
+                    }
+                }
             }
         }
         cur.inputs.extend(x);

@@ -232,3 +232,45 @@ fn any_model_input_drives_the_agent() {
     assert!(actions.iter().flatten().all(|u| u.is_finite()));
     assert_eq!(own.memory().blocks()[0].model.input_dim(), 4);
 }
+
+/// Injected faults: the only block's network gives non-finite features, so its window cannot
+/// score a step and its plans fail (every planned sample's cost is non-finite). The agent sends
+/// the centre of the action bounds, records (and logs) every step's faults, and the episode
+/// ends with its decision.
+#[test]
+fn a_model_gone_non_finite_never_sends_a_non_finite_action() {
+    let (mut env, mut agent) = point_mass_agent(4);
+    episode(&mut env, &mut agent, 15, 0.2);
+    let first = agent.end_episode().unwrap();
+    let block = agent.memory.block_mut(first.block).unwrap();
+    block.model.network_mut().params[0] = f32::NAN;
+    let actions = episode(&mut env, &mut agent, 6, 0.2);
+    assert!(
+        actions
+            .iter()
+            .flatten()
+            .all(|u| u.is_finite() && (-1.0..=1.0).contains(u)),
+        "{actions:?}"
+    );
+    // Each step: the plan fails (a non-finite cost of every sample at the first step, a
+    // non-finite feature in the offset's prediction after) and the block skips the step.
+    let faults = agent.faults();
+    assert_eq!(faults.len(), 12, "{faults:?}");
+    assert!(
+        faults[0].starts_with("step 1: planning over block 0 failed (non-finite value in the cost of every planned sample)"),
+        "{faults:?}"
+    );
+    assert!(faults[1].starts_with("step 1: block 0 skipped the step: non-finite"));
+    assert!(faults[2].starts_with("step 2: planning over block 0 failed"));
+    assert!(
+        actions.iter().all(|u| u == &[0.0]),
+        "the centre of the bounds: {actions:?}"
+    );
+    assert_eq!(agent.scores(), &[None]);
+    let decision = agent.end_episode();
+    assert!(decision.is_ok(), "{decision:?}");
+    assert!(
+        agent.faults().is_empty(),
+        "a new episode starts without faults"
+    );
+}

@@ -28,6 +28,9 @@ pub struct EpisodeRecord {
     pub final_distance_m: f64,
     /// The memory's decision at the end of the episode.
     pub decision: Decision,
+    /// The numerical faults met in the episode ([`crate::agent::Agent::faults`]).
+    #[serde(default)]
+    pub faults: Vec<String>,
 }
 
 /// What a run record says about the run beyond its episodes.
@@ -192,6 +195,7 @@ pub fn summarise(info: RunInfo, logs: Vec<EpisodeRecord>, runtime_s: f64) -> Run
             final_distance_m: l.final_distance_m,
             blocks_used: l.steps.iter().map(|s| s.block).collect(),
             memory_decision: decision_record(&l.decision, info.merge_test),
+            faults: l.faults.clone(),
         })
         .collect();
     let summary = Summary {

@@ -202,6 +202,7 @@ pub fn run_checkpointed(
                 reached = Some((t + 1) as f64 * dt);
             }
         }
+        let faults = agent.faults().to_vec();
         let decision = match config.agent_kind {
             AgentKind::SingleModel => agent.end_episode_known(only_block)?,
             AgentKind::LatestModel => agent.end_episode_replacing(only_block)?,
@@ -235,6 +236,7 @@ pub fn run_checkpointed(
             time_to_target_s: reached,
             final_distance_m,
             decision,
+            faults,
         });
         if let Some(dir) = checkpoint {
             let [plan, explore] = agent.streams_mut();

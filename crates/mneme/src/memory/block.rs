@@ -226,6 +226,12 @@ impl Memory {
     }
 
     /// Reassembles a memory from loaded parts (see `persist`).
+    /// Block `id`, to corrupt in tests of numerical faults.
+    #[cfg(test)]
+    pub(crate) fn block_mut(&mut self, id: usize) -> Option<&mut Block> {
+        self.blocks.iter_mut().find(|b| b.id == id)
+    }
+
     pub(crate) fn from_parts(
         config: MemoryConfig,
         blocks: Vec<Block>,

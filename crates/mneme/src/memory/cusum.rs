@@ -64,38 +64,71 @@ impl Cusum {
     }
 
     /// One transition `(x, y)` (original units) with each block's one-step log-density `lls`
-    /// (lane order): scores new dynamics, then conditions them on it, updates every S and
-    /// switches when one exceeds h*. Returns new dynamics' log-density.
-    pub(crate) fn observe(&mut self, lls: &[f64], x: &[f64], y: &[f64]) -> Result<f64> {
+    /// (lane order; `None` for a block that skipped the step): scores new dynamics, then
+    /// conditions them on it, updates every S and switches when one exceeds h*. A skipped
+    /// block's S keeps its value; when the active hypothesis has no density, the one with the
+    /// highest density becomes active. New dynamics meeting a numerical fault have no density
+    /// for the step either. Returns new dynamics' log-density.
+    pub(crate) fn observe(
+        &mut self,
+        lls: &[Option<f64>],
+        x: &[f64],
+        y: &[f64],
+    ) -> Result<Option<f64>> {
         crate::error::check_len("CUSUM block log-densities", self.stats.len() - 1, lls.len())?;
-        let (rows, y_z) = self.fresh.z_transition(x, y, &mut self.workspace)?;
-        self.scorer.clear();
-        self.scorer.push_z(&self.fresh, &rows, &y_z)?;
-        let fresh = self.scorer.log_likelihood()?;
-        self.fresh.condition_z(&rows, &y_z)?;
+        let fresh = match self.score_fresh(x, y) {
+            Ok(ll) => Some(ll),
+            Err(Error::NonFinite { .. } | Error::NotPositiveDefinite { .. }) => None,
+            Err(e) => return Err(e),
+        };
         let density = |h: usize| if h < lls.len() { lls[h] } else { fresh };
-        let reference = density(self.active);
+        self.steps += 1;
+        let Some(reference) = density(self.active) else {
+            // An active hypothesis that cannot score the step is not kept: the best of those
+            // that can takes over.
+            let best = (0..self.stats.len())
+                .filter_map(|h| density(h).map(|ll| (h, ll)))
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            if let Some((h, _)) = best {
+                self.activate(h);
+            }
+            return Ok(fresh);
+        };
         for (h, s) in self.stats.iter_mut().enumerate() {
-            *s = if h == self.active {
-                0.0
-            } else {
-                (*s + density(h) - reference).max(0.0)
+            *s = match density(h) {
+                _ if h == self.active => 0.0,
+                Some(ll) => (*s + ll - reference).max(0.0),
+                None => *s,
             };
         }
-        self.steps += 1;
         let best = self
             .stats
             .iter()
             .enumerate()
             .max_by(|a, b| a.1.total_cmp(b.1))
             .map(|(h, s)| (h, *s));
-        if let Some((h, s)) = best.filter(|&(_, s)| s > self.threshold) {
-            debug_assert!(s.is_finite());
-            self.active = h;
-            self.stats.fill(0.0);
-            self.switches.push((self.steps, h));
+        if let Some((h, _)) = best.filter(|&(_, s)| s > self.threshold) {
+            self.activate(h);
         }
         Ok(fresh)
+    }
+
+    /// Makes hypothesis `h` active, every S restarting at 0.
+    fn activate(&mut self, h: usize) {
+        self.active = h;
+        self.stats.fill(0.0);
+        self.switches.push((self.steps, h));
+    }
+
+    /// New dynamics' one-step density of `(x, y)`, then their conditioning on it.
+    fn score_fresh(&mut self, x: &[f64], y: &[f64]) -> Result<f64> {
+        let (rows, y_z) = self.fresh.z_transition(x, y, &mut self.workspace)?;
+        self.fresh.check_conditioning(&rows, &y_z)?;
+        self.scorer.clear();
+        self.scorer.push_z(&self.fresh, &rows, &y_z)?;
+        let ll = self.scorer.log_likelihood()?;
+        self.fresh.condition_z(&rows, &y_z)?;
+        Ok(ll)
     }
 
     /// The active block's lane index, `None` while new dynamics are active.

@@ -22,7 +22,7 @@ pub use persist::{
     BlockManifest, MANIFEST_FILE, MEMORY_FORMAT_NAME, MEMORY_FORMAT_VERSION, Manifest,
     read_manifest,
 };
-pub use select::Selector;
+pub use select::{Score, Selector};
 pub use window::{WindowLikelihood, WindowScorer};
 #[cfg(test)]
 mod tests;

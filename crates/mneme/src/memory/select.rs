@@ -148,11 +148,14 @@ impl Selector {
     }
 
     /// Adds the transition `(x, y)` (model input, state displacement; original units) to every
-    /// block's window (and adapted model), re-selects, and returns each block's window
-    /// log-likelihood (in [`Selector::block_ids`] order).
-    pub fn observe(&mut self, memory: &Memory, x: &[f64], y: &[f64]) -> Result<Vec<f64>> {
+    /// block's window (and adapted model), re-selects, and returns each block's [`Score`] (in
+    /// [`Selector::block_ids`] order). A block whose model meets a numerical fault on the
+    /// transition (a non-finite feature, prediction or likelihood, a covariance that does not
+    /// factor) skips the step: its window and adapted model stay as they were, it is not
+    /// selected for it, and its score says why. Other errors end the step.
+    pub fn observe(&mut self, memory: &Memory, x: &[f64], y: &[f64]) -> Result<Vec<Score>> {
         let per_thread = self.lanes.len().div_ceil(self.threads).max(1);
-        let observe_lanes = |lanes: &mut [Lane]| -> Result<Vec<f64>> {
+        let observe_lanes = |lanes: &mut [Lane]| -> Result<Vec<Score>> {
             lanes
                 .iter_mut()
                 .map(|lane| {
@@ -161,16 +164,30 @@ impl Selector {
                         .ok_or(Error::NoBlock { id: lane.id })?;
                     // One forward pass for the window and the adaptation: the adapted model
                     // is a copy of this block's model with another last layer.
-                    let (rows, y_z) = block.model.z_transition(x, y, &mut lane.workspace)?;
-                    lane.scorer.push_z(&block.model, &rows, &y_z)?;
-                    if let Some(m) = &mut lane.adapted {
-                        m.condition_z(&rows, &y_z)?;
+                    let step = |lane: &mut Lane| -> Result<f64> {
+                        let (rows, y_z) = block.model.z_transition(x, y, &mut lane.workspace)?;
+                        if let Some(m) = &lane.adapted {
+                            // Checked before the window takes the row, so that a fault leaves
+                            // both as they were.
+                            m.check_conditioning(&rows, &y_z)?;
+                        }
+                        lane.scorer.push_z(&block.model, &rows, &y_z)?;
+                        if let Some(m) = &mut lane.adapted {
+                            m.condition_z(&rows, &y_z)?;
+                        }
+                        lane.scorer.log_likelihood()
+                    };
+                    match step(lane) {
+                        Ok(ll) => Ok(Ok(ll)),
+                        Err(e @ (Error::NonFinite { .. } | Error::NotPositiveDefinite { .. })) => {
+                            Ok(Err(format!("block {} skipped the step: {e}", lane.id)))
+                        }
+                        Err(e) => Err(e),
                     }
-                    lane.scorer.log_likelihood()
                 })
                 .collect()
         };
-        let results: Vec<Result<Vec<f64>>> = if self.threads == 1 || self.lanes.len() < 2 {
+        let results: Vec<Result<Vec<Score>>> = if self.threads == 1 || self.lanes.len() < 2 {
             vec![observe_lanes(&mut self.lanes)]
         } else {
             std::thread::scope(|scope| {
@@ -191,23 +208,33 @@ impl Selector {
                     .collect()
             })
         };
-        let mut lls = Vec::with_capacity(self.lanes.len());
+        let mut scores = Vec::with_capacity(self.lanes.len());
         for r in results {
-            lls.extend(r?);
+            scores.extend(r?);
         }
+        let lls: Vec<Option<f64>> = scores.iter().map(|s| s.as_ref().ok().copied()).collect();
         if let Some(c) = &mut self.cusum {
             c.observe(&lls, x, y)?;
             if let Some(lane) = c.active() {
                 self.selected = self.lanes[lane].id;
             }
-            return Ok(lls);
+            return Ok(scores);
         }
         let filled = self.lanes.first().map_or(0, |l| l.scorer.len());
         if filled >= self.min_window {
-            if let Some((i, _)) = lls.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)) {
+            let best = lls
+                .iter()
+                .enumerate()
+                .filter_map(|(i, ll)| ll.map(|v| (i, v)))
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            if let Some((i, _)) = best {
                 self.selected = self.lanes[i].id;
             }
         }
-        Ok(lls)
+        Ok(scores)
     }
 }
+
+/// One block's score of a transition: its window log-likelihood (nats), or why it skipped the
+/// step (a numerical fault of its model there).
+pub type Score = std::result::Result<f64, String>;

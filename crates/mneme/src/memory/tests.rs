@@ -116,7 +116,8 @@ fn cusum_switches_to_the_remembered_block_or_to_new_dynamics() -> Result<()> {
                     .block(plus)
                     .map(|b| &b.model)
                     .ok_or(Error::NoBlock { id: plus })?;
-                assert!((lls[0] - one.log_likelihood(x, y)?).abs() < 1e-9);
+                let ll = lls[0].clone().map_err(|e| Error::config("test", e))?;
+                assert!((ll - one.log_likelihood(x, y)?).abs() < 1e-9);
             }
         }
         let (block, reason) = selector.verdict().expect("CUSUM decides");
@@ -135,6 +136,42 @@ fn cusum_switches_to_the_remembered_block_or_to_new_dynamics() -> Result<()> {
     Ok(())
 }
 
+/// A block whose network gives non-finite features (an injected fault) skips every step: the
+/// other block is scored and selected, the fault's score says which block and why, and its
+/// window stays empty; nothing ends the episode. With CUSUM, the faulty active block hands
+/// over too.
+#[test]
+fn a_block_with_non_finite_features_skips_the_step() -> Result<()> {
+    for detection in [ChangeDetection::Window, ChangeDetection::Cusum] {
+        let mut memory = Memory::new(MemoryConfig {
+            change_detection: detection,
+            ..small_config()
+        })?;
+        let plus = memory.insert(flip_data(1.0, 400, 1), 0, 1)?;
+        let minus = memory.insert(flip_data(-1.0, 400, 2), 1, 2)?;
+        let poisoned = memory
+            .block_mut(minus)
+            .ok_or(Error::NoBlock { id: minus })?;
+        poisoned.model.network_mut().params[0] = f32::NAN;
+        memory.mark_used(minus, 2)?;
+        let mut selector = Selector::new(&memory)?.with_adaptation(&memory)?;
+        let episode = flip_data(1.0, 10, 60);
+        for t in 0..10 {
+            let x = &episode.inputs()[3 * t..3 * t + 3];
+            let y = &episode.targets()[2 * t..2 * t + 2];
+            let scores = selector.observe(&memory, x, y)?;
+            assert!(scores[0].as_ref().is_ok_and(|ll| ll.is_finite()));
+            let fault = scores[1].as_ref().expect_err("the poisoned block skips");
+            assert!(
+                fault.starts_with("block 1 skipped the step: non-finite value"),
+                "{fault}"
+            );
+        }
+        assert_eq!(selector.selected(), Some(plus), "{detection:?}");
+    }
+    Ok(())
+}
+
 /// The adapting selector: its threads change nothing (likelihoods, selections and the
 /// planning models' predictions are bitwise those of one thread), the planning model of each
 /// block is the stored model conditioned on the episode so far, and without adaptation it is
@@ -147,7 +184,7 @@ fn adapting_selector_is_the_same_on_any_threads() -> Result<()> {
     let _third = memory.insert(flip_data(0.5, 200, 13), 2, 13)?;
     let episode = flip_data(-1.0, 12, 14);
     type Picks = Vec<Option<usize>>;
-    let run = |threads: usize| -> Result<(Vec<Vec<f64>>, Picks, Selector)> {
+    let run = |threads: usize| -> Result<(Vec<Vec<Score>>, Picks, Selector)> {
         let mut selector = Selector::new(&memory)?
             .with_threads(threads)
             .with_adaptation(&memory)?;

@@ -211,6 +211,9 @@ impl WindowScorer {
         let p = self.p;
         crate::error::check_len("window residual", p, residual.len())?;
         crate::error::check_len("window noise covariance", p * p, noise.len())?;
+        crate::error::check_finite("window features", phi)?;
+        crate::error::check_finite("window noise covariance", noise)?;
+        crate::error::check_finite("window residual", residual)?;
         let g = posterior.whitened_columns(phi)?;
         let entry = if self.form == WindowLikelihood::Joint {
             let l = small_cholesky(noise, p)?;

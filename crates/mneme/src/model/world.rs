@@ -390,15 +390,32 @@ impl WorldModel {
         })
     }
 
+    /// Whether [`WorldModel::condition_z`] would accept the rows (the checks it makes before it
+    /// changes anything).
+    pub(crate) fn check_conditioning(&self, rows: &ZRows, y_z: &[f64]) -> Result<()> {
+        let (d, p) = (self.net.feature_dim(), self.output_dim());
+        check_len(
+            "conditioning targets (n x p)",
+            rows.phi.len() / d * p,
+            y_z.len(),
+        )?;
+        crate::error::check_finite("conditioning targets", y_z)?;
+        crate::error::check_finite("conditioning features", &rows.phi)?;
+        crate::error::check_finite("conditioning noise factors", &rows.chol)
+    }
+
+    /// The network, to corrupt in tests of numerical faults.
+    #[cfg(test)]
+    pub(crate) fn network_mut(&mut self) -> &mut Network {
+        &mut self.net
+    }
+
     /// [`WorldModel::condition`] on rows already through the network ([`WorldModel::z_transition`]
     /// of a model with this network) and z-scored targets.
     pub(crate) fn condition_z(&mut self, rows: &ZRows, y_z: &[f64]) -> Result<()> {
+        self.check_conditioning(rows, y_z)?;
         let (d, p) = (self.net.feature_dim(), self.output_dim());
         let n = rows.phi.len() / d;
-        check_len("conditioning targets (n x p)", n * p, y_z.len())?;
-        crate::error::check_finite("conditioning targets", y_z)?;
-        crate::error::check_finite("conditioning features", &rows.phi)?;
-        crate::error::check_finite("conditioning noise factors", &rows.chol)?;
         for i in 0..n {
             self.posterior.condition_row(
                 &rows.phi[i * d..(i + 1) * d],

@@ -84,6 +84,7 @@ pub fn report_html(run: &RunData, figure_svg: &str) -> String {
     calibration(&mut h, run);
     decisions(&mut h, run);
     episodes(&mut h, run);
+    faults(&mut h, run);
     h.push_str(
         "<footer><p id=\"render-check\" data-svg-count=\"0\" data-panel-count=\"0\" \
          data-figure-width=\"0\">Static page (scripts off).</p>\
@@ -399,6 +400,31 @@ fn episodes(h: &mut String, run: &RunData) {
     h.push_str("</table>\n</section>\n");
 }
 
+/// The numerical faults the run met, per episode (nothing when there were none).
+fn faults(h: &mut String, run: &RunData) {
+    let with: Vec<&EpisodeSummary> = run
+        .summary
+        .episodes
+        .iter()
+        .filter(|e| !e.faults.is_empty())
+        .collect();
+    if with.is_empty() {
+        return;
+    }
+    h.push_str("<section id=\"faults\">\n<h2>Numerical faults</h2>\n");
+    h.push_str(
+        "<p class=\"caption\">Steps where a block's model gave non-finite values or a \
+         covariance that did not factor: the block skipped the step's selection, or the centre \
+         of the action bounds was sent instead of a plan.</p>\n<ul>\n",
+    );
+    for e in with {
+        for f in &e.faults {
+            let _ = writeln!(h, "<li>episode {}: {}</li>", e.index, escape(f));
+        }
+    }
+    h.push_str("</ul>\n</section>\n");
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -407,5 +433,22 @@ mod tests {
     fn block_runs_are_counted() {
         assert_eq!(runs(&[1, 1, 0, 0, 0, 2]), "1×2, 0×3, 2×1");
         assert_eq!(runs(&[]), "none");
+    }
+
+    /// The faults section lists each recorded fault under its episode, and is absent when the
+    /// run met none; a summary without faults writes no `faults` field.
+    #[test]
+    fn faults_are_listed_only_when_there_are_some() {
+        let mut run = crate::report::sample_run();
+        assert!(!report_html(&run, "").contains("id=\"faults\""));
+        let json = serde_json::to_string(&run.summary).expect("serialises");
+        assert!(!json.contains("faults"));
+        run.summary.episodes[3].faults = vec!["step 2: block 1 skipped the step: <NaN>".into()];
+        let html = report_html(&run, "");
+        assert!(html.contains("<li>episode 3: step 2: block 1 skipped the step: &lt;NaN&gt;</li>"));
+        let back: crate::report::Summary =
+            serde_json::from_str(&serde_json::to_string(&run.summary).expect("serialises"))
+                .expect("parses");
+        assert_eq!(back.episodes[3].faults, run.summary.episodes[3].faults);
     }
 }

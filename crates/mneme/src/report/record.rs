@@ -93,6 +93,10 @@ pub struct EpisodeSummary {
     pub blocks_used: Vec<usize>,
     /// What the memory did with this episode's data.
     pub memory_decision: MemoryDecision,
+    /// The numerical faults met in the episode (`step N: block B skipped the step: why`);
+    /// absent when none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<String>,
 }
 
 /// Merge or insert.

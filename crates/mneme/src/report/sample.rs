@@ -271,6 +271,7 @@ fn episode(k: usize, p: &Plan) -> (EpisodeSummary, Vec<StepRecord>) {
             tests,
             reason,
         },
+        faults: Vec::new(),
     };
     (summary, records)
 }

@@ -299,6 +299,7 @@ mod tests {
                             tests: vec![],
                             reason: String::new(),
                         },
+                        faults: Vec::new(),
                     },
                 )
                 .collect(),
