@@ -36,6 +36,7 @@ def test_explores_then_plans_within_bounds():
     second = agent.end_episode()
     assert second["action"] in ("merged", "inserted")
     assert len(second["tests"]) == 1 and second["tests"][0]["block"] == 0
+    assert second["faults"] == []
     assert agent.episode == 2
 
 
