@@ -26,6 +26,24 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, source_name: &str)
     })
 }
 
+/// Parses TOML text into a config `T` and validates it: a syntax or type error as
+/// [`parse_toml`], an out-of-range value as [`Error::InvalidConfig`] naming `source_name` too.
+pub fn parse_config<T: serde::de::DeserializeOwned>(
+    text: &str,
+    source_name: &str,
+    validate: impl FnOnce(&T) -> Result<()>,
+) -> Result<T> {
+    let cfg: T = parse_toml(text, source_name)?;
+    validate(&cfg).map_err(|e| match e {
+        Error::InvalidConfig { field, reason } => Error::InvalidConfig {
+            field,
+            reason: format!("{reason} (in {source_name})"),
+        },
+        other => other,
+    })?;
+    Ok(cfg)
+}
+
 /// Writes `bytes` to `path` atomically: into a sibling temporary file, fsync, rename, fsync the
 /// directory. A crash or error leaves either the old file or the new one, never a half-written one.
 pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {

@@ -66,9 +66,7 @@ impl AgentConfig {
     /// # Ok::<(), mneme::Error>(())
     /// ```
     pub fn from_toml(text: &str, source_name: &str) -> Result<Self> {
-        let cfg: Self = crate::io::parse_toml(text, source_name)?;
-        cfg.validate()?;
-        Ok(cfg)
+        crate::io::parse_config(text, source_name, Self::validate)
     }
 
     /// Checks the exploration and memory settings (the planner's are checked against the

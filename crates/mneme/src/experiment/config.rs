@@ -272,9 +272,7 @@ impl Default for ExperimentConfig {
 impl ExperimentConfig {
     /// Parses TOML (unknown keys are errors naming them) and validates.
     pub fn from_toml(text: &str, source_name: &str) -> Result<Self> {
-        let cfg: Self = crate::io::parse_toml(text, source_name)?;
-        cfg.validate()?;
-        Ok(cfg)
+        crate::io::parse_config(text, source_name, Self::validate)
     }
 
     /// The resolved configuration as TOML (what a run folder keeps to rerun it exactly).

@@ -245,9 +245,7 @@ pub struct ModelConfig {
 impl ModelConfig {
     /// Parses TOML text (`source_name` labels errors) and validates it.
     pub fn from_toml(text: &str, source_name: &str) -> Result<Self> {
-        let cfg: Self = crate::io::parse_toml(text, source_name)?;
-        cfg.validate()?;
-        Ok(cfg)
+        crate::io::parse_config(text, source_name, Self::validate)
     }
 
     /// Validates both parts.
