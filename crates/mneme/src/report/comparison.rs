@@ -1,13 +1,13 @@
 //! Agents compared on the same seeds (`mneme compare`): per agent, the memory's figures of
 //! [`TableRow`] and what the runs' steps add — switch detection pooled over every return (median
-//! and p90), steps driven by a block of another environment, final distances and the time per
-//! control step — as JSON, a Markdown table and a chart.
+//! and p90), steps driven by a block of another environment when the episode's own had one,
+//! final distances and the time per control step — as JSON, a Markdown table and a chart.
 
 use std::fmt::Write as _;
 
 use serde::Serialize;
 
-use super::record::{EpisodeKind, RunData};
+use super::record::{EpisodeKind, MemoryAction, RunData};
 use super::table::{Count, RunFigures, Spread, TableRow};
 
 /// The file `mneme compare` writes the comparison to.
@@ -58,8 +58,10 @@ pub struct AgentFigures {
     pub detection_steps: Option<Quantiles>,
     /// Returns after which that block was never selected for good (not in `detection_steps`).
     pub undetected: usize,
-    /// MPC steps driven by a block whose majority environment is not the episode's (`ok`
-    /// counts those steps), pooled over runs.
+    /// Of the MPC steps of episodes that began with a block of their environment in the
+    /// memory (a block whose majority environment is the episode's, inserted in an earlier
+    /// episode), those driven by a block of another environment (`ok` counts them), pooled over
+    /// runs. First visits, where no block can be right, are left out.
     pub wrong_block_steps: Count,
     /// Final distance to the target of the MPC episodes, metres, pooled over runs.
     pub final_distance_m: Option<Quantiles>,
@@ -105,11 +107,22 @@ impl AgentFigures {
                     .find(|b| b.block == block)
                     .map(|b| b.env.as_str())
             };
+            // The episodes that began with a block of their environment in the memory.
+            let mut existing: Vec<usize> = Vec::new();
+            let mut known = vec![false; s.episodes.len()];
+            for (k, e) in s.episodes.iter().enumerate() {
+                known[k] = existing.iter().any(|&b| env_of(b) == Some(e.env.as_str()));
+                if e.memory_decision.action == MemoryAction::Inserted {
+                    existing.push(e.memory_decision.block);
+                }
+            }
             for step in run.steps.iter().filter(|st| mpc(st.episode)) {
-                wrong = wrong.add(Count {
-                    ok: usize::from(env_of(step.block) != Some(step.env.as_str())),
-                    n: 1,
-                });
+                if known.get(step.episode).copied().unwrap_or(false) {
+                    wrong = wrong.add(Count {
+                        ok: usize::from(env_of(step.block) != Some(step.env.as_str())),
+                        n: 1,
+                    });
+                }
                 step_ms.push(step.plan_ms);
             }
         }
@@ -141,7 +154,8 @@ impl Comparison {
     pub fn markdown(&self) -> String {
         let mut s = String::from(
             "| agent | runs | success of MPC episodes | after two visits | switch detection, \
-             steps: median, p90 (never) | steps driven by a wrong block | blocks | redundant \
+             steps: median, p90 (never) | steps driven by another environment's block (first \
+             visits left out) | blocks | redundant \
              | merges across envs | every block >= 95% pure | final distance, m: median, p90 \
              | control step, ms: median, p90 |\n\
              | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
@@ -186,14 +200,15 @@ impl Comparison {
     }
 
     /// A chart (SVG): per agent, bars of the success of MPC episodes, the success after two
-    /// visits and the share of steps driven by a wrong block, in percent.
+    /// visits and the share of steps driven by another environment's block (as
+    /// [`AgentFigures::wrong_block_steps`]), in percent.
     #[cfg(feature = "report")]
     pub fn chart_svg(&self) -> String {
         use super::style::{FONT_FAMILY, escape, px};
         const BARS: [(&str, &str); 3] = [
             ("success of MPC episodes", "#0072B2"),
             ("after two visits", "#009E73"),
-            ("steps driven by a wrong block", "#D55E00"),
+            ("steps driven by another env's block", "#D55E00"),
         ];
         let (left, row, bar, width) = (170.0, 46.0, 12.0, 360.0);
         let top = 34.0;
@@ -284,14 +299,16 @@ mod tests {
     }
 
     /// The sample run (`report::sample_run`), counted by hand: 7 MPC episodes of 60 steps;
-    /// block 0 (e1's) drives all of episode 3 (e2) and 7 (e3), the first 3 steps of 4 and the
-    /// first step of 5 (both e2); block 1 (e2's) the first 2 steps of 6 (e1): 126 wrong steps.
+    /// episodes 3 (e2) and 7 (e3) are first visits (their blocks are inserted at their end)
+    /// and are left out; of the 5 x 60 steps of the others, block 0 (e1's) drives the first 3
+    /// of episode 4 and the first of 5 (both e2), block 1 (e2's) the first 2 of 6 (e1): 6
+    /// wrong steps of 300 per run.
     #[test]
     fn agent_figures_count_the_sample_run_by_hand() {
         let run = super::super::sample::sample_run();
         let runs = vec![("a".to_string(), run.clone()), ("b".to_string(), run)];
         let f = AgentFigures::new("memory", &runs);
-        assert_eq!(f.wrong_block_steps, Count { ok: 252, n: 840 });
+        assert_eq!(f.wrong_block_steps, Count { ok: 12, n: 600 });
         let d = f.detection_steps.expect("one return per run");
         assert_eq!((d.n, d.median, d.p90, f.undetected), (2, 2.0, 2.0, 0));
         assert_eq!(f.final_distance_m.map(|q| q.n), Some(14));
@@ -304,6 +321,6 @@ mod tests {
         };
         let md = c.markdown();
         assert_eq!(md.lines().count(), 3);
-        assert!(md.contains("| 30.0% (252 of 840) |"), "{md}");
+        assert!(md.contains("| 2.0% (12 of 600) |"), "{md}");
     }
 }
