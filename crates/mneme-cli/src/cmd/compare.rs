@@ -2,15 +2,12 @@
 //! of every seed (one sweep per agent, `DIR/AGENT/seed-N`, resumable like `mneme sweep`), then
 //! `DIR/comparison.json`, `DIR/comparison.md` and the chart `DIR/comparison.svg` (and `.png`).
 
-use std::path::PathBuf;
-
 use anyhow::{Context, Result, ensure};
 use clap::Args;
 use mneme::experiment::AgentKind;
 use mneme::report::{AgentFigures, COMPARISON_JSON, Comparison, load_run, svg_to_png};
 
-use super::run::{Settings, resolve};
-use super::sweep::{Job, parse_seeds, run_jobs};
+use super::sweep::{Job, SweepArgs, parse_seeds, run_jobs};
 
 /// Arguments of `mneme compare`.
 #[derive(Args)]
@@ -19,21 +16,9 @@ pub struct CompareArgs {
     /// latest_model, independent_window, aleatoric_only, epistemic_only, cusum).
     #[arg(long, value_delimiter = ',')]
     agents: Option<Vec<AgentKind>>,
-    /// The seeds: `A..B` (both included) or a list `0,3,7`.
-    #[arg(long)]
-    seeds: String,
-    /// The experiment's settings, the same for every agent and seed (the config's own `agent`
-    /// is replaced by each agent in turn).
+    /// Seeds, settings, output folder and jobs, as for `mneme sweep`.
     #[command(flatten)]
-    settings: Settings,
-    /// The comparison folder (created if missing): `AGENT/seed-N` run folders and the tables.
-    #[arg(long)]
-    out: PathBuf,
-    /// Runs at once. With more than one, runs whose config leaves `mpc.rollout.threads` at 0
-    /// (all cores) get an equal share of the cores each; results never depend on the threads,
-    /// but the time per control step is measured under the load of the other runs.
-    #[arg(long, default_value_t = 1)]
-    jobs: usize,
+    sweep: SweepArgs,
 }
 
 /// Runs `mneme compare`.
@@ -49,31 +34,31 @@ pub fn run(args: CompareArgs) -> Result<()> {
             unique.push(a);
         }
     }
-    let seeds = parse_seeds(&args.seeds)?;
-    ensure!(args.jobs >= 1, "--jobs must be at least 1");
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let seeds = parse_seeds(&args.sweep.seeds)?;
+    ensure!(args.sweep.jobs >= 1, "--jobs must be at least 1");
     // Seed by seed, every agent on each: a comparison cut short holds all agents on the
     // seeds it finished.
     let mut jobs = Vec::new();
     for &seed in &seeds {
         for &agent in &unique {
-            let mut config = resolve(&args.settings, Some(seed))?;
+            let mut config = args.sweep.config(seed)?;
             config.agent_kind = agent;
-            if args.jobs > 1 && config.mpc.rollout.threads == 0 {
-                config.mpc.rollout.threads = (cores / args.jobs).max(1);
-            }
             jobs.push(Job {
                 label: format!("{} seed {seed}", agent.name()),
                 config,
-                dir: args.out.join(agent.name()).join(format!("seed-{seed}")),
+                dir: args
+                    .sweep
+                    .out
+                    .join(agent.name())
+                    .join(format!("seed-{seed}")),
             });
         }
     }
     for agent in &unique {
-        let dir = args.out.join(agent.name());
+        let dir = args.sweep.out.join(agent.name());
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    run_jobs(&jobs, args.jobs)?;
+    run_jobs(&jobs, args.sweep.jobs)?;
     let mut figures = Vec::new();
     for &agent in &unique {
         let runs = jobs
@@ -89,13 +74,13 @@ pub fn run(args: CompareArgs) -> Result<()> {
     }
     let comparison = Comparison {
         seeds,
-        jobs: args.jobs,
+        jobs: args.sweep.jobs,
         agents: figures,
     };
     let markdown = comparison.markdown();
     let svg = comparison.chart_svg();
     let write = |name: &str, bytes: &[u8]| -> Result<()> {
-        let path = args.out.join(name);
+        let path = args.sweep.out.join(name);
         mneme::io::atomic_write(&path, bytes).with_context(|| format!("writing {}", path.display()))
     };
     write(
@@ -108,7 +93,7 @@ pub fn run(args: CompareArgs) -> Result<()> {
     outln!("{markdown}")?;
     outln!(
         "comparison: {} ({}, comparison.md, comparison.svg, comparison.png)",
-        args.out.display(),
+        args.sweep.out.display(),
         COMPARISON_JSON
     )?;
     Ok(())

@@ -21,21 +21,37 @@ use mneme::report::load_run;
 
 use super::run::{Settings, resolve, run_in_work_folder, start_work_folder, work_folder};
 
-/// Arguments of `mneme sweep`.
+/// Arguments of `mneme sweep` (and of `mneme compare`, which adds the agents).
 #[derive(Args)]
 pub struct SweepArgs {
     /// The seeds: `A..B` (A to B, both included: `0..9` is ten seeds) or a list `0,3,7`.
     #[arg(long)]
-    seeds: String,
-    /// The experiment's settings, the same for every seed.
+    pub(crate) seeds: String,
+    /// The experiment's settings, the same for every seed (`mneme compare` replaces the
+    /// config's `agent` by each agent in turn).
     #[command(flatten)]
-    settings: Settings,
-    /// The sweep folder (created if missing); one `seed-N` folder per seed.
+    pub(crate) settings: Settings,
+    /// The output folder (created if missing): a `seed-N` run folder per seed (`mneme compare`:
+    /// `AGENT/seed-N`, and the tables).
     #[arg(long)]
-    out: PathBuf,
-    /// Runs at once (each run plans on all cores too; more jobs help when the cores are many).
+    pub(crate) out: PathBuf,
+    /// Runs at once. Each run plans on all cores; with more than one job, runs whose config
+    /// leaves `mpc.rollout.threads` at 0 get an equal share of the cores each (results never
+    /// depend on the threads; the time per control step is measured under the other runs' load).
     #[arg(long, default_value_t = 1)]
-    jobs: usize,
+    pub(crate) jobs: usize,
+}
+
+impl SweepArgs {
+    /// The config of `seed` as these arguments make it, with its share of the cores.
+    pub(crate) fn config(&self, seed: u64) -> Result<ExperimentConfig> {
+        let mut config = resolve(&self.settings, Some(seed))?;
+        if self.jobs > 1 && config.mpc.rollout.threads == 0 {
+            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+            config.mpc.rollout.threads = (cores / self.jobs).max(1);
+        }
+        Ok(config)
+    }
 }
 
 /// The seeds `spec` names, in order, without repeats.
@@ -188,7 +204,7 @@ pub fn run(args: SweepArgs) -> Result<()> {
         .map(|&seed| {
             Ok(Job {
                 label: format!("seed {seed}"),
-                config: resolve(&args.settings, Some(seed))?,
+                config: args.config(seed)?,
                 dir: args.out.join(format!("seed-{seed}")),
             })
         })
