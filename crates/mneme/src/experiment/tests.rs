@@ -130,7 +130,8 @@ fn a_run_folder_is_never_overwritten() -> Result<()> {
 }
 
 /// The known-environment baseline keeps exactly one pure block per environment met, whatever
-/// the tests say, and still records every test.
+/// the tests say (so it is at least as pure as the method on the same episodes), and still
+/// records every test.
 #[test]
 fn known_environment_baseline_keeps_one_block_per_environment() -> Result<()> {
     let mut config = tiny_config(4);
@@ -157,6 +158,23 @@ fn known_environment_baseline_keeps_one_block_per_environment() -> Result<()> {
             .iter()
             .all(|e| !e.memory_decision.tests.is_empty())
     );
+    let method = run(
+        &ExperimentConfig {
+            merge_by: MergeBy::Test,
+            ..config
+        },
+        &mut |_| {},
+    )?;
+    let min_purity = |o: &RunOutput| {
+        o.record
+            .summary
+            .memory
+            .block_envs
+            .iter()
+            .map(|b| b.purity)
+            .fold(1.0, f64::min)
+    };
+    assert!(min_purity(&out) >= min_purity(&method));
     Ok(())
 }
 
