@@ -104,6 +104,15 @@ impl Error {
         }
     }
 
+    /// Whether this is a numerical fault of a model (a non-finite value, a matrix that does
+    /// not factor): what the agent survives by skipping a block or sending a fallback action.
+    pub fn is_numerical(&self) -> bool {
+        matches!(
+            self,
+            Self::NonFinite { .. } | Self::NotPositiveDefinite { .. }
+        )
+    }
+
     /// Shorthand for [`Error::NonFinite`].
     pub fn non_finite(what: impl Into<String>) -> Self {
         Self::NonFinite { what: what.into() }

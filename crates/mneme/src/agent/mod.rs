@@ -74,6 +74,12 @@ struct EpisodeState {
     faults: Vec<String>,
 }
 
+/// Logs a numerical fault as a warning and keeps it with the episode's `faults`.
+fn record_fault(faults: &mut Vec<String>, fault: String) {
+    tracing::warn!("{fault}");
+    faults.push(fault);
+}
+
 /// The agent: a memory of world models, the per-step selector and the MPC planner, driven from
 /// outside by [`Agent::act`], [`Agent::observe`] and [`Agent::end_episode`].
 ///
@@ -331,15 +337,16 @@ impl Agent {
             Ok(u) => u,
             // A model whose predictions are not finite here: the centre of the action bounds
             // is sent, the planner's warm start is dropped, and the fault is recorded.
-            Err(e @ (Error::NonFinite { .. } | Error::NotPositiveDefinite { .. })) => {
-                let fault = format!(
-                    "step {}: planning over {} failed ({e}); the centre of the action bounds \
+            Err(e) if e.is_numerical() => {
+                record_fault(
+                    &mut cur.faults,
+                    format!(
+                        "step {}: planning over {} failed ({e}); the centre of the action bounds \
                      was sent",
-                    cur.acted + 1,
-                    block.map_or("new dynamics".to_string(), |b| format!("block {b}"))
+                        cur.acted + 1,
+                        block.map_or("new dynamics".to_string(), |b| format!("block {b}"))
+                    ),
                 );
-                tracing::warn!("{fault}");
-                cur.faults.push(fault);
                 mpc.reset();
                 spec.action_low
                     .iter()
@@ -381,9 +388,8 @@ impl Agent {
                 match score {
                     Ok(ll) => cur.scores[id] = Some(ll),
                     Err(fault) => {
-                        let fault = format!("step {}: {fault}", cur.targets.len() / p + 1);
-                        tracing::warn!("{fault}");
-                        cur.faults.push(fault);
+                        let step = cur.targets.len() / p + 1;
+                        record_fault(&mut cur.faults, format!("step {step}: {fault}"));
                     }
                 }
             }

@@ -1,12 +1,17 @@
 //! The state a run needs to continue after it was killed: written after every episode's memory
 //! update, so that a resumed run ends with the same record as one never interrupted.
 //!
-//! A checkpoint folder holds `state.json` (the episodes' records so far, the random streams'
-//! positions, the baselines' bookkeeping) and `memory/`. It is replaced whole: the new one is
-//! written beside it (`NAME.tmp`) and swapped in by renames, the old one kept as `NAME.old`
-//! until the swap is done, so a kill at any point leaves one complete checkpoint to resume from.
+//! A checkpoint folder holds `state.json` (the number of finished episodes, the random
+//! streams' positions, the baselines' bookkeeping) and `memory/`. It is replaced whole: the new
+//! one is written beside it (`NAME.tmp`) and swapped in by renames, the old one kept as
+//! `NAME.old` until the swap is done, so a kill at any point leaves one complete checkpoint to
+//! resume from. The episodes' records are appended, one JSON line each, to `NAME.episodes.jsonl`
+//! beside it (before the swap), so a checkpoint costs one episode's record, not the whole run's:
+//! lines past the checkpoint's count (a kill between the append and the swap) are dropped when
+//! it is loaded.
 
 use std::fs;
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use rand_chacha::ChaCha8Rng;
@@ -61,8 +66,8 @@ pub(crate) struct RunState {
     pub only_block: Option<usize>,
     /// The known-environment baseline's block of each environment.
     pub env_blocks: Vec<(Variant, usize)>,
-    /// The finished episodes' records.
-    pub logs: Vec<EpisodeRecord>,
+    /// Episodes finished (lines of the episodes' file that belong to this checkpoint).
+    pub episodes: usize,
 }
 
 fn sibling(dir: &Path, suffix: &str) -> PathBuf {
@@ -80,8 +85,28 @@ fn remove(dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Replaces the checkpoint in `dir` by `state` and `memory`.
-pub(crate) fn save(dir: &Path, state: &RunState, memory: &Memory) -> Result<()> {
+/// Appends `record`, the record of the episode `state` counts last, to the episodes' file and
+/// replaces the checkpoint in `dir` by `state` and `memory`.
+pub(crate) fn save(
+    dir: &Path,
+    state: &RunState,
+    memory: &Memory,
+    record: &EpisodeRecord,
+) -> Result<()> {
+    let episodes = sibling(dir, "episodes.jsonl");
+    let mut line = serde_json::to_vec(record).map_err(|e| Error::Corrupt {
+        path: episodes.clone(),
+        reason: e.to_string(),
+    })?;
+    line.push(b'\n');
+    let mut file = fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&episodes)
+        .map_err(|e| Error::io(&episodes, e))?;
+    file.write_all(&line)
+        .and_then(|()| file.sync_data())
+        .map_err(|e| Error::io(&episodes, e))?;
     let (tmp, old) = (sibling(dir, "tmp"), sibling(dir, "old"));
     remove(&tmp)?;
     fs::create_dir_all(&tmp).map_err(|e| Error::io(&tmp, e))?;
@@ -100,9 +125,13 @@ pub(crate) fn save(dir: &Path, state: &RunState, memory: &Memory) -> Result<()> 
     remove(&old)
 }
 
-/// The checkpoint in `dir` (or the one a kill during a swap left as `NAME.old`), `None` when
-/// there is none yet.
-pub(crate) fn load(dir: &Path, seed: u64) -> Result<Option<(RunState, Memory)>> {
+/// The checkpoint in `dir` (or the one a kill during a swap left as `NAME.old`) with the
+/// records of its episodes, `None` when there is none yet. The episodes' file is cut back to
+/// those records.
+pub(crate) fn load(
+    dir: &Path,
+    seed: u64,
+) -> Result<Option<(RunState, Memory, Vec<EpisodeRecord>)>> {
     let old = sibling(dir, "old");
     let from = if dir.join(STATE_FILE).is_file() {
         dir.to_path_buf()
@@ -128,5 +157,30 @@ pub(crate) fn load(dir: &Path, seed: u64) -> Result<Option<(RunState, Memory)>> 
         ));
     }
     let memory = Memory::load(&from.join(MEMORY_DIR))?;
-    Ok(Some((state, memory)))
+    let path = sibling(dir, "episodes.jsonl");
+    let text = fs::read(&path).map_err(|e| Error::io(&path, e))?;
+    let lines: Vec<&[u8]> = text.split(|&b| b == b'\n').take(state.episodes).collect();
+    if lines.len() < state.episodes {
+        return Err(Error::Corrupt {
+            path,
+            reason: format!(
+                "{} episode records, the checkpoint counts {}",
+                lines.len(),
+                state.episodes
+            ),
+        });
+    }
+    let logs = lines
+        .iter()
+        .map(|l| serde_json::from_slice(l))
+        .collect::<std::result::Result<Vec<EpisodeRecord>, _>>()
+        .map_err(|e| Error::Corrupt {
+            path: path.clone(),
+            reason: e.to_string(),
+        })?;
+    let kept: usize = lines.iter().map(|l| l.len() + 1).sum();
+    if kept < text.len() {
+        atomic_write(&path, &text[..kept])?;
+    }
+    Ok(Some((state, memory, logs)))
 }

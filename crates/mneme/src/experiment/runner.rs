@@ -71,7 +71,7 @@ pub fn run_checkpointed(
         None => None,
     };
     let (mut agent, state) = match resumed {
-        Some((state, memory)) => (
+        Some((state, memory, logs)) => (
             Agent::with_memory(
                 agent_config,
                 &spec,
@@ -79,7 +79,7 @@ pub fn run_checkpointed(
                 task.clone(),
                 memory,
             )?,
-            Some(state),
+            Some((state, logs)),
         ),
         None => (
             Agent::new(agent_config, &spec, probe.input_transform(), task.clone())?,
@@ -101,7 +101,7 @@ pub fn run_checkpointed(
     let mut logs: Vec<EpisodeRecord> = Vec::with_capacity(schedule.len());
     // The block of each environment, for the known-environment baseline only.
     let mut env_blocks: Vec<(Variant, usize)> = Vec::new();
-    if let Some(state) = state {
+    if let Some((state, done)) = state {
         let s = &state.streams;
         Streams::seek(&mut env_rng, &s.env)?;
         Streams::seek(&mut task_rng, &s.task)?;
@@ -113,7 +113,7 @@ pub fn run_checkpointed(
         }
         only_block = state.only_block;
         env_blocks = state.env_blocks;
-        logs = state.logs;
+        logs = done;
         if logs.len() > schedule.len() {
             return Err(crate::Error::config(
                 "checkpoint",
@@ -228,7 +228,7 @@ pub fn run_checkpointed(
                 decision.block
             ),
         });
-        logs.push(EpisodeRecord {
+        let record = EpisodeRecord {
             env: variant.to_string(),
             kind,
             target: goal,
@@ -237,7 +237,7 @@ pub fn run_checkpointed(
             final_distance_m,
             decision,
             faults,
-        });
+        };
         if let Some(dir) = checkpoint {
             let [plan, explore] = agent.streams_mut();
             let streams = Streams {
@@ -252,10 +252,11 @@ pub fn run_checkpointed(
                 streams,
                 only_block,
                 env_blocks: env_blocks.clone(),
-                logs: logs.clone(),
+                episodes: logs.len() + 1,
             };
-            checkpoint::save(dir, &state, agent.memory())?;
+            checkpoint::save(dir, &state, agent.memory(), &record)?;
         }
+        logs.push(record);
     }
     // How calibrated the models are on later episodes of each environment (the report's
     // reliability diagrams): the first CALIBRATION_FIT_EPISODES of each, fitted as the memory

@@ -78,7 +78,7 @@ impl Cusum {
         crate::error::check_len("CUSUM block log-densities", self.stats.len() - 1, lls.len())?;
         let fresh = match self.score_fresh(x, y) {
             Ok(ll) => Some(ll),
-            Err(Error::NonFinite { .. } | Error::NotPositiveDefinite { .. }) => None,
+            Err(e) if e.is_numerical() => None,
             Err(e) => return Err(e),
         };
         let density = |h: usize| if h < lls.len() { lls[h] } else { fresh };

@@ -179,7 +179,7 @@ impl Selector {
                     };
                     match step(lane) {
                         Ok(ll) => Ok(Ok(ll)),
-                        Err(e @ (Error::NonFinite { .. } | Error::NotPositiveDefinite { .. })) => {
+                        Err(e) if e.is_numerical() => {
                             Ok(Err(format!("block {} skipped the step: {e}", lane.id)))
                         }
                         Err(e) => Err(e),

@@ -255,13 +255,10 @@ impl WindowScorer {
         };
         if self.form == WindowLikelihood::Joint {
             let w = self.columns(&g, &entry.noise_factor);
-            if let Err(e) = self.update(&w, 1.0) {
+            if let Err(e) = self.add(w, &entry.z) {
                 // The update may have clobbered the factor: restore the window as it was.
                 self.rebuild(posterior)?;
                 return Err(e);
-            }
-            for (bi, wz) in self.b.iter_mut().zip(times(&w, &entry.z, p)) {
-                *bi += wz;
             }
         }
         self.log_det += entry.log_det;
@@ -285,17 +282,26 @@ impl WindowScorer {
             for (j, r) in row.iter_mut().enumerate() {
                 *r = g[j * dp + k];
             }
-            for (j, v) in forward(l, &row, p).into_iter().enumerate() {
-                w[(k, j)] = v;
+            forward_in_place(l, &mut row, p);
+            for (j, v) in row.iter().enumerate() {
+                w[(k, j)] = *v;
             }
         }
         w
     }
 
-    /// Lambda's factor after Lambda + sign W W^T.
+    /// A transition's W_t and z_t into Lambda and b (b first: the update consumes W).
     #[inline(always)]
-    fn update(&mut self, w: &Mat<f64>, sign: f64) -> Result<()> {
-        let mut w = w.clone();
+    fn add(&mut self, w: Mat<f64>, z: &[f64]) -> Result<()> {
+        for (bi, wz) in self.b.iter_mut().zip(times(&w, z, self.p)) {
+            *bi += wz;
+        }
+        self.update(w, 1.0)
+    }
+
+    /// Lambda's factor after Lambda + sign W W^T (W is consumed by the update).
+    #[inline(always)]
+    fn update(&mut self, mut w: Mat<f64>, sign: f64) -> Result<()> {
         let mut alpha = Col::<f64>::full(w.ncols(), sign);
         rank_r_update_clobber(self.factor.as_mut(), w.as_mut(), alpha.as_diagonal_mut()).map_err(
             |_| Error::NotPositiveDefinite {
@@ -320,7 +326,7 @@ impl WindowScorer {
         for (bi, wz) in self.b.iter_mut().zip(times(&w, &old.z, self.p)) {
             *bi -= wz;
         }
-        if self.update(&w, -1.0).is_err() {
+        if self.update(w, -1.0).is_err() {
             self.rebuild(posterior)?;
         }
         Ok(())
@@ -329,17 +335,20 @@ impl WindowScorer {
     /// Lambda, b and the sums afresh from the window's transitions.
     fn rebuild(&mut self, posterior: &Posterior) -> Result<()> {
         self.reset_sums();
-        let entries: Vec<Entry> = self.entries.iter().cloned().collect();
+        let entries = std::mem::take(&mut self.entries);
+        let mut added = Ok(());
         for e in &entries {
-            let w = self.columns(&posterior.whitened_columns(&e.phi)?, &e.noise_factor);
-            self.update(&w, 1.0)?;
-            for (bi, wz) in self.b.iter_mut().zip(times(&w, &e.z, self.p)) {
-                *bi += wz;
+            added = posterior
+                .whitened_columns(&e.phi)
+                .and_then(|g| self.add(self.columns(&g, &e.noise_factor), &e.z));
+            if added.is_err() {
+                break;
             }
             self.log_det += e.log_det;
             self.quad += e.quad;
         }
-        Ok(())
+        self.entries = entries;
+        added
     }
 
     /// Joint log-likelihood of the window in original units (0 for an empty window).
@@ -390,12 +399,18 @@ fn small_cholesky(c: &[f64], p: usize) -> Result<Vec<f64>> {
 /// L^-1 v for a p x p row-major lower-triangular L.
 #[inline(always)]
 fn forward(l: &[f64], v: &[f64], p: usize) -> Vec<f64> {
-    let mut out = vec![0.0; p];
-    for j in 0..p {
-        let known: f64 = (0..j).map(|k| l[j * p + k] * out[k]).sum();
-        out[j] = (v[j] - known) / l[j * p + j];
-    }
+    let mut out = v.to_vec();
+    forward_in_place(l, &mut out, p);
     out
+}
+
+/// v <- L^-1 v for a p x p row-major lower-triangular L.
+#[inline(always)]
+fn forward_in_place(l: &[f64], v: &mut [f64], p: usize) {
+    for j in 0..p {
+        let known: f64 = (0..j).map(|k| l[j * p + k] * v[k]).sum();
+        v[j] = (v[j] - known) / l[j * p + j];
+    }
 }
 
 /// log det of L L^T for a p x p row-major lower-triangular L.
