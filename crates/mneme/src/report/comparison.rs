@@ -100,13 +100,7 @@ impl AgentFigures {
                     .filter(|e| e.kind == EpisodeKind::Mpc)
                     .map(|e| e.final_distance_m),
             );
-            let env_of = |block: usize| {
-                s.memory
-                    .block_envs
-                    .iter()
-                    .find(|b| b.block == block)
-                    .map(|b| b.env.as_str())
-            };
+            let env_of = |block: usize| s.memory.env_of(block);
             // The episodes that began with a block of their environment in the memory.
             let mut existing: Vec<usize> = Vec::new();
             let mut known = vec![false; s.episodes.len()];

@@ -151,6 +151,16 @@ pub struct MemorySummary {
     pub block_envs: Vec<BlockEnv>,
 }
 
+impl MemorySummary {
+    /// The majority environment of block `block`'s data (`None` for an id without a block).
+    pub fn env_of(&self, block: usize) -> Option<&str> {
+        self.block_envs
+            .iter()
+            .find(|b| b.block == block)
+            .map(|b| b.env.as_str())
+    }
+}
+
 /// Which environment a block's data came from.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BlockEnv {

@@ -70,14 +70,7 @@ pub struct RunFigures {
 impl RunFigures {
     /// The figures of the run whose summary is `summary`, labelled `run`.
     pub fn of(run: impl Into<String>, summary: &Summary) -> Self {
-        let env_of = |block: usize| {
-            summary
-                .memory
-                .block_envs
-                .iter()
-                .find(|b| b.block == block)
-                .map(|b| b.env.as_str())
-        };
+        let env_of = |block: usize| summary.memory.env_of(block);
         let (mut cross_merges, mut false_inserts) = (0, 0);
         let mut existing: Vec<usize> = Vec::new();
         let mut visits: BTreeMap<&str, usize> = BTreeMap::new();
