@@ -215,7 +215,10 @@ pub fn summarise(info: RunInfo, logs: Vec<EpisodeRecord>, runtime_s: f64) -> Run
         summary,
         state_names: info.state_names,
         steps,
-        timing: Some(RunTiming { runtime_s }),
+        timing: Some(RunTiming {
+            runtime_s,
+            episodes: Vec::new(),
+        }),
         calibration: None,
     }
 }

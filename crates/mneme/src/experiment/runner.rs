@@ -14,7 +14,7 @@ use crate::env::arm::reach::ReachingTask;
 use crate::env::arm::{Arm3, ArmConfig, Variant};
 use crate::env::{Env, Task};
 use crate::memory::Memory;
-use crate::report::{EpisodeKind, RunData, StepRecord};
+use crate::report::{EpisodeKind, EpisodeTiming, RunData, StepRecord, resident_mib};
 
 /// Episodes of each environment the run's calibration study fits on (the default of
 /// `mneme calibrate --fit-episodes`): three, as a block of the default schedule holds after
@@ -125,7 +125,9 @@ pub fn run_checkpointed(
             ));
         }
     }
+    let mut timings = Vec::new();
     for (episode, &variant) in schedule.iter().enumerate().skip(logs.len()) {
+        let episode_clock = Instant::now();
         let mut env = arm_for(variant)?;
         let goal = task.sample_goal(&mut task_rng);
         let mut state = env.reset(&mut env_rng);
@@ -203,6 +205,7 @@ pub fn run_checkpointed(
             }
         }
         let faults = agent.faults().to_vec();
+        let update_clock = Instant::now();
         let decision = match config.agent_kind {
             AgentKind::SingleModel => agent.end_episode_known(only_block)?,
             AgentKind::LatestModel => agent.end_episode_replacing(only_block)?,
@@ -212,6 +215,7 @@ pub fn run_checkpointed(
             }
             _ => agent.end_episode()?,
         };
+        let update_s = update_clock.elapsed().as_secs_f64();
         only_block.get_or_insert(decision.block);
         if !env_blocks.iter().any(|(v, _)| *v == variant) {
             env_blocks.push((variant, decision.block));
@@ -257,6 +261,12 @@ pub fn run_checkpointed(
             checkpoint::save(dir, &state, agent.memory(), &record)?;
         }
         logs.push(record);
+        timings.push(EpisodeTiming {
+            episode,
+            episode_s: episode_clock.elapsed().as_secs_f64(),
+            update_s,
+            rss_mib: resident_mib(),
+        });
     }
     // How calibrated the models are on later episodes of each environment (the report's
     // reliability diagrams): the first CALIBRATION_FIT_EPISODES of each, fitted as the memory
@@ -278,6 +288,9 @@ pub fn run_checkpointed(
         merge_test: config.memory.merge_test,
     };
     let mut record = summarise(info, logs, started.elapsed().as_secs_f64());
+    if let Some(timing) = record.timing.as_mut() {
+        timing.episodes = timings;
+    }
     record.calibration = Some(calibration);
     Ok(RunOutput { record, memory })
 }

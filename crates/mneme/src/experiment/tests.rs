@@ -46,6 +46,17 @@ fn same_seed_gives_the_same_run() -> Result<()> {
     // planning time) are the only ones allowed to differ.
     let json = |o: &RunOutput| serde_json::to_string(&o.record.summary).unwrap_or_default();
     assert_eq!(json(&a), json(&b));
+    // timing.json times every episode: the update is part of the episode.
+    let timing = a.record.timing.as_ref().expect("the runner times the run");
+    let indices: Vec<usize> = timing.episodes.iter().map(|t| t.episode).collect();
+    assert_eq!(indices, [0, 1, 2]);
+    for t in &timing.episodes {
+        assert!(t.update_s > 0.0 && t.update_s <= t.episode_s, "{t:?}");
+        assert!(t.episode_s <= timing.runtime_s, "{t:?}");
+        if cfg!(target_os = "linux") {
+            assert!(t.rss_mib.is_some_and(|m| m > 1.0), "{t:?}");
+        }
+    }
     for out in [&mut a, &mut b] {
         out.record.timing = None;
         for s in &mut out.record.steps {

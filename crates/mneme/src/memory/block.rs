@@ -53,6 +53,13 @@ pub struct MemoryConfig {
     /// seeds 0-9 of the default experiment (docs/EXPERIMENTS.md, "The held-out tolerance and
     /// the start check").
     pub held_out_start_rows: usize,
+    /// Most episodes a merged block's feature network is retrained on (>= 1; default 20, the
+    /// paper's whole schedule, so its runs retrain on everything). A block with more episodes
+    /// retrains its network on this many spread evenly over its history, the newest always
+    /// among them, then fits its Bayesian last layer exactly on all its transitions: the
+    /// training cost of a merge stops growing with the block's data (a fit of 29 000 rows took
+    /// 35 times as long as one of 300 here; docs/EXPERIMENTS.md, "Long runs").
+    pub refit_episodes: usize,
     /// Architecture and training of candidates and of merged blocks' retraining.
     pub model: ModelConfig,
 }
@@ -84,6 +91,7 @@ impl Default for MemoryConfig {
             held_out_dof: None,
             held_out_tolerance: 125.0,
             held_out_start_rows: 5,
+            refit_episodes: 20,
             model: ModelConfig::default(),
         }
     }
@@ -117,6 +125,12 @@ impl MemoryConfig {
             return Err(Error::config(
                 "memory.held_out_tolerance",
                 format!("must be finite and >= 0 (nats per transition), got {tol}"),
+            ));
+        }
+        if self.refit_episodes == 0 {
+            return Err(Error::config(
+                "memory.refit_episodes",
+                "must be at least 1 (episodes a merged block's network is retrained on)",
             ));
         }
         let t = self.p_value_threshold;
@@ -328,6 +342,44 @@ impl Memory {
             .or(report.history.last().map(|e| e.train_loss))
             .unwrap_or(f64::NAN);
         Ok((model, loss, cross))
+    }
+
+    /// [`Memory::train`] for a merged block (`episodes`: the lengths of its episodes, in order):
+    /// with more than `refit_episodes` episodes, the network is trained on that many of them
+    /// ([`refit_subset`]) and the Bayesian last layer then fitted on all of `data`, at the
+    /// subset's calibration scale.
+    fn train_merged(
+        &self,
+        data: &Dataset,
+        episodes: &[usize],
+        seed: u64,
+    ) -> Result<(WorldModel, f64)> {
+        let kept = refit_subset(episodes.len(), self.config.refit_episodes);
+        if kept.len() == episodes.len() {
+            let (model, loss, _) = self.train(data, episodes, seed)?;
+            return Ok((model, loss));
+        }
+        let starts: Vec<usize> = episodes
+            .iter()
+            .scan(0, |row, &n| {
+                let start = *row;
+                *row += n;
+                Some(start)
+            })
+            .collect();
+        let parts = kept
+            .iter()
+            .map(|&e| data.slice_rows(starts[e]..starts[e] + episodes[e]))
+            .collect::<Result<Vec<_>>>()?;
+        let subset = Dataset::concat(&parts.iter().collect::<Vec<_>>())?
+            .ok_or_else(|| Error::config("memory", "nothing to retrain on"))?;
+        let lengths: Vec<usize> = kept.iter().map(|&e| episodes[e]).collect();
+        let (fitted, loss, _) = self.train(&subset, &lengths, seed)?;
+        let kappa = fitted.calibration_scale();
+        let mut model =
+            WorldModel::from_network(fitted.network().clone(), data, &self.config.model.blr)?;
+        model.set_calibration_scale(kappa)?;
+        Ok((model, loss))
     }
 
     /// Trains a model on `data` (one episode) and inserts it as a new block; returns its id.
@@ -550,7 +602,7 @@ impl Memory {
                     transitions: data.rows(),
                 });
                 let episodes: Vec<usize> = history.iter().map(|e| e.transitions).collect();
-                let (model, loss, _) = self.train(&merged, &episodes, seed)?;
+                let (model, loss) = self.train_merged(&merged, &episodes, seed)?;
                 let block = &mut self.blocks[index];
                 block.history = history;
                 block.model = model;
@@ -596,4 +648,20 @@ impl Memory {
             }
         }
     }
+}
+
+/// The episodes (0-based, ascending) of a block of `episodes` that its network is retrained
+/// on, at most `limit` (>= 1) of them: all when they fit, otherwise `limit` spread evenly from
+/// the first to the newest (`limit` 1: the newest alone).
+pub(crate) fn refit_subset(episodes: usize, limit: usize) -> Vec<usize> {
+    if episodes <= limit {
+        return (0..episodes).collect();
+    }
+    if limit == 1 {
+        return vec![episodes - 1];
+    }
+    // Rounded positions i (n - 1) / (limit - 1): distinct, since the step exceeds 1.
+    (0..limit)
+        .map(|i| (i * (episodes - 1) + (limit - 1) / 2) / (limit - 1))
+        .collect()
 }

@@ -951,3 +951,64 @@ fn an_untestable_block_fails_with_its_fault_and_ranks_last() -> Result<()> {
     assert_eq!(back.fault, bad.fault);
     Ok(())
 }
+
+#[test]
+fn refit_subsets_spread_from_the_first_to_the_newest_episode() {
+    assert_eq!(super::block::refit_subset(3, 5), vec![0, 1, 2]);
+    assert_eq!(super::block::refit_subset(7, 1), vec![6]);
+    assert_eq!(super::block::refit_subset(5, 2), vec![0, 4]);
+    assert_eq!(super::block::refit_subset(10, 4), vec![0, 3, 6, 9]);
+    for n in 1..60 {
+        for limit in 1..12 {
+            let kept = super::block::refit_subset(n, limit);
+            assert_eq!(kept.len(), n.min(limit), "{n} episodes, limit {limit}");
+            assert!(kept.windows(2).all(|w| w[0] < w[1]), "{kept:?}");
+            assert_eq!(kept.last(), Some(&(n - 1)), "the newest is kept");
+            if limit > 1 {
+                assert_eq!(kept[0], 0, "the first is kept");
+            }
+        }
+    }
+}
+
+#[test]
+fn a_block_past_the_refit_limit_trains_on_its_subset_and_fits_the_last_layer_on_all() -> Result<()>
+{
+    let mut memory = Memory::new(MemoryConfig {
+        refit_episodes: 2,
+        ..small_config()
+    })?;
+    let episodes: Vec<Dataset> = (0..3).map(|e| flip_data(1.0, 80, 20 + e)).collect();
+    let id = memory.insert(episodes[0].clone(), 0, 7)?;
+    memory.end_episode_known(episodes[1].clone(), 1, 8, Some(id))?;
+    memory.end_episode_known(episodes[2].clone(), 2, 9, Some(id))?;
+    let block = memory.block(id).ok_or(Error::NoBlock { id })?;
+    assert_eq!(block.data.rows(), 240, "the block keeps every transition");
+    // The network: trained as the memory trains, on the first and the newest episode only.
+    let mut config = memory.config().model.clone();
+    config.train.seed = 9;
+    let subset = Dataset::concat(&[&episodes[0], &episodes[2]])?.expect("two episodes");
+    let (expected, _, _) = WorldModel::fit_calibrated(&config, &subset, &[80, 80])?;
+    // The last layer: the exact posterior on all 240 transitions with that network.
+    let expected = WorldModel::from_network(expected.network().clone(), &block.data, &config.blr)?;
+    let probe = flip_data(1.0, 20, 99);
+    let (got, want) = (
+        block.model.predict(probe.inputs())?,
+        expected.predict(probe.inputs())?,
+    );
+    assert_eq!(got.mean, want.mean);
+    assert_eq!(got.epistemic, want.epistemic);
+    // And not the posterior of the subset alone: its epistemic variance is larger.
+    let on_subset = WorldModel::from_network(expected.network().clone(), &subset, &config.blr)?;
+    let narrower = on_subset.predict(probe.inputs())?.epistemic;
+    assert!(
+        // The first output's variance, element (0, 0) of each row's 2 x 2 covariance.
+        got.epistemic
+            .iter()
+            .step_by(4)
+            .zip(narrower.iter().step_by(4))
+            .all(|(a, b)| a < b),
+        "the posterior on all the data is tighter than on the subset"
+    );
+    Ok(())
+}

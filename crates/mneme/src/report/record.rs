@@ -49,6 +49,36 @@ pub struct RunTiming {
     /// Wall-clock time of the whole run in seconds.
     #[serde(deserialize_with = "crate::io::f64_or_nan")]
     pub runtime_s: f64,
+    /// The episodes this process ran, in order (a resumed run lists only those after the
+    /// resume; absent when none was recorded).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub episodes: Vec<EpisodeTiming>,
+}
+
+/// How long one episode took and the process's memory after it (`timing.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeTiming {
+    /// 0-based episode index.
+    pub episode: usize,
+    /// Wall-clock seconds of the whole episode: control, the memory update, the checkpoint.
+    #[serde(deserialize_with = "crate::io::f64_or_nan")]
+    pub episode_s: f64,
+    /// Wall-clock seconds of the end-of-episode memory update (training, tests, merge).
+    #[serde(deserialize_with = "crate::io::f64_or_nan")]
+    pub update_s: f64,
+    /// Resident memory of the process after the episode, MiB (`VmRSS` of `/proc/self/status`;
+    /// absent where the system has no such file).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rss_mib: Option<f64>,
+}
+
+/// The resident memory of this process in MiB, from `/proc/self/status` (Linux); `None`
+/// where that file or its `VmRSS` line is missing.
+pub fn resident_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
 }
 
 /// What kind of control an episode used.

@@ -89,7 +89,10 @@ pub fn sample_run() -> RunData {
             .map(String::from)
             .to_vec(),
         steps,
-        timing: Some(RunTiming { runtime_s: 12.5 }),
+        timing: Some(RunTiming {
+            runtime_s: 12.5,
+            episodes: Vec::new(),
+        }),
         calibration: None,
     }
 }
