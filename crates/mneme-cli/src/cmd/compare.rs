@@ -13,7 +13,8 @@ use super::sweep::{Job, SweepArgs, parse_seeds, run_jobs};
 #[derive(Args)]
 pub struct CompareArgs {
     /// The agents, comma-separated (default: all: memory, oracle_dynamics, single_model,
-    /// latest_model, independent_window, aleatoric_only, epistemic_only, cusum).
+    /// latest_model, independent_window, aleatoric_only, epistemic_only, cusum,
+    /// ensemble_memory).
     #[arg(long, value_delimiter = ',')]
     agents: Option<Vec<AgentKind>>,
     /// Seeds, settings, output folder and jobs, as for `mneme sweep`.

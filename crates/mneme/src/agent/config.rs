@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::ExplorationConfig;
-use crate::Result;
+use crate::{Error, Result};
 use crate::memory::MemoryConfig;
 use crate::plan::{MpcSettings, RolloutNoise};
 
@@ -34,7 +34,8 @@ pub struct AgentConfig {
     /// Adapt within each episode: every block's Bayesian last layer is conditioned, in closed
     /// form, on the episode's transitions so far ([`crate::model::WorldModel::condition`]), and
     /// the selected block plans with its conditioned model; selection and the memory use the
-    /// blocks as stored. Default on (docs/EXPERIMENTS.md, "In-episode adaptation").
+    /// blocks as stored. Default on (docs/EXPERIMENTS.md, "In-episode adaptation"); must be
+    /// off for an ensemble memory (`memory.ensemble` > 1), which has no last layer to condition.
     pub adapt_in_episode: bool,
     /// Memory development and the models' architecture and training.
     pub memory: MemoryConfig,
@@ -73,6 +74,17 @@ impl AgentConfig {
     /// system's action bounds when the agent is made).
     pub fn validate(&self) -> Result<()> {
         self.exploration.validate()?;
-        self.memory.validate()
+        self.memory.validate()?;
+        if self.adapt_in_episode && self.memory.ensemble > 1 {
+            return Err(Error::config(
+                "adapt_in_episode",
+                format!(
+                    "conditions each block's Bayesian last layer, which an ensemble memory \
+                     (memory.ensemble = {}) does not use: set adapt_in_episode = false",
+                    self.memory.ensemble
+                ),
+            ));
+        }
+        Ok(())
     }
 }

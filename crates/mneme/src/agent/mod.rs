@@ -22,8 +22,8 @@ use std::sync::Arc;
 use crate::env::{Cost, EnvSpec, ModelInput};
 use crate::error::{check_finite, check_len};
 use crate::memory::{Decision, DecisionKind, Memory, Selector};
-use crate::model::{Dataset, OffsetEstimator};
-use crate::plan::{Mpc, WorldDynamics};
+use crate::model::{Dataset, OffsetEstimator, Predictive};
+use crate::plan::{EnsembleDynamics, Mpc, WorldDynamics};
 use crate::{Error, Result};
 
 /// Random stream `k` of the agent's seed (1 and 2 are left to the caller's environment and
@@ -318,16 +318,32 @@ impl Agent {
         if let Some(block) = selector.selected() {
             memory.mark_used(block, *episode)?;
         }
-        let (block, model) = selector.planning(memory)?;
+        let (block, predictive) = selector.planning(memory)?;
         let planned = (|| {
-            let mut dynamics =
-                WorldDynamics::with_shared(model, Arc::clone(transform), config.rollout_noise)?;
-            if config.offset_window > 0 {
-                dynamics.set_output_offset(&cur.offset.offset(model)?)?;
+            let offset = if config.offset_window > 0 {
+                Some(cur.offset.offset_under(&predictive)?)
+            } else {
+                None
+            };
+            let transform = Arc::clone(transform);
+            let noise = config.rollout_noise;
+            let u = match &predictive {
+                Predictive::Bayesian(model) => {
+                    let mut dynamics = WorldDynamics::with_shared(model, transform, noise)?;
+                    if let Some(offset) = &offset {
+                        dynamics.set_output_offset(offset)?;
+                    }
+                    mpc.act(&mut dynamics, &**cost, state, goal, plan_rng)?
+                }
+                Predictive::Ensemble(members) => {
+                    let mut dynamics = EnsembleDynamics::new(members, transform, noise)?;
+                    if let Some(offset) = &offset {
+                        dynamics.set_output_offset(offset)?;
+                    }
+                    mpc.act(&mut dynamics, &**cost, state, goal, plan_rng)?
+                }
             }
-            let u = mpc
-                .act(&mut dynamics, &**cost, state, goal, plan_rng)?
-                .to_vec();
+            .to_vec();
             if mpc.planner().cost() >= crate::plan::NON_FINITE_COST {
                 return Err(Error::non_finite("the cost of every planned sample"));
             }

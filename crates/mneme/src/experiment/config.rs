@@ -148,11 +148,19 @@ pub enum AgentKind {
     /// The memory with MBCD's CUSUM change detection instead of the window argmax and the
     /// merge test (`memory.change_detection = "cusum"`).
     Cusum,
+    /// The memory with a PETS-style probabilistic ensemble of [`ENSEMBLE_MEMBERS`] networks per
+    /// block in place of the Bayesian last layer (`memory.ensemble = 5`, and no in-episode
+    /// adaptation, which conditions that layer): windows scored by the members'
+    /// moment-matched Gaussian, plans by trajectory sampling over the members.
+    EnsembleMemory,
 }
+
+/// Networks per block of the `ensemble_memory` agent: PETS' ensemble size (Chua et al. 2018).
+pub const ENSEMBLE_MEMBERS: usize = 5;
 
 impl AgentKind {
     /// Every agent, the method first.
-    pub const ALL: [AgentKind; 8] = [
+    pub const ALL: [AgentKind; 9] = [
         Self::Memory,
         Self::OracleDynamics,
         Self::SingleModel,
@@ -161,6 +169,7 @@ impl AgentKind {
         Self::AleatoricOnly,
         Self::EpistemicOnly,
         Self::Cusum,
+        Self::EnsembleMemory,
     ];
 
     /// The name `agent = "..."` takes.
@@ -174,11 +183,13 @@ impl AgentKind {
             Self::AleatoricOnly => "aleatoric_only",
             Self::EpistemicOnly => "epistemic_only",
             Self::Cusum => "cusum",
+            Self::EnsembleMemory => "ensemble_memory",
         }
     }
 
     /// The memory settings this agent runs with: `configured`, with the ablations' window
-    /// likelihood or CUSUM's change detection in place of the configured one.
+    /// likelihood, CUSUM's change detection or the ensemble's size in place of the configured
+    /// one.
     fn memory(self, configured: &MemoryConfig) -> MemoryConfig {
         let mut m = configured.clone();
         match self {
@@ -186,6 +197,7 @@ impl AgentKind {
             Self::AleatoricOnly => m.window_likelihood = WindowLikelihood::AleatoricOnly,
             Self::EpistemicOnly => m.window_likelihood = WindowLikelihood::EpistemicOnly,
             Self::Cusum => m.change_detection = ChangeDetection::Cusum,
+            Self::EnsembleMemory => m.ensemble = ENSEMBLE_MEMBERS,
             _ => {}
         }
         m
@@ -243,7 +255,9 @@ pub struct ExperimentConfig {
     /// The agent: the method (`memory`, default), a baseline (`oracle_dynamics`,
     /// `single_model`, `latest_model`; they ignore `merge_by`) or an ablation of the
     /// selection (`independent_window`, `aleatoric_only`, `epistemic_only`: they override
-    /// `memory.window_likelihood`; `cusum` overrides `memory.change_detection`).
+    /// `memory.window_likelihood`; `cusum` overrides `memory.change_detection`), or the
+    /// PETS-style ensemble memory (`ensemble_memory`: overrides `memory.ensemble` and turns
+    /// `adapt_in_episode` off).
     #[serde(rename = "agent")]
     pub agent_kind: AgentKind,
 }
@@ -282,7 +296,7 @@ impl ExperimentConfig {
     }
 
     /// The agent's settings: the seed, exploration, planner, rollout noise, offset window,
-    /// adaptation and memory of this experiment.
+    /// adaptation and memory of this experiment, as the agent kind overrides them.
     pub fn agent(&self) -> AgentConfig {
         AgentConfig {
             seed: self.seed,
@@ -290,7 +304,8 @@ impl ExperimentConfig {
             mpc: self.mpc.clone(),
             rollout_noise: self.rollout_noise,
             offset_window: self.offset_window,
-            adapt_in_episode: self.adapt_in_episode,
+            adapt_in_episode: self.adapt_in_episode
+                && self.agent_kind != AgentKind::EnsembleMemory,
             memory: self.agent_kind.memory(&self.memory),
         }
     }

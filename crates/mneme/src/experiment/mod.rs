@@ -11,8 +11,8 @@ mod runner;
 
 pub use calibrate::calibration_study;
 pub use config::{
-    AgentKind, ExperimentConfig, ExplorationConfig, MergeBy, PAPER_SCHEDULE, ScheduleConfig,
-    ScheduleKind,
+    AgentKind, ENSEMBLE_MEMBERS, ExperimentConfig, ExplorationConfig, MergeBy, PAPER_SCHEDULE,
+    ScheduleConfig, ScheduleKind,
 };
 pub use folder::{CONFIG_FILE, MEMORY_DIR, default_run_dir, write_run_folder};
 pub use metrics::{EpisodeRecord, RunInfo, summarise};

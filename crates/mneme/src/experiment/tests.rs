@@ -244,9 +244,10 @@ fn merge_test_configs_parse() -> Result<()> {
 }
 
 /// Every agent runs the identical episodes (environments, targets, start states, exploration),
-/// the selection ablations score with their own likelihoods, and each one-model baseline keeps
+/// the selection ablations score with their own likelihoods, each one-model baseline keeps
 /// one block: all transitions (`single_model`) or the last
-/// episode's (`latest_model`).
+/// episode's (`latest_model`), and the ensemble memory's blocks hold five networks each and
+/// score (and act) otherwise than the method, the same way again from the same seed.
 #[test]
 fn every_agent_runs_the_identical_episodes() -> Result<()> {
     let run_as = |kind: AgentKind| -> Result<RunOutput> {
@@ -254,16 +255,8 @@ fn every_agent_runs_the_identical_episodes() -> Result<()> {
         c.agent_kind = kind;
         run(&c, &mut |_| {})
     };
-    let kinds = [
-        AgentKind::Memory,
-        AgentKind::OracleDynamics,
-        AgentKind::SingleModel,
-        AgentKind::LatestModel,
-        AgentKind::IndependentWindow,
-        AgentKind::AleatoricOnly,
-        AgentKind::EpistemicOnly,
-        AgentKind::Cusum,
-    ];
+    let kinds = AgentKind::ALL;
+    assert_eq!(kinds[0], AgentKind::Memory);
     let outs: Vec<RunOutput> = kinds.into_iter().map(run_as).collect::<Result<_>>()?;
     let first_states = |o: &RunOutput| -> Vec<(String, Vec<f64>, Vec<f64>)> {
         o.record
@@ -307,7 +300,45 @@ fn every_agent_runs_the_identical_episodes() -> Result<()> {
         assert_ne!(*a, score(&outs[0]), "{:?}", kinds[4 + i]);
         assert!(ablated[..i].iter().all(|b| b != a), "{:?}", kinds[4 + i]);
     }
+    // The ensemble memory: five networks per block, its own window scores and actions.
+    let at = |k: AgentKind| kinds.iter().position(|&x| x == k).expect("listed");
+    let ensemble = &outs[at(AgentKind::EnsembleMemory)];
+    assert_eq!(ensemble.memory.config().ensemble, ENSEMBLE_MEMBERS);
+    assert!(!ensemble.memory.blocks().is_empty());
+    for b in ensemble.memory.blocks() {
+        assert_eq!(b.ensemble().len(), ENSEMBLE_MEMBERS);
+    }
+    assert_ne!(score(ensemble), score(&outs[0]));
+    assert_ne!(
+        ensemble.record.steps[60].action,
+        outs[0].record.steps[60].action
+    );
+    let again = run_as(AgentKind::EnsembleMemory)?;
+    let json = |o: &RunOutput| serde_json::to_string(&o.record.summary).unwrap_or_default();
+    assert!(!json(ensemble).is_empty());
+    assert_eq!(json(&again), json(ensemble));
     Ok(())
+}
+
+/// The ensemble agent runs without in-episode adaptation (it conditions a Bayesian last layer
+/// the ensemble does not use); asking for both is refused, naming the setting.
+#[test]
+fn the_ensemble_memory_turns_adaptation_off_and_refuses_it() -> Result<()> {
+    let mut c = tiny_config(0);
+    c.agent_kind = AgentKind::EnsembleMemory;
+    assert!(c.adapt_in_episode);
+    let agent = c.agent();
+    assert!(!agent.adapt_in_episode);
+    assert_eq!(agent.memory.ensemble, ENSEMBLE_MEMBERS);
+    c.validate()?;
+    c.agent_kind = AgentKind::Memory;
+    c.memory.ensemble = 3;
+    match c.validate() {
+        Err(Error::InvalidConfig { field, .. }) => assert_eq!(field, "adapt_in_episode"),
+        other => panic!("{other:?}"),
+    }
+    c.adapt_in_episode = false;
+    c.validate()
 }
 
 /// Every agent's name parses back to it and is the one its config key takes.

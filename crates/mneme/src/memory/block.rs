@@ -7,7 +7,7 @@ use super::WindowLikelihood;
 use super::merge::{
     ChiSquareTest, HeldOutFolds, HeldOutSettings, MergeTest, chi_square_test, held_out_test,
 };
-use crate::model::{CrossFit, Dataset, ModelConfig, WorldModel};
+use crate::model::{CrossFit, Dataset, ModelConfig, Predictive, WorldModel, member_seed};
 use crate::{Error, Result};
 
 /// Settings of memory development.
@@ -53,6 +53,17 @@ pub struct MemoryConfig {
     /// seeds 0-9 of the default experiment (docs/EXPERIMENTS.md, "The held-out tolerance and
     /// the start check").
     pub held_out_start_rows: usize,
+    /// Networks per block, N >= 1. 1 (the default) is the method: one world model whose
+    /// Bayesian last layer gives the window likelihood, the merge test's densities and the
+    /// rollouts' weight samples. N > 1 makes every block a PETS-style probabilistic ensemble
+    /// (the `ensemble_memory` baseline): N world models trained on the block's data with seeds
+    /// derived from the training seed ([`crate::model::member_seed`]), each used without its
+    /// epistemic term; the window likelihood and the merge test's densities are the members'
+    /// moment-matched Gaussian ([`super::EnsembleWindow`], [`crate::model::Predictive`]) and
+    /// each rollout particle follows one member ([`crate::plan::EnsembleDynamics`]). N > 1
+    /// needs `window_likelihood = "joint"`, `change_detection = "window"` and
+    /// `merge_test = "held_out"`.
+    pub ensemble: usize,
     /// Architecture and training of candidates and of merged blocks' retraining.
     pub model: ModelConfig,
 }
@@ -84,6 +95,7 @@ impl Default for MemoryConfig {
             held_out_dof: None,
             held_out_tolerance: 125.0,
             held_out_start_rows: 5,
+            ensemble: 1,
             model: ModelConfig::default(),
         }
     }
@@ -126,7 +138,43 @@ impl MemoryConfig {
                 format!("must be in (0, 1), got {t}"),
             ));
         }
+        self.validate_ensemble()?;
         self.model.validate()
+    }
+
+    /// `ensemble` is at least 1, and an ensemble (> 1) runs only with the settings it has a
+    /// meaning for.
+    fn validate_ensemble(&self) -> Result<()> {
+        let n = self.ensemble;
+        if n == 0 {
+            return Err(Error::config(
+                "memory.ensemble",
+                "must be at least 1 (1: one Bayesian model per block, the method)",
+            ));
+        }
+        if n == 1 {
+            return Ok(());
+        }
+        let conflict = if self.window_likelihood != WindowLikelihood::Joint {
+            Some(("memory.window_likelihood", "joint"))
+        } else if self.change_detection != ChangeDetection::Window {
+            Some(("memory.change_detection", "window"))
+        } else if self.merge_test != MergeTest::HeldOut {
+            Some(("memory.merge_test", "held_out"))
+        } else {
+            None
+        };
+        match conflict {
+            Some((field, needed)) => Err(Error::config(
+                field,
+                format!(
+                    "an ensemble memory (memory.ensemble = {n}) scores with its members' \
+                     moment-matched Gaussian and supports only {needed:?} here (the others \
+                     are ablations or tests of one model's Bayesian last layer)"
+                ),
+            )),
+            None => Ok(()),
+        }
     }
 }
 
@@ -151,13 +199,17 @@ pub enum EventKind {
     Merged,
 }
 
-/// One memory block: a trained world model and the transitions it was trained on.
+/// One memory block: a trained world model (or an ensemble of them) and the transitions it was
+/// trained on.
 #[derive(Clone, Debug)]
 pub struct Block {
     /// Stable id (never reused).
     pub id: usize,
-    /// The model.
+    /// The model; for an ensemble block, its first member.
     pub model: WorldModel,
+    /// An ensemble block's other members (`memory.ensemble - 1` models, trained on the same
+    /// data with their own seeds); empty for the method's blocks.
+    pub members: Vec<WorldModel>,
     /// Its training data.
     pub data: Dataset,
     /// Creation and merges.
@@ -167,6 +219,34 @@ pub struct Block {
     pub train_loss: f64,
     /// Last episode in which it drove at least one step.
     pub last_used_episode: Option<usize>,
+}
+
+impl Block {
+    /// Every model of the block: `model`, then the other ensemble members (just `model` for
+    /// the method's blocks).
+    pub fn ensemble(&self) -> Vec<&WorldModel> {
+        std::iter::once(&self.model).chain(&self.members).collect()
+    }
+
+    /// The predictive the block scores data with: its model's Bayesian predictive, or its
+    /// ensemble's moment-matched Gaussian when it has other members.
+    pub fn predictive(&self) -> Predictive<'_> {
+        if self.members.is_empty() {
+            Predictive::Bayesian(&self.model)
+        } else {
+            Predictive::Ensemble(self.ensemble())
+        }
+    }
+}
+
+/// A model trained for the memory, with its ensemble's other members.
+struct Trained {
+    model: WorldModel,
+    members: Vec<WorldModel>,
+    /// The model's training loss (see [`Block::train_loss`]).
+    loss: f64,
+    /// The model's cross-fit (`None` without calibration).
+    cross: Option<CrossFit>,
 }
 
 /// What the end-of-episode update did.
@@ -313,36 +393,52 @@ impl Memory {
         config
     }
 
-    /// Trains a calibrated model on `data` (episodes of the given lengths in rows, in order):
-    /// the model, its training loss and its cross-fit (`None` without calibration).
-    fn train(
-        &self,
-        data: &Dataset,
-        episodes: &[usize],
-        seed: u64,
-    ) -> Result<(WorldModel, f64, Option<CrossFit>)> {
+    /// Trains a calibrated model on `data` (episodes of the given lengths in rows, in order)
+    /// with seed `seed`; `members` also trains the ensemble's other members
+    /// ([`Memory::train_members`]).
+    fn train(&self, data: &Dataset, episodes: &[usize], seed: u64, members: bool) -> Result<Trained> {
         let (model, report, cross) =
             WorldModel::fit_calibrated(&self.model_config(seed), data, episodes)?;
         let loss = report
             .best_holdout_nll
             .or(report.history.last().map(|e| e.train_loss))
             .unwrap_or(f64::NAN);
-        Ok((model, loss, cross))
+        Ok(Trained {
+            model,
+            members: if members {
+                self.train_members(data, episodes, seed)?
+            } else {
+                Vec::new()
+            },
+            loss,
+            cross,
+        })
     }
 
-    /// Trains a model on `data` (one episode) and inserts it as a new block; returns its id.
+    /// The ensemble's members beyond the first (none for the method), trained as
+    /// [`Memory::train`] trains the first, each with its own seed ([`member_seed`]).
+    fn train_members(
+        &self,
+        data: &Dataset,
+        episodes: &[usize],
+        seed: u64,
+    ) -> Result<Vec<WorldModel>> {
+        (1..self.config.ensemble)
+            .map(|k| {
+                let config = self.model_config(member_seed(seed, k));
+                Ok(WorldModel::fit_calibrated(&config, data, episodes)?.0)
+            })
+            .collect()
+    }
+
+    /// Trains a model (or an ensemble, see [`MemoryConfig::ensemble`]) on `data` (one
+    /// episode) and inserts it as a new block; returns its id.
     pub fn insert(&mut self, data: Dataset, episode: usize, seed: u64) -> Result<usize> {
-        let (model, loss, _) = self.train(&data, &[data.rows()], seed)?;
-        Ok(self.push_block(model, data, episode, loss))
+        let trained = self.train(&data, &[data.rows()], seed, true)?;
+        Ok(self.push_block(trained, data, episode))
     }
 
-    fn push_block(
-        &mut self,
-        model: WorldModel,
-        data: Dataset,
-        episode: usize,
-        train_loss: f64,
-    ) -> usize {
+    fn push_block(&mut self, trained: Trained, data: Dataset, episode: usize) -> usize {
         let id = self.next_id;
         self.next_id += 1;
         self.blocks.push(Block {
@@ -352,9 +448,10 @@ impl Memory {
                 episode,
                 transitions: data.rows(),
             }],
-            model,
+            model: trained.model,
+            members: trained.members,
             data,
-            train_loss,
+            train_loss: trained.loss,
             last_used_episode: None,
         });
         self.last_used = Some(id);
@@ -439,7 +536,8 @@ impl Memory {
                 ),
             ));
         }
-        let (candidate, loss, cross) = self.train(&data, &[data.rows()], seed)?;
+        // The candidate's other ensemble members are trained only if it is inserted.
+        let mut candidate = self.train(&data, &[data.rows()], seed, false)?;
         let folds = match self.config.merge_test {
             MergeTest::HeldOut if !self.blocks.is_empty() => {
                 // The candidate's cross-fit: the episode's halves, each with the model of the
@@ -449,7 +547,7 @@ impl Memory {
                     tolerance: self.config.held_out_tolerance,
                     start_rows: self.config.held_out_start_rows,
                 };
-                let folds = match cross {
+                let folds = match candidate.cross.take() {
                     Some(c) => Ok(c),
                     None => CrossFit::new(&self.model_config(seed), &data, &[data.rows()]),
                 }
@@ -472,10 +570,10 @@ impl Memory {
         let mut tests = Vec::with_capacity(self.blocks.len());
         for b in &self.blocks {
             tests.push(match &folds {
-                Some(Ok(folds)) => held_out_test(folds, b.id, &b.model)?,
+                Some(Ok(folds)) => held_out_test(folds, b.id, &b.predictive())?,
                 Some(Err(fault)) => ChiSquareTest::untestable(b.id, fault.clone()),
                 None => chi_square_test(
-                    &candidate,
+                    &candidate.model,
                     &data,
                     b.id,
                     &b.model,
@@ -550,12 +648,13 @@ impl Memory {
                     transitions: data.rows(),
                 });
                 let episodes: Vec<usize> = history.iter().map(|e| e.transitions).collect();
-                let (model, loss, _) = self.train(&merged, &episodes, seed)?;
+                let trained = self.train(&merged, &episodes, seed, true)?;
                 let block = &mut self.blocks[index];
                 block.history = history;
-                block.model = model;
+                block.model = trained.model;
+                block.members = trained.members;
                 block.data = merged;
-                block.train_loss = loss;
+                block.train_loss = trained.loss;
                 self.last_used = Some(target);
                 Ok(Decision {
                     action: DecisionKind::Merged,
@@ -586,7 +685,8 @@ impl Memory {
                         .unwrap_or_default();
                     format!("no block passes the {} test{best}", test.name())
                 };
-                let id = self.push_block(candidate, data, episode, loss);
+                candidate.members = self.train_members(&data, &[data.rows()], seed)?;
+                let id = self.push_block(candidate, data, episode);
                 Ok(Decision {
                     action: DecisionKind::Inserted,
                     block: id,

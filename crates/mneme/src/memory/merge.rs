@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use statrs::distribution::{ChiSquared, ContinuousCDF, Normal};
 
 use crate::model::blr::{EpistemicTerm, mahalanobis_low_rank};
-use crate::model::{Dataset, WorldModel};
+use crate::model::{Dataset, Predictive, WorldModel};
 use crate::{Error, Result};
 
 /// Which covariance the test uses.
@@ -333,10 +333,14 @@ fn vuong(d: &[f64], tolerance: f64) -> Result<(f64, f64)> {
 /// With `start_rows` k > 0, [`ChiSquareTest::start_effect`] is the mean difference over the
 /// episode's first k transitions (held out in the backward fold): where every episode begins,
 /// so where every block has data of its own.
+///
+/// The block's densities are its [`Predictive`]'s (one model's Bayesian predictive, or an
+/// ensemble block's moment-matched Gaussian); the episode's half-models are always single
+/// Bayesian models.
 pub fn held_out_test(
     folds: &HeldOutFolds,
     block_id: usize,
-    block: &WorldModel,
+    block: &Predictive<'_>,
 ) -> Result<ChiSquareTest> {
     let settings = folds.settings;
     let mut out = [(0.0, 0, 0.0, 0.0); 2];

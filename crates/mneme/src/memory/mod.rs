@@ -1,9 +1,12 @@
 //! Memory development (DESIGN.md §4): blocks of (model, data), per-step selection by the joint
 //! predictive likelihood of a sliding window, end-of-episode merging by a held-out
 //! likelihood-ratio test (or the bidirectional chi^2 tests), and a crash-safe directory format.
+//! A block holds one Bayesian world model (the method) or, with `memory.ensemble` > 1, a
+//! probabilistic ensemble of them (the `ensemble_memory` baseline, see [`EnsembleWindow`]).
 
 mod block;
 mod cusum;
+mod ensemble;
 mod merge;
 mod npy;
 mod persist;
@@ -17,6 +20,7 @@ pub use merge::{
     ChiSquareTest, HeldOutFolds, HeldOutSettings, MergeTest, chi_square_test, chi2_sf, halves,
     held_out_test,
 };
+pub use ensemble::EnsembleWindow;
 pub use npy::{from_npy, to_npy};
 pub use persist::{
     BlockManifest, MANIFEST_FILE, MEMORY_FORMAT_NAME, MEMORY_FORMAT_VERSION, Manifest,
@@ -24,5 +28,7 @@ pub use persist::{
 };
 pub use select::{Score, Selector};
 pub use window::{WindowLikelihood, WindowScorer};
+#[cfg(test)]
+mod ensemble_tests;
 #[cfg(test)]
 mod tests;

@@ -3,6 +3,8 @@
 //! ```text
 //! DIR/manifest.json                 format, version, generation, blocks, SHA-256 of every file
 //! DIR/gen-N/block-ID/model/...      each block's world model (the world-model format)
+//! DIR/gen-N/block-ID/members/K/...  an ensemble block's member K = 1..N-1 (the same format;
+//!                                   absent for the method's blocks)
 //! DIR/gen-N/block-ID/inputs.npy     its transitions' model inputs (n x D, f64)
 //! DIR/gen-N/block-ID/targets.npy    their targets s' - s (n x p, f64)
 //! ```
@@ -45,6 +47,11 @@ pub struct BlockManifest {
     pub train_loss: f64,
     /// Last episode in which it drove a step.
     pub last_used_episode: Option<usize>,
+    /// An ensemble block's members beyond its model, in `members/1..` of its directory
+    /// (`memory.ensemble - 1`); 0, and absent from the JSON, for the method's blocks (and in
+    /// memories saved before ensembles existed).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub members: usize,
     /// Its directory, relative to the memory directory.
     pub dir: String,
 }
@@ -73,6 +80,15 @@ pub struct Manifest {
     pub blocks: Vec<BlockManifest>,
     /// SHA-256 (hex) of every file, by path relative to the memory directory.
     pub checksums: BTreeMap<String, String>,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
+/// Where member `k` (1-based beyond the model) of the block in `block_dir` lives.
+fn member_dir(block_dir: &Path, k: usize) -> PathBuf {
+    block_dir.join("members").join(k.to_string())
 }
 
 fn corrupt(path: &Path, reason: impl Into<String>) -> Error {
@@ -162,6 +178,11 @@ impl Memory {
             let model_dir = bdir.join("model");
             before_write(&model_dir)?;
             b.model.save(&model_dir)?;
+            for (k, member) in b.members.iter().enumerate() {
+                let dir = member_dir(&bdir, k + 1);
+                before_write(&dir)?;
+                member.save(&dir)?;
+            }
             let (d, p) = (b.data.input_dim(), b.data.output_dim());
             for (name, data, cols) in [
                 ("inputs.npy", b.data.inputs(), d),
@@ -177,6 +198,7 @@ impl Memory {
                 history: b.history.clone(),
                 train_loss: b.train_loss,
                 last_used_episode: b.last_used_episode,
+                members: b.members.len(),
                 dir: rel,
             });
         }
@@ -226,6 +248,20 @@ impl Memory {
         for b in &m.blocks {
             let bdir = dir.join(&b.dir);
             let model = WorldModel::load(&bdir.join("model"))?;
+            if b.members + 1 != m.config.ensemble {
+                return Err(corrupt(
+                    &dir.join(MANIFEST_FILE),
+                    format!(
+                        "block {} holds {} model(s), but memory.ensemble = {}",
+                        b.id,
+                        b.members + 1,
+                        m.config.ensemble
+                    ),
+                ));
+            }
+            let members = (1..=b.members)
+                .map(|k| WorldModel::load(&member_dir(&bdir, k)))
+                .collect::<Result<Vec<_>>>()?;
             let read = |name: &str, cols: usize| -> Result<Vec<f64>> {
                 let path = bdir.join(name);
                 if !m.checksums.contains_key(&format!("{}/{name}", b.dir)) {
@@ -250,15 +286,20 @@ impl Memory {
                 m.input_dim,
                 m.output_dim,
             )?;
-            if model.input_dim() != m.input_dim || model.output_dim() != m.output_dim {
-                return Err(corrupt(
-                    &bdir.join("model"),
-                    "model dimensions disagree with the manifest",
-                ));
+            for (path, w) in std::iter::once((bdir.join("model"), &model)).chain(
+                members
+                    .iter()
+                    .enumerate()
+                    .map(|(k, w)| (member_dir(&bdir, k + 1), w)),
+            ) {
+                if w.input_dim() != m.input_dim || w.output_dim() != m.output_dim {
+                    return Err(corrupt(&path, "model dimensions disagree with the manifest"));
+                }
             }
             blocks.push(Block {
                 id: b.id,
                 model,
+                members,
                 data,
                 history: b.history.clone(),
                 train_loss: b.train_loss,

@@ -6,15 +6,34 @@
 
 use super::block::{ChangeDetection, Memory};
 use super::cusum::Cusum;
+use super::ensemble::EnsembleWindow;
 use super::window::WindowScorer;
-use crate::model::{Workspace, WorldModel};
+use crate::model::{Predictive, Workspace, WorldModel};
 use crate::{Error, Result};
+
+/// A block's window: its model's joint predictive, or an ensemble block's moment-matched
+/// Gaussian.
+#[derive(Clone, Debug)]
+enum Scorer {
+    Model(WindowScorer),
+    Ensemble(EnsembleWindow),
+}
+
+impl Scorer {
+    /// Transitions in the window.
+    fn len(&self) -> usize {
+        match self {
+            Self::Model(s) => s.len(),
+            Self::Ensemble(s) => s.len(),
+        }
+    }
+}
 
 /// One block's per-episode state.
 #[derive(Clone, Debug)]
 struct Lane {
     id: usize,
-    scorer: WindowScorer,
+    scorer: Scorer,
     /// The block's model conditioned on the episode's transitions so far (when adapting).
     adapted: Option<WorldModel>,
     workspace: Workspace,
@@ -46,10 +65,21 @@ impl Selector {
             .blocks()
             .iter()
             .map(|b| {
+                let scorer = if b.members.is_empty() {
+                    Scorer::Model(
+                        WindowScorer::for_model(&b.model, window)?
+                            .with_likelihood(config.window_likelihood),
+                    )
+                } else {
+                    Scorer::Ensemble(EnsembleWindow::new(
+                        b.members.len() + 1,
+                        b.model.output_dim(),
+                        window,
+                    )?)
+                };
                 Ok(Lane {
                     id: b.id,
-                    scorer: WindowScorer::for_model(&b.model, window)?
-                        .with_likelihood(config.window_likelihood),
+                    scorer,
                     adapted: None,
                     workspace: Workspace::default(),
                 })
@@ -83,12 +113,23 @@ impl Selector {
     }
 
     /// Also conditions every block's last layer on each observed transition
-    /// ([`WorldModel::condition`]), for [`Selector::planning_model`].
+    /// ([`WorldModel::condition`]), for [`Selector::planning_model`]. An error for a memory
+    /// of ensemble blocks, whose members are used without their Bayesian last layer.
     pub fn with_adaptation(mut self, memory: &Memory) -> Result<Self> {
         for lane in &mut self.lanes {
             let block = memory
                 .block(lane.id)
                 .ok_or(Error::NoBlock { id: lane.id })?;
+            if !block.members.is_empty() {
+                return Err(Error::config(
+                    "adapt_in_episode",
+                    format!(
+                        "block {} is an ensemble (memory.ensemble > 1), whose members are \
+                         used without the Bayesian last layer that adaptation conditions",
+                        block.id
+                    ),
+                ));
+            }
             lane.adapted = Some(block.model.clone());
         }
         Ok(self)
@@ -129,12 +170,21 @@ impl Selector {
             .ok_or(Error::NoBlock { id })
     }
 
-    /// What drives the next step: the selected block and its planning model, or (no block)
+    /// What drives the next step: the selected block and what it plans with (its planning
+    /// model, [`Selector::planning_model`], or an ensemble block's members), or (no block)
     /// CUSUM's new-dynamics model.
-    pub fn planning<'a>(&'a self, memory: &'a Memory) -> Result<(Option<usize>, &'a WorldModel)> {
+    pub fn planning<'a>(&'a self, memory: &'a Memory) -> Result<(Option<usize>, Predictive<'a>)> {
         match (self.selected(), &self.cusum) {
-            (Some(id), _) => Ok((Some(id), self.planning_model(memory, id)?)),
-            (None, Some(c)) => Ok((None, c.fresh_model())),
+            (Some(id), _) => {
+                let block = memory.block(id).ok_or(Error::NoBlock { id })?;
+                let predictive = if block.members.is_empty() {
+                    Predictive::Bayesian(self.planning_model(memory, id)?)
+                } else {
+                    block.predictive()
+                };
+                Ok((Some(id), predictive))
+            }
+            (None, Some(c)) => Ok((None, Predictive::Bayesian(c.fresh_model()))),
             (None, None) => Err(Error::NoBlock { id: self.selected }),
         }
     }
@@ -165,17 +215,25 @@ impl Selector {
                     // One forward pass for the window and the adaptation: the adapted model
                     // is a copy of this block's model with another last layer.
                     let step = |lane: &mut Lane| -> Result<f64> {
+                        let scorer = match &mut lane.scorer {
+                            Scorer::Model(scorer) => scorer,
+                            Scorer::Ensemble(window) => {
+                                let members = block.ensemble();
+                                window.push_transition(&members, x, y, &mut lane.workspace)?;
+                                return window.log_likelihood();
+                            }
+                        };
                         let (rows, y_z) = block.model.z_transition(x, y, &mut lane.workspace)?;
                         if let Some(m) = &lane.adapted {
                             // Checked before the window takes the row, so that a fault leaves
                             // both as they were.
                             m.check_conditioning(&rows, &y_z)?;
                         }
-                        lane.scorer.push_z(&block.model, &rows, &y_z)?;
+                        scorer.push_z(&block.model, &rows, &y_z)?;
                         if let Some(m) = &mut lane.adapted {
                             m.condition_z(&rows, &y_z)?;
                         }
-                        lane.scorer.log_likelihood()
+                        scorer.log_likelihood()
                     };
                     match step(lane) {
                         Ok(ll) => Ok(Ok(ll)),

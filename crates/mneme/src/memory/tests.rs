@@ -5,7 +5,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 use super::*;
-use crate::model::{Dataset, ModelConfig, WorldModel};
+use crate::model::{Dataset, ModelConfig, Predictive, WorldModel};
 use crate::{Error, Result};
 
 /// Transitions of s' - s = [0.3 s2 + 0.5 sign u, -0.3 s1 + 0.4 sign u] + noise (sd 0.05), with
@@ -520,7 +520,7 @@ fn held_out_start_check_is_the_mean_over_the_first_transitions() -> Result<()> {
         [(b.clone(), on_a.clone()), (a.clone(), on_b.clone())],
         settings(k),
     )?;
-    let test = held_out_test(&folds, 0, &block)?;
+    let test = held_out_test(&folds, 0, &Predictive::Bayesian(&block))?;
     let got = test.start_effect.expect("a start check");
     assert!(
         (got - want).abs() < 1e-9 * want.abs().max(1.0),
@@ -559,7 +559,7 @@ fn held_out_start_check_is_the_mean_over_the_first_transitions() -> Result<()> {
     let unchecked = held_out_test(
         &HeldOutFolds::new([(b, on_a), (a, on_b)], settings(0))?,
         0,
-        &block,
+        &Predictive::Bayesian(&block),
     )?;
     assert_eq!(unchecked.start_effect, None);
     assert_eq!(
@@ -655,7 +655,7 @@ fn dense_quadratic(c: &[f64], r: &[f64]) -> f64 {
     r.iter().zip(&z).map(|(x, y)| x * y).sum()
 }
 
-fn assert_same_memory(a: &Memory, b: &Memory) -> Result<()> {
+pub(crate) fn assert_same_memory(a: &Memory, b: &Memory) -> Result<()> {
     assert_eq!(a.blocks().len(), b.blocks().len());
     assert_eq!((a.last_used(), a.next_id()), (b.last_used(), b.next_id()));
     assert_eq!(a.config(), b.config());
@@ -666,10 +666,10 @@ fn assert_same_memory(a: &Memory, b: &Memory) -> Result<()> {
         assert_eq!(x.history, y.history);
         assert_eq!(x.train_loss.to_bits(), y.train_loss.to_bits());
         assert_eq!(x.last_used_episode, y.last_used_episode);
-        assert_eq!(
-            x.model.predict(probe.inputs())?,
-            y.model.predict(probe.inputs())?
-        );
+        assert_eq!(x.members.len(), y.members.len());
+        for (mx, my) in x.ensemble().into_iter().zip(y.ensemble()) {
+            assert_eq!(mx.predict(probe.inputs())?, my.predict(probe.inputs())?);
+        }
     }
     Ok(())
 }
@@ -925,7 +925,7 @@ fn an_untestable_block_fails_with_its_fault_and_ranks_last() -> Result<()> {
             start_rows: cfg.held_out_start_rows,
         },
     )?;
-    let bad = held_out_test(&folds, 1, &broken)?;
+    let bad = held_out_test(&folds, 1, &Predictive::Bayesian(&broken))?;
     let fault = bad.fault.clone().expect("a fault");
     assert!(
         fault.contains("non-finite") || fault.contains("not both finite"),
@@ -938,7 +938,7 @@ fn an_untestable_block_fails_with_its_fault_and_ranks_last() -> Result<()> {
         why.starts_with(&format!("it could not be tested: {fault}")),
         "{why}"
     );
-    let ok = held_out_test(&folds, 0, &good)?;
+    let ok = held_out_test(&folds, 0, &Predictive::Bayesian(&good))?;
     assert!(ok.fault.is_none() && ok.passes(cfg.p_value_threshold, cfg.held_out_tolerance));
     assert_eq!(
         bad.compare(&ok, MergeTest::HeldOut),

@@ -77,13 +77,104 @@ pub struct WindowScorer {
     /// Which terms of the covariance the likelihood uses.
     form: WindowLikelihood,
     entries: VecDeque<Entry>,
-    /// Lower Cholesky factor of Lambda = I + sum_t W_t W_t^T (d p x d p; joint only).
-    factor: Mat<f64>,
-    /// b = sum_t W_t z_t (d p; joint only).
-    b: Vec<f64>,
+    /// Lambda and b over the last layer's d p whitened weights (joint only).
+    info: Information,
     /// sum_t of the entries' `log_det` and `quad`.
     log_det: f64,
     quad: f64,
+}
+
+/// The running sums of a window's information form over k latent coordinates u ~ N(0, I_k)
+/// that every transition of the window shares (y_t = mean_t + G_t^T u + e_t, e_t ~ N(0, S_t)):
+/// the lower Cholesky factor of Lambda = I + sum_t W_t W_t^T and b = sum_t W_t z_t, with
+/// W_t = G_t L_t^-T (k x p) and z_t = L_t^-1 r_t for S_t = L_t L_t^T. The coordinates are the
+/// last layer's d p whitened weights for one model ([`WindowScorer`]), an ensemble's N members
+/// for [`super::EnsembleWindow`].
+#[derive(Clone, Debug)]
+pub(super) struct Information {
+    factor: Mat<f64>,
+    b: Vec<f64>,
+}
+
+impl Information {
+    /// Sums over no transition: Lambda = I_k, b = 0.
+    pub(super) fn new(k: usize) -> Self {
+        Self {
+            factor: Mat::identity(k, k),
+            b: vec![0.0; k],
+        }
+    }
+
+    /// Back to no transition.
+    pub(super) fn reset(&mut self) {
+        let k = self.b.len();
+        self.factor = Mat::identity(k, k);
+        self.b.fill(0.0);
+    }
+
+    /// A transition's W_t and z_t into Lambda and b (b first: the update consumes W). On an
+    /// error the factor may be clobbered: rebuild.
+    #[inline(always)]
+    pub(super) fn add(&mut self, w: Mat<f64>, z: &[f64]) -> Result<()> {
+        for (bi, wz) in self.b.iter_mut().zip(times(&w, z)) {
+            *bi += wz;
+        }
+        self.update(w, 1.0)
+    }
+
+    /// A transition's W_t and z_t out of Lambda and b. An error (a downdate lost to rounding)
+    /// leaves the factor clobbered: rebuild.
+    #[inline(always)]
+    pub(super) fn remove(&mut self, w: Mat<f64>, z: &[f64]) -> Result<()> {
+        for (bi, wz) in self.b.iter_mut().zip(times(&w, z)) {
+            *bi -= wz;
+        }
+        self.update(w, -1.0)
+    }
+
+    /// Lambda's factor after Lambda + sign W W^T (W is consumed by the update).
+    #[inline(always)]
+    fn update(&mut self, mut w: Mat<f64>, sign: f64) -> Result<()> {
+        let mut alpha = Col::<f64>::full(w.ncols(), sign);
+        rank_r_update_clobber(self.factor.as_mut(), w.as_mut(), alpha.as_diagonal_mut()).map_err(
+            |_| Error::NotPositiveDefinite {
+                what: "window information matrix".into(),
+            },
+        )
+    }
+
+    /// `(b^T Lambda^-1 b, log|Lambda|)`: what the shared coordinates take off the window's
+    /// quadratic form and add to its log-determinant.
+    pub(super) fn terms(&self) -> (f64, f64) {
+        let k = self.b.len();
+        let mut y = Mat::from_fn(k, 1, |i, _| self.b[i]);
+        solve_lower_triangular_in_place(self.factor.as_ref(), y.as_mut(), Par::Seq);
+        (
+            (0..k).map(|i| y[(i, 0)] * y[(i, 0)]).sum::<f64>(),
+            2.0 * (0..k).map(|i| self.factor[(i, i)].ln()).sum::<f64>(),
+        )
+    }
+}
+
+/// The Gaussian log-density of a window of `n` transitions of `p` outputs from its total
+/// log-determinant and quadratic form (before the covariance scale `scale`, which multiplies
+/// the whole covariance), plus `n` times the per-row `log_jacobian`; an error when not finite.
+pub(super) fn window_log_density(
+    n: usize,
+    p: usize,
+    scale: f64,
+    log_det: f64,
+    quad: f64,
+    log_jacobian: f64,
+) -> Result<f64> {
+    let np = (n * p) as f64;
+    let ll = -0.5 * (np * (2.0 * std::f64::consts::PI * scale).ln() + log_det + quad / scale)
+        + n as f64 * log_jacobian;
+    if ll.is_finite() {
+        Ok(ll)
+    } else {
+        Err(Error::non_finite("window log-likelihood"))
+    }
 }
 
 impl WindowScorer {
@@ -144,8 +235,7 @@ impl WindowScorer {
             scale,
             form: WindowLikelihood::Joint,
             entries: VecDeque::with_capacity(capacity.min(1 << 12)),
-            factor: Mat::identity(dp, dp),
-            b: vec![0.0; dp],
+            info: Information::new(dp),
             log_det: 0.0,
             quad: 0.0,
         })
@@ -174,9 +264,7 @@ impl WindowScorer {
     }
 
     fn reset_sums(&mut self) {
-        let dp = self.b.len();
-        self.factor = Mat::identity(dp, dp);
-        self.b.fill(0.0);
+        self.info.reset();
         self.log_det = 0.0;
         self.quad = 0.0;
     }
@@ -254,8 +342,8 @@ impl WindowScorer {
             }
         };
         if self.form == WindowLikelihood::Joint {
-            let w = self.columns(&g, &entry.noise_factor);
-            if let Err(e) = self.add(w, &entry.z) {
+            let w = columns(&g, &entry.noise_factor, p);
+            if let Err(e) = self.info.add(w, &entry.z) {
                 // The update may have clobbered the factor: restore the window as it was.
                 self.rebuild(posterior)?;
                 return Err(e);
@@ -270,46 +358,6 @@ impl WindowScorer {
         Ok(())
     }
 
-    /// W_t = G_t L_t^-T (d p x p) from G_t (`g`, column j at `g[j d p..]`) and L_t.
-    #[inline(always)]
-    fn columns(&self, g: &[f64], l: &[f64]) -> Mat<f64> {
-        let p = self.p;
-        let dp = g.len() / p;
-        // Row k of W solves L_t w = (row k of G_t) by forward substitution.
-        let mut w = Mat::zeros(dp, p);
-        let mut row = vec![0.0; p];
-        for k in 0..dp {
-            for (j, r) in row.iter_mut().enumerate() {
-                *r = g[j * dp + k];
-            }
-            forward_in_place(l, &mut row, p);
-            for (j, v) in row.iter().enumerate() {
-                w[(k, j)] = *v;
-            }
-        }
-        w
-    }
-
-    /// A transition's W_t and z_t into Lambda and b (b first: the update consumes W).
-    #[inline(always)]
-    fn add(&mut self, w: Mat<f64>, z: &[f64]) -> Result<()> {
-        for (bi, wz) in self.b.iter_mut().zip(times(&w, z, self.p)) {
-            *bi += wz;
-        }
-        self.update(w, 1.0)
-    }
-
-    /// Lambda's factor after Lambda + sign W W^T (W is consumed by the update).
-    #[inline(always)]
-    fn update(&mut self, mut w: Mat<f64>, sign: f64) -> Result<()> {
-        let mut alpha = Col::<f64>::full(w.ncols(), sign);
-        rank_r_update_clobber(self.factor.as_mut(), w.as_mut(), alpha.as_diagonal_mut()).map_err(
-            |_| Error::NotPositiveDefinite {
-                what: "window information matrix".into(),
-            },
-        )
-    }
-
     /// Removes the oldest transition: a downdate of Lambda and its terms out of the sums; a
     /// downdate lost to rounding rebuilds Lambda from the transitions left.
     #[inline(always)]
@@ -322,11 +370,12 @@ impl WindowScorer {
         if self.form != WindowLikelihood::Joint {
             return Ok(());
         }
-        let w = self.columns(&posterior.whitened_columns(&old.phi)?, &old.noise_factor);
-        for (bi, wz) in self.b.iter_mut().zip(times(&w, &old.z, self.p)) {
-            *bi -= wz;
-        }
-        if self.update(w, -1.0).is_err() {
+        let w = columns(
+            &posterior.whitened_columns(&old.phi)?,
+            &old.noise_factor,
+            self.p,
+        );
+        if self.info.remove(w, &old.z).is_err() {
             self.rebuild(posterior)?;
         }
         Ok(())
@@ -340,7 +389,7 @@ impl WindowScorer {
         for e in &entries {
             added = posterior
                 .whitened_columns(&e.phi)
-                .and_then(|g| self.add(self.columns(&g, &e.noise_factor), &e.z));
+                .and_then(|g| self.info.add(columns(&g, &e.noise_factor, self.p), &e.z));
             if added.is_err() {
                 break;
             }
@@ -359,27 +408,37 @@ impl WindowScorer {
         }
         let (mut log_det, mut quad) = (self.log_det, self.quad);
         if self.form == WindowLikelihood::Joint {
-            let dp = self.b.len();
-            let mut y = Mat::from_fn(dp, 1, |i, _| self.b[i]);
-            solve_lower_triangular_in_place(self.factor.as_ref(), y.as_mut(), Par::Seq);
-            quad -= (0..dp).map(|i| y[(i, 0)] * y[(i, 0)]).sum::<f64>();
-            log_det += 2.0 * (0..dp).map(|i| self.factor[(i, i)].ln()).sum::<f64>();
+            let (shared_quad, shared_log_det) = self.info.terms();
+            quad -= shared_quad;
+            log_det += shared_log_det;
         }
-        let np = (n * self.p) as f64;
-        let ll = -0.5
-            * (np * (2.0 * std::f64::consts::PI * self.scale).ln() + log_det + quad / self.scale)
-            + n as f64 * self.log_jacobian;
-        if ll.is_finite() {
-            Ok(ll)
-        } else {
-            Err(Error::non_finite("window log-likelihood"))
+        window_log_density(n, self.p, self.scale, log_det, quad, self.log_jacobian)
+    }
+}
+
+/// W_t = G_t L_t^-T (k x p) from G_t (`g`, k x p with column j at `g[j k..]`) and the p x p
+/// lower factor L_t.
+#[inline(always)]
+pub(super) fn columns(g: &[f64], l: &[f64], p: usize) -> Mat<f64> {
+    let dp = g.len() / p;
+    // Row k of W solves L_t w = (row k of G_t) by forward substitution.
+    let mut w = Mat::zeros(dp, p);
+    let mut row = vec![0.0; p];
+    for k in 0..dp {
+        for (j, r) in row.iter_mut().enumerate() {
+            *r = g[j * dp + k];
+        }
+        forward_in_place(l, &mut row, p);
+        for (j, v) in row.iter().enumerate() {
+            w[(k, j)] = *v;
         }
     }
+    w
 }
 
 /// The lower Cholesky factor of a p x p row-major covariance; an error when it is not positive
 /// definite.
-fn small_cholesky(c: &[f64], p: usize) -> Result<Vec<f64>> {
+pub(super) fn small_cholesky(c: &[f64], p: usize) -> Result<Vec<f64>> {
     let m = Mat::from_fn(p, p, |i, j| c[i * p + j]);
     let llt = m.llt(Side::Lower).map_err(|_| Error::NotPositiveDefinite {
         what: "window step covariance".into(),
@@ -398,7 +457,7 @@ fn small_cholesky(c: &[f64], p: usize) -> Result<Vec<f64>> {
 
 /// L^-1 v for a p x p row-major lower-triangular L.
 #[inline(always)]
-fn forward(l: &[f64], v: &[f64], p: usize) -> Vec<f64> {
+pub(super) fn forward(l: &[f64], v: &[f64], p: usize) -> Vec<f64> {
     let mut out = v.to_vec();
     forward_in_place(l, &mut out, p);
     out
@@ -414,14 +473,14 @@ fn forward_in_place(l: &[f64], v: &mut [f64], p: usize) {
 }
 
 /// log det of L L^T for a p x p row-major lower-triangular L.
-fn log_det_of(l: &[f64], p: usize) -> f64 {
+pub(super) fn log_det_of(l: &[f64], p: usize) -> f64 {
     2.0 * (0..p).map(|j| l[j * p + j].ln()).sum::<f64>()
 }
 
-/// W z for W (d p x p) and z (p).
+/// W z for W (k x p) and z (p).
 #[inline(always)]
-fn times<'a>(w: &'a Mat<f64>, z: &'a [f64], p: usize) -> impl Iterator<Item = f64> + 'a {
-    (0..w.nrows()).map(move |k| (0..p).map(|j| w[(k, j)] * z[j]).sum())
+fn times<'a>(w: &'a Mat<f64>, z: &'a [f64]) -> impl Iterator<Item = f64> + 'a {
+    (0..w.nrows()).map(move |k| (0..w.ncols()).map(|j| w[(k, j)] * z[j]).sum())
 }
 
 #[cfg(test)]

@@ -32,6 +32,7 @@ mod backward;
 pub mod blr;
 mod calibration;
 mod config;
+mod ensemble;
 mod eval;
 pub(crate) mod gemm;
 mod layout;
@@ -45,6 +46,7 @@ mod world;
 mod world_persist;
 
 pub use calibration::{Calibration, CrossFit, folds, scale_from_scores};
+pub use ensemble::{EnsembleMoments, Predictive, member_seed};
 pub use config::{Activation, ModelConfig, NetworkConfig, PrecisionDiag, TrainConfig};
 pub use eval::{
     CURVE_LEVELS, CoveragePoint, Evaluation, Predictions, chi2_quantile,

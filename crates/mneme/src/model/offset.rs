@@ -7,7 +7,7 @@
 
 use std::collections::VecDeque;
 
-use super::WorldModel;
+use super::{Predictive, WorldModel};
 use crate::{Error, Result};
 
 /// The last `window` transitions `(x, y)` of the current episode and the mean residual of a
@@ -50,13 +50,19 @@ impl OffsetEstimator {
 
     /// The mean of `y - E[y | x]` under `model` over the recorded transitions (zeros when none).
     pub fn offset(&self, model: &WorldModel) -> Result<Vec<f64>> {
-        let p = model.output_dim();
+        self.offset_under(&Predictive::Bayesian(model))
+    }
+
+    /// [`OffsetEstimator::offset`] under any [`Predictive`] (an ensemble's: its members'
+    /// average mean).
+    pub fn offset_under(&self, predictive: &Predictive<'_>) -> Result<Vec<f64>> {
+        let p = predictive.output_dim();
         let mut out = vec![0.0; p];
         if self.inputs.is_empty() {
             return Ok(out);
         }
         let x: Vec<f64> = self.inputs.iter().flatten().copied().collect();
-        let mean = model.predict_mean(&x)?;
+        let mean = predictive.predict_mean(&x)?;
         let n = self.inputs.len();
         for (pred, y) in mean.chunks_exact(p).zip(&self.targets) {
             if y.len() != p {

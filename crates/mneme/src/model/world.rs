@@ -227,6 +227,30 @@ impl WorldModel {
         Ok(self.denormalize(&mean_z))
     }
 
+    /// Per-row means under the posterior-mean weights (n x p) and aleatoric covariances
+    /// Sigma(x) (n x p x p), original units, calibration included, without the epistemic term:
+    /// what this model predicts as one member of a probabilistic ensemble
+    /// ([`super::EnsembleMoments`]). `ws` is the network's scratch (reuse it across calls).
+    pub fn mean_and_aleatoric(
+        &self,
+        inputs: &[f64],
+        ws: &mut Workspace,
+    ) -> Result<(Vec<f64>, Vec<f64>)> {
+        let (d, p) = (self.net.feature_dim(), self.output_dim());
+        let rows = z_rows(&self.net, inputs, ws)?;
+        let batch = Batch::new(d, p, &rows.phi, &rows.chol)?;
+        let mean = self.denormalize(&self.posterior.predict_mean(&batch)?);
+        let std = &self.net.normalizer().y_std;
+        let mut cov = vec![0.0; batch.len() * p * p];
+        for (i, c) in cov.chunks_exact_mut(p * p).enumerate() {
+            batch.covariance_row(i, c);
+            for (t, v) in c.iter_mut().enumerate() {
+                *v *= self.scale * std[t / p] * std[t % p];
+            }
+        }
+        Ok((mean, cov))
+    }
+
     fn denormalize(&self, y_z: &[f64]) -> Vec<f64> {
         let (norm, p) = (self.net.normalizer(), self.output_dim());
         y_z.iter()
@@ -273,28 +297,11 @@ impl WorldModel {
         targets: &[f64],
         student_dof: Option<f64>,
     ) -> Result<Vec<f64>> {
-        let p = self.output_dim();
-        let ln_2pi = (2.0 * std::f64::consts::PI).ln();
-        let pf = p as f64;
-        // The Student t's normalising constant, with its degrees of freedom.
-        let student = student_dof.map(|nu| {
-            use statrs::function::gamma::ln_gamma;
-            let c = ln_gamma((nu + pf) / 2.0)
-                - ln_gamma(nu / 2.0)
-                - 0.5 * pf * (nu * std::f64::consts::PI).ln();
-            (nu, c)
-        });
-        Ok(self
-            .row_densities(inputs, targets)?
-            .into_iter()
-            .map(|(nll, quad)| match student {
-                Some((nu, c)) => {
-                    let log_det = 2.0 * nll - pf * ln_2pi - quad;
-                    c - 0.5 * log_det - 0.5 * (nu + pf) * (quad / nu).ln_1p()
-                }
-                None => -nll,
-            })
-            .collect())
+        Ok(log_densities(
+            self.row_densities(inputs, targets)?,
+            self.output_dim(),
+            student_dof,
+        ))
     }
 
     /// Per-row squared Mahalanobis distances `r^T S^-1 r` of `targets` (n x p) at `inputs`
@@ -459,6 +466,37 @@ impl WorldModel {
         let residual = y_z.iter().zip(&mean).map(|(a, b)| a - b).collect();
         Ok((noise, residual))
     }
+}
+
+/// Per-row log-densities from each row's Gaussian negative log-density and squared Mahalanobis
+/// distance `(nll, quad)` under a p-dimensional predictive: the Gaussian's (`student_dof:
+/// None`) or, with `Some(nu)`, the multivariate Student t's with nu degrees of freedom, the same
+/// location and scale matrix (see [`WorldModel::row_log_likelihoods`]).
+pub(super) fn log_densities(
+    densities: Vec<(f64, f64)>,
+    p: usize,
+    student_dof: Option<f64>,
+) -> Vec<f64> {
+    let ln_2pi = (2.0 * std::f64::consts::PI).ln();
+    let pf = p as f64;
+    // The Student t's normalising constant, with its degrees of freedom.
+    let student = student_dof.map(|nu| {
+        use statrs::function::gamma::ln_gamma;
+        let c = ln_gamma((nu + pf) / 2.0)
+            - ln_gamma(nu / 2.0)
+            - 0.5 * pf * (nu * std::f64::consts::PI).ln();
+        (nu, c)
+    });
+    densities
+        .into_iter()
+        .map(|(nll, quad)| match student {
+            Some((nu, c)) => {
+                let log_det = 2.0 * nll - pf * ln_2pi - quad;
+                c - 0.5 * log_det - 0.5 * (nu + pf) * (quad / nu).ln_1p()
+            }
+            None => -nll,
+        })
+        .collect()
 }
 
 /// z-scores targets with the network's normaliser (f64).

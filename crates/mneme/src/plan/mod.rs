@@ -23,6 +23,7 @@
 //! the same actions with 1, 2 or more threads.
 
 mod cem;
+mod ensemble;
 mod icem;
 mod model;
 mod mpc;
@@ -42,6 +43,7 @@ mod planner_tests;
 mod rollout_tests;
 
 pub use cem::CemSettings;
+pub use ensemble::EnsembleDynamics;
 pub use icem::{Execute, Icem, IcemSettings};
 pub use model::{DynamicsModel, Oracle, Scratch};
 pub use mpc::{Mpc, MpcSettings, PlannerSettings};

@@ -49,6 +49,31 @@ pub enum RolloutNoise {
     NoAleatoric,
     /// The posterior mean weights and no noise: a deterministic model.
     MeanOnly,
+    /// The posterior mean weights and aleatoric noise every step: the rollout of one member of
+    /// a probabilistic ensemble (PETS), without the Bayesian epistemic term.
+    AleatoricOnly,
+}
+
+impl RolloutNoise {
+    /// Whether the rollout draws a posterior weight sample per particle.
+    fn samples_weights(self) -> bool {
+        matches!(self, Self::Full | Self::NoAleatoric)
+    }
+
+    /// Whether every step adds aleatoric noise.
+    fn aleatoric(self) -> bool {
+        matches!(self, Self::Full | Self::AleatoricOnly)
+    }
+
+    /// The same noise without weight samples: what a probabilistic ensemble's member rolls out
+    /// with (`full` and `aleatoric_only` keep the aleatoric noise, the others none).
+    pub fn without_weight_samples(self) -> Self {
+        if self.aleatoric() {
+            Self::AleatoricOnly
+        } else {
+            Self::MeanOnly
+        }
+    }
 }
 
 /// [`WorldModel`] + the environment's input transform, as a [`DynamicsModel`].
@@ -173,9 +198,10 @@ impl<'m> WorldDynamics<'m> {
     /// the precision factor, padded to the dense kernel's column block.
     fn head_cols(&self) -> usize {
         let p = self.state_dim();
-        match self.noise {
-            RolloutNoise::Full => pad(p + tri_len(p)),
-            _ => pad(p),
+        if self.noise.aleatoric() {
+            pad(p + tri_len(p))
+        } else {
+            pad(p)
         }
     }
 
@@ -196,7 +222,7 @@ impl<'m> WorldDynamics<'m> {
             };
             let dst = &mut h[row * cols..(row + 1) * cols];
             dst[..p].copy_from_slice(&b[l * p..(l + 1) * p]);
-            if self.noise == RolloutNoise::Full {
+            if self.noise.aleatoric() {
                 dst[p..p + q].copy_from_slice(&self.net.cov[l * q..(l + 1) * q]);
             }
         }
@@ -215,35 +241,32 @@ impl DynamicsModel for WorldDynamics<'_> {
     fn begin_rollout(&mut self, num_particles: usize, rng: &mut dyn RngCore) -> Result<()> {
         self.heads.clear();
         self.num_particles = num_particles;
-        match self.noise {
-            RolloutNoise::MeanOnly => {
-                let mean = std::mem::take(&mut self.mean_weights);
-                for _ in 0..num_particles {
-                    self.push_head(&mean);
-                }
-                self.mean_weights = mean;
+        if self.noise.samples_weights() {
+            let mut rng = rng;
+            let posterior = self.model.posterior();
+            let samples = posterior.sample_weights(num_particles, &mut rng);
+            // Calibrated: mu + sqrt(kappa) (beta - mu), a draw from kappa Lambda^-1.
+            let kappa_sqrt = self.model.calibration_scale().sqrt();
+            let samples: Vec<f32> = if kappa_sqrt == 1.0 {
+                samples.iter().map(|&v| v as f32).collect()
+            } else {
+                let mean = posterior.mean().iter().cycle();
+                samples
+                    .iter()
+                    .zip(mean)
+                    .map(|(&v, &m)| (m + kappa_sqrt * (v - m)) as f32)
+                    .collect()
+            };
+            let dp = self.model.network().feature_dim() * self.state_dim();
+            for k in 0..num_particles {
+                self.push_head(&samples[k * dp..(k + 1) * dp]);
             }
-            RolloutNoise::Full | RolloutNoise::NoAleatoric => {
-                let mut rng = rng;
-                let posterior = self.model.posterior();
-                let samples = posterior.sample_weights(num_particles, &mut rng);
-                // Calibrated: mu + sqrt(kappa) (beta - mu), a draw from kappa Lambda^-1.
-                let kappa_sqrt = self.model.calibration_scale().sqrt();
-                let samples: Vec<f32> = if kappa_sqrt == 1.0 {
-                    samples.iter().map(|&v| v as f32).collect()
-                } else {
-                    let mean = posterior.mean().iter().cycle();
-                    samples
-                        .iter()
-                        .zip(mean)
-                        .map(|(&v, &m)| (m + kappa_sqrt * (v - m)) as f32)
-                        .collect()
-                };
-                let dp = self.model.network().feature_dim() * self.state_dim();
-                for k in 0..num_particles {
-                    self.push_head(&samples[k * dp..(k + 1) * dp]);
-                }
+        } else {
+            let mean = std::mem::take(&mut self.mean_weights);
+            for _ in 0..num_particles {
+                self.push_head(&mean);
             }
+            self.mean_weights = mean;
         }
         Ok(())
     }
@@ -326,7 +349,7 @@ impl WorldDynamics<'_> {
         let dim = self.transform.input_dim();
         let (w, cols) = (self.net.max_width(), self.head_cols());
         let m = n / num_particles;
-        let full = self.noise == RolloutNoise::Full;
+        let full = self.noise.aleatoric();
         let noise = (tri_len(p) + 2 * p) * NOISE_ROWS;
         let skip = if self.net.skip > 0 { self.net.k_in } else { 0 };
         let need = n * (dim + 2 * w + skip + cols) + if full { noise } else { 0 };
