@@ -3,9 +3,9 @@
 use serde::{Deserialize, Serialize};
 
 use super::ExplorationConfig;
-use crate::{Error, Result};
 use crate::memory::MemoryConfig;
 use crate::plan::{MpcSettings, RolloutNoise};
+use crate::{Error, Result};
 
 /// Settings of an [`Agent`](super::Agent).
 ///

@@ -304,8 +304,7 @@ impl ExperimentConfig {
             mpc: self.mpc.clone(),
             rollout_noise: self.rollout_noise,
             offset_window: self.offset_window,
-            adapt_in_episode: self.adapt_in_episode
-                && self.agent_kind != AgentKind::EnsembleMemory,
+            adapt_in_episode: self.adapt_in_episode && self.agent_kind != AgentKind::EnsembleMemory,
             memory: self.agent_kind.memory(&self.memory),
         }
     }

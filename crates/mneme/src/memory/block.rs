@@ -396,7 +396,13 @@ impl Memory {
     /// Trains a calibrated model on `data` (episodes of the given lengths in rows, in order)
     /// with seed `seed`; `members` also trains the ensemble's other members
     /// ([`Memory::train_members`]).
-    fn train(&self, data: &Dataset, episodes: &[usize], seed: u64, members: bool) -> Result<Trained> {
+    fn train(
+        &self,
+        data: &Dataset,
+        episodes: &[usize],
+        seed: u64,
+        members: bool,
+    ) -> Result<Trained> {
         let (model, report, cross) =
             WorldModel::fit_calibrated(&self.model_config(seed), data, episodes)?;
         let loss = report

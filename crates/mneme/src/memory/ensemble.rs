@@ -227,7 +227,11 @@ mod tests {
             l[j * p + j] = rng.random_range(0.3..1.5);
         }
         let cov: Vec<f64> = (0..p * p)
-            .map(|t| (0..p).map(|k| l[(t / p) * p + k] * l[(t % p) * p + k]).sum())
+            .map(|t| {
+                (0..p)
+                    .map(|k| l[(t / p) * p + k] * l[(t % p) * p + k])
+                    .sum()
+            })
             .collect();
         let mut dev: Vec<f64> = (0..n * p).map(|_| rng.sample(StandardNormal)).collect();
         for j in 0..p {
@@ -236,7 +240,9 @@ mod tests {
                 dev[k * p + j] -= avg;
             }
         }
-        let y = (0..p).map(|_| 2.0 * rng.sample::<f64, _>(StandardNormal)).collect();
+        let y = (0..p)
+            .map(|_| 2.0 * rng.sample::<f64, _>(StandardNormal))
+            .collect();
         (mean, cov, dev, y)
     }
 
@@ -304,7 +310,9 @@ mod tests {
         assert!(close(w.log_likelihood()?, dense(&steps[..3], n, p)));
         let before = (w.len(), w.log_likelihood()?);
         let (mean, _, dev, y) = &steps[3];
-        let bad: Vec<f64> = (0..p * p).map(|t| if t == 0 { -1.0 } else { 0.0 }).collect();
+        let bad: Vec<f64> = (0..p * p)
+            .map(|t| if t == 0 { -1.0 } else { 0.0 })
+            .collect();
         assert!(w.push(mean, &bad, dev, y).is_err());
         let nan = vec![f64::NAN; p];
         assert!(w.push(&nan, &steps[3].1, dev, y).is_err());

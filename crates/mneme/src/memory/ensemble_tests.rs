@@ -101,7 +101,10 @@ fn an_ensemble_block_holds_its_members_and_merges_on_their_densities() -> Result
         start_rows: config.held_out_start_rows,
     };
     let folds = HeldOutFolds::new([second, first], settings)?;
-    assert_eq!(same.tests[0], held_out_test(&folds, id, &block.predictive())?);
+    assert_eq!(
+        same.tests[0],
+        held_out_test(&folds, id, &block.predictive())?
+    );
     let alone = held_out_test(&folds, id, &Predictive::Bayesian(&block.model))?;
     assert_ne!(same.tests[0].effect, alone.effect);
 

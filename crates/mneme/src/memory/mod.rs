@@ -16,11 +16,11 @@ mod window;
 pub use block::{
     Block, BlockEvent, ChangeDetection, Decision, DecisionKind, EventKind, Memory, MemoryConfig,
 };
+pub use ensemble::EnsembleWindow;
 pub use merge::{
     ChiSquareTest, HeldOutFolds, HeldOutSettings, MergeTest, chi_square_test, chi2_sf, halves,
     held_out_test,
 };
-pub use ensemble::EnsembleWindow;
 pub use npy::{from_npy, to_npy};
 pub use persist::{
     BlockManifest, MANIFEST_FILE, MEMORY_FORMAT_NAME, MEMORY_FORMAT_VERSION, Manifest,

@@ -293,7 +293,10 @@ impl Memory {
                     .map(|(k, w)| (member_dir(&bdir, k + 1), w)),
             ) {
                 if w.input_dim() != m.input_dim || w.output_dim() != m.output_dim {
-                    return Err(corrupt(&path, "model dimensions disagree with the manifest"));
+                    return Err(corrupt(
+                        &path,
+                        "model dimensions disagree with the manifest",
+                    ));
                 }
             }
             blocks.push(Block {

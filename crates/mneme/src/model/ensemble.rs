@@ -206,8 +206,10 @@ impl Predictive<'_> {
     ) -> Result<Vec<f64>> {
         match self {
             Self::Bayesian(model) => model.row_log_likelihoods(inputs, targets, student_dof),
-            Self::Ensemble(members) => EnsembleMoments::new(members, inputs, &mut Workspace::default())?
-                .row_log_likelihoods(targets, student_dof),
+            Self::Ensemble(members) => {
+                EnsembleMoments::new(members, inputs, &mut Workspace::default())?
+                    .row_log_likelihoods(targets, student_dof)
+            }
         }
     }
 }
@@ -220,10 +222,7 @@ mod tests {
     /// Three small members on y = sin(3x) with noise.
     fn members() -> Result<Vec<WorldModel>> {
         let x: Vec<f64> = (0..120).map(|i| i as f64 / 60.0 - 1.0).collect();
-        let y: Vec<f64> = x
-            .iter()
-            .flat_map(|v| [(3.0 * v).sin(), v * v])
-            .collect();
+        let y: Vec<f64> = x.iter().flat_map(|v| [(3.0 * v).sin(), v * v]).collect();
         let data = Dataset::new(x, y, 1, 2)?;
         let mut cfg = ModelConfig::default();
         cfg.network.hidden_width = 8;

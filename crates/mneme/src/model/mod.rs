@@ -46,8 +46,8 @@ mod world;
 mod world_persist;
 
 pub use calibration::{Calibration, CrossFit, folds, scale_from_scores};
-pub use ensemble::{EnsembleMoments, Predictive, member_seed};
 pub use config::{Activation, ModelConfig, NetworkConfig, PrecisionDiag, TrainConfig};
+pub use ensemble::{EnsembleMoments, Predictive, member_seed};
 pub use eval::{
     CURVE_LEVELS, CoveragePoint, Evaluation, Predictions, chi2_quantile,
     covariance_from_precision_chol, evaluate, gaussian_nll_precision_chol, predict,

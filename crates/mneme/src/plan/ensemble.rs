@@ -192,14 +192,32 @@ mod tests {
         let mut ens = EnsembleDynamics::new(&refs, Arc::clone(&transform), RolloutNoise::MeanOnly)?;
         ens.begin_rollout(np, &mut rng)?;
         let mut next = vec![0.0f32; states.len()];
-        ens.step(&states, &[], np, &mut next, &mut Scratch::default(), &mut rng)?;
+        ens.step(
+            &states,
+            &[],
+            np,
+            &mut next,
+            &mut Scratch::default(),
+            &mut rng,
+        )?;
         let owner = [0, 0, 0, 1, 1, 2, 2];
         for (k, &j) in owner.iter().enumerate() {
-            let mut one = WorldDynamics::with_shared(refs[j], Arc::clone(&transform), RolloutNoise::MeanOnly)?;
+            let mut one = WorldDynamics::with_shared(
+                refs[j],
+                Arc::clone(&transform),
+                RolloutNoise::MeanOnly,
+            )?;
             one.begin_rollout(1, &mut rng)?;
             let rows = k * m * p..(k + 1) * m * p;
             let mut want = vec![0.0f32; m * p];
-            one.step(&states[rows.clone()], &[], 1, &mut want, &mut Scratch::default(), &mut rng)?;
+            one.step(
+                &states[rows.clone()],
+                &[],
+                1,
+                &mut want,
+                &mut Scratch::default(),
+                &mut rng,
+            )?;
             assert_eq!(next[rows], want[..], "particle {k}");
         }
         // The members differ, so particles of different members do too.
@@ -208,12 +226,32 @@ mod tests {
         let mut noisy = EnsembleDynamics::new(&refs, transform, RolloutNoise::Full)?;
         noisy.begin_rollout(np, &mut rng)?;
         let mut spread = vec![0.0f32; states.len()];
-        noisy.step(&states, &[], np, &mut spread, &mut Scratch::default(), &mut rng)?;
+        noisy.step(
+            &states,
+            &[],
+            np,
+            &mut spread,
+            &mut Scratch::default(),
+            &mut rng,
+        )?;
         assert!(spread.iter().zip(&next).all(|(a, b)| a != b));
         // A batch that does not match the rollout's particles is refused.
         let mut short = vec![0.0f32; 2 * p];
-        assert!(ens.step(&states[..2 * p], &[], 2, &mut short, &mut Scratch::default(), &mut rng).is_err());
-        assert!(EnsembleDynamics::new(&[], Arc::new(synthetic_transform()), RolloutNoise::Full).is_err());
+        assert!(
+            ens.step(
+                &states[..2 * p],
+                &[],
+                2,
+                &mut short,
+                &mut Scratch::default(),
+                &mut rng
+            )
+            .is_err()
+        );
+        assert!(
+            EnsembleDynamics::new(&[], Arc::new(synthetic_transform()), RolloutNoise::Full)
+                .is_err()
+        );
         Ok(())
     }
 }
