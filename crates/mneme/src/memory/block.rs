@@ -7,7 +7,7 @@ use super::WindowLikelihood;
 use super::merge::{
     ChiSquareTest, HeldOutFolds, HeldOutSettings, MergeTest, chi_square_test, held_out_test,
 };
-use crate::model::{CrossFit, Dataset, ModelConfig, WorldModel};
+use crate::model::{CrossFit, Dataset, ModelConfig, Predictive, WorldModel, member_seed};
 use crate::{Error, Result};
 
 /// Settings of memory development.
@@ -60,6 +60,17 @@ pub struct MemoryConfig {
     /// training cost of a merge stops growing with the block's data (a fit of 29 000 rows took
     /// 35 times as long as one of 300 here; docs/EXPERIMENTS.md, "Long runs").
     pub refit_episodes: usize,
+    /// Networks per block, N >= 1. 1 (the default) is the method: one world model whose
+    /// Bayesian last layer gives the window likelihood, the merge test's densities and the
+    /// rollouts' weight samples. N > 1 makes every block a PETS-style probabilistic ensemble
+    /// (the `ensemble_memory` baseline): N world models trained on the block's data with seeds
+    /// derived from the training seed ([`crate::model::member_seed`]), each used without its
+    /// epistemic term; the window likelihood and the merge test's densities are the members'
+    /// moment-matched Gaussian ([`super::EnsembleWindow`], [`crate::model::Predictive`]) and
+    /// each rollout particle follows one member ([`crate::plan::EnsembleDynamics`]). N > 1
+    /// needs `window_likelihood = "joint"`, `change_detection = "window"` and
+    /// `merge_test = "held_out"`.
+    pub ensemble: usize,
     /// Architecture and training of candidates and of merged blocks' retraining.
     pub model: ModelConfig,
 }
@@ -92,6 +103,7 @@ impl Default for MemoryConfig {
             held_out_tolerance: 125.0,
             held_out_start_rows: 5,
             refit_episodes: 20,
+            ensemble: 1,
             model: ModelConfig::default(),
         }
     }
@@ -140,7 +152,43 @@ impl MemoryConfig {
                 format!("must be in (0, 1), got {t}"),
             ));
         }
+        self.validate_ensemble()?;
         self.model.validate()
+    }
+
+    /// `ensemble` is at least 1, and an ensemble (> 1) runs only with the settings it has a
+    /// meaning for.
+    fn validate_ensemble(&self) -> Result<()> {
+        let n = self.ensemble;
+        if n == 0 {
+            return Err(Error::config(
+                "memory.ensemble",
+                "must be at least 1 (1: one Bayesian model per block, the method)",
+            ));
+        }
+        if n == 1 {
+            return Ok(());
+        }
+        let conflict = if self.window_likelihood != WindowLikelihood::Joint {
+            Some(("memory.window_likelihood", "joint"))
+        } else if self.change_detection != ChangeDetection::Window {
+            Some(("memory.change_detection", "window"))
+        } else if self.merge_test != MergeTest::HeldOut {
+            Some(("memory.merge_test", "held_out"))
+        } else {
+            None
+        };
+        match conflict {
+            Some((field, needed)) => Err(Error::config(
+                field,
+                format!(
+                    "an ensemble memory (memory.ensemble = {n}) scores with its members' \
+                     moment-matched Gaussian and supports only {needed:?} here (the others \
+                     are ablations or tests of one model's Bayesian last layer)"
+                ),
+            )),
+            None => Ok(()),
+        }
     }
 }
 
@@ -165,13 +213,17 @@ pub enum EventKind {
     Merged,
 }
 
-/// One memory block: a trained world model and the transitions it was trained on.
+/// One memory block: a trained world model (or an ensemble of them) and the transitions it was
+/// trained on.
 #[derive(Clone, Debug)]
 pub struct Block {
     /// Stable id (never reused).
     pub id: usize,
-    /// The model.
+    /// The model; for an ensemble block, its first member.
     pub model: WorldModel,
+    /// An ensemble block's other members (`memory.ensemble - 1` models, trained on the same
+    /// data with their own seeds); empty for the method's blocks.
+    pub members: Vec<WorldModel>,
     /// Its training data.
     pub data: Dataset,
     /// Creation and merges.
@@ -181,6 +233,34 @@ pub struct Block {
     pub train_loss: f64,
     /// Last episode in which it drove at least one step.
     pub last_used_episode: Option<usize>,
+}
+
+impl Block {
+    /// Every model of the block: `model`, then the other ensemble members (just `model` for
+    /// the method's blocks).
+    pub fn ensemble(&self) -> Vec<&WorldModel> {
+        std::iter::once(&self.model).chain(&self.members).collect()
+    }
+
+    /// The predictive the block scores data with: its model's Bayesian predictive, or its
+    /// ensemble's moment-matched Gaussian when it has other members.
+    pub fn predictive(&self) -> Predictive<'_> {
+        if self.members.is_empty() {
+            Predictive::Bayesian(&self.model)
+        } else {
+            Predictive::Ensemble(self.ensemble())
+        }
+    }
+}
+
+/// A model trained for the memory, with its ensemble's other members.
+struct Trained {
+    model: WorldModel,
+    members: Vec<WorldModel>,
+    /// The model's training loss (see [`Block::train_loss`]).
+    loss: f64,
+    /// The model's cross-fit (`None` without calibration).
+    cross: Option<CrossFit>,
 }
 
 /// What the end-of-episode update did.
@@ -327,37 +407,42 @@ impl Memory {
         config
     }
 
-    /// Trains a calibrated model on `data` (episodes of the given lengths in rows, in order):
-    /// the model, its training loss and its cross-fit (`None` without calibration).
+    /// Trains a calibrated model on `data` (episodes of the given lengths in rows, in order)
+    /// with seed `seed`; `members` also trains the ensemble's other members
+    /// ([`Memory::train_members`]).
     fn train(
         &self,
         data: &Dataset,
         episodes: &[usize],
         seed: u64,
-    ) -> Result<(WorldModel, f64, Option<CrossFit>)> {
+        members: bool,
+    ) -> Result<Trained> {
         let (model, report, cross) =
             WorldModel::fit_calibrated(&self.model_config(seed), data, episodes)?;
         let loss = report
             .best_holdout_nll
             .or(report.history.last().map(|e| e.train_loss))
             .unwrap_or(f64::NAN);
-        Ok((model, loss, cross))
+        Ok(Trained {
+            model,
+            members: if members {
+                self.train_members(data, episodes, seed)?
+            } else {
+                Vec::new()
+            },
+            loss,
+            cross,
+        })
     }
 
     /// [`Memory::train`] for a merged block (`episodes`: the lengths of its episodes, in order):
-    /// with more than `refit_episodes` episodes, the network is trained on that many of them
-    /// ([`refit_subset`]) and the Bayesian last layer then fitted on all of `data`, at the
-    /// subset's calibration scale.
-    fn train_merged(
-        &self,
-        data: &Dataset,
-        episodes: &[usize],
-        seed: u64,
-    ) -> Result<(WorldModel, f64)> {
+    /// with more than `refit_episodes` episodes, the network (every ensemble member's) is
+    /// trained on that many of them ([`refit_subset`]) and the Bayesian last layer then fitted
+    /// on all of `data`, at the subset's calibration scale.
+    fn train_merged(&self, data: &Dataset, episodes: &[usize], seed: u64) -> Result<Trained> {
         let kept = refit_subset(episodes.len(), self.config.refit_episodes);
         if kept.len() == episodes.len() {
-            let (model, loss, _) = self.train(data, episodes, seed)?;
-            return Ok((model, loss));
+            return self.train(data, episodes, seed, true);
         }
         let starts: Vec<usize> = episodes
             .iter()
@@ -374,27 +459,45 @@ impl Memory {
         let subset = Dataset::concat(&parts.iter().collect::<Vec<_>>())?
             .ok_or_else(|| Error::config("memory", "nothing to retrain on"))?;
         let lengths: Vec<usize> = kept.iter().map(|&e| episodes[e]).collect();
-        let (fitted, loss, _) = self.train(&subset, &lengths, seed)?;
-        let kappa = fitted.calibration_scale();
-        let mut model =
-            WorldModel::from_network(fitted.network().clone(), data, &self.config.model.blr)?;
-        model.set_calibration_scale(kappa)?;
-        Ok((model, loss))
+        let trained = self.train(&subset, &lengths, seed, true)?;
+        let refit = |fitted: &WorldModel| -> Result<WorldModel> {
+            let mut model =
+                WorldModel::from_network(fitted.network().clone(), data, &self.config.model.blr)?;
+            model.set_calibration_scale(fitted.calibration_scale())?;
+            Ok(model)
+        };
+        Ok(Trained {
+            model: refit(&trained.model)?,
+            members: trained.members.iter().map(refit).collect::<Result<_>>()?,
+            loss: trained.loss,
+            cross: None,
+        })
     }
 
-    /// Trains a model on `data` (one episode) and inserts it as a new block; returns its id.
+    /// The ensemble's members beyond the first (none for the method), trained as
+    /// [`Memory::train`] trains the first, each with its own seed ([`member_seed`]).
+    fn train_members(
+        &self,
+        data: &Dataset,
+        episodes: &[usize],
+        seed: u64,
+    ) -> Result<Vec<WorldModel>> {
+        (1..self.config.ensemble)
+            .map(|k| {
+                let config = self.model_config(member_seed(seed, k));
+                Ok(WorldModel::fit_calibrated(&config, data, episodes)?.0)
+            })
+            .collect()
+    }
+
+    /// Trains a model (or an ensemble, see [`MemoryConfig::ensemble`]) on `data` (one
+    /// episode) and inserts it as a new block; returns its id.
     pub fn insert(&mut self, data: Dataset, episode: usize, seed: u64) -> Result<usize> {
-        let (model, loss, _) = self.train(&data, &[data.rows()], seed)?;
-        Ok(self.push_block(model, data, episode, loss))
+        let trained = self.train(&data, &[data.rows()], seed, true)?;
+        Ok(self.push_block(trained, data, episode))
     }
 
-    fn push_block(
-        &mut self,
-        model: WorldModel,
-        data: Dataset,
-        episode: usize,
-        train_loss: f64,
-    ) -> usize {
+    fn push_block(&mut self, trained: Trained, data: Dataset, episode: usize) -> usize {
         let id = self.next_id;
         self.next_id += 1;
         self.blocks.push(Block {
@@ -404,9 +507,10 @@ impl Memory {
                 episode,
                 transitions: data.rows(),
             }],
-            model,
+            model: trained.model,
+            members: trained.members,
             data,
-            train_loss,
+            train_loss: trained.loss,
             last_used_episode: None,
         });
         self.last_used = Some(id);
@@ -491,7 +595,8 @@ impl Memory {
                 ),
             ));
         }
-        let (candidate, loss, cross) = self.train(&data, &[data.rows()], seed)?;
+        // The candidate's other ensemble members are trained only if it is inserted.
+        let mut candidate = self.train(&data, &[data.rows()], seed, false)?;
         let folds = match self.config.merge_test {
             MergeTest::HeldOut if !self.blocks.is_empty() => {
                 // The candidate's cross-fit: the episode's halves, each with the model of the
@@ -501,7 +606,7 @@ impl Memory {
                     tolerance: self.config.held_out_tolerance,
                     start_rows: self.config.held_out_start_rows,
                 };
-                let folds = match cross {
+                let folds = match candidate.cross.take() {
                     Some(c) => Ok(c),
                     None => CrossFit::new(&self.model_config(seed), &data, &[data.rows()]),
                 }
@@ -524,10 +629,10 @@ impl Memory {
         let mut tests = Vec::with_capacity(self.blocks.len());
         for b in &self.blocks {
             tests.push(match &folds {
-                Some(Ok(folds)) => held_out_test(folds, b.id, &b.model)?,
+                Some(Ok(folds)) => held_out_test(folds, b.id, &b.predictive())?,
                 Some(Err(fault)) => ChiSquareTest::untestable(b.id, fault.clone()),
                 None => chi_square_test(
-                    &candidate,
+                    &candidate.model,
                     &data,
                     b.id,
                     &b.model,
@@ -602,12 +707,13 @@ impl Memory {
                     transitions: data.rows(),
                 });
                 let episodes: Vec<usize> = history.iter().map(|e| e.transitions).collect();
-                let (model, loss) = self.train_merged(&merged, &episodes, seed)?;
+                let trained = self.train_merged(&merged, &episodes, seed)?;
                 let block = &mut self.blocks[index];
                 block.history = history;
-                block.model = model;
+                block.model = trained.model;
+                block.members = trained.members;
                 block.data = merged;
-                block.train_loss = loss;
+                block.train_loss = trained.loss;
                 self.last_used = Some(target);
                 Ok(Decision {
                     action: DecisionKind::Merged,
@@ -638,7 +744,8 @@ impl Memory {
                         .unwrap_or_default();
                     format!("no block passes the {} test{best}", test.name())
                 };
-                let id = self.push_block(candidate, data, episode, loss);
+                candidate.members = self.train_members(&data, &[data.rows()], seed)?;
+                let id = self.push_block(candidate, data, episode);
                 Ok(Decision {
                     action: DecisionKind::Inserted,
                     block: id,
