@@ -1,0 +1,115 @@
+//! Measures whether the held-out merge test's tolerance can come from the episode itself
+//! (docs/EXPERIMENTS.md, "The episode's own generalisation gap as the tolerance"): per
+//! environment of each run folder, a block of its first `K` episodes against up to 3 later
+//! episodes of the environment and the first 2 of every other environment. For each candidate
+//! episode, with the two half-models of its cross-fit (each trained on one half):
+//!
+//! - `short_f`: per fold, the mean per-row log-density of the held-out half under the block
+//!   minus under the other half's model (what `merge_test = "held_out"` compares; forward is
+//!   the second half);
+//! - `gap_f`: per fold, the same half's mean log-density under its own half-model (in sample)
+//!   minus under the other half's model: how much a model of the same dynamics loses on the
+//!   part of the episode it has not seen.
+//!
+//! - `pbf_f`: per fold, the partial Bayes factor of merging on the block's features: log p(held
+//!   half | the block's last layer conditioned on the block and the other half) - log p(held
+//!   half | its prior conditioned on the other half alone), from the joint predictive, per row.
+//!
+//! `cargo run --release -p mneme --example gap_probe -- K RUN_DIR...` prints one line per pair:
+//! the folder, the block's environment, K, the candidate's environment, whether they are the
+//! same, and short_fwd gap_fwd short_bwd gap_bwd pbf_fwd pbf_bwd (nats per transition).
+
+use anyhow::{Context, Result, bail};
+use mneme::experiment::ExperimentConfig;
+use mneme::memory::{Memory, halves};
+use mneme::model::{Dataset, WorldModel};
+
+/// Mean per-row log-density of `d` under `m`.
+fn mean_ll(m: &WorldModel, d: &Dataset) -> Result<f64> {
+    let v = m.row_log_likelihoods(d.inputs(), d.targets(), None)?;
+    Ok(v.iter().sum::<f64>() / v.len() as f64)
+}
+
+/// log p(`held` | `block`'s posterior conditioned on `other`) - log p(`held` | its prior
+/// conditioned on `other`), per row of `held`.
+fn partial_bf(block: &WorldModel, other: &Dataset, held: &Dataset) -> Result<f64> {
+    let mut merged = block.clone();
+    merged.condition(other.inputs(), other.targets())?;
+    let mut split = block.with_prior_last_layer()?;
+    split.condition(other.inputs(), other.targets())?;
+    let lm = merged.log_likelihood(held.inputs(), held.targets())?;
+    let ls = split.log_likelihood(held.inputs(), held.targets())?;
+    Ok((lm - ls) / held.rows() as f64)
+}
+
+fn main() -> Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let Some(k) = args.first().and_then(|a| a.parse::<usize>().ok()) else {
+        bail!("usage: gap_probe K RUN_DIR...");
+    };
+    println!("dir env k cand same short_fwd gap_fwd short_bwd gap_bwd pbf_fwd pbf_bwd");
+    for dir in &args[1..] {
+        let dir = std::path::Path::new(dir);
+        let path = dir.join(mneme::experiment::CONFIG_FILE);
+        let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
+        let config = ExperimentConfig::from_toml(&text, &path.display().to_string())?;
+        let summary = mneme::report::read_summary(&dir.join(mneme::report::SUMMARY_FILE))?;
+        let episodes = Memory::load(&dir.join(mneme::experiment::MEMORY_DIR))?.episodes()?;
+        let env_of = |e: usize| summary.schedule[e].clone();
+        let mut envs: Vec<String> = Vec::new();
+        for (e, _, _) in &episodes {
+            if !envs.contains(&env_of(*e)) {
+                envs.push(env_of(*e));
+            }
+        }
+        let cfg = &config.memory.model;
+        for env in &envs {
+            let mut mine: Vec<_> = episodes
+                .iter()
+                .filter(|(e, _, _)| &env_of(*e) == env)
+                .collect();
+            mine.sort_by_key(|(e, _, _)| *e);
+            if mine.len() < k + 1 {
+                continue;
+            }
+            let block = Dataset::concat(&mine[..k].iter().map(|e| &e.2).collect::<Vec<_>>())?
+                .context("empty block")?;
+            let (bmodel, _, _) = WorldModel::fit_calibrated(
+                cfg,
+                &block,
+                &mine[..k].iter().map(|e| e.2.rows()).collect::<Vec<_>>(),
+            )?;
+            let mut cands: Vec<&(usize, usize, Dataset)> =
+                mine[k..].iter().take(3).copied().collect();
+            for other in envs.iter().filter(|o| *o != env) {
+                let mut theirs: Vec<_> = episodes
+                    .iter()
+                    .filter(|(e, _, _)| &env_of(*e) == other)
+                    .collect();
+                theirs.sort_by_key(|(e, _, _)| *e);
+                cands.extend(theirs.into_iter().take(2));
+            }
+            for (e, _, c) in cands {
+                let [first, second] = halves(c)?;
+                let (m_first, _) = WorldModel::fit(cfg, &first)?;
+                let (m_second, _) = WorldModel::fit(cfg, &second)?;
+                // Forward: the second half held out, the first half's model as reference.
+                let fwd_ref = mean_ll(&m_first, &second)?;
+                let bwd_ref = mean_ll(&m_second, &first)?;
+                println!(
+                    "{} {env} {k} {} {} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2}",
+                    dir.display(),
+                    env_of(*e),
+                    env_of(*e) == *env,
+                    mean_ll(&bmodel, &second)? - fwd_ref,
+                    mean_ll(&m_second, &second)? - fwd_ref,
+                    mean_ll(&bmodel, &first)? - bwd_ref,
+                    mean_ll(&m_first, &first)? - bwd_ref,
+                    partial_bf(&bmodel, &first, &second)?,
+                    partial_bf(&bmodel, &second, &first)?,
+                );
+            }
+        }
+    }
+    Ok(())
+}
