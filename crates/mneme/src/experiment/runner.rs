@@ -261,6 +261,7 @@ pub fn run_checkpointed(
             checkpoint::save(dir, &state, agent.memory(), &record)?;
         }
         logs.push(record);
+        release_freed_memory();
         timings.push(EpisodeTiming {
             episode,
             episode_s: episode_clock.elapsed().as_secs_f64(),
@@ -293,4 +294,25 @@ pub fn run_checkpointed(
     }
     record.calibration = Some(calibration);
     Ok(RunOutput { record, memory })
+}
+
+/// Hands the allocator's free pages back to the system (glibc's `malloc_trim`; nothing
+/// elsewhere), once per episode. glibc raises its mmap threshold as large buffers are freed,
+/// so later ones (training batches, the last-layer fit over a block's rows) come from the heap
+/// and stay resident once freed: a 120-episode run held 178 MiB resident after its last
+/// episode, against 38 MiB with the threshold fixed (docs/EXPERIMENTS.md, "Long runs").
+/// A foreign call, hence `unsafe` (the `libc` crate declares the same function, no safer).
+#[allow(unsafe_code)]
+fn release_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        unsafe extern "C" {
+            fn malloc_trim(pad: usize) -> std::ffi::c_int;
+        }
+        // SAFETY: malloc_trim takes no pointer and only returns free memory of glibc's arenas
+        // to the system; it may be called at any time from any thread.
+        unsafe {
+            malloc_trim(0);
+        }
+    }
 }
