@@ -11,10 +11,11 @@
 
 use std::io::Write;
 
-use anyhow::{Context, Result, bail};
+mod common;
+
+use anyhow::{Result, bail};
+use common::RunEpisodes;
 use faer::linalg::solvers::Solve;
-use mneme::experiment::ExperimentConfig;
-use mneme::memory::Memory;
 use mneme::model::{Calibration, CrossFit, Dataset, WorldModel};
 use statrs::distribution::{ChiSquared, ContinuousCDF, Normal};
 
@@ -93,22 +94,11 @@ fn main() -> Result<()> {
             .join(" ")
     };
     for dir in args[1..].iter().filter(|a| *a != "--kappa") {
-        let dir = std::path::Path::new(dir);
-        let path = dir.join(mneme::experiment::CONFIG_FILE);
-        let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
-        let config = ExperimentConfig::from_toml(&text, &path.display().to_string())?;
-        let summary = mneme::report::read_summary(&dir.join(mneme::report::SUMMARY_FILE))?;
-        let episodes = Memory::load(&dir.join(mneme::experiment::MEMORY_DIR))?.episodes()?;
-        let env_of = |e: usize| summary.schedule[e].clone();
-        let mut envs: Vec<String> = Vec::new();
-        for (e, _, _) in &episodes {
-            if !envs.contains(&env_of(*e)) {
-                envs.push(env_of(*e));
-            }
-        }
-        for env in envs {
+        let run = RunEpisodes::load(std::path::Path::new(dir))?;
+        let (config, episodes) = (&run.config, &run.episodes);
+        for env in run.envs() {
             let (mine, other): (Vec<_>, Vec<_>) =
-                episodes.iter().partition(|(e, _, _)| env_of(*e) == env);
+                episodes.iter().partition(|(e, _, _)| run.env_of(*e) == env);
             if mine.len() < 4 {
                 continue;
             }
@@ -143,7 +133,7 @@ fn main() -> Result<()> {
             writeln!(
                 out,
                 "{} {env} kappa {scale:.2} later {later_joint:.2} [{}] other {other_joint:.2} [{}] rows {} {}",
-                dir.display(),
+                dir,
                 fmt(&later_per),
                 fmt(&other_per),
                 later.rows(),

@@ -19,9 +19,11 @@
 //! the folder, the block's environment, K, the candidate's environment, whether they are the
 //! same, and short_fwd gap_fwd short_bwd gap_bwd pbf_fwd pbf_bwd (nats per transition).
 
+mod common;
+
 use anyhow::{Context, Result, bail};
-use mneme::experiment::ExperimentConfig;
-use mneme::memory::{Memory, halves};
+use common::RunEpisodes;
+use mneme::memory::halves;
 use mneme::model::{Dataset, WorldModel};
 
 /// Mean per-row log-density of `d` under `m`.
@@ -49,26 +51,10 @@ fn main() -> Result<()> {
     };
     println!("dir env k cand same short_fwd gap_fwd short_bwd gap_bwd pbf_fwd pbf_bwd");
     for dir in &args[1..] {
-        let dir = std::path::Path::new(dir);
-        let path = dir.join(mneme::experiment::CONFIG_FILE);
-        let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
-        let config = ExperimentConfig::from_toml(&text, &path.display().to_string())?;
-        let summary = mneme::report::read_summary(&dir.join(mneme::report::SUMMARY_FILE))?;
-        let episodes = Memory::load(&dir.join(mneme::experiment::MEMORY_DIR))?.episodes()?;
-        let env_of = |e: usize| summary.schedule[e].clone();
-        let mut envs: Vec<String> = Vec::new();
-        for (e, _, _) in &episodes {
-            if !envs.contains(&env_of(*e)) {
-                envs.push(env_of(*e));
-            }
-        }
-        let cfg = &config.memory.model;
-        for env in &envs {
-            let mut mine: Vec<_> = episodes
-                .iter()
-                .filter(|(e, _, _)| &env_of(*e) == env)
-                .collect();
-            mine.sort_by_key(|(e, _, _)| *e);
+        let run = RunEpisodes::load(std::path::Path::new(dir))?;
+        let cfg = &run.config.memory.model;
+        for env in &run.envs() {
+            let mine = run.of_env(env);
             if mine.len() < k + 1 {
                 continue;
             }
@@ -79,16 +65,7 @@ fn main() -> Result<()> {
                 &block,
                 &mine[..k].iter().map(|e| e.2.rows()).collect::<Vec<_>>(),
             )?;
-            let mut cands: Vec<&(usize, usize, Dataset)> =
-                mine[k..].iter().take(3).copied().collect();
-            for other in envs.iter().filter(|o| *o != env) {
-                let mut theirs: Vec<_> = episodes
-                    .iter()
-                    .filter(|(e, _, _)| &env_of(*e) == other)
-                    .collect();
-                theirs.sort_by_key(|(e, _, _)| *e);
-                cands.extend(theirs.into_iter().take(2));
-            }
+            let cands = run.candidates(env, k, 3, 2);
             for (e, _, c) in cands {
                 let [first, second] = halves(c)?;
                 let (m_first, _) = WorldModel::fit(cfg, &first)?;
@@ -97,10 +74,9 @@ fn main() -> Result<()> {
                 let fwd_ref = mean_ll(&m_first, &second)?;
                 let bwd_ref = mean_ll(&m_second, &first)?;
                 println!(
-                    "{} {env} {k} {} {} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2}",
-                    dir.display(),
-                    env_of(*e),
-                    env_of(*e) == *env,
+                    "{dir} {env} {k} {} {} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2}",
+                    run.env_of(*e),
+                    run.env_of(*e) == env.as_str(),
                     mean_ll(&bmodel, &second)? - fwd_ref,
                     mean_ll(&m_second, &second)? - fwd_ref,
                     mean_ll(&bmodel, &first)? - bwd_ref,

@@ -14,9 +14,10 @@
 //! pair: the folder, the block's environment, K, the candidate's environment, whether they
 //! are the same, the candidate's rows and the three statistics.
 
+mod common;
+
 use anyhow::{Context, Result, bail};
-use mneme::experiment::ExperimentConfig;
-use mneme::memory::Memory;
+use common::RunEpisodes;
 use mneme::model::{Dataset, WorldModel};
 
 /// log p(c | `model`'s last layer conditioned on b alone) - log p(c | its prior), per row of c.
@@ -36,25 +37,10 @@ fn main() -> Result<()> {
     };
     println!("dir env k cand same n_c bf_merged bf_merged_rev bf_block");
     for dir in &args[1..] {
-        let dir = std::path::Path::new(dir);
-        let path = dir.join(mneme::experiment::CONFIG_FILE);
-        let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
-        let config = ExperimentConfig::from_toml(&text, &path.display().to_string())?;
-        let summary = mneme::report::read_summary(&dir.join(mneme::report::SUMMARY_FILE))?;
-        let episodes = Memory::load(&dir.join(mneme::experiment::MEMORY_DIR))?.episodes()?;
-        let env_of = |e: usize| summary.schedule[e].clone();
-        let mut envs: Vec<String> = Vec::new();
-        for (e, _, _) in &episodes {
-            if !envs.contains(&env_of(*e)) {
-                envs.push(env_of(*e));
-            }
-        }
-        let cfg = &config.memory.model;
-        for env in &envs {
-            let mine: Vec<_> = episodes
-                .iter()
-                .filter(|(e, _, _)| &env_of(*e) == env)
-                .collect();
+        let run = RunEpisodes::load(std::path::Path::new(dir))?;
+        let cfg = &run.config.memory.model;
+        for env in &run.envs() {
+            let mine = run.of_env(env);
             if mine.len() < k + 1 {
                 continue;
             }
@@ -65,16 +51,7 @@ fn main() -> Result<()> {
                 &block,
                 &mine[..k].iter().map(|e| e.2.rows()).collect::<Vec<_>>(),
             )?;
-            let mut cands: Vec<&(usize, usize, Dataset)> =
-                mine[k..].iter().take(3).copied().collect();
-            for other in envs.iter().filter(|o| *o != env) {
-                cands.extend(
-                    episodes
-                        .iter()
-                        .filter(|(e, _, _)| &env_of(*e) == other)
-                        .take(2),
-                );
-            }
+            let cands = run.candidates(env, k, 3, 2);
             for (e, _, c) in cands {
                 let union = Dataset::concat(&[&block, c])?.context("empty")?;
                 let mut lengths: Vec<usize> = mine[..k].iter().map(|e| e.2.rows()).collect();
@@ -84,10 +61,9 @@ fn main() -> Result<()> {
                 let bf_rev = bayes_factor(&m, c, &block)? * block.rows() as f64 / c.rows() as f64;
                 let bf_b = bayes_factor(&bmodel, &block, c)?;
                 println!(
-                    "{} {env} {k} {} {} {} {bf:.2} {bf_rev:.2} {bf_b:.2}",
-                    dir.display(),
-                    env_of(*e),
-                    env_of(*e) == *env,
+                    "{dir} {env} {k} {} {} {} {bf:.2} {bf_rev:.2} {bf_b:.2}",
+                    run.env_of(*e),
+                    run.env_of(*e) == env.as_str(),
                     c.rows()
                 );
             }
