@@ -21,8 +21,8 @@
 
 mod common;
 
-use anyhow::{Context, Result, bail};
-use common::RunEpisodes;
+use anyhow::Result;
+use common::probe_args;
 use mneme::memory::halves;
 use mneme::model::{Dataset, WorldModel};
 
@@ -45,26 +45,14 @@ fn partial_bf(block: &WorldModel, other: &Dataset, held: &Dataset) -> Result<f64
 }
 
 fn main() -> Result<()> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let Some(k) = args.first().and_then(|a| a.parse::<usize>().ok()) else {
-        bail!("usage: gap_probe K RUN_DIR...");
-    };
+    let (k, runs) = probe_args("gap_probe")?;
     println!("dir env k cand same short_fwd gap_fwd short_bwd gap_bwd pbf_fwd pbf_bwd");
-    for dir in &args[1..] {
-        let run = RunEpisodes::load(std::path::Path::new(dir))?;
+    for (dir, run) in &runs {
         let cfg = &run.config.memory.model;
         for env in &run.envs() {
-            let mine = run.of_env(env);
-            if mine.len() < k + 1 {
+            let Some((_, bmodel)) = run.block(env, k)? else {
                 continue;
-            }
-            let block = Dataset::concat(&mine[..k].iter().map(|e| &e.2).collect::<Vec<_>>())?
-                .context("empty block")?;
-            let (bmodel, _, _) = WorldModel::fit_calibrated(
-                cfg,
-                &block,
-                &mine[..k].iter().map(|e| e.2.rows()).collect::<Vec<_>>(),
-            )?;
+            };
             let cands = run.candidates(env, k, 3, 2);
             for (e, _, c) in cands {
                 let [first, second] = halves(c)?;

@@ -16,8 +16,8 @@
 
 mod common;
 
-use anyhow::{Context, Result, bail};
-use common::RunEpisodes;
+use anyhow::{Context, Result};
+use common::probe_args;
 use mneme::model::{Dataset, WorldModel};
 
 /// log p(c | `model`'s last layer conditioned on b alone) - log p(c | its prior), per row of c.
@@ -31,30 +31,19 @@ fn bayes_factor(model: &WorldModel, b: &Dataset, c: &Dataset) -> Result<f64> {
 }
 
 fn main() -> Result<()> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let Some(k) = args.first().and_then(|a| a.parse::<usize>().ok()) else {
-        bail!("usage: merge_probe K RUN_DIR...");
-    };
+    let (k, runs) = probe_args("merge_probe")?;
     println!("dir env k cand same n_c bf_merged bf_merged_rev bf_block");
-    for dir in &args[1..] {
-        let run = RunEpisodes::load(std::path::Path::new(dir))?;
+    for (dir, run) in &runs {
         let cfg = &run.config.memory.model;
         for env in &run.envs() {
-            let mine = run.of_env(env);
-            if mine.len() < k + 1 {
+            let Some((block, bmodel)) = run.block(env, k)? else {
                 continue;
-            }
-            let block = Dataset::concat(&mine[..k].iter().map(|e| &e.2).collect::<Vec<_>>())?
-                .context("empty block")?;
-            let (bmodel, _, _) = WorldModel::fit_calibrated(
-                cfg,
-                &block,
-                &mine[..k].iter().map(|e| e.2.rows()).collect::<Vec<_>>(),
-            )?;
+            };
             let cands = run.candidates(env, k, 3, 2);
             for (e, _, c) in cands {
                 let union = Dataset::concat(&[&block, c])?.context("empty")?;
-                let mut lengths: Vec<usize> = mine[..k].iter().map(|e| e.2.rows()).collect();
+                let mut lengths: Vec<usize> =
+                    run.of_env(env)[..k].iter().map(|e| e.2.rows()).collect();
                 lengths.push(c.rows());
                 let (m, _, _) = WorldModel::fit_calibrated(cfg, &union, &lengths)?;
                 let bf = bayes_factor(&m, &block, c)?;

@@ -6,10 +6,10 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use mneme::experiment::ExperimentConfig;
 use mneme::memory::Memory;
-use mneme::model::Dataset;
+use mneme::model::{Dataset, WorldModel};
 
 /// One episode of a run's memory: its index, the block holding it and its transitions.
 pub type Episode = (usize, usize, Dataset);
@@ -72,4 +72,31 @@ impl RunEpisodes {
         }
         out
     }
+
+    /// `env`'s first `k` episodes as one block: their rows and the model the memory fits on
+    /// them; `None` when the environment has no episode after them.
+    pub fn block(&self, env: &str, k: usize) -> Result<Option<(Dataset, WorldModel)>> {
+        let mine = self.of_env(env);
+        if mine.len() < k + 1 {
+            return Ok(None);
+        }
+        let parts: Vec<&Dataset> = mine[..k].iter().map(|e| &e.2).collect();
+        let data = Dataset::concat(&parts)?.context("empty block")?;
+        let lengths: Vec<usize> = parts.iter().map(|d| d.rows()).collect();
+        let (model, _, _) = WorldModel::fit_calibrated(&self.config.memory.model, &data, &lengths)?;
+        Ok(Some((data, model)))
+    }
+}
+
+/// A probe's arguments `K RUN_DIR...`: the block size and the run folders, each loaded.
+pub fn probe_args(name: &str) -> Result<(usize, Vec<(String, RunEpisodes)>)> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let Some(k) = args.first().and_then(|a| a.parse::<usize>().ok()) else {
+        bail!("usage: {name} K RUN_DIR...");
+    };
+    let runs = args[1..]
+        .iter()
+        .map(|dir| Ok((dir.clone(), RunEpisodes::load(Path::new(dir))?)))
+        .collect::<Result<_>>()?;
+    Ok((k, runs))
 }
