@@ -57,8 +57,8 @@ pub struct MemoryConfig {
     /// paper's whole schedule, so its runs retrain on everything). A block with more episodes
     /// retrains its network on this many spread evenly over its history, the newest always
     /// among them, then fits its Bayesian last layer exactly on all its transitions: the
-    /// training cost of a merge stops growing with the block's data (a fit of 29 000 rows took
-    /// 35 times as long as one of 300 here; docs/EXPERIMENTS.md, "Long runs").
+    /// training cost of a merge stops growing with the block's data (a fit of 28 800 rows took
+    /// 66 times as long as one of 300 here; docs/EXPERIMENTS.md, "Long runs").
     pub refit_episodes: usize,
     /// Networks per block, N >= 1. 1 (the default) is the method: one world model whose
     /// Bayesian last layer gives the window likelihood, the merge test's densities and the
