@@ -371,17 +371,15 @@ impl Memory {
     pub fn episodes(&self) -> Result<Vec<(usize, usize, Dataset)>> {
         let mut out = Vec::new();
         for b in &self.blocks {
-            let mut start = 0;
-            for e in &b.history {
-                let end = start + e.transitions;
-                if end > b.data.rows() {
+            let lengths: Vec<usize> = b.history.iter().map(|e| e.transitions).collect();
+            for (e, rows) in b.history.iter().zip(episode_ranges(&lengths)) {
+                if rows.end > b.data.rows() {
                     return Err(Error::config(
                         "memory",
                         format!("block {}'s history holds more rows than its data", b.id),
                     ));
                 }
-                out.push((e.episode, b.id, b.data.slice_rows(start..end)?));
-                start = end;
+                out.push((e.episode, b.id, b.data.slice_rows(rows)?));
             }
         }
         out.sort_by_key(|e| e.0);
@@ -444,17 +442,10 @@ impl Memory {
         if kept.len() == episodes.len() {
             return self.train(data, episodes, seed, true);
         }
-        let starts: Vec<usize> = episodes
-            .iter()
-            .scan(0, |row, &n| {
-                let start = *row;
-                *row += n;
-                Some(start)
-            })
-            .collect();
+        let ranges = episode_ranges(episodes);
         let parts = kept
             .iter()
-            .map(|&e| data.slice_rows(starts[e]..starts[e] + episodes[e]))
+            .map(|&e| data.slice_rows(ranges[e].clone()))
             .collect::<Result<Vec<_>>>()?;
         let subset = Dataset::concat(&parts.iter().collect::<Vec<_>>())?
             .ok_or_else(|| Error::config("memory", "nothing to retrain on"))?;
@@ -755,6 +746,18 @@ impl Memory {
             }
         }
     }
+}
+
+/// The rows of each episode of a block's data, from the episodes' lengths in order.
+fn episode_ranges(lengths: &[usize]) -> Vec<std::ops::Range<usize>> {
+    let mut start = 0;
+    lengths
+        .iter()
+        .map(|&n| {
+            start += n;
+            start - n..start
+        })
+        .collect()
 }
 
 /// The episodes (0-based, ascending) of a block of `episodes` that its network is retrained
