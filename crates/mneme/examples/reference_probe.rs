@@ -1,0 +1,77 @@
+//! Measures whether the held-out merge test's tolerance can come from the block's own episodes
+//! (docs/EXPERIMENTS.md, "The block's own episodes as the reference"): per environment of each
+//! run folder, a block of its first `K` episodes against up to 3 later episodes of the
+//! environment and the first 2 of every other environment.
+//!
+//! - `ref_j` (one per block episode j): the held-out test's statistic of episode j against the
+//!   block fitted without it — per fold, the mean per-row log-density of j's held-out half under
+//!   that model minus under the model of j's other half; the smaller of the two folds. What the
+//!   statistic is for an episode known to be of the block's dynamics.
+//! - `stat`: the same for the candidate against the block of all K episodes.
+//!
+//! `cargo run --release -p mneme --example reference_probe -- K RUN_DIR...` prints one line per
+//! pair: the folder, the block's environment, K, the candidate's environment, whether they are
+//! the same, `stat`, then `ref_1 .. ref_K` (nats per transition).
+
+mod common;
+
+use anyhow::{Context, Result};
+use common::probe_args;
+use mneme::memory::halves;
+use mneme::model::{Dataset, WorldModel};
+
+/// Mean per-row log-density of `d` under `m`.
+fn mean_ll(m: &WorldModel, d: &Dataset) -> Result<f64> {
+    let v = m.row_log_likelihoods(d.inputs(), d.targets(), None)?;
+    Ok(v.iter().sum::<f64>() / v.len() as f64)
+}
+
+/// The held-out statistic of episode `c` against `block`: the smaller over the two folds of
+/// the held-out half's mean log-density under `block` minus under the other half's model.
+fn statistic(cfg: &mneme::model::ModelConfig, block: &WorldModel, c: &Dataset) -> Result<f64> {
+    let [first, second] = halves(c)?;
+    let (m_first, _) = WorldModel::fit(cfg, &first)?;
+    let (m_second, _) = WorldModel::fit(cfg, &second)?;
+    let fwd = mean_ll(block, &second)? - mean_ll(&m_first, &second)?;
+    let bwd = mean_ll(block, &first)? - mean_ll(&m_second, &first)?;
+    Ok(fwd.min(bwd))
+}
+
+fn main() -> Result<()> {
+    let (k, runs) = probe_args("reference_probe")?;
+    println!("dir env k cand same stat refs...");
+    for (dir, run) in &runs {
+        let cfg = &run.config.memory.model;
+        for env in &run.envs() {
+            let Some((_, bmodel)) = run.block(env, k)? else {
+                continue;
+            };
+            let mine = run.of_env(env);
+            let mut refs = Vec::new();
+            if k >= 2 {
+                for j in 0..k {
+                    let rest: Vec<&Dataset> =
+                        (0..k).filter(|&i| i != j).map(|i| &mine[i].2).collect();
+                    let data = Dataset::concat(&rest)?.context("empty block")?;
+                    let lengths: Vec<usize> = rest.iter().map(|d| d.rows()).collect();
+                    let (without, _, _) = WorldModel::fit_calibrated(cfg, &data, &lengths)?;
+                    refs.push(statistic(cfg, &without, &mine[j].2)?);
+                }
+            }
+            let refs = refs
+                .iter()
+                .map(|r| format!("{r:.2}"))
+                .collect::<Vec<_>>()
+                .join(" ");
+            for (e, _, c) in run.candidates(env, k, 3, 2) {
+                println!(
+                    "{dir} {env} {k} {} {} {:.2} {refs}",
+                    run.env_of(*e),
+                    run.env_of(*e) == env.as_str(),
+                    statistic(cfg, &bmodel, c)?,
+                );
+            }
+        }
+    }
+    Ok(())
+}
