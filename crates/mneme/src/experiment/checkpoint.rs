@@ -11,7 +11,7 @@
 //! it is loaded.
 
 use std::fs;
-use std::io::Write as _;
+use std::io::{BufRead as _, Write as _};
 use std::path::{Path, PathBuf};
 
 use rand_chacha::ChaCha8Rng;
@@ -126,8 +126,8 @@ pub(crate) fn save(
 }
 
 /// The checkpoint in `dir` (or the one a kill during a swap left as `NAME.old`) with the
-/// records of its episodes, `None` when there is none yet. The episodes' file is cut back to
-/// those records.
+/// records of its episodes without their steps ([`episode_records`] reads those), `None` when
+/// there is none yet. The episodes' file is cut back to those records.
 pub(crate) fn load(
     dir: &Path,
     seed: u64,
@@ -158,29 +158,60 @@ pub(crate) fn load(
     }
     let memory = Memory::load(&from.join(MEMORY_DIR))?;
     let path = sibling(dir, "episodes.jsonl");
-    let text = fs::read(&path).map_err(|e| Error::io(&path, e))?;
-    let lines: Vec<&[u8]> = text.split(|&b| b == b'\n').take(state.episodes).collect();
-    if lines.len() < state.episodes {
-        return Err(Error::Corrupt {
-            path,
-            reason: format!(
-                "{} episode records, the checkpoint counts {}",
-                lines.len(),
-                state.episodes
-            ),
-        });
-    }
-    let logs = lines
-        .iter()
-        .map(|l| serde_json::from_slice(l))
-        .collect::<std::result::Result<Vec<EpisodeRecord>, _>>()
-        .map_err(|e| Error::Corrupt {
-            path: path.clone(),
-            reason: e.to_string(),
-        })?;
-    let kept: usize = lines.iter().map(|l| l.len() + 1).sum();
-    if kept < text.len() {
-        atomic_write(&path, &text[..kept])?;
+    let (logs, kept) = read_records(&path, state.episodes, false)?;
+    let len = fs::metadata(&path).map_err(|e| Error::io(&path, e))?.len();
+    if kept < len {
+        let file = fs::OpenOptions::new()
+            .write(true)
+            .open(&path)
+            .map_err(|e| Error::io(&path, e))?;
+        file.set_len(kept)
+            .and_then(|()| file.sync_data())
+            .map_err(|e| Error::io(&path, e))?;
     }
     Ok(Some((state, memory, logs)))
+}
+
+/// The records of the first `count` episodes of the checkpoint in `dir`, with their steps:
+/// what a run that keeps only their summaries in memory ([`load`]) reads back at its end.
+pub(crate) fn episode_records(dir: &Path, count: usize) -> Result<Vec<EpisodeRecord>> {
+    Ok(read_records(&sibling(dir, "episodes.jsonl"), count, true)?.0)
+}
+
+/// The first `count` records of the episodes' file `path`, read one line at a time, each with
+/// its steps or (`keep_steps` false) without; and the bytes those lines take.
+fn read_records(
+    path: &Path,
+    count: usize,
+    keep_steps: bool,
+) -> Result<(Vec<EpisodeRecord>, u64)> {
+    let file = fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut reader = std::io::BufReader::new(file);
+    let (mut records, mut kept, mut line) = (Vec::with_capacity(count), 0u64, Vec::new());
+    while records.len() < count {
+        line.clear();
+        let n = reader
+            .read_until(b'\n', &mut line)
+            .map_err(|e| Error::io(path, e))?;
+        if n == 0 || line.last() != Some(&b'\n') {
+            return Err(Error::Corrupt {
+                path: path.to_path_buf(),
+                reason: format!(
+                    "{} complete episode records, the checkpoint counts {count}",
+                    records.len()
+                ),
+            });
+        }
+        kept += n as u64;
+        let mut record: EpisodeRecord =
+            serde_json::from_slice(&line).map_err(|e| Error::Corrupt {
+                path: path.to_path_buf(),
+                reason: format!("episode record {}: {e}", records.len()),
+            })?;
+        if !keep_steps {
+            record.steps = Vec::new();
+        }
+        records.push(record);
+    }
+    Ok((records, kept))
 }

@@ -232,7 +232,7 @@ pub fn run_checkpointed(
                 decision.block
             ),
         });
-        let record = EpisodeRecord {
+        let mut record = EpisodeRecord {
             env: variant.to_string(),
             kind,
             target: goal,
@@ -260,6 +260,11 @@ pub fn run_checkpointed(
             };
             checkpoint::save(dir, &state, agent.memory(), &record)?;
         }
+        // With a checkpoint the episode's steps are on disk now: the run keeps the rest of its
+        // record and reads the steps back at the end, so its memory does not grow with them.
+        if checkpoint.is_some() {
+            record.steps = Vec::new();
+        }
         logs.push(record);
         release_freed_memory();
         timings.push(EpisodeTiming {
@@ -272,6 +277,9 @@ pub fn run_checkpointed(
     // How calibrated the models are on later episodes of each environment (the report's
     // reliability diagrams): the first CALIBRATION_FIT_EPISODES of each, fitted as the memory
     // fits its blocks.
+    if let Some(dir) = checkpoint {
+        logs = checkpoint::episode_records(dir, logs.len())?;
+    }
     let names: Vec<String> = schedule.iter().map(ToString::to_string).collect();
     let memory = agent.into_memory();
     let calibration = calibration_study(

@@ -73,6 +73,26 @@ fn same_seed_gives_the_same_run() -> Result<()> {
 }
 
 #[test]
+fn a_checkpointed_run_reads_its_steps_back_into_the_same_record() -> Result<()> {
+    // A checkpointed run keeps its finished episodes' steps on disk only (so that its memory
+    // does not grow with them) and must end with the record a run in memory ends with.
+    let config = tiny_config(7);
+    let dir = tempfile::tempdir().map_err(|e| Error::io("tempdir", e))?;
+    let checkpoint = dir.path().join("checkpoint");
+    let mut a = run(&config, &mut |_| {})?;
+    let mut b = run_checkpointed(&config, Some(&checkpoint), &mut |_| {})?;
+    assert_eq!(b.record.steps.len(), 50 + 20 + 20);
+    for out in [&mut a, &mut b] {
+        out.record.timing = None;
+        for s in &mut out.record.steps {
+            s.plan_ms = 0.0;
+        }
+    }
+    assert_eq!(a.record, b.record);
+    Ok(())
+}
+
+#[test]
 fn bad_configs_name_what_is_wrong() {
     let err = |text: &str| {
         ExperimentConfig::from_toml(text, "x.toml")
