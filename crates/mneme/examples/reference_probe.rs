@@ -7,11 +7,13 @@
 //!   block fitted without it — per fold, the mean per-row log-density of j's held-out half under
 //!   that model minus under the model of j's other half; the smaller of the two folds. What the
 //!   statistic is for an episode known to be of the block's dynamics.
-//! - `stat`: the same for the candidate against the block of all K episodes.
+//! - `stat`: the same for the candidate against the block of all K episodes;
+//! - `adapted`: `stat` with the block's last layer first conditioned on the candidate's other
+//!   half (as the memory adapts a block within an episode).
 //!
 //! `cargo run --release -p mneme --example reference_probe -- K RUN_DIR...` prints one line per
 //! pair: the folder, the block's environment, K, the candidate's environment, whether they are
-//! the same, `stat`, then `ref_1 .. ref_K` (nats per transition).
+//! the same, `stat`, `adapted`, then `ref_1 .. ref_K` (nats per transition).
 
 mod common;
 
@@ -26,20 +28,35 @@ fn mean_ll(m: &WorldModel, d: &Dataset) -> Result<f64> {
     Ok(v.iter().sum::<f64>() / v.len() as f64)
 }
 
+/// `block` with its last layer conditioned on `d`.
+fn adapted(block: &WorldModel, d: &Dataset) -> Result<WorldModel> {
+    let mut m = block.clone();
+    m.condition(d.inputs(), d.targets())?;
+    Ok(m)
+}
+
 /// The held-out statistic of episode `c` against `block`: the smaller over the two folds of
-/// the held-out half's mean log-density under `block` minus under the other half's model.
-fn statistic(cfg: &mneme::model::ModelConfig, block: &WorldModel, c: &Dataset) -> Result<f64> {
+/// the held-out half's mean log-density under `block` minus under the other half's model; and
+/// the same with the block's last layer first conditioned on the other half.
+fn statistic(
+    cfg: &mneme::model::ModelConfig,
+    block: &WorldModel,
+    c: &Dataset,
+) -> Result<(f64, f64)> {
     let [first, second] = halves(c)?;
     let (m_first, _) = WorldModel::fit(cfg, &first)?;
     let (m_second, _) = WorldModel::fit(cfg, &second)?;
-    let fwd = mean_ll(block, &second)? - mean_ll(&m_first, &second)?;
-    let bwd = mean_ll(block, &first)? - mean_ll(&m_second, &first)?;
-    Ok(fwd.min(bwd))
+    let (ref_fwd, ref_bwd) = (mean_ll(&m_first, &second)?, mean_ll(&m_second, &first)?);
+    let fwd = mean_ll(block, &second)? - ref_fwd;
+    let bwd = mean_ll(block, &first)? - ref_bwd;
+    let afwd = mean_ll(&adapted(block, &first)?, &second)? - ref_fwd;
+    let abwd = mean_ll(&adapted(block, &second)?, &first)? - ref_bwd;
+    Ok((fwd.min(bwd), afwd.min(abwd)))
 }
 
 fn main() -> Result<()> {
     let (k, runs) = probe_args("reference_probe")?;
-    println!("dir env k cand same stat refs...");
+    println!("dir env k cand same stat adapted refs...");
     for (dir, run) in &runs {
         let cfg = &run.config.memory.model;
         for env in &run.envs() {
@@ -55,7 +72,7 @@ fn main() -> Result<()> {
                     let data = Dataset::concat(&rest)?.context("empty block")?;
                     let lengths: Vec<usize> = rest.iter().map(|d| d.rows()).collect();
                     let (without, _, _) = WorldModel::fit_calibrated(cfg, &data, &lengths)?;
-                    refs.push(statistic(cfg, &without, &mine[j].2)?);
+                    refs.push(statistic(cfg, &without, &mine[j].2)?.0);
                 }
             }
             let refs = refs
@@ -64,11 +81,11 @@ fn main() -> Result<()> {
                 .collect::<Vec<_>>()
                 .join(" ");
             for (e, _, c) in run.candidates(env, k, 3, 2) {
+                let (stat, adapted) = statistic(cfg, &bmodel, c)?;
                 println!(
-                    "{dir} {env} {k} {} {} {:.2} {refs}",
+                    "{dir} {env} {k} {} {} {stat:.2} {adapted:.2} {refs}",
                     run.env_of(*e),
                     run.env_of(*e) == env.as_str(),
-                    statistic(cfg, &bmodel, c)?,
                 );
             }
         }

@@ -180,11 +180,7 @@ pub(crate) fn episode_records(dir: &Path, count: usize) -> Result<Vec<EpisodeRec
 
 /// The first `count` records of the episodes' file `path`, read one line at a time, each with
 /// its steps or (`keep_steps` false) without; and the bytes those lines take.
-fn read_records(
-    path: &Path,
-    count: usize,
-    keep_steps: bool,
-) -> Result<(Vec<EpisodeRecord>, u64)> {
+fn read_records(path: &Path, count: usize, keep_steps: bool) -> Result<(Vec<EpisodeRecord>, u64)> {
     let file = fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let mut reader = std::io::BufReader::new(file);
     let (mut records, mut kept, mut line) = (Vec::with_capacity(count), 0u64, Vec::new());
