@@ -6,7 +6,9 @@
 //!
 //! - `base`: the features phi(x) (the method's last layer);
 //! - `small`: phi(x) and the products u_j * [the angle inputs, 1];
-//! - `full`: phi(x) and the products u_j * phi(x).
+//! - `full`: phi(x) and the products u_j * phi(x);
+//! - `affine`: phi(s, 0) and u_j * phi(s, 0), the features at the same state with no action: a
+//!   model affine in the action, y = a(s) + B(s) u, on the network's features.
 //!
 //! Each is scored on the environment's later episodes and on the other environments: joint
 //! 90% ellipsoid coverage, and the root mean square of the later rows' errors per output.
@@ -35,12 +37,19 @@ const ACTIONS: std::ops::Range<usize> = 7..10;
 fn rows(model: &WorldModel, data: &Dataset, kind: &str) -> Result<(usize, Vec<f64>, Vec<f64>)> {
     let (phi, prec) = model.features_and_noise_precision(data.inputs())?;
     let (n, p, dx) = (data.rows(), data.output_dim(), data.input_dim());
+    // The features at the same states with no action, for the affine kind.
+    let mut resting = data.inputs().to_vec();
+    for row in resting.chunks_exact_mut(dx) {
+        row[ACTIONS].fill(0.0);
+    }
+    let (phi0, _) = model.features_and_noise_precision(&resting)?;
     let d0 = phi.len() / n;
     let mut out = Vec::new();
     for i in 0..n {
         let f = &phi[i * d0..(i + 1) * d0];
+        let f0 = &phi0[i * d0..(i + 1) * d0];
         let x = &data.inputs()[i * dx..(i + 1) * dx];
-        out.extend_from_slice(f);
+        out.extend_from_slice(if kind == "affine" { f0 } else { f });
         for &u in &x[ACTIONS] {
             match kind {
                 "small" => {
@@ -48,6 +57,7 @@ fn rows(model: &WorldModel, data: &Dataset, kind: &str) -> Result<(usize, Vec<f6
                     out.push(u);
                 }
                 "full" => out.extend(f.iter().map(|v| u * v)),
+                "affine" => out.extend(f0.iter().map(|v| u * v)),
                 _ => {}
             }
         }
@@ -109,7 +119,7 @@ fn score(
 fn main() -> Result<()> {
     let dirs: Vec<String> = std::env::args().skip(1).collect();
     anyhow::ensure!(!dirs.is_empty(), "usage: affine_probe RUN_DIR...");
-    let kinds = ["base", "small", "full"];
+    let kinds = ["base", "small", "full", "affine"];
     // Pooled: [later rows, later inside, other rows, other inside, rmse ratio sums per output].
     let mut pooled = vec![vec![0.0; 4 + 6]; kinds.len()];
     let mut studies = 0.0;
