@@ -48,6 +48,8 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
 /// [`run`], continuing from the checkpoint in folder `checkpoint` when there is one, and
 /// writing one there after every episode: a run killed at any point and run again with the
 /// same config and folder ends with the same record (`summary.json`) as one never interrupted.
+/// The finished episodes' steps stay in the checkpoint's episodes file until the run's end, not
+/// in memory.
 pub fn run_checkpointed(
     config: &ExperimentConfig,
     checkpoint: Option<&Path>,
@@ -274,12 +276,12 @@ pub fn run_checkpointed(
             rss_mib: resident_mib(),
         });
     }
-    // How calibrated the models are on later episodes of each environment (the report's
-    // reliability diagrams): the first CALIBRATION_FIT_EPISODES of each, fitted as the memory
-    // fits its blocks.
     if let Some(dir) = checkpoint {
         logs = checkpoint::episode_records(dir, logs.len())?;
     }
+    // How calibrated the models are on later episodes of each environment (the report's
+    // reliability diagrams): the first CALIBRATION_FIT_EPISODES of each, fitted as the memory
+    // fits its blocks.
     let names: Vec<String> = schedule.iter().map(ToString::to_string).collect();
     let memory = agent.into_memory();
     let calibration = calibration_study(
