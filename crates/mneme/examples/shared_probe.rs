@@ -1,0 +1,172 @@
+//! Would features trained on all of the memory's data predict a block's unseen episodes better
+//! (docs/EXPERIMENTS.md, "Features shared across blocks")? Per run folder, one network trained
+//! on the first 3 episodes of every environment together, each row's input extended by a
+//! one-hot code of its block (as the memory would label its blocks; here the environments'
+//! first episodes); then, per environment A, the Bayesian last layer fitted on A's rows alone
+//! on those features (code A), against the method's model of A's rows alone. Both are scored on
+//! A's later episodes and on the other environments' episodes (code A: "explained by block A"):
+//! joint 90% ellipsoid coverage, the later rows' root mean square error per output over the
+//! method's, and `need`: the factor on the covariance at which the later rows reach 0.80
+//! coverage over the one at which the other environments' rows reach 0.10 (below 1, one
+//! calibration scale meets both of issue 14's targets).
+//!
+//! `cargo run --release -p mneme --example shared_probe -- RUN_DIR...`
+
+use std::path::Path;
+
+mod common;
+
+use anyhow::{Context, Result};
+use common::RunEpisodes;
+use faer::Mat;
+use faer::linalg::solvers::Solve;
+use mneme::model::{Dataset, WorldModel};
+use statrs::distribution::{ChiSquared, ContinuousCDF};
+
+/// `data` with each row's input extended by the one-hot code of block `k` of `blocks`.
+fn coded(data: &Dataset, k: usize, blocks: usize) -> Result<Dataset> {
+    let dx = data.input_dim();
+    let mut x = Vec::with_capacity(data.rows() * (dx + blocks));
+    for row in data.inputs().chunks_exact(dx) {
+        x.extend_from_slice(row);
+        x.extend((0..blocks).map(|j| if j == k { 1.0 } else { 0.0 }));
+    }
+    Ok(Dataset::new(
+        x,
+        data.targets().to_vec(),
+        dx + blocks,
+        data.output_dim(),
+    )?)
+}
+
+/// The `q`-quantile of `v` (sorted in place; the nearest rank).
+fn quantile(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() as f64 * q) as usize).min(v.len() - 1)]
+}
+
+/// (joint 90% coverage, per-output root mean square error, every row's squared Mahalanobis
+/// distance) of `model` on `data`.
+fn score(model: &WorldModel, data: &Dataset) -> Result<(f64, Vec<f64>, Vec<f64>)> {
+    let p = data.output_dim();
+    let pred = model.predict(data.inputs())?;
+    let q90 = ChiSquared::new(p as f64)?.inverse_cdf(0.9);
+    let (mut inside, mut sq, mut all) = (0usize, vec![0.0; p], Vec::new());
+    for i in 0..data.rows() {
+        let r: Vec<f64> = (0..p)
+            .map(|j| data.targets()[i * p + j] - pred.mean[i * p + j])
+            .collect();
+        let c = Mat::from_fn(p, p, |a, b| {
+            let t = i * p * p + a * p + b;
+            pred.aleatoric[t] + pred.epistemic[t]
+        });
+        let llt = c
+            .llt(faer::Side::Lower)
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let s = llt.solve(&Mat::from_fn(p, 1, |j, _| r[j]));
+        let m2: f64 = (0..p).map(|j| r[j] * s[(j, 0)]).sum();
+        inside += usize::from(m2 <= q90);
+        all.push(m2);
+        for j in 0..p {
+            sq[j] += r[j] * r[j];
+        }
+    }
+    let n = data.rows() as f64;
+    Ok((
+        inside as f64 / n,
+        sq.iter().map(|s| (s / n).sqrt()).collect(),
+        all,
+    ))
+}
+
+fn main() -> Result<()> {
+    let dirs: Vec<String> = std::env::args().skip(1).collect();
+    anyhow::ensure!(!dirs.is_empty(), "usage: shared_probe RUN_DIR...");
+    let fmt = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:.2}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    // Pooled: [later rows, inside] and [other rows, inside] for own and shared; ratio sums.
+    let (mut pool, mut ratios, mut studies) = (vec![0.0; 8], vec![0.0; 6], 0.0);
+    for dir in &dirs {
+        let run = RunEpisodes::load(Path::new(dir))?;
+        let cfg = &run.config.memory.model;
+        let envs: Vec<String> = run
+            .envs()
+            .into_iter()
+            .filter(|e| run.of_env(e).len() >= 4)
+            .collect();
+        let blocks = envs.len();
+        let first = |env: &str| -> Result<Dataset> {
+            let parts: Vec<&Dataset> = run.of_env(env)[..3].iter().map(|e| &e.2).collect();
+            Dataset::concat(&parts)?.context("empty block")
+        };
+        let mut all = Vec::new();
+        for (k, env) in envs.iter().enumerate() {
+            all.push(coded(&first(env)?, k, blocks)?);
+        }
+        let (shared, _) = WorldModel::fit(
+            cfg,
+            &Dataset::concat(&all.iter().collect::<Vec<_>>())?.context("no rows")?,
+        )?;
+        for (k, env) in envs.iter().enumerate() {
+            let fit = first(env)?;
+            let later: Vec<&Dataset> = run.of_env(env)[3..].iter().map(|e| &e.2).collect();
+            let later = Dataset::concat(&later)?.context("no later episode")?;
+            let other: Vec<&Dataset> = run
+                .episodes
+                .iter()
+                .filter(|(e, _, _)| run.env_of(*e) != env.as_str())
+                .map(|e| &e.2)
+                .collect();
+            let other = Dataset::concat(&other)?.context("no other environment")?;
+            let (own, _) = WorldModel::fit(cfg, &fit)?;
+            let block =
+                WorldModel::from_network(shared.network().clone(), &all[k], shared.blr_config())?;
+            let (own_later, own_rmse, mut own_l) = score(&own, &later)?;
+            let (own_other, _, mut own_o) = score(&own, &other)?;
+            let (sh_later, sh_rmse, mut sh_l) = score(&block, &coded(&later, k, blocks)?)?;
+            let (sh_other, _, mut sh_o) = score(&block, &coded(&other, k, blocks)?)?;
+            // The covariance factor at which the later rows reach 0.80 coverage over the one at
+            // which the other rows reach 0.10: below 1, one scale meets both.
+            let own_need = quantile(&mut own_l, 0.8) / quantile(&mut own_o, 0.1);
+            let sh_need = quantile(&mut sh_l, 0.8) / quantile(&mut sh_o, 0.1);
+            let ratio: Vec<f64> = sh_rmse.iter().zip(&own_rmse).map(|(a, b)| a / b).collect();
+            println!(
+                "{dir} {env} own: later {own_later:.2} other {own_other:.2} need {own_need:.2} | shared: later {sh_later:.2} other {sh_other:.2} need {sh_need:.2} rmse/own [{}]",
+                fmt(&ratio)
+            );
+            let (nl, no) = (later.rows() as f64, other.rows() as f64);
+            for (i, v) in [
+                nl,
+                nl * own_later,
+                no,
+                no * own_other,
+                nl,
+                nl * sh_later,
+                no,
+                no * sh_other,
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                pool[i] += v;
+            }
+            for (a, r) in ratios.iter_mut().zip(&ratio) {
+                *a += r;
+            }
+            studies += 1.0;
+        }
+    }
+    println!(
+        "pooled own: later {:.2} other {:.2} | shared: later {:.2} other {:.2} | mean rmse/own [{}]",
+        pool[1] / pool[0],
+        pool[3] / pool[2],
+        pool[5] / pool[4],
+        pool[7] / pool[6],
+        fmt(&ratios.iter().map(|r| r / studies).collect::<Vec<_>>())
+    );
+    Ok(())
+}
