@@ -20,13 +20,11 @@ use std::path::Path;
 
 mod common;
 
-use anyhow::{Context, Result};
-use common::RunEpisodes;
+use anyhow::Result;
+use common::{Fit, RunEpisodes, Study, fit_of};
 use faer::Mat;
-use faer::linalg::solvers::Solve;
 use mneme::model::blr::{Batch, BlrConfig, Posterior};
 use mneme::model::{Dataset, WorldModel};
-use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 /// The angle inputs and the actions of the arm's model input.
 const ANGLES: std::ops::Range<usize> = 0..4;
@@ -78,42 +76,18 @@ fn rows(model: &WorldModel, data: &Dataset, kind: &str) -> Result<(usize, Vec<f6
     Ok((out.len() / n, out, chol))
 }
 
-/// (joint 90% coverage, per-output root mean square error) of `post` on `data`.
-fn score(
-    post: &Posterior,
-    model: &WorldModel,
-    data: &Dataset,
-    kind: &str,
-) -> Result<(f64, Vec<f64>)> {
+/// How `post`'s predictive on the features of `kind` fits `data`.
+fn score(post: &Posterior, model: &WorldModel, data: &Dataset, kind: &str) -> Result<Fit> {
     let (d, phi, chol) = rows(model, data, kind)?;
     let p = data.output_dim();
-    let batch = Batch::new(d, p, &phi, &chol)?;
-    let preds = post.predict(&batch)?;
-    let q90 = ChiSquared::new(p as f64)?.inverse_cdf(0.9);
-    let (mut inside, mut sq) = (0usize, vec![0.0; p]);
-    for (i, pr) in preds.iter().enumerate() {
-        let r: Vec<f64> = (0..p)
-            .map(|j| data.targets()[i * p + j] - pr.mean[j])
-            .collect();
-        let c = Mat::from_fn(p, p, |a, b| {
+    let preds = post.predict(&Batch::new(d, p, &phi, &chol)?)?;
+    fit_of(data.targets(), p, |i| {
+        let pr = &preds[i];
+        let cov = Mat::from_fn(p, p, |a, b| {
             pr.aleatoric[a * p + b] + pr.epistemic[a * p + b]
         });
-        let llt = c
-            .llt(faer::Side::Lower)
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        let rm = Mat::from_fn(p, 1, |j, _| r[j]);
-        let s = llt.solve(&rm);
-        let m2: f64 = (0..p).map(|j| r[j] * s[(j, 0)]).sum();
-        inside += usize::from(m2 <= q90);
-        for j in 0..p {
-            sq[j] += r[j] * r[j];
-        }
-    }
-    let n = data.rows() as f64;
-    Ok((
-        inside as f64 / n,
-        sq.iter().map(|s| (s / n).sqrt()).collect(),
-    ))
+        (pr.mean.clone(), cov)
+    })
 }
 
 fn main() -> Result<()> {
@@ -126,21 +100,12 @@ fn main() -> Result<()> {
     for dir in &dirs {
         let run = RunEpisodes::load(Path::new(dir))?;
         for env in run.envs() {
-            let mine = run.of_env(&env);
-            if mine.len() < 4 {
+            let Some(Study {
+                fit, later, other, ..
+            }) = run.study(&env, 3)?
+            else {
                 continue;
-            }
-            let parts: Vec<&Dataset> = mine[..3].iter().map(|e| &e.2).collect();
-            let fit = Dataset::concat(&parts)?.context("empty block")?;
-            let later: Vec<&Dataset> = mine[3..].iter().map(|e| &e.2).collect();
-            let later = Dataset::concat(&later)?.context("no later episode")?;
-            let other: Vec<&Dataset> = run
-                .episodes
-                .iter()
-                .filter(|(e, _, _)| run.env_of(*e) != env)
-                .map(|e| &e.2)
-                .collect();
-            let other = Dataset::concat(&other)?.context("no other environment")?;
+            };
             let (model, _) = WorldModel::fit(&run.config.memory.model, &fit)?;
             let mut base_rmse = Vec::new();
             let mut line = format!("{dir} {env}");
@@ -148,8 +113,9 @@ fn main() -> Result<()> {
                 let (d, phi, chol) = rows(&model, &fit, kind)?;
                 let batch = Batch::new(d, fit.output_dim(), &phi, &chol)?;
                 let post = Posterior::fit(&batch, fit.targets(), None, &BlrConfig::default())?;
-                let (lc, rmse) = score(&post, &model, &later, kind)?;
-                let (oc, _) = score(&post, &model, &other, kind)?;
+                let later_fit = score(&post, &model, &later, kind)?;
+                let (lc, rmse) = (later_fit.coverage, later_fit.rmse);
+                let oc = score(&post, &model, &other, kind)?.coverage;
                 if k == 0 {
                     base_rmse = rmse.clone();
                 }

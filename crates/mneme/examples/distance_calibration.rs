@@ -23,7 +23,7 @@ use std::io::Write;
 mod common;
 
 use anyhow::{Context, Result};
-use common::probe_args;
+use common::{Study, probe_args};
 use faer::Mat;
 use faer::linalg::solvers::Solve;
 use mneme::model::{Dataset, WorldModel, WorldPredictions, folds};
@@ -222,21 +222,12 @@ fn main() -> Result<()> {
     for (dir, run) in &runs {
         let model_config = override_config.as_ref().unwrap_or(&run.config.memory.model);
         for env in run.envs() {
-            let mine = run.of_env(&env);
-            if mine.len() < k + 1 {
-                continue;
-            }
-            let parts: Vec<&Dataset> = mine[..k].iter().map(|e| &e.2).collect();
-            let fit = Dataset::concat(&parts)?.context("empty block")?;
-            let lengths: Vec<usize> = parts.iter().map(|d| d.rows()).collect();
-            let later: Vec<&Dataset> = mine[k..].iter().map(|e| &e.2).collect();
-            let other: Vec<&Dataset> = run
-                .episodes
-                .iter()
-                .filter(|(e, _, _)| run.env_of(*e) != env)
-                .map(|e| &e.2)
-                .collect();
-            let (Some(later), Some(other)) = (Dataset::concat(&later)?, Dataset::concat(&other)?)
+            let Some(Study {
+                fit,
+                lengths,
+                later,
+                other,
+            }) = run.study(&env, k)?
             else {
                 continue;
             };

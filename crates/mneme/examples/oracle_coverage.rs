@@ -20,30 +20,18 @@ use std::path::Path;
 mod common;
 
 use anyhow::{Context, Result};
-use common::RunEpisodes;
+use common::{RunEpisodes, mahalanobis2, quantile};
 use faer::Mat;
-use faer::linalg::solvers::Solve;
 use mneme::env::Simulator;
 use mneme::env::arm::{Arm3, ArmConfig, Variant};
 use mneme::model::{Calibration, Dataset, WorldModel};
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
-/// Squared Mahalanobis distance of `r` under the p x p covariance at row `i` of `cov`.
+/// The squared Mahalanobis distance of `r` under the p x p covariance at row `i` of `cov`
+/// (n x p x p).
 fn m2(cov: &[f64], i: usize, r: &[f64]) -> Result<f64> {
     let p = r.len();
-    let c = Mat::from_fn(p, p, |a, b| cov[i * p * p + a * p + b]);
-    let llt = c
-        .llt(faer::Side::Lower)
-        .map_err(|e| anyhow::anyhow!("row {i}: {e:?}"))?;
-    let rm = Mat::from_fn(p, 1, |j, _| r[j]);
-    let s = llt.solve(&rm);
-    Ok((0..p).map(|j| r[j] * s[(j, 0)]).sum())
-}
-
-/// The `q`-quantile of `v` (sorted in place; the nearest rank).
-fn quantile(v: &mut [f64], q: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[((v.len() as f64 * q) as usize).min(v.len() - 1)]
+    mahalanobis2(&Mat::from_fn(p, p, |a, b| cov[i * p * p + a * p + b]), r)
 }
 
 fn main() -> Result<()> {

@@ -17,11 +17,9 @@ use std::path::Path;
 mod common;
 
 use anyhow::{Context, Result};
-use common::RunEpisodes;
+use common::{Fit, RunEpisodes, Study, fit_of, quantile};
 use faer::Mat;
-use faer::linalg::solvers::Solve;
 use mneme::model::{Dataset, WorldModel};
-use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 /// `data` with each row's input extended by the one-hot code of block `k` of `blocks`.
 fn coded(data: &Dataset, k: usize, blocks: usize) -> Result<Dataset> {
@@ -39,44 +37,17 @@ fn coded(data: &Dataset, k: usize, blocks: usize) -> Result<Dataset> {
     )?)
 }
 
-/// The `q`-quantile of `v` (sorted in place; the nearest rank).
-fn quantile(v: &mut [f64], q: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[((v.len() as f64 * q) as usize).min(v.len() - 1)]
-}
-
-/// (joint 90% coverage, per-output root mean square error, every row's squared Mahalanobis
-/// distance) of `model` on `data`.
-fn score(model: &WorldModel, data: &Dataset) -> Result<(f64, Vec<f64>, Vec<f64>)> {
+/// How `model`'s predictive fits `data`.
+fn score(model: &WorldModel, data: &Dataset) -> Result<Fit> {
     let p = data.output_dim();
     let pred = model.predict(data.inputs())?;
-    let q90 = ChiSquared::new(p as f64)?.inverse_cdf(0.9);
-    let (mut inside, mut sq, mut all) = (0usize, vec![0.0; p], Vec::new());
-    for i in 0..data.rows() {
-        let r: Vec<f64> = (0..p)
-            .map(|j| data.targets()[i * p + j] - pred.mean[i * p + j])
-            .collect();
-        let c = Mat::from_fn(p, p, |a, b| {
+    fit_of(data.targets(), p, |i| {
+        let cov = Mat::from_fn(p, p, |a, b| {
             let t = i * p * p + a * p + b;
             pred.aleatoric[t] + pred.epistemic[t]
         });
-        let llt = c
-            .llt(faer::Side::Lower)
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        let s = llt.solve(&Mat::from_fn(p, 1, |j, _| r[j]));
-        let m2: f64 = (0..p).map(|j| r[j] * s[(j, 0)]).sum();
-        inside += usize::from(m2 <= q90);
-        all.push(m2);
-        for j in 0..p {
-            sq[j] += r[j] * r[j];
-        }
-    }
-    let n = data.rows() as f64;
-    Ok((
-        inside as f64 / n,
-        sq.iter().map(|s| (s / n).sqrt()).collect(),
-        all,
-    ))
+        (pred.mean[i * p..(i + 1) * p].to_vec(), cov)
+    })
 }
 
 fn main() -> Result<()> {
@@ -93,46 +64,45 @@ fn main() -> Result<()> {
     for dir in &dirs {
         let run = RunEpisodes::load(Path::new(dir))?;
         let cfg = &run.config.memory.model;
-        let envs: Vec<String> = run
-            .envs()
-            .into_iter()
-            .filter(|e| run.of_env(e).len() >= 4)
-            .collect();
-        let blocks = envs.len();
-        let first = |env: &str| -> Result<Dataset> {
-            let parts: Vec<&Dataset> = run.of_env(env)[..3].iter().map(|e| &e.2).collect();
-            Dataset::concat(&parts)?.context("empty block")
-        };
-        let mut all = Vec::new();
-        for (k, env) in envs.iter().enumerate() {
-            all.push(coded(&first(env)?, k, blocks)?);
+        let mut studies_of_run = Vec::new();
+        for env in run.envs() {
+            if let Some(study) = run.study(&env, 3)? {
+                studies_of_run.push((env, study));
+            }
         }
+        let blocks = studies_of_run.len();
+        let all = studies_of_run
+            .iter()
+            .enumerate()
+            .map(|(k, (_, study))| coded(&study.fit, k, blocks))
+            .collect::<Result<Vec<_>>>()?;
         let (shared, _) = WorldModel::fit(
             cfg,
             &Dataset::concat(&all.iter().collect::<Vec<_>>())?.context("no rows")?,
         )?;
-        for (k, env) in envs.iter().enumerate() {
-            let fit = first(env)?;
-            let later: Vec<&Dataset> = run.of_env(env)[3..].iter().map(|e| &e.2).collect();
-            let later = Dataset::concat(&later)?.context("no later episode")?;
-            let other: Vec<&Dataset> = run
-                .episodes
-                .iter()
-                .filter(|(e, _, _)| run.env_of(*e) != env.as_str())
-                .map(|e| &e.2)
-                .collect();
-            let other = Dataset::concat(&other)?.context("no other environment")?;
-            let (own, _) = WorldModel::fit(cfg, &fit)?;
+        for (
+            k,
+            (
+                env,
+                Study {
+                    fit, later, other, ..
+                },
+            ),
+        ) in studies_of_run.iter().enumerate()
+        {
+            let (own, _) = WorldModel::fit(cfg, fit)?;
             let block =
                 WorldModel::from_network(shared.network().clone(), &all[k], shared.blr_config())?;
-            let (own_later, own_rmse, mut own_l) = score(&own, &later)?;
-            let (own_other, _, mut own_o) = score(&own, &other)?;
-            let (sh_later, sh_rmse, mut sh_l) = score(&block, &coded(&later, k, blocks)?)?;
-            let (sh_other, _, mut sh_o) = score(&block, &coded(&other, k, blocks)?)?;
+            let (mut own_l, mut own_o) = (score(&own, later)?, score(&own, other)?);
+            let mut sh_l = score(&block, &coded(later, k, blocks)?)?;
+            let mut sh_o = score(&block, &coded(other, k, blocks)?)?;
+            let (own_later, own_other) = (own_l.coverage, own_o.coverage);
+            let (sh_later, sh_other) = (sh_l.coverage, sh_o.coverage);
+            let (own_rmse, sh_rmse) = (own_l.rmse.clone(), sh_l.rmse.clone());
             // The covariance factor at which the later rows reach 0.80 coverage over the one at
             // which the other rows reach 0.10: below 1, one scale meets both.
-            let own_need = quantile(&mut own_l, 0.8) / quantile(&mut own_o, 0.1);
-            let sh_need = quantile(&mut sh_l, 0.8) / quantile(&mut sh_o, 0.1);
+            let own_need = quantile(&mut own_l.m2, 0.8) / quantile(&mut own_o.m2, 0.1);
+            let sh_need = quantile(&mut sh_l.m2, 0.8) / quantile(&mut sh_o.m2, 0.1);
             let ratio: Vec<f64> = sh_rmse.iter().zip(&own_rmse).map(|(a, b)| a / b).collect();
             println!(
                 "{dir} {env} own: later {own_later:.2} other {own_other:.2} need {own_need:.2} | shared: later {sh_later:.2} other {sh_other:.2} need {sh_need:.2} rmse/own [{}]",

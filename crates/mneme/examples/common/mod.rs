@@ -1,5 +1,6 @@
-//! What the measurement examples (`merge_probe`, `gap_probe`, `ensemble_calibration`) read from
-//! a run folder: its config, and its memory's episodes grouped by true environment.
+//! What the measurement examples (`merge_probe`, `gap_probe`, `ensemble_calibration`, and the
+//! calibration probes) read from a run folder: its config, and its memory's episodes grouped by
+//! true environment; and the statistics they share.
 
 // Each example compiles this module on its own and uses a part of it.
 #![allow(dead_code)]
@@ -7,6 +8,8 @@
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
+use faer::Mat;
+use faer::linalg::solvers::Solve;
 use mneme::experiment::ExperimentConfig;
 use mneme::memory::Memory;
 use mneme::model::{Dataset, WorldModel};
@@ -86,6 +89,108 @@ impl RunEpisodes {
         let (model, _, _) = WorldModel::fit_calibrated(&self.config.memory.model, &data, &lengths)?;
         Ok(Some((data, model)))
     }
+}
+
+/// A calibration study of one environment: its first episodes (a block), its later ones, and
+/// every other environment's.
+pub struct Study {
+    /// The rows of the environment's first `k` episodes.
+    pub fit: Dataset,
+    /// Their episodes' lengths in rows, in order.
+    pub lengths: Vec<usize>,
+    /// The rows of its later episodes.
+    pub later: Dataset,
+    /// The rows of every other environment's episodes.
+    pub other: Dataset,
+}
+
+impl RunEpisodes {
+    /// `env`'s study with a block of its first `k` episodes; `None` when it has no later
+    /// episode or there is no other environment.
+    pub fn study(&self, env: &str, k: usize) -> Result<Option<Study>> {
+        let mine = self.of_env(env);
+        if mine.len() < k + 1 {
+            return Ok(None);
+        }
+        let parts: Vec<&Dataset> = mine[..k].iter().map(|e| &e.2).collect();
+        let later: Vec<&Dataset> = mine[k..].iter().map(|e| &e.2).collect();
+        let other: Vec<&Dataset> = self
+            .episodes
+            .iter()
+            .filter(|(e, _, _)| self.env_of(*e) != env)
+            .map(|e| &e.2)
+            .collect();
+        let (Some(fit), Some(later), Some(other)) = (
+            Dataset::concat(&parts)?,
+            Dataset::concat(&later)?,
+            Dataset::concat(&other)?,
+        ) else {
+            return Ok(None);
+        };
+        Ok(Some(Study {
+            lengths: parts.iter().map(|d| d.rows()).collect(),
+            fit,
+            later,
+            other,
+        }))
+    }
+}
+
+/// The squared Mahalanobis distance of `r` under the covariance `cov` (p x p); an error when
+/// `cov` is not positive definite.
+pub fn mahalanobis2(cov: &Mat<f64>, r: &[f64]) -> Result<f64> {
+    let llt = cov
+        .llt(faer::Side::Lower)
+        .map_err(|e| anyhow::anyhow!("covariance not positive definite: {e:?}"))?;
+    let s = llt.solve(Mat::from_fn(r.len(), 1, |j, _| r[j]));
+    Ok((0..r.len()).map(|j| r[j] * s[(j, 0)]).sum())
+}
+
+/// How a Gaussian predictive fits rows: the joint 90% ellipsoid's coverage, each output's root
+/// mean square error, and every row's squared Mahalanobis distance.
+pub struct Fit {
+    /// Share of rows inside the joint 90% ellipsoid.
+    pub coverage: f64,
+    /// Per output, the root mean square of the residuals.
+    pub rmse: Vec<f64>,
+    /// Per row, r^T C^-1 r.
+    pub m2: Vec<f64>,
+}
+
+/// The [`Fit`] of `targets` (n x p) to the predictive whose row i is `row(i)` = (mean, p x p
+/// covariance).
+pub fn fit_of(
+    targets: &[f64],
+    p: usize,
+    row: impl Fn(usize) -> (Vec<f64>, Mat<f64>),
+) -> Result<Fit> {
+    let n = targets.len() / p;
+    let q90 = statrs::distribution::ContinuousCDF::inverse_cdf(
+        &statrs::distribution::ChiSquared::new(p as f64)?,
+        0.9,
+    );
+    let (mut inside, mut sq, mut m2) = (0usize, vec![0.0; p], Vec::with_capacity(n));
+    for i in 0..n {
+        let (mean, cov) = row(i);
+        let r: Vec<f64> = (0..p).map(|j| targets[i * p + j] - mean[j]).collect();
+        let d = mahalanobis2(&cov, &r)?;
+        inside += usize::from(d <= q90);
+        m2.push(d);
+        for j in 0..p {
+            sq[j] += r[j] * r[j];
+        }
+    }
+    Ok(Fit {
+        coverage: inside as f64 / n as f64,
+        rmse: sq.iter().map(|s| (s / n as f64).sqrt()).collect(),
+        m2,
+    })
+}
+
+/// The `q`-quantile of `v` (sorted in place; the nearest rank); `v` must not be empty.
+pub fn quantile(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() as f64 * q) as usize).min(v.len() - 1)]
 }
 
 /// A probe's arguments `K RUN_DIR...`: the block size and the run folders, each loaded.
