@@ -8,8 +8,8 @@
 //! - S_y is the covariance of the block's targets: far from the data the predictive tends to
 //!   kappa C + a S_y, the spread of what the block has seen;
 //! - kappa, a and l (all dimensionless) maximise the held-out likelihood of the two-fold
-//!   cross-fit of the block (alternate episodes, or the halves of one episode), each fold model
-//!   with its own v(x) from its own training rows;
+//!   cross-fit of the block (`mneme::model::CrossFit`: alternate episodes, or the halves of one
+//!   episode), each fold model with its own v(x) from its own training rows;
 //!
 //! evaluated on the later episodes of the environment and on the other environments: joint 90%
 //! ellipsoid and per-output 90% interval coverage, and the same for kappa alone (a = 0).
@@ -26,48 +26,21 @@ use anyhow::{Context, Result};
 use common::{Study, probe_args};
 use faer::Mat;
 use faer::linalg::solvers::Solve;
-use mneme::model::{Dataset, WorldModel, WorldPredictions, folds};
+use mneme::model::{CrossFit, Dataset, Normalizer, WorldModel, WorldPredictions, folds};
 use statrs::distribution::{ChiSquared, ContinuousCDF, Normal};
 
 /// The nugget of the unit process, relative to its unit prior variance.
 const NUGGET: f64 = 1e-3;
 
-/// Per-dimension mean and standard deviation of `x` (n x d).
-fn zscore_of(x: &[f64], d: usize) -> (Vec<f64>, Vec<f64>) {
-    let n = (x.len() / d) as f64;
-    let mean: Vec<f64> = (0..d)
-        .map(|j| x.iter().skip(j).step_by(d).sum::<f64>() / n)
-        .collect();
-    let sd: Vec<f64> = (0..d)
-        .map(|j| {
-            let v = x
-                .iter()
-                .skip(j)
-                .step_by(d)
-                .map(|v| (v - mean[j]).powi(2))
-                .sum::<f64>()
-                / n;
-            v.sqrt().max(1e-9)
-        })
-        .collect();
-    (mean, sd)
-}
-
 /// The unit process's posterior variance at `query` given `train` (both n x d, original units,
-/// z-scored with `z`), for length `l`.
-fn gp_variance(
-    train: &[f64],
-    query: &[f64],
-    d: usize,
-    z: &(Vec<f64>, Vec<f64>),
-    l: f64,
-) -> Result<Vec<f64>> {
+/// z-scored with `z`'s input statistics), for length `l`.
+fn gp_variance(train: &[f64], query: &[f64], d: usize, z: &Normalizer, l: f64) -> Result<Vec<f64>> {
     let norm = |x: &[f64]| -> Vec<f64> {
         x.chunks(d)
             .flat_map(|r| {
                 r.iter()
                     .enumerate()
-                    .map(|(j, v)| (v - z.0[j]) / z.1[j])
+                    .map(|(j, v)| (v - z.x_mean[j]) / z.x_std[j])
                     .collect::<Vec<_>>()
             })
             .collect()
@@ -185,15 +158,13 @@ fn coverage(
     ))
 }
 
-/// The rows of `data` in `ranges`.
-fn rows_in(data: &Dataset, ranges: &[std::ops::Range<usize>]) -> (Vec<f64>, Vec<f64>) {
-    let (dx, dy) = (data.input_dim(), data.output_dim());
-    let (mut x, mut y) = (Vec::new(), Vec::new());
-    for r in ranges {
-        x.extend_from_slice(&data.inputs()[r.start * dx..r.end * dx]);
-        y.extend_from_slice(&data.targets()[r.start * dy..r.end * dy]);
-    }
-    (x, y)
+/// The inputs of `data`'s rows in `ranges`.
+fn inputs_in(data: &Dataset, ranges: &[std::ops::Range<usize>]) -> Vec<f64> {
+    let dx = data.input_dim();
+    ranges
+        .iter()
+        .flat_map(|r| data.inputs()[r.start * dx..r.end * dx].iter().copied())
+        .collect()
 }
 
 fn main() -> Result<()> {
@@ -232,23 +203,21 @@ fn main() -> Result<()> {
                 continue;
             };
             let (dx, p) = (fit.input_dim(), fit.output_dim());
-            let z = zscore_of(fit.inputs(), dx);
+            let z = Normalizer::fit(fit.inputs(), dx, fit.targets(), p);
             let sy = target_cov(fit.targets(), p);
-            // The cross-fit: fold f's model trained on the other fold's rows, scored on fold f.
+            // The block's cross-fit, as `memory.model.calibration` fits it; each fold model's
+            // v(x) from the rows it was trained on (the other fold's).
+            let cross = CrossFit::new(model_config, &fit, &lengths)?;
             let fr = folds(&lengths)?;
             let mut fold_data = Vec::new();
-            for f in 0..2 {
-                let (hx, hy) = rows_in(&fit, &fr[f]);
-                let (tx, ty) = rows_in(&fit, &fr[1 - f]);
-                let mut cfg = model_config.clone();
-                cfg.train.seed ^= 0x5eed_f01d_0001 + f as u64;
-                let (m, _) = WorldModel::fit(&cfg, &Dataset::new(tx.clone(), ty, dx, p)?)?;
-                let pred = m.predict(&hx)?;
+            for (f, (held, m)) in cross.folds.iter().enumerate() {
+                let trained_on = inputs_in(&fit, &fr[1 - f]);
+                let pred = m.predict(held.inputs())?;
                 let vs: Vec<Vec<f64>> = lengths_grid
                     .iter()
-                    .map(|&l| gp_variance(&tx, &hx, dx, &z, l))
+                    .map(|&l| gp_variance(&trained_on, held.inputs(), dx, &z, l))
                     .collect::<Result<_>>()?;
-                fold_data.push((pred, hy, vs));
+                fold_data.push((pred, held.targets().to_vec(), vs));
             }
             let score = |li: usize, kappa: f64, a: f64| -> f64 {
                 fold_data

@@ -22,15 +22,8 @@
 mod common;
 
 use anyhow::Result;
-use common::probe_args;
-use mneme::memory::halves;
+use common::{Halves, mean_ll, probe_args};
 use mneme::model::{Dataset, WorldModel};
-
-/// Mean per-row log-density of `d` under `m`.
-fn mean_ll(m: &WorldModel, d: &Dataset) -> Result<f64> {
-    let v = m.row_log_likelihoods(d.inputs(), d.targets(), None)?;
-    Ok(v.iter().sum::<f64>() / v.len() as f64)
-}
 
 /// log p(`held` | `block`'s posterior conditioned on `other`) - log p(`held` | its prior
 /// conditioned on `other`), per row of `held`.
@@ -55,9 +48,10 @@ fn main() -> Result<()> {
             };
             let cands = run.candidates(env, k, 3, 2);
             for (e, _, c) in cands {
-                let [first, second] = halves(c)?;
-                let (m_first, _) = WorldModel::fit(cfg, &first)?;
-                let (m_second, _) = WorldModel::fit(cfg, &second)?;
+                let Halves {
+                    data: [first, second],
+                    models: [m_first, m_second],
+                } = Halves::fit(cfg, c)?;
                 // Forward: the second half held out, the first half's model as reference.
                 let fwd_ref = mean_ll(&m_first, &second)?;
                 let bwd_ref = mean_ll(&m_second, &first)?;

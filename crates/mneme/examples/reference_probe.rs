@@ -17,16 +17,11 @@
 
 mod common;
 
-use anyhow::{Context, Result};
-use common::probe_args;
-use mneme::memory::halves;
-use mneme::model::{Dataset, WorldModel};
+use std::collections::HashMap;
 
-/// Mean per-row log-density of `d` under `m`.
-fn mean_ll(m: &WorldModel, d: &Dataset) -> Result<f64> {
-    let v = m.row_log_likelihoods(d.inputs(), d.targets(), None)?;
-    Ok(v.iter().sum::<f64>() / v.len() as f64)
-}
+use anyhow::{Context, Result};
+use common::{Halves, mean_ll, probe_args};
+use mneme::model::{Dataset, WorldModel};
 
 /// `block` with its last layer conditioned on `d`.
 fn adapted(block: &WorldModel, d: &Dataset) -> Result<WorldModel> {
@@ -35,23 +30,30 @@ fn adapted(block: &WorldModel, d: &Dataset) -> Result<WorldModel> {
     Ok(m)
 }
 
-/// The held-out statistic of episode `c` against `block`: the smaller over the two folds of
-/// the held-out half's mean log-density under `block` minus under the other half's model; and
-/// the same with the block's last layer first conditioned on the other half.
-fn statistic(
-    cfg: &mneme::model::ModelConfig,
-    block: &WorldModel,
-    c: &Dataset,
-) -> Result<(f64, f64)> {
-    let [first, second] = halves(c)?;
-    let (m_first, _) = WorldModel::fit(cfg, &first)?;
-    let (m_second, _) = WorldModel::fit(cfg, &second)?;
-    let (ref_fwd, ref_bwd) = (mean_ll(&m_first, &second)?, mean_ll(&m_second, &first)?);
-    let fwd = mean_ll(block, &second)? - ref_fwd;
-    let bwd = mean_ll(block, &first)? - ref_bwd;
-    let afwd = mean_ll(&adapted(block, &first)?, &second)? - ref_fwd;
-    let abwd = mean_ll(&adapted(block, &second)?, &first)? - ref_bwd;
+/// The held-out statistic of an episode (its `halves`) against `block`: the smaller over the
+/// two folds of the held-out half's mean log-density under `block` minus under the other
+/// half's model; and the same with the block's last layer first conditioned on the other half.
+fn statistic(block: &WorldModel, halves: &Halves) -> Result<(f64, f64)> {
+    let ([first, second], [m_first, m_second]) = (&halves.data, &halves.models);
+    let (ref_fwd, ref_bwd) = (mean_ll(m_first, second)?, mean_ll(m_second, first)?);
+    let fwd = mean_ll(block, second)? - ref_fwd;
+    let bwd = mean_ll(block, first)? - ref_bwd;
+    let afwd = mean_ll(&adapted(block, first)?, second)? - ref_fwd;
+    let abwd = mean_ll(&adapted(block, second)?, first)? - ref_bwd;
     Ok((fwd.min(bwd), afwd.min(abwd)))
+}
+
+/// Episode `e`'s half-models (its rows `d`) from `cache`, fitted with `cfg` the first time.
+fn halves_of<'a>(
+    cache: &'a mut HashMap<usize, Halves>,
+    cfg: &mneme::model::ModelConfig,
+    e: usize,
+    d: &Dataset,
+) -> Result<&'a Halves> {
+    if let std::collections::hash_map::Entry::Vacant(slot) = cache.entry(e) {
+        slot.insert(Halves::fit(cfg, d)?);
+    }
+    Ok(&cache[&e])
 }
 
 fn main() -> Result<()> {
@@ -59,6 +61,8 @@ fn main() -> Result<()> {
     println!("dir env k cand same stat adapted refs...");
     for (dir, run) in &runs {
         let cfg = &run.config.memory.model;
+        // Each episode's half-models, fitted once however many blocks it is tested against.
+        let mut halves: HashMap<usize, Halves> = HashMap::new();
         for env in &run.envs() {
             let Some((_, bmodel)) = run.block(env, k)? else {
                 continue;
@@ -72,7 +76,13 @@ fn main() -> Result<()> {
                     let data = Dataset::concat(&rest)?.context("empty block")?;
                     let lengths: Vec<usize> = rest.iter().map(|d| d.rows()).collect();
                     let (without, _, _) = WorldModel::fit_calibrated(cfg, &data, &lengths)?;
-                    refs.push(statistic(cfg, &without, &mine[j].2)?.0);
+                    refs.push(
+                        statistic(
+                            &without,
+                            halves_of(&mut halves, cfg, mine[j].0, &mine[j].2)?,
+                        )?
+                        .0,
+                    );
                 }
             }
             let refs = refs
@@ -81,7 +91,7 @@ fn main() -> Result<()> {
                 .collect::<Vec<_>>()
                 .join(" ");
             for (e, _, c) in run.candidates(env, k, 3, 2) {
-                let (stat, adapted) = statistic(cfg, &bmodel, c)?;
+                let (stat, adapted) = statistic(&bmodel, halves_of(&mut halves, cfg, *e, c)?)?;
                 println!(
                     "{dir} {env} {k} {} {} {stat:.2} {adapted:.2} {refs}",
                     run.env_of(*e),

@@ -17,8 +17,7 @@ use std::path::Path;
 mod common;
 
 use anyhow::{Context, Result};
-use common::{Fit, RunEpisodes, Study, fit_of, quantile};
-use faer::Mat;
+use common::{Fit, RunEpisodes, Study, fit_of, predictive_row, quantile};
 use mneme::model::{Dataset, WorldModel};
 
 /// `data` with each row's input extended by the one-hot code of block `k` of `blocks`.
@@ -39,14 +38,9 @@ fn coded(data: &Dataset, k: usize, blocks: usize) -> Result<Dataset> {
 
 /// How `model`'s predictive fits `data`.
 fn score(model: &WorldModel, data: &Dataset) -> Result<Fit> {
-    let p = data.output_dim();
     let pred = model.predict(data.inputs())?;
-    fit_of(data.targets(), p, |i| {
-        let cov = Mat::from_fn(p, p, |a, b| {
-            let t = i * p * p + a * p + b;
-            pred.aleatoric[t] + pred.epistemic[t]
-        });
-        (pred.mean[i * p..(i + 1) * p].to_vec(), cov)
+    fit_of(data.targets(), data.output_dim(), |i| {
+        predictive_row(&pred, i)
     })
 }
 

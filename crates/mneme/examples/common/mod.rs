@@ -136,6 +136,34 @@ impl RunEpisodes {
     }
 }
 
+/// Mean per-row log-density of `d` under `m` (Gaussian rows).
+pub fn mean_ll(m: &WorldModel, d: &Dataset) -> Result<f64> {
+    let v = m.row_log_likelihoods(d.inputs(), d.targets(), None)?;
+    Ok(v.iter().sum::<f64>() / v.len() as f64)
+}
+
+/// An episode's two halves (`mneme::memory::halves`) and a model fitted on each with `cfg`:
+/// the held-out merge test's reference.
+pub struct Halves {
+    /// The first and the second half.
+    pub data: [Dataset; 2],
+    /// The model of each half, in the same order.
+    pub models: [WorldModel; 2],
+}
+
+impl Halves {
+    /// Cuts `episode` in two and fits a model on each half.
+    pub fn fit(cfg: &mneme::model::ModelConfig, episode: &Dataset) -> Result<Self> {
+        let [first, second] = mneme::memory::halves(episode)?;
+        let (m_first, _) = WorldModel::fit(cfg, &first)?;
+        let (m_second, _) = WorldModel::fit(cfg, &second)?;
+        Ok(Self {
+            data: [first, second],
+            models: [m_first, m_second],
+        })
+    }
+}
+
 /// The squared Mahalanobis distance of `r` under the covariance `cov` (p x p); an error when
 /// `cov` is not positive definite.
 pub fn mahalanobis2(cov: &Mat<f64>, r: &[f64]) -> Result<f64> {
@@ -185,6 +213,17 @@ pub fn fit_of(
         rmse: sq.iter().map(|s| (s / n as f64).sqrt()).collect(),
         m2,
     })
+}
+
+/// Row `i` of a world model's predictions: its mean and its total (aleatoric plus epistemic)
+/// covariance, as [`fit_of`] takes them.
+pub fn predictive_row(pred: &mneme::model::WorldPredictions, i: usize) -> (Vec<f64>, Mat<f64>) {
+    let p = pred.output_dim;
+    let cov = Mat::from_fn(p, p, |a, b| {
+        let t = i * p * p + a * p + b;
+        pred.aleatoric[t] + pred.epistemic[t]
+    });
+    (pred.mean[i * p..(i + 1) * p].to_vec(), cov)
 }
 
 /// The `q`-quantile of `v` (sorted in place; the nearest rank); `v` must not be empty.

@@ -78,6 +78,11 @@ fn sibling(dir: &Path, suffix: &str) -> PathBuf {
     dir.with_file_name(format!("{name}.{suffix}"))
 }
 
+/// The episodes' file of the checkpoint in `dir`: `NAME.episodes.jsonl` beside it.
+fn episodes_file(dir: &Path) -> PathBuf {
+    sibling(dir, "episodes.jsonl")
+}
+
 fn remove(dir: &Path) -> Result<()> {
     if dir.exists() {
         fs::remove_dir_all(dir).map_err(|e| Error::io(dir, e))?;
@@ -93,7 +98,7 @@ pub(crate) fn save(
     memory: &Memory,
     record: &EpisodeRecord,
 ) -> Result<()> {
-    let episodes = sibling(dir, "episodes.jsonl");
+    let episodes = episodes_file(dir);
     let mut line = serde_json::to_vec(record).map_err(|e| Error::Corrupt {
         path: episodes.clone(),
         reason: e.to_string(),
@@ -157,7 +162,7 @@ pub(crate) fn load(
         ));
     }
     let memory = Memory::load(&from.join(MEMORY_DIR))?;
-    let path = sibling(dir, "episodes.jsonl");
+    let path = episodes_file(dir);
     let (logs, kept) = read_records(&path, state.episodes, false)?;
     let len = fs::metadata(&path).map_err(|e| Error::io(&path, e))?.len();
     if kept < len {
@@ -175,7 +180,7 @@ pub(crate) fn load(
 /// The records of the first `count` episodes of the checkpoint in `dir`, with their steps:
 /// what a run that keeps only their summaries in memory ([`load`]) reads back at its end.
 pub(crate) fn episode_records(dir: &Path, count: usize) -> Result<Vec<EpisodeRecord>> {
-    Ok(read_records(&sibling(dir, "episodes.jsonl"), count, true)?.0)
+    Ok(read_records(&episodes_file(dir), count, true)?.0)
 }
 
 /// The first `count` records of the episodes' file `path`, read one line at a time, each with

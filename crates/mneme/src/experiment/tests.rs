@@ -31,6 +31,15 @@ fn tiny_config(seed: u64) -> ExperimentConfig {
     c
 }
 
+/// `out` without its wall-clock fields (timing.json, each step's planning time): the only ones
+/// two runs of the same seed may differ in.
+fn without_clocks(out: &mut RunOutput) {
+    out.record.timing = None;
+    for s in &mut out.record.steps {
+        s.plan_ms = 0.0;
+    }
+}
+
 #[test]
 fn same_seed_gives_the_same_run() -> Result<()> {
     let run_once = |seed| -> Result<RunOutput> { run(&tiny_config(seed), &mut |_| {}) };
@@ -57,12 +66,8 @@ fn same_seed_gives_the_same_run() -> Result<()> {
             assert!(t.rss_mib.is_some_and(|m| m > 1.0), "{t:?}");
         }
     }
-    for out in [&mut a, &mut b] {
-        out.record.timing = None;
-        for s in &mut out.record.steps {
-            s.plan_ms = 0.0;
-        }
-    }
+    without_clocks(&mut a);
+    without_clocks(&mut b);
     assert_eq!(a.record, b.record);
     let c = run_once(8)?;
     assert_ne!(
@@ -82,12 +87,8 @@ fn a_checkpointed_run_reads_its_steps_back_into_the_same_record() -> Result<()> 
     let mut a = run(&config, &mut |_| {})?;
     let mut b = run_checkpointed(&config, Some(&checkpoint), &mut |_| {})?;
     assert_eq!(b.record.steps.len(), 50 + 20 + 20);
-    for out in [&mut a, &mut b] {
-        out.record.timing = None;
-        for s in &mut out.record.steps {
-            s.plan_ms = 0.0;
-        }
-    }
+    without_clocks(&mut a);
+    without_clocks(&mut b);
     assert_eq!(a.record, b.record);
     Ok(())
 }
