@@ -2,8 +2,10 @@
 //! blocks at W = 100 (the default: the whole episode) and for 4 blocks over episodes (and
 //! windows) of 1000 and 10 000 steps, split into the steps that fill the window (t <= W) and 40
 //! steps after (t > W, the window sliding); the per-step in-episode adaptation
-//! (`WorldModel::condition` on one transition, per block); the whole per-step memory work at the
-//! experiment's defaults on one and on the default threads; and the end-of-episode chi^2 test
+//! (`WorldModel::condition` on one transition, per block); the whole per-step memory work with
+//! adaptation (scoring every block, then bringing the selected block's adapted model up to
+//! date) for 4 blocks (the experiment's defaults) and 32, on one and on the default threads;
+//! and the end-of-episode chi^2 test
 //! (`chi_square_test`, both variants) for n = 100/1000/10000 transitions per block. Models have
 //! the default architecture but are trained for a few epochs on synthetic data: the cost depends
 //! on sizes, not on quality.
@@ -31,6 +33,15 @@ struct SelectRow {
     per_block_ms: f64,
 }
 
+/// The whole per-step memory work with adaptation: `Selector::observe`, then
+/// `Selector::planning_model` of the selected block, over 100-step episodes at W = 100.
+#[derive(Serialize)]
+struct StepRow {
+    blocks: usize,
+    threads: usize,
+    timing_ms: Timing,
+}
+
 #[derive(Serialize)]
 struct TestRow {
     n: usize,
@@ -49,11 +60,10 @@ struct Report {
     selection: Vec<SelectRow>,
     /// `WorldModel::condition` on one transition, per block, over the steps of an episode.
     adaptation_ms_per_block: Timing,
-    /// The whole per-step memory work at the experiment's defaults (4 blocks, W = 100,
-    /// adaptation): `Selector::observe` over 100-step episodes, on one thread.
-    step_ms_4_blocks_1thread: Timing,
-    /// The same on the default threads.
-    step_ms_4_blocks_default_threads: Timing,
+    /// The default threads.
+    threads: usize,
+    /// The whole per-step memory work with adaptation at W = 100.
+    step: Vec<StepRow>,
     chi_square: Vec<TestRow>,
 }
 
@@ -130,24 +140,41 @@ fn bench_selection() -> anyhow::Result<Vec<SelectRow>> {
     Ok(out)
 }
 
-/// `Selector::observe` with adaptation over three 100-step episodes of a 4-block memory at
-/// W = 100, on `threads` threads.
-fn bench_step_work(threads: usize) -> anyhow::Result<Timing> {
+/// `Selector::observe` with adaptation, then the selected block's planning model, over three
+/// 100-step episodes of a memory of `memory` at W = 100, on `threads` threads.
+fn bench_step_work(memory: &Memory, threads: usize) -> anyhow::Result<Timing> {
     let stream = synthetic(300, 9)?;
-    let memory = memory_of(4, 100)?;
     let mut ms = Vec::with_capacity(stream.rows());
     for episode in 0..3 {
-        let mut selector = Selector::new(&memory)?
+        let mut selector = Selector::new(memory)?
             .with_threads(threads)
-            .with_adaptation(&memory)?;
+            .with_adaptation(memory)?;
         for r in episode * 100..(episode + 1) * 100 {
             let (x, y) = transition(&stream, r);
             let start = Instant::now();
-            std::hint::black_box(selector.observe(&memory, x, y)?);
+            std::hint::black_box(selector.observe(memory, x, y)?);
+            if let Some(id) = selector.selected() {
+                std::hint::black_box(selector.planning_model(memory, id)?);
+            }
             ms.push(start.elapsed().as_secs_f64() * 1e3);
         }
     }
     Ok(Timing::from_samples(ms))
+}
+
+fn bench_steps(threads: usize) -> anyhow::Result<Vec<StepRow>> {
+    let mut out = Vec::new();
+    for blocks in [4, 32] {
+        let memory = memory_of(blocks, 100)?;
+        for threads in [1, threads] {
+            out.push(StepRow {
+                blocks,
+                threads,
+                timing_ms: bench_step_work(&memory, threads)?,
+            });
+        }
+    }
+    Ok(out)
 }
 
 /// Conditions a model on the transitions of three 100-step episodes, one at a time, timing each.
@@ -194,6 +221,7 @@ fn bench_chi_square() -> anyhow::Result<Vec<TestRow>> {
 /// Runs the suite and prints a table or JSON.
 pub fn run(json: bool) -> anyhow::Result<()> {
     let cfg = ModelConfig::default();
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let report = Report {
         kernels: super::Kernels::current(),
         hidden_layers: cfg.network.hidden_layers,
@@ -202,10 +230,8 @@ pub fn run(json: bool) -> anyhow::Result<()> {
         output_dim: OUTPUT_DIM,
         selection: bench_selection()?,
         adaptation_ms_per_block: bench_adaptation()?,
-        step_ms_4_blocks_1thread: bench_step_work(1)?,
-        step_ms_4_blocks_default_threads: bench_step_work(
-            std::thread::available_parallelism().map_or(1, |n| n.get()),
-        )?,
+        threads,
+        step: bench_steps(threads)?,
         chi_square: bench_chi_square()?,
     };
     if json {
@@ -237,15 +263,14 @@ pub fn run(json: bool) -> anyhow::Result<()> {
         a.median,
         a.p95
     )?;
-    for (name, t) in [
-        ("1 thread", &report.step_ms_4_blocks_1thread),
-        ("default threads", &report.step_ms_4_blocks_default_threads),
-    ] {
+    for r in &report.step {
         outln!(
-            "per-step memory work at the defaults (4 blocks, W = 100, adaptation), {name}: \
-             median {:.3} ms, p95 {:.3} ms",
-            t.median,
-            t.p95
+            "per-step memory work with adaptation (W = 100), {} blocks, {} thread(s): median \
+             {:.3} ms, p95 {:.3} ms",
+            r.blocks,
+            r.threads,
+            r.timing_ms.median,
+            r.timing_ms.p95
         )?;
     }
     outln!("end-of-episode chi^2 test (chi_square_test, both directions), n per block (ms):")?;

@@ -304,7 +304,7 @@ impl Agent {
             episode,
         } = self;
         let cur = Self::episode_state(current, memory, config, mpc)?;
-        let Some(selector) = &cur.selector else {
+        let Some(selector) = &mut cur.selector else {
             if cur.acted >= cur.exploration.len() {
                 cur.exploration.extend(exploration_actions(
                     &config.exploration,

@@ -332,12 +332,16 @@ impl Memory {
         last_used: Option<usize>,
         next_id: usize,
     ) -> Self {
-        Self {
+        let memory = Self {
             config,
             blocks,
             last_used,
             next_id,
+        };
+        for b in &memory.blocks {
+            memory.prepare_window(b.id);
         }
+        memory
     }
 
     /// The settings.
@@ -504,8 +508,23 @@ impl Memory {
             train_loss: trained.loss,
             last_used_episode: None,
         });
+        self.prepare_window(id);
         self.last_used = Some(id);
         id
+    }
+
+    /// Forms block `id`'s posterior covariance now when the per-step selection's windows will
+    /// need it (joint windows of more than one transition over a method's block: their
+    /// covariance form starts from it), so that the first step of the next episode does not
+    /// pay its O((d p)^3).
+    fn prepare_window(&self, id: usize) {
+        let c = &self.config;
+        let joint = c.change_detection == ChangeDetection::Window
+            && c.window_likelihood == WindowLikelihood::Joint
+            && c.window > 1;
+        if let Some(block) = self.block(id).filter(|b| joint && b.members.is_empty()) {
+            block.model.posterior().shared_covariance();
+        }
     }
 
     /// The end-of-episode update: trains a candidate on the episode's transitions, tests it
@@ -705,6 +724,7 @@ impl Memory {
                 block.members = trained.members;
                 block.data = merged;
                 block.train_loss = trained.loss;
+                self.prepare_window(target);
                 self.last_used = Some(target);
                 Ok(Decision {
                     action: DecisionKind::Merged,

@@ -7,6 +7,7 @@
 mod block;
 mod cusum;
 mod ensemble;
+mod kalman;
 mod merge;
 mod npy;
 mod persist;

@@ -1,8 +1,10 @@
 //! Per-step model selection: every block scores the current episode's last W transitions by
 //! its joint predictive log-likelihood, and the best block drives the next step. Optionally,
-//! every block's last layer is also conditioned on each transition (in-episode adaptation), and
-//! the selected block plans with its conditioned model. The blocks' per-step work is
-//! independent, so it is spread over threads (results do not depend on how many).
+//! the block that plans does so with its last layer conditioned on the episode's transitions
+//! so far (in-episode adaptation). That conditioning is brought up to date only for the block
+//! that plans, when it plans: the same model as conditioning every block on every transition
+//! (bit for bit), at the cost of one block's. The blocks' per-step work is independent, so it
+//! is spread over threads (results do not depend on how many).
 
 use super::block::{ChangeDetection, Memory};
 use super::cusum::Cusum;
@@ -34,8 +36,11 @@ impl Scorer {
 struct Lane {
     id: usize,
     scorer: Scorer,
-    /// The block's model conditioned on the episode's transitions so far (when adapting).
+    /// The block's model conditioned on the episode's transitions it took, up to the last time
+    /// it planned (when adapting; made the first time it plans).
     adapted: Option<WorldModel>,
+    /// The episode's transitions (indices) it took since then, in order.
+    unconditioned: Vec<usize>,
     workspace: Workspace,
 }
 
@@ -49,6 +54,15 @@ pub struct Selector {
     /// The CUSUM detector, when the memory detects changes that way (the windows then hold
     /// one transition: each block's one-step density).
     cusum: Option<Cusum>,
+    /// The episode's transitions (model input, displacement; original units) when adapting.
+    adaptation: Option<Transitions>,
+}
+
+/// The transitions of an episode, for the adaptation of the block that plans.
+#[derive(Clone, Debug, Default)]
+struct Transitions {
+    inputs: Vec<Vec<f64>>,
+    targets: Vec<Vec<f64>>,
 }
 
 impl Selector {
@@ -81,6 +95,7 @@ impl Selector {
                     id: b.id,
                     scorer,
                     adapted: None,
+                    unconditioned: Vec::new(),
                     workspace: Workspace::default(),
                 })
             })
@@ -109,14 +124,15 @@ impl Selector {
             min_window: config.min_window,
             threads: 1,
             cusum,
+            adaptation: None,
         })
     }
 
-    /// Also conditions every block's last layer on each observed transition
-    /// ([`WorldModel::condition`]), for [`Selector::planning_model`]. An error for a memory
+    /// Also conditions each block's last layer on the episode's transitions
+    /// ([`WorldModel::condition`]) for [`Selector::planning_model`]. An error for a memory
     /// of ensemble blocks, whose members are used without their Bayesian last layer.
     pub fn with_adaptation(mut self, memory: &Memory) -> Result<Self> {
-        for lane in &mut self.lanes {
+        for lane in &self.lanes {
             let block = memory
                 .block(lane.id)
                 .ok_or(Error::NoBlock { id: lane.id })?;
@@ -130,8 +146,8 @@ impl Selector {
                     ),
                 ));
             }
-            lane.adapted = Some(block.model.clone());
         }
+        self.adaptation = Some(Transitions::default());
         Ok(self)
     }
 
@@ -154,39 +170,57 @@ impl Selector {
         self.lanes.iter().map(|l| l.id)
     }
 
-    /// The model block `id` plans with: its adapted model when adapting, else the stored one.
-    pub fn planning_model<'a>(&'a self, memory: &'a Memory, id: usize) -> Result<&'a WorldModel> {
-        if let Some(m) = self
-            .lanes
-            .iter()
-            .find(|l| l.id == id)
-            .and_then(|l| l.adapted.as_ref())
-        {
-            return Ok(m);
+    /// The model block `id` plans with: when adapting, its stored model conditioned on the
+    /// episode's transitions it took (brought up to date now: a conditioning per transition
+    /// since it last planned), else the stored one. A transition that fails to condition it (a
+    /// numerical fault) is an error once and is then left out.
+    pub fn planning_model<'a>(
+        &'a mut self,
+        memory: &'a Memory,
+        id: usize,
+    ) -> Result<&'a WorldModel> {
+        let block = memory.block(id).ok_or(Error::NoBlock { id })?;
+        let (Some(seen), Some(lane)) = (
+            self.adaptation.as_ref(),
+            self.lanes.iter_mut().find(|l| l.id == id),
+        ) else {
+            return Ok(&block.model);
+        };
+        let adapted = lane.adapted.get_or_insert_with(|| block.model.clone());
+        let pending = std::mem::take(&mut lane.unconditioned);
+        for (i, &t) in pending.iter().enumerate() {
+            let conditioned = block
+                .model
+                .z_transition(&seen.inputs[t], &seen.targets[t], &mut lane.workspace)
+                .and_then(|(rows, y_z)| adapted.condition_z(&rows, &y_z));
+            if let Err(e) = conditioned {
+                lane.unconditioned = pending[i + 1..].to_vec();
+                return Err(e);
+            }
         }
-        memory
-            .block(id)
-            .map(|b| &b.model)
-            .ok_or(Error::NoBlock { id })
+        Ok(adapted)
     }
 
     /// What drives the next step: the selected block and what it plans with (its planning
     /// model, [`Selector::planning_model`], or an ensemble block's members), or (no block)
     /// CUSUM's new-dynamics model.
-    pub fn planning<'a>(&'a self, memory: &'a Memory) -> Result<(Option<usize>, Predictive<'a>)> {
-        match (self.selected(), &self.cusum) {
-            (Some(id), _) => {
-                let block = memory.block(id).ok_or(Error::NoBlock { id })?;
-                let predictive = if block.members.is_empty() {
-                    Predictive::Bayesian(self.planning_model(memory, id)?)
-                } else {
-                    block.predictive()
-                };
-                Ok((Some(id), predictive))
-            }
-            (None, Some(c)) => Ok((None, Predictive::Bayesian(c.fresh_model()))),
-            (None, None) => Err(Error::NoBlock { id: self.selected }),
-        }
+    pub fn planning<'a>(
+        &'a mut self,
+        memory: &'a Memory,
+    ) -> Result<(Option<usize>, Predictive<'a>)> {
+        let Some(id) = self.selected() else {
+            return match &self.cusum {
+                Some(c) => Ok((None, Predictive::Bayesian(c.fresh_model()))),
+                None => Err(Error::NoBlock { id: self.selected }),
+            };
+        };
+        let block = memory.block(id).ok_or(Error::NoBlock { id })?;
+        let predictive = if block.members.is_empty() {
+            Predictive::Bayesian(self.planning_model(memory, id)?)
+        } else {
+            block.predictive()
+        };
+        Ok((Some(id), predictive))
     }
 
     /// CUSUM's end-of-episode verdict: the active block (`None`: new dynamics, insert) and why.
@@ -205,6 +239,12 @@ impl Selector {
     /// selected for it, and its score says why. Other errors end the step.
     pub fn observe(&mut self, memory: &Memory, x: &[f64], y: &[f64]) -> Result<Vec<Score>> {
         let per_thread = self.lanes.len().div_ceil(self.threads).max(1);
+        // The transition's index for the adaptation (kept only when adapting).
+        let adapting = self.adaptation.as_mut().map(|seen| {
+            seen.inputs.push(x.to_vec());
+            seen.targets.push(y.to_vec());
+            seen.inputs.len() - 1
+        });
         let observe_lanes = |lanes: &mut [Lane]| -> Result<Vec<Score>> {
             lanes
                 .iter_mut()
@@ -212,8 +252,6 @@ impl Selector {
                     let block = memory
                         .block(lane.id)
                         .ok_or(Error::NoBlock { id: lane.id })?;
-                    // One forward pass for the window and the adaptation: the adapted model
-                    // is a copy of this block's model with another last layer.
                     let step = |lane: &mut Lane| -> Result<f64> {
                         let scorer = match &mut lane.scorer {
                             Scorer::Model(scorer) => scorer,
@@ -224,15 +262,13 @@ impl Selector {
                             }
                         };
                         let (rows, y_z) = block.model.z_transition(x, y, &mut lane.workspace)?;
-                        if let Some(m) = &lane.adapted {
-                            // Checked before the window takes the row, so that a fault leaves
-                            // both as they were.
-                            m.check_conditioning(&rows, &y_z)?;
+                        if adapting.is_some() {
+                            // Checked before the window takes the row, so that a transition
+                            // the block takes is one its adaptation can take.
+                            block.model.check_conditioning(&rows, &y_z)?;
                         }
                         scorer.push_z(&block.model, &rows, &y_z)?;
-                        if let Some(m) = &mut lane.adapted {
-                            m.condition_z(&rows, &y_z)?;
-                        }
+                        lane.unconditioned.extend(adapting);
                         scorer.log_likelihood()
                     };
                     match step(lane) {

@@ -174,8 +174,9 @@ fn a_block_with_non_finite_features_skips_the_step() -> Result<()> {
 
 /// The adapting selector: its threads change nothing (likelihoods, selections and the
 /// planning models' predictions are bitwise those of one thread), the planning model of each
-/// block is the stored model conditioned on the episode so far, and without adaptation it is
-/// the stored model itself.
+/// block is the stored model conditioned on the episode so far (bitwise, whether it was
+/// brought up to date once at the end or also halfway, and for a block that never drove a
+/// step), and without adaptation it is the stored model itself.
 #[test]
 fn adapting_selector_is_the_same_on_any_threads() -> Result<()> {
     let mut memory = Memory::new(small_config())?;
@@ -196,11 +197,14 @@ fn adapting_selector_is_the_same_on_any_threads() -> Result<()> {
             );
             lls.push(selector.observe(&memory, x, y)?);
             picks.push(selector.selected());
+            if threads == 2 && t == 5 {
+                selector.planning_model(&memory, minus)?;
+            }
         }
         Ok((lls, picks, selector))
     };
-    let (one, picks_one, sel_one) = run(1)?;
-    let (two, picks_two, sel_two) = run(2)?;
+    let (one, picks_one, mut sel_one) = run(1)?;
+    let (two, picks_two, mut sel_two) = run(2)?;
     assert_eq!(one, two);
     assert_eq!(picks_one, picks_two);
     assert_eq!(picks_one.last(), Some(&Some(minus)));
@@ -211,22 +215,26 @@ fn adapting_selector_is_the_same_on_any_threads() -> Result<()> {
             .ok_or_else(|| Error::config("test", format!("no block {id}")))
     };
     let probe = flip_data(-1.0, 5, 15);
-    let mut by_hand = stored(minus)?.clone();
-    for t in 0..12 {
-        // Row by row, as the selector sees them (a batched forward pass rounds differently).
-        by_hand.condition(
-            &episode.inputs()[3 * t..3 * t + 3],
-            &episode.targets()[2 * t..2 * t + 2],
-        )?;
+    for id in [minus, plus] {
+        let mut by_hand = stored(id)?.clone();
+        for t in 0..12 {
+            // Row by row, as the selector sees them (a batched forward pass rounds
+            // differently).
+            by_hand.condition(
+                &episode.inputs()[3 * t..3 * t + 3],
+                &episode.targets()[2 * t..2 * t + 2],
+            )?;
+        }
+        for selector in [&mut sel_one, &mut sel_two] {
+            let adapted = selector.planning_model(&memory, id)?;
+            assert_eq!(
+                adapted.predict_mean(probe.inputs())?,
+                by_hand.predict_mean(probe.inputs())?,
+                "block {id}"
+            );
+        }
     }
-    for selector in [&sel_one, &sel_two] {
-        let adapted = selector.planning_model(&memory, minus)?;
-        assert_eq!(
-            adapted.predict_mean(probe.inputs())?,
-            by_hand.predict_mean(probe.inputs())?
-        );
-    }
-    let plain = Selector::new(&memory)?;
+    let mut plain = Selector::new(&memory)?;
     assert!(std::ptr::eq(
         plain.planning_model(&memory, plus)?,
         stored(plus)?

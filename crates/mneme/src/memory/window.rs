@@ -1,30 +1,32 @@
 //! The joint predictive log-likelihood of a sliding window of transitions under one model, at a
 //! cost per step that depends on neither the window's length nor the episode's.
 //!
-//! In the block posterior's whitened weights u = R^T (beta - mu) (prior N(0, I)), row t's
-//! displacement is y_t = Phi_t^T mu + G_t^T u + e_t with G_t = R^-1 (phi_t (x) I_p) and noise
-//! e_t ~ N(0, S_t). The window's joint density (seed eq. 3) is the evidence of a Bayesian
-//! linear regression on u, in information form: with S_t = L_t L_t^T, z_t = L_t^-1 r_t for the
-//! residual r_t = y_t - Phi_t^T mu, W_t = G_t L_t^-T (d p x p), Lambda = I + sum_t W_t W_t^T and
-//! b = sum_t W_t z_t,
+//! The window's joint density (seed eq. 3: each row's noise covariance plus the epistemic
+//! covariance of all rows together) is the product of its rows' one-step predictives, each
+//! under the block's posterior conditioned on the rows before it in the window:
 //!
-//!   log p(window) = -1/2 [n p log 2 pi + sum_t log|S_t| + sum_t |z_t|^2 + log|Lambda|
-//!                         - b^T Lambda^-1 b].
+//!   log p(y_1..y_n) = sum_t log N(y_t; A_t^T mu_{t-1}, S_t + A_t^T Sigma_{t-1} A_t),
 //!
-//! A transition entering the window is a rank-p update of Lambda's Cholesky factor, one leaving
-//! it a rank-p downdate (faer's `rank_r_update_clobber`), and the sums are running sums: each
-//! step costs O((d p)^2 p) whether the window holds 10 transitions or 10 000 (the direct joint
-//! factor of the (n p x n p) covariance costs O((n p)^3)). A downdate that fails to factor (only
-//! through rounding) rebuilds the factor from the window's transitions. The ablations of
-//! [`WindowLikelihood`] are products of per-step densities: running sums of those.
+//! with (mu_t, Sigma_t) the last layer's posterior given the block's data and rows 1..t
+//! ([`super::kalman`], a Kalman filter over the weights). A row entering the window adds its
+//! term; the oldest row leaving takes off its density given the others, -1/2 [p log 2 pi +
+//! 2 log|S| - log|X| + e^T X^-1 e] with X = S - A^T Sigma A and e = y - A^T mu under the window
+//! that still holds it, and the filter takes it out (its noise covariance negated). Each step
+//! costs O((d p)^2 p) whether the window holds 10 transitions or 10 000 (the direct joint
+//! factor of the (n p x n p) covariance costs O((n p)^3)). A row whose removal does not
+//! factor (only through rounding) rebuilds the window from its transitions. A window of one
+//! transition is that row's own predictive. The ablations of [`WindowLikelihood`] are products
+//! of per-step densities: running sums of those.
 
 use std::collections::VecDeque;
+use std::sync::Arc;
 
 use faer::linalg::cholesky::llt::update::rank_r_update_clobber;
 use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
 use faer::{Col, Mat, Par, Side};
 use serde::{Deserialize, Serialize};
 
+use super::kalman::WindowPosterior;
 use crate::model::blr::Posterior;
 use crate::model::{Workspace, WorldModel, ZRows};
 use crate::{Error, Result};
@@ -54,15 +56,13 @@ pub enum WindowLikelihood {
 /// One transition in the window, in the model's z-scored units.
 #[derive(Clone, Debug)]
 struct Entry {
-    /// Its features (to recompute G_t when it leaves a joint window).
+    /// Its features, noise covariance S (p x p row-major) and residual y - A^T mu from the
+    /// block's mean: what its removal from a joint window needs (empty for the ablations).
     phi: Vec<f64>,
-    /// The lower Cholesky factor L_t of its noise covariance, p x p row-major (joint only).
-    noise_factor: Vec<f64>,
-    /// z_t = L_t^-1 r_t (joint only).
-    z: Vec<f64>,
-    /// log det of its covariance (the noise for the joint form, the step's own otherwise).
+    noise: Vec<f64>,
+    residual: Vec<f64>,
+    /// An ablation's log det of the step's covariance and whitened residual |C^-1/2 r|^2.
     log_det: f64,
-    /// Its whitened residual |C^-1/2 r|^2 under that covariance.
     quad: f64,
 }
 
@@ -77,9 +77,10 @@ pub struct WindowScorer {
     /// Which terms of the covariance the likelihood uses.
     form: WindowLikelihood,
     entries: VecDeque<Entry>,
-    /// Lambda and b over the last layer's d p whitened weights (joint only).
-    info: Information,
-    /// sum_t of the entries' `log_det` and `quad`.
+    /// The last layer's posterior given the window (joint windows of more than one
+    /// transition; made at the first transition).
+    posterior: Option<WindowPosterior>,
+    /// The window's log-determinant and quadratic form: sums of the rows' terms.
     log_det: f64,
     quad: f64,
 }
@@ -227,7 +228,6 @@ impl WindowScorer {
                 format!("must be finite and > 0, got {scale}"),
             ));
         }
-        let dp = posterior.feature_dim() * posterior.output_dim();
         Ok(Self {
             capacity,
             p: posterior.output_dim(),
@@ -235,7 +235,7 @@ impl WindowScorer {
             scale,
             form: WindowLikelihood::Joint,
             entries: VecDeque::with_capacity(capacity.min(1 << 12)),
-            info: Information::new(dp),
+            posterior: None,
             log_det: 0.0,
             quad: 0.0,
         })
@@ -264,16 +264,24 @@ impl WindowScorer {
     }
 
     fn reset_sums(&mut self) {
-        self.info.reset();
+        if let Some(state) = &mut self.posterior {
+            state.reset();
+        }
         self.log_det = 0.0;
         self.quad = 0.0;
     }
 
+    /// Whether the window conditions the last layer on its transitions: the joint form over
+    /// more than one transition (one transition's joint predictive is its own).
+    fn conditions(&self) -> bool {
+        self.form == WindowLikelihood::Joint && self.capacity > 1
+    }
+
     /// Adds a transition: features `phi` (d), noise covariance (p x p) and the residual
     /// `y - mean` (p), all in the model's z-scored units; drops the oldest beyond capacity.
-    /// Fails, leaving the window as it was, if the step's covariance is not positive definite.
-    /// Compiled for [`crate::simd::level`] (the factor's own updates are faer's, which
-    /// dispatches on its own).
+    /// Every transition of a window must come from the same `posterior`. Fails, leaving the
+    /// window as it was, if the step's covariance is not positive definite. Compiled for
+    /// [`crate::simd::level`].
     pub fn push(
         &mut self,
         posterior: &Posterior,
@@ -299,105 +307,152 @@ impl WindowScorer {
         let p = self.p;
         crate::error::check_len("window residual", p, residual.len())?;
         crate::error::check_len("window noise covariance", p * p, noise.len())?;
+        crate::error::check_len("window features", posterior.feature_dim(), phi.len())?;
         crate::error::check_finite("window features", phi)?;
         crate::error::check_finite("window noise covariance", noise)?;
         crate::error::check_finite("window residual", residual)?;
-        let g = posterior.whitened_columns(phi)?;
-        let entry = if self.form == WindowLikelihood::Joint {
-            let l = small_cholesky(noise, p)?;
-            let z = forward(&l, residual, p);
-            Entry {
-                phi: phi.to_vec(),
-                log_det: log_det_of(&l, p),
-                quad: z.iter().map(|v| v * v).sum(),
-                noise_factor: l,
-                z,
-            }
+        if self.conditions() {
+            self.push_joint(posterior, phi, noise, residual)
         } else {
-            let dp = g.len() / p;
-            let (epistemic, aleatoric) = match self.form {
-                WindowLikelihood::EpistemicOnly => (true, false),
-                WindowLikelihood::AleatoricOnly => (false, true),
-                _ => (true, true),
-            };
-            let mut cov = vec![0.0; p * p];
-            for j in 0..p {
-                for m in 0..p {
-                    let e = if epistemic {
-                        (0..dp).map(|k| g[j * dp + k] * g[m * dp + k]).sum()
-                    } else {
-                        0.0
-                    };
-                    cov[j * p + m] = e + if aleatoric { noise[j * p + m] } else { 0.0 };
-                }
+            self.push_ablated(posterior, phi, noise, residual)
+        }
+    }
+
+    /// [`Self::push`] into a joint window: the transition into the window's posterior and its
+    /// one-step predictive into the sums; the oldest out of both when the window is full.
+    #[inline(always)]
+    fn push_joint(
+        &mut self,
+        posterior: &Posterior,
+        phi: &[f64],
+        noise: &[f64],
+        residual: &[f64],
+    ) -> Result<()> {
+        let p = self.p;
+        let start = posterior.shared_covariance();
+        let empty = self.entries.is_empty();
+        let state = match &mut self.posterior {
+            Some(state) if state.starts_from(start) => state,
+            Some(_) if !empty => {
+                return Err(Error::config(
+                    "window",
+                    "every transition of a window must come from the model it started with",
+                ));
             }
-            let l = small_cholesky(&cov, p)?;
-            let z = forward(&l, residual, p);
-            Entry {
-                phi: Vec::new(),
-                noise_factor: Vec::new(),
-                log_det: log_det_of(&l, p),
-                quad: z.iter().map(|v| v * v).sum(),
-                z: Vec::new(),
+            slot => slot.insert(WindowPosterior::new(
+                Arc::clone(start),
+                posterior.feature_dim(),
+                p,
+            )),
+        };
+        // A full window: the oldest transition leaves once this one is in, and one pass
+        // over the covariance projects both.
+        let oldest = self
+            .entries
+            .front()
+            .filter(|_| self.entries.len() >= self.capacity);
+        let (g, leaving) = match oldest {
+            Some(old) => {
+                let [g, g_old] = state.project([phi, &old.phi]);
+                (g, Some(g_old))
+            }
+            None => {
+                let [g] = state.project([phi]);
+                (g, None)
             }
         };
-        if self.form == WindowLikelihood::Joint {
-            let w = columns(&g, &entry.noise_factor, p);
-            if let Err(e) = self.info.add(w, &entry.z) {
-                // The update may have clobbered the factor: restore the window as it was.
-                self.rebuild(posterior)?;
-                return Err(e);
+        let (log_det, quad) = condition_on(state, g, phi, noise, residual, p, true)?;
+        self.log_det += log_det;
+        self.quad += quad;
+        self.entries.push_back(Entry {
+            phi: phi.to_vec(),
+            noise: noise.to_vec(),
+            residual: residual.to_vec(),
+            log_det: 0.0,
+            quad: 0.0,
+        });
+        let (Some(mut g_old), Some(old)) = (leaving, self.entries.front()) else {
+            return Ok(());
+        };
+        state.adjust(&mut g_old, &old.phi);
+        match condition_on(state, g_old, &old.phi, &old.noise, &old.residual, p, false) {
+            Ok((log_det, quad)) if log_det.is_finite() && quad.is_finite() => {
+                self.log_det -= log_det;
+                self.quad -= quad;
+                self.entries.pop_front();
+            }
+            _ => {
+                self.entries.pop_front();
+                self.rebuild()?;
             }
         }
+        Ok(())
+    }
+
+    /// [`Self::push`] into an ablated window: the step's own density into the sums.
+    #[inline(always)]
+    fn push_ablated(
+        &mut self,
+        posterior: &Posterior,
+        phi: &[f64],
+        noise: &[f64],
+        residual: &[f64],
+    ) -> Result<()> {
+        let p = self.p;
+        let g = posterior.whitened_columns(phi)?;
+        let dp = g.len() / p;
+        let (epistemic, aleatoric) = match self.form {
+            WindowLikelihood::EpistemicOnly => (true, false),
+            WindowLikelihood::AleatoricOnly => (false, true),
+            _ => (true, true),
+        };
+        let mut cov = vec![0.0; p * p];
+        for j in 0..p {
+            for m in 0..p {
+                let e = if epistemic {
+                    (0..dp).map(|k| g[j * dp + k] * g[m * dp + k]).sum()
+                } else {
+                    0.0
+                };
+                cov[j * p + m] = e + if aleatoric { noise[j * p + m] } else { 0.0 };
+            }
+        }
+        let l = small_cholesky(&cov, p)?;
+        let z = forward(&l, residual, p);
+        let entry = Entry {
+            phi: Vec::new(),
+            noise: Vec::new(),
+            residual: Vec::new(),
+            log_det: log_det_of(&l, p),
+            quad: z.iter().map(|v| v * v).sum(),
+        };
         self.log_det += entry.log_det;
         self.quad += entry.quad;
         self.entries.push_back(entry);
         if self.entries.len() > self.capacity {
-            self.drop_oldest(posterior)?;
+            if let Some(old) = self.entries.pop_front() {
+                self.log_det -= old.log_det;
+                self.quad -= old.quad;
+            }
         }
         Ok(())
     }
 
-    /// Removes the oldest transition: a downdate of Lambda and its terms out of the sums; a
-    /// downdate lost to rounding rebuilds Lambda from the transitions left.
+    /// The window's posterior and sums afresh from its transitions.
     #[inline(always)]
-    fn drop_oldest(&mut self, posterior: &Posterior) -> Result<()> {
-        let Some(old) = self.entries.pop_front() else {
+    fn rebuild(&mut self) -> Result<()> {
+        self.reset_sums();
+        let Some(state) = self.posterior.as_mut() else {
             return Ok(());
         };
-        self.log_det -= old.log_det;
-        self.quad -= old.quad;
-        if self.form != WindowLikelihood::Joint {
-            return Ok(());
-        }
-        let w = columns(
-            &posterior.whitened_columns(&old.phi)?,
-            &old.noise_factor,
-            self.p,
-        );
-        if self.info.remove(w, &old.z).is_err() {
-            self.rebuild(posterior)?;
+        let p = self.p;
+        for e in &self.entries {
+            let [g] = state.project([&e.phi]);
+            let (log_det, quad) = condition_on(state, g, &e.phi, &e.noise, &e.residual, p, true)?;
+            self.log_det += log_det;
+            self.quad += quad;
         }
         Ok(())
-    }
-
-    /// Lambda, b and the sums afresh from the window's transitions.
-    fn rebuild(&mut self, posterior: &Posterior) -> Result<()> {
-        self.reset_sums();
-        let entries = std::mem::take(&mut self.entries);
-        let mut added = Ok(());
-        for e in &entries {
-            added = posterior
-                .whitened_columns(&e.phi)
-                .and_then(|g| self.info.add(columns(&g, &e.noise_factor, self.p), &e.z));
-            if added.is_err() {
-                break;
-            }
-            self.log_det += e.log_det;
-            self.quad += e.quad;
-        }
-        self.entries = entries;
-        added
     }
 
     /// Joint log-likelihood of the window in original units (0 for an empty window).
@@ -406,14 +461,74 @@ impl WindowScorer {
         if n == 0 {
             return Ok(0.0);
         }
-        let (mut log_det, mut quad) = (self.log_det, self.quad);
-        if self.form == WindowLikelihood::Joint {
-            let (shared_quad, shared_log_det) = self.info.terms();
-            quad -= shared_quad;
-            log_det += shared_log_det;
-        }
-        window_log_density(n, self.p, self.scale, log_det, quad, self.log_jacobian)
+        window_log_density(
+            n,
+            self.p,
+            self.scale,
+            self.log_det,
+            self.quad,
+            self.log_jacobian,
+        )
     }
+}
+
+/// Conditions the window's posterior `state` on a transition (features `phi`, its up-to-date
+/// projection `g`, noise covariance `noise` p x p, residual from the block's mean `residual`):
+/// adds it (`add`) or takes it out. Returns the transition's `(log det, quadratic form)` terms
+/// of the window's density: those of its one-step predictive given the window before it
+/// (adding), or of its density given the rest of the window (taking out). A covariance that
+/// does not factor is an error before anything changes.
+#[inline(always)]
+fn condition_on(
+    state: &mut WindowPosterior,
+    g: Vec<f64>,
+    phi: &[f64],
+    noise: &[f64],
+    residual: &[f64],
+    p: usize,
+    add: bool,
+) -> Result<(f64, f64)> {
+    let (h, mean) = state.view(&g, phi);
+    let e: Vec<f64> = residual.iter().zip(&mean).map(|(r, m)| r - m).collect();
+    let sign = if add { 1.0 } else { -1.0 };
+    // S + H to add; X = S - H to take out.
+    let c: Vec<f64> = noise.iter().zip(&h).map(|(s, h)| s + sign * h).collect();
+    let l = small_cholesky(&c, p)?;
+    let z = forward(&l, &e, p);
+    let quad: f64 = z.iter().map(|v| v * v).sum();
+    let log_det = if add {
+        log_det_of(&l, p)
+    } else {
+        2.0 * log_det_of(&small_cholesky(noise, p)?, p) - log_det_of(&l, p)
+    };
+    // M = (S + H)^-1 to add, (H - S)^-1 = -X^-1 to take out.
+    let mut m = inverse_of(&l, p);
+    if !add {
+        m.iter_mut().for_each(|v| *v = -*v);
+    }
+    state.condition(g, &m, &e);
+    Ok((log_det, quad))
+}
+
+/// (L L^T)^-1 (p x p row-major) from a p x p row-major lower-triangular L.
+fn inverse_of(l: &[f64], p: usize) -> Vec<f64> {
+    // Column c of L^-1 by forward substitution, then L^-T L^-1 entry by entry.
+    let mut l_inv = vec![0.0; p * p];
+    for c in 0..p {
+        let mut unit = vec![0.0; p];
+        unit[c] = 1.0;
+        forward_in_place(l, &mut unit, p);
+        for (i, v) in unit.iter().enumerate() {
+            l_inv[i * p + c] = *v;
+        }
+    }
+    let mut out = vec![0.0; p * p];
+    for i in 0..p {
+        for j in 0..p {
+            out[i * p + j] = (0..p).map(|k| l_inv[k * p + i] * l_inv[k * p + j]).sum();
+        }
+    }
+    out
 }
 
 /// W_t = G_t L_t^-T (k x p) from G_t (`g`, k x p with column j at `g[j k..]`) and the p x p
@@ -521,10 +636,10 @@ mod tests {
                 ..Default::default()
             },
         )?;
-        // 60 rows through a window of 5: it grows, then slides 55 times (each slide a downdate).
-        let (phi2, chol2, y2) = rows(&mut rng, 60, d, p);
+        // 1000 rows through windows of 2 and 5: each grows, then slides (each slide takes the
+        // oldest row out of the window's posterior) nearly 1000 times.
+        let (phi2, chol2, y2) = rows(&mut rng, 1000, d, p);
         let jac = -0.25;
-        let mut scorer = WindowScorer::new(&post, w, jac, 1.0)?;
         let push = |scorer: &mut WindowScorer, t: usize| -> Result<()> {
             let rows = Batch::new(
                 d,
@@ -546,16 +661,23 @@ mod tests {
                     + (hi - lo) as f64 * jac,
             )
         };
-        // Growing (t < w), then sliding.
-        for t in 0..60 {
+        // Growing (t < capacity), then sliding.
+        for capacity in [2, w] {
+            let mut scorer = WindowScorer::new(&post, capacity, jac, 1.0)?;
+            for t in 0..1000 {
+                push(&mut scorer, t)?;
+                let lo = (t + 1).saturating_sub(capacity);
+                let (got, want) = (scorer.log_likelihood()?, direct(lo, t + 1)?);
+                assert_eq!(scorer.len(), t + 1 - lo);
+                assert!(
+                    (got - want).abs() < 1e-9 * want.abs().max(1.0),
+                    "capacity {capacity}, t={t}: {got} vs {want}"
+                );
+            }
+        }
+        let mut scorer = WindowScorer::new(&post, w, jac, 1.0)?;
+        for t in 0..40 {
             push(&mut scorer, t)?;
-            let lo = (t + 1).saturating_sub(w);
-            let (got, want) = (scorer.log_likelihood()?, direct(lo, t + 1)?);
-            assert_eq!(scorer.len(), t + 1 - lo);
-            assert!(
-                (got - want).abs() < 1e-9 * want.abs().max(1.0),
-                "t={t}: {got} vs {want}"
-            );
         }
         scorer.clear();
         assert_eq!(scorer.log_likelihood()?, 0.0);

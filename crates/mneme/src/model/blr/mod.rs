@@ -23,6 +23,8 @@ pub use lowrank::{EpistemicTerm, mahalanobis_low_rank};
 
 pub use predictive::{JointPredictive, Method, Predictive};
 
+use std::sync::{Arc, OnceLock};
+
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, Par};
 use serde::{Deserialize, Serialize};
@@ -121,6 +123,9 @@ pub struct Posterior {
     v0: Mat<f64>,
     log_evidence: f64,
     rank: usize,
+    /// Lambda^-1, formed on first use ([`Posterior::shared_covariance`]); emptied by every
+    /// change of the posterior.
+    covariance: OnceLock<Arc<[f64]>>,
 }
 
 impl Posterior {
@@ -201,6 +206,7 @@ impl Posterior {
             v0,
             log_evidence,
             rank: curve.rank,
+            covariance: OnceLock::new(),
         })
     }
 
@@ -226,6 +232,7 @@ impl Posterior {
             v0: self.v0.clone(),
             log_evidence: 0.0,
             rank: 0,
+            covariance: OnceLock::new(),
         })
     }
 
@@ -275,14 +282,30 @@ impl Posterior {
         self.rank
     }
 
-    /// Posterior covariance Lambda^-1 as a dense d p x d p matrix (row-major). For inspection
-    /// and tests: it costs (dp)^3, and the rest of the API never forms it.
+    /// Posterior covariance Lambda^-1 as a dense d p x d p matrix (row-major; symmetric):
+    /// [`Posterior::shared_covariance`], copied.
     pub fn covariance(&self) -> Vec<f64> {
-        let dp = self.d * self.p;
-        let mut inv = Mat::identity(dp, dp);
-        solve_lower(self.factor.l.as_ref(), &mut inv);
-        solve_lower_transpose(self.factor.l.as_ref(), &mut inv);
-        (0..dp * dp).map(|i| inv[(i / dp, i % dp)]).collect()
+        self.shared_covariance().to_vec()
+    }
+
+    /// Posterior covariance Lambda^-1 (d p x d p, symmetric, so row- and column-major alike),
+    /// formed on first use at a cost of (dp)^3 and kept: clones share it until
+    /// [`Posterior::condition_row`] changes the posterior. What a window's covariance form
+    /// starts from ([`crate::memory::WindowScorer`]).
+    pub fn shared_covariance(&self) -> &Arc<[f64]> {
+        self.covariance.get_or_init(|| {
+            let dp = self.d * self.p;
+            let mut inv = Mat::identity(dp, dp);
+            solve_lower(self.factor.l.as_ref(), &mut inv);
+            solve_lower_transpose(self.factor.l.as_ref(), &mut inv);
+            // Symmetric up to rounding: made exactly so.
+            (0..dp * dp)
+                .map(|t| {
+                    let (i, j) = (t / dp, t % dp);
+                    0.5 * (inv[(i, j)] + inv[(j, i)])
+                })
+                .collect()
+        })
     }
 }
 
@@ -376,6 +399,7 @@ impl Posterior {
             v0: mat(&parts.v0, p),
             log_evidence: parts.log_evidence,
             rank: parts.rank,
+            covariance: OnceLock::new(),
         })
     }
 }

@@ -36,6 +36,7 @@ impl Posterior {
         ] {
             check_finite(what, v)?;
         }
+        self.covariance = std::sync::OnceLock::new();
         // The row's term is W W^T with W = phi (x) C (d p x p): W[(k p + j, c)] = phi_k C_jc.
         let c = |j: usize, m: usize| if m <= j { prec_chol[j * p + m] } else { 0.0 };
         let w = Mat::from_fn(dp, p, |i, col| phi[i / p] * c(i % p, col));
