@@ -4,30 +4,35 @@
 //! of its noise covariance turned, as it leaves).
 //!
 //! A transition with features phi enters through A = phi (x) I_p (d p x p), so that its
-//! displacement is y = A^T beta + e, e ~ N(0, S). With G = Sigma A and H = A^T G:
-//! its predictive is N(A^T mu_W, S + H), and conditioning is Sigma <- Sigma - G M G^T,
+//! displacement is y = A^T beta + e, e ~ N(0, S). With G = Sigma A and H = A^T G: its
+//! predictive is N(A^T mu_W, S + H), and conditioning is Sigma <- Sigma - G M G^T,
 //! mu_W <- mu_W + G M e for M = (S + H)^-1 and e = y - A^T mu_W (M = (H - S)^-1 to take it
-//! out). G costs one pass over Sigma (A is phi times the identity, so column j of G sums the
-//! d columns k p + j of Sigma), and the rank-p correction of one transition is folded into
-//! Sigma during the next one's pass: one read and one write of the d p x d p matrix per
-//! transition, O((d p)^2 p) multiply-adds, whatever the window's length. The information form
-//! (a rank-p update of a Cholesky factor, then a triangular solve for the window's quadratic
-//! term) reads the factor three times: measured 2-3x slower here (docs/EXPERIMENTS.md, "The
-//! window in covariance form").
+//! out). G costs one pass over Sigma's lower triangle (with the weights ordered output-major,
+//! column j of A is phi in one contiguous block of rows), and each transition's rank-p
+//! correction is folded into Sigma during the next transition's pass: one read and one write
+//! of d p (d p + 1) / 2 numbers per step, O((d p)^2 p) multiply-adds, whatever the window's
+//! length; a sliding window projects the entering and the leaving transition in the same
+//! pass. The information form it replaces (a rank-p update of a Cholesky factor of the
+//! whitened precision, the leaving transition's columns recomputed by a triangular solve,
+//! another solve for the quadratic term) read the d p x d p factor about five times per step
+//! (docs/EXPERIMENTS.md, "The window in covariance form").
 
 use std::sync::Arc;
 
 /// A window's posterior over the last layer, as its offset from the block's mean and its
-/// covariance. Every level of [`crate::simd`] gives the same bits (multiply-adds are fused
-/// explicitly, sums run in a fixed order).
+/// covariance. Inside, the weights are ordered output-major (index j d + k for output j and
+/// feature k, so that A's column j is phi in rows j d..(j + 1) d) and the covariance keeps only
+/// its lower triangle. Every level of [`crate::simd`] gives the same bits (multiply-adds are
+/// fused explicitly, sums run in a fixed order).
 #[derive(Clone, Debug)]
 pub(super) struct WindowPosterior {
     d: usize,
     p: usize,
-    /// The block posterior's covariance Sigma_0 (d p x d p), where an empty window starts.
+    /// The block posterior's covariance Sigma_0 (d p x d p, the posterior's order k p + j),
+    /// where an empty window starts.
     start: Arc<[f64]>,
-    /// The covariance before the pending corrections: d p x d p, column-major (symmetric up
-    /// to rounding).
+    /// The lower triangle of the covariance before the pending corrections, by columns
+    /// (column c holds rows c..d p).
     sigma: Vec<f64>,
     /// The columns of V = G M and of G (d p each, side by side) of the conditionings not yet
     /// folded into `sigma`: the covariance is `sigma - V G^T`.
@@ -39,22 +44,36 @@ pub(super) struct WindowPosterior {
 
 impl WindowPosterior {
     /// The posterior of an empty window: the block's, whose covariance is `start`
-    /// (d p x d p for `d` features and `p` outputs).
+    /// (d p x d p for `d` features and `p` outputs, in the posterior's order k p + j).
     pub(super) fn new(start: Arc<[f64]>, d: usize, p: usize) -> Self {
-        Self {
+        let dp = d * p;
+        let mut posterior = Self {
             d,
             p,
-            sigma: start.to_vec(),
+            sigma: vec![0.0; dp * (dp + 1) / 2],
             start,
             pending_v: Vec::new(),
             pending_g: Vec::new(),
-            offset: vec![0.0; d * p],
-        }
+            offset: vec![0.0; dp],
+        };
+        posterior.reset();
+        posterior
     }
 
     /// Back to the empty window.
     pub(super) fn reset(&mut self) {
-        self.sigma.copy_from_slice(&self.start);
+        let (d, p) = (self.d, self.p);
+        let dp = d * p;
+        // Output-major index u = j d + k is the posterior's k p + j.
+        let outer = |u: usize| (u % d) * p + u / d;
+        let mut at = 0;
+        for c in 0..dp {
+            let column = outer(c);
+            for i in c..dp {
+                self.sigma[at] = self.start[outer(i) * dp + column];
+                at += 1;
+            }
+        }
         self.pending_v.clear();
         self.pending_g.clear();
         self.offset.fill(0.0);
@@ -66,20 +85,39 @@ impl WindowPosterior {
     }
 
     /// G = Sigma A for the transitions with features `phis` (each d): p columns of d p per
-    /// transition (column j at `g[j * d p..]`). Folds the pending corrections into the stored
-    /// covariance in the same pass (one read and one write of it, however many transitions).
+    /// transition (column j at `g[j * d p..]`, rows in the inner order). Folds the pending
+    /// corrections into the stored covariance in the same pass (one read and one write of its
+    /// lower triangle, however many transitions).
     #[inline(always)]
     pub(super) fn project<const R: usize>(&mut self, phis: [&[f64]; R]) -> [Vec<f64>; R] {
         let (d, p) = (self.d, self.p);
         let dp = d * p;
         let mut gs: [Vec<f64>; R] = std::array::from_fn(|_| vec![0.0; dp * p]);
-        let pending = (self.pending_v.as_slice(), self.pending_g.as_slice());
-        let blocked = dp - dp % COLUMNS;
-        for c0 in (0..blocked).step_by(COLUMNS) {
-            fold_columns::<COLUMNS, R>(&mut self.sigma, c0, dp, p, phis, pending, &mut gs);
-        }
-        for c0 in blocked..dp {
-            fold_columns::<1, R>(&mut self.sigma, c0, dp, p, phis, pending, &mut gs);
+        let (v, old) = (self.pending_v.as_slice(), self.pending_g.as_slice());
+        let mut coef = vec![0.0; old.len() / dp];
+        let mut at = 0;
+        for c in 0..dp {
+            let column = &mut self.sigma[at..at + dp - c];
+            at += dp - c;
+            for (m, a) in coef.iter_mut().enumerate() {
+                *a = -old[m * dp + c];
+            }
+            fold_column(column, c, dp, &coef, v);
+            let (jc, kc) = (c / d, c % d);
+            for (g, phi) in gs.iter_mut().zip(&phis) {
+                // Rows i >= c of column c: G[i, j_c] += Sigma[i, c] phi_(k_c) ...
+                let f = phi[kc];
+                for (o, &x) in g[jc * dp + c..(jc + 1) * dp].iter_mut().zip(column.iter()) {
+                    *o = f.mul_add(x, *o);
+                }
+                // ... and, Sigma being symmetric, G[c, j] += sum over rows i > c of block j
+                // of Sigma[i, c] phi_(i - j d).
+                for j in jc..p {
+                    let lo = (c + 1).max(j * d);
+                    let rows = &column[lo - c..(j + 1) * d - c];
+                    g[j * dp + c] += dot(rows, &phi[lo - j * d..]);
+                }
+            }
         }
         self.pending_v.clear();
         self.pending_g.clear();
@@ -98,12 +136,8 @@ impl WindowPosterior {
             .zip(self.pending_g.chunks_exact(dp))
         {
             for j in 0..p {
-                // (G_q^T A)_j = sum_k phi_k G_q[k p + j].
-                let t = phi
-                    .iter()
-                    .enumerate()
-                    .take(d)
-                    .fold(0.0, |acc, (k, &f)| f.mul_add(gq[k * p + j], acc));
+                // (G_q^T A)_j = sum_k phi_k G_q[j d + k].
+                let t = dot(&gq[j * d..(j + 1) * d], phi);
                 for (o, &vq) in g[j * dp..(j + 1) * dp].iter_mut().zip(v) {
                     *o = (-t).mul_add(vq, *o);
                 }
@@ -121,12 +155,10 @@ impl WindowPosterior {
         let mut h = vec![0.0; p * p];
         let mut mean = vec![0.0; p];
         for j in 0..p {
-            for (k, &f) in phi.iter().enumerate().take(d) {
-                for m in 0..p {
-                    h[j * p + m] = f.mul_add(g[m * dp + k * p + j], h[j * p + m]);
-                }
-                mean[j] = f.mul_add(self.offset[k * p + j], mean[j]);
+            for m in 0..p {
+                h[j * p + m] = dot(&g[m * dp + j * d..m * dp + (j + 1) * d], phi);
             }
+            mean[j] = dot(&self.offset[j * d..(j + 1) * d], phi);
         }
         (h, mean)
     }
@@ -158,83 +190,57 @@ impl WindowPosterior {
     }
 }
 
-/// Columns of the covariance folded together: they share the loads of the pending
-/// corrections' columns.
-const COLUMNS: usize = 4;
-
-/// Elements of a column handled together (two AVX2 registers, one AVX-512 register).
+/// Elements handled together (two AVX2 registers, one AVX-512 register).
 const LANES: usize = 8;
 
-/// Columns `c0..c0 + C` of the covariance (column c = k p + j): the pending corrections
-/// folded in (column c loses sum_m V_m G_m[c]), then added, times phi_k of each of the `R`
-/// transitions, to column j of its projection. Every element gets the same operations in the
-/// same order whether it falls in a block of [`LANES`] or in the tail, and each projection's
-/// columns take the covariance's columns in increasing c.
+/// Rows c..d p of covariance column c (`column`) with the pending corrections folded in: row
+/// i loses sum_m V_m[i] G_m[c] (`coef[m]` = -G_m[c], V_m at `v[m * d p..]`). Every element
+/// gets the same operations in the same order whether it falls in a block of [`LANES`] or in
+/// the tail.
 #[inline(always)]
-fn fold_columns<const C: usize, const R: usize>(
-    sigma: &mut [f64],
-    c0: usize,
-    dp: usize,
-    p: usize,
-    phis: [&[f64]; R],
-    (v, old): (&[f64], &[f64]),
-    gs: &mut [Vec<f64>; R],
-) {
-    let cols = &mut sigma[c0 * dp..(c0 + C) * dp];
-    let blocked = dp - dp % LANES;
-    // The corrections' coefficients -G_m[c] of these columns, per correction column m.
-    let coef: Vec<[f64; C]> = (0..old.len() / dp)
-        .map(|m| {
-            let mut a = [0.0; C];
-            for (q, aq) in a.iter_mut().enumerate() {
-                *aq = -old[m * dp + c0 + q];
-            }
-            a
-        })
-        .collect();
-    // Column c0 + q adds phi_k times itself to column j of each projection (c0 + q = k p + j).
-    let mut f = [[0.0; C]; R];
-    let mut j = [0; C];
-    for q in 0..C {
-        for (fr, phi) in f.iter_mut().zip(&phis) {
-            fr[q] = phi[(c0 + q) / p];
-        }
-        j[q] = (c0 + q) % p;
+fn fold_column(column: &mut [f64], c: usize, dp: usize, coef: &[f64], v: &[f64]) {
+    if coef.is_empty() {
+        return;
     }
-    let mut acc = [[0.0; LANES]; C];
-    let mut vm = [0.0; LANES];
+    let n = column.len();
+    let blocked = n - n % LANES;
+    let mut acc = [0.0; LANES];
     for i0 in (0..blocked).step_by(LANES) {
-        for (q, row) in acc.iter_mut().enumerate() {
-            row.copy_from_slice(&cols[q * dp + i0..q * dp + i0 + LANES]);
-        }
-        for (m, a) in coef.iter().enumerate() {
-            vm.copy_from_slice(&v[m * dp + i0..m * dp + i0 + LANES]);
-            for (row, &aq) in acc.iter_mut().zip(a) {
-                for (x, &y) in row.iter_mut().zip(&vm) {
-                    *x = aq.mul_add(y, *x);
-                }
+        acc.copy_from_slice(&column[i0..i0 + LANES]);
+        for (m, &a) in coef.iter().enumerate() {
+            let vm = &v[m * dp + c + i0..m * dp + c + i0 + LANES];
+            for (x, &y) in acc.iter_mut().zip(vm) {
+                *x = a.mul_add(y, *x);
             }
         }
-        for (q, row) in acc.iter().enumerate() {
-            cols[q * dp + i0..q * dp + i0 + LANES].copy_from_slice(row);
-            for (g, fr) in gs.iter_mut().zip(&f) {
-                let out = &mut g[j[q] * dp + i0..j[q] * dp + i0 + LANES];
-                for (o, &x) in out.iter_mut().zip(row) {
-                    *o = fr[q].mul_add(x, *o);
-                }
-            }
+        column[i0..i0 + LANES].copy_from_slice(&acc);
+    }
+    for (i, x) in column.iter_mut().enumerate().skip(blocked) {
+        for (m, &a) in coef.iter().enumerate() {
+            *x = a.mul_add(v[m * dp + c + i], *x);
         }
     }
-    for q in 0..C {
-        for i in blocked..dp {
-            let mut x = cols[q * dp + i];
-            for (m, a) in coef.iter().enumerate() {
-                x = a[q].mul_add(v[m * dp + i], x);
-            }
-            cols[q * dp + i] = x;
-            for (g, fr) in gs.iter_mut().zip(&f) {
-                g[j[q] * dp + i] = fr[q].mul_add(x, g[j[q] * dp + i]);
-            }
+}
+
+/// sum_i a_i b_i over the shorter of the two, in [`LANES`] partial sums then the tail: the same
+/// order at every level.
+#[inline(always)]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let blocked = n - n % LANES;
+    let mut acc = [0.0; LANES];
+    for i0 in (0..blocked).step_by(LANES) {
+        for ((s, &x), &y) in acc
+            .iter_mut()
+            .zip(&a[i0..i0 + LANES])
+            .zip(&b[i0..i0 + LANES])
+        {
+            *s = x.mul_add(y, *s);
         }
     }
+    let mut sum = acc.iter().sum::<f64>();
+    for i in blocked..n {
+        sum = a[i].mul_add(b[i], sum);
+    }
+    sum
 }

@@ -624,89 +624,93 @@ mod tests {
 
     #[test]
     fn incremental_window_equals_direct_joint_likelihood() -> Result<()> {
-        let (d, p, w) = (4, 3, 5);
-        let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let (phi, chol, y) = rows(&mut rng, 30, d, p);
-        let post = Posterior::fit(
-            &Batch::new(d, p, &phi, &chol)?,
-            &y,
-            None,
-            &BlrConfig {
-                prior_mean: crate::model::blr::PriorMean::Zero,
-                ..Default::default()
-            },
-        )?;
-        // 1000 rows through windows of 2 and 5: each grows, then slides (each slide takes the
-        // oldest row out of the window's posterior) nearly 1000 times.
-        let (phi2, chol2, y2) = rows(&mut rng, 1000, d, p);
-        let jac = -0.25;
-        let push = |scorer: &mut WindowScorer, t: usize| -> Result<()> {
-            let rows = Batch::new(
-                d,
-                p,
-                &phi2[t * d..(t + 1) * d],
-                &chol2[t * p * p..(t + 1) * p * p],
+        // Features in blocks shorter and longer than the kernels' lanes.
+        for (d, p) in [(4, 3), (11, 2)] {
+            let w = 5;
+            let mut rng = ChaCha8Rng::seed_from_u64(1);
+            let (phi, chol, y) = rows(&mut rng, 30, d, p);
+            let post = Posterior::fit(
+                &Batch::new(d, p, &phi, &chol)?,
+                &y,
+                None,
+                &BlrConfig {
+                    prior_mean: crate::model::blr::PriorMean::Zero,
+                    ..Default::default()
+                },
             )?;
-            let mean = post.predict_mean(&rows)?;
-            let mut noise = vec![0.0; p * p];
-            rows.covariance_row(0, &mut noise);
-            let resid: Vec<f64> = (0..p).map(|j| y2[t * p + j] - mean[j]).collect();
-            scorer.push(&post, &phi2[t * d..(t + 1) * d], &noise, &resid)
-        };
-        // The direct joint log-likelihood of rows lo..hi.
-        let direct = |lo: usize, hi: usize| -> Result<f64> {
-            let window = Batch::new(d, p, &phi2[lo * d..hi * d], &chol2[lo * p * p..hi * p * p])?;
-            Ok(
-                post.log_likelihood(&window, &y2[lo * p..hi * p], Method::Direct)?
-                    + (hi - lo) as f64 * jac,
-            )
-        };
-        // Growing (t < capacity), then sliding.
-        for capacity in [2, w] {
-            let mut scorer = WindowScorer::new(&post, capacity, jac, 1.0)?;
-            for t in 0..1000 {
-                push(&mut scorer, t)?;
-                let lo = (t + 1).saturating_sub(capacity);
-                let (got, want) = (scorer.log_likelihood()?, direct(lo, t + 1)?);
-                assert_eq!(scorer.len(), t + 1 - lo);
-                assert!(
-                    (got - want).abs() < 1e-9 * want.abs().max(1.0),
-                    "capacity {capacity}, t={t}: {got} vs {want}"
-                );
+            // 1000 rows through windows of 2 and 5: each grows, then slides (each slide takes the
+            // oldest row out of the window's posterior) nearly 1000 times.
+            let (phi2, chol2, y2) = rows(&mut rng, 1000, d, p);
+            let jac = -0.25;
+            let push = |scorer: &mut WindowScorer, t: usize| -> Result<()> {
+                let rows = Batch::new(
+                    d,
+                    p,
+                    &phi2[t * d..(t + 1) * d],
+                    &chol2[t * p * p..(t + 1) * p * p],
+                )?;
+                let mean = post.predict_mean(&rows)?;
+                let mut noise = vec![0.0; p * p];
+                rows.covariance_row(0, &mut noise);
+                let resid: Vec<f64> = (0..p).map(|j| y2[t * p + j] - mean[j]).collect();
+                scorer.push(&post, &phi2[t * d..(t + 1) * d], &noise, &resid)
+            };
+            // The direct joint log-likelihood of rows lo..hi.
+            let direct = |lo: usize, hi: usize| -> Result<f64> {
+                let window =
+                    Batch::new(d, p, &phi2[lo * d..hi * d], &chol2[lo * p * p..hi * p * p])?;
+                Ok(
+                    post.log_likelihood(&window, &y2[lo * p..hi * p], Method::Direct)?
+                        + (hi - lo) as f64 * jac,
+                )
+            };
+            // Growing (t < capacity), then sliding.
+            for capacity in [2, w] {
+                let mut scorer = WindowScorer::new(&post, capacity, jac, 1.0)?;
+                for t in 0..1000 {
+                    push(&mut scorer, t)?;
+                    let lo = (t + 1).saturating_sub(capacity);
+                    let (got, want) = (scorer.log_likelihood()?, direct(lo, t + 1)?);
+                    assert_eq!(scorer.len(), t + 1 - lo);
+                    assert!(
+                        (got - want).abs() < 1e-9 * want.abs().max(1.0),
+                        "capacity {capacity}, t={t}: {got} vs {want}"
+                    );
+                }
             }
+            let mut scorer = WindowScorer::new(&post, w, jac, 1.0)?;
+            for t in 0..40 {
+                push(&mut scorer, t)?;
+            }
+            scorer.clear();
+            assert_eq!(scorer.log_likelihood()?, 0.0);
+            // After a clear the window grows again from an empty factor.
+            for t in 0..3 {
+                push(&mut scorer, t)?;
+            }
+            let (got, want) = (scorer.log_likelihood()?, direct(0, 3)?);
+            assert!(
+                (got - want).abs() < 1e-9 * want.abs().max(1.0),
+                "{got} vs {want}"
+            );
+            // A row whose covariance is not positive definite is refused, growing or sliding,
+            // and the window stays as it was.
+            let bad_noise: Vec<f64> = (0..p * p)
+                .map(|t| if t % (p + 1) == 0 { -100.0 } else { 0.0 })
+                .collect();
+            for t in 3..=w {
+                let before = (scorer.len(), scorer.log_likelihood()?);
+                let pushed = scorer.push(&post, &phi2[..d], &bad_noise, &y2[..p]);
+                assert!(pushed.is_err(), "t={t}");
+                assert_eq!((scorer.len(), scorer.log_likelihood()?), before);
+                push(&mut scorer, t)?;
+            }
+            let (got, want) = (scorer.log_likelihood()?, direct(1, w + 1)?);
+            assert!(
+                (got - want).abs() < 1e-9 * want.abs().max(1.0),
+                "{got} vs {want}"
+            );
         }
-        let mut scorer = WindowScorer::new(&post, w, jac, 1.0)?;
-        for t in 0..40 {
-            push(&mut scorer, t)?;
-        }
-        scorer.clear();
-        assert_eq!(scorer.log_likelihood()?, 0.0);
-        // After a clear the window grows again from an empty factor.
-        for t in 0..3 {
-            push(&mut scorer, t)?;
-        }
-        let (got, want) = (scorer.log_likelihood()?, direct(0, 3)?);
-        assert!(
-            (got - want).abs() < 1e-9 * want.abs().max(1.0),
-            "{got} vs {want}"
-        );
-        // A row whose covariance is not positive definite is refused, growing or sliding,
-        // and the window stays as it was.
-        let bad_noise: Vec<f64> = (0..p * p)
-            .map(|t| if t % (p + 1) == 0 { -100.0 } else { 0.0 })
-            .collect();
-        for t in 3..=w {
-            let before = (scorer.len(), scorer.log_likelihood()?);
-            let pushed = scorer.push(&post, &phi2[..d], &bad_noise, &y2[..p]);
-            assert!(pushed.is_err(), "t={t}");
-            assert_eq!((scorer.len(), scorer.log_likelihood()?), before);
-            push(&mut scorer, t)?;
-        }
-        let (got, want) = (scorer.log_likelihood()?, direct(1, w + 1)?);
-        assert!(
-            (got - want).abs() < 1e-9 * want.abs().max(1.0),
-            "{got} vs {want}"
-        );
         Ok(())
     }
 
