@@ -284,22 +284,22 @@ impl Selector {
         let results: Vec<Result<Vec<Score>>> = if self.threads == 1 || self.lanes.len() < 2 {
             vec![observe_lanes(&mut self.lanes)]
         } else {
+            // The first chunk on this thread, the others on threads of their own.
             std::thread::scope(|scope| {
-                let handles: Vec<_> = self
-                    .lanes
-                    .chunks_mut(per_thread)
+                let mut chunks = self.lanes.chunks_mut(per_thread);
+                let first = chunks.next();
+                let handles: Vec<_> = chunks
                     .map(|chunk| scope.spawn(move || observe_lanes(chunk)))
                     .collect();
-                handles
-                    .into_iter()
-                    .map(|h| {
-                        h.join().unwrap_or_else(|_| {
-                            Err(Error::WorkerPanicked {
-                                what: "per-step selection".into(),
-                            })
+                let mut results = vec![first.map_or(Ok(Vec::new()), observe_lanes)];
+                results.extend(handles.into_iter().map(|h| {
+                    h.join().unwrap_or_else(|_| {
+                        Err(Error::WorkerPanicked {
+                            what: "per-step selection".into(),
                         })
                     })
-                    .collect()
+                }));
+                results
             })
         };
         let mut scores = Vec::with_capacity(self.lanes.len());
