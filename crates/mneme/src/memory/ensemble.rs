@@ -6,20 +6,21 @@
 //! m_t the members' average mean at step t, A_t their average aleatoric covariance and
 //! g_kt = m_kt - m_t member k's deviation, the window's joint Gaussian has mean (m_t)_t and
 //! covariance blockdiag(A_t) + 1/N sum_k g_k g_k^T (g_k stacked over the steps): rank N beyond
-//! the block diagonal. That is the method's joint window ([`WindowScorer`](super::WindowScorer))
-//! with N shared coordinates u ~ N(0, I_N) in place of the last layer's d p whitened weights,
-//! y_t = m_t + G_t^T u + e_t with column k of G_t^T being g_kt / sqrt(N), e_t ~ N(0, A_t); so it
-//! keeps the same running sums ([`Information`]), here an N x N factor: Woodbury and the
-//! determinant lemma give the log-density from them, and a transition entering or leaving the
-//! window is a rank-p update or downdate.
+//! the block diagonal. Like the method's joint window ([`WindowScorer`](super::WindowScorer),
+//! whose shared coordinates are the last layer's d p weights) it is the evidence of a linear
+//! model in N shared coordinates u ~ N(0, I_N), y_t = m_t + G_t^T u + e_t with column k of
+//! G_t^T being g_kt / sqrt(N), e_t ~ N(0, A_t); with N small, it is kept in information form
+//! ([`Information`], an N x N factor): Woodbury and the determinant lemma give the log-density
+//! from its running sums, and a transition entering or leaving the window is a rank-p update or
+//! downdate.
 
 use std::collections::VecDeque;
 
-use faer::Mat;
+use faer::linalg::cholesky::llt::update::rank_r_update_clobber;
+use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
+use faer::{Col, Mat, Par};
 
-use super::window::{
-    Information, columns, forward, log_det_of, small_cholesky, window_log_density,
-};
+use super::window::{forward, forward_in_place, log_det_of, small_cholesky, window_log_density};
 use crate::model::{EnsembleMoments, Workspace, WorldModel};
 use crate::{Error, Result};
 
@@ -201,6 +202,103 @@ impl EnsembleWindow {
             0.0,
         )
     }
+}
+
+/// The running sums of a window's information form over k latent coordinates u ~ N(0, I_k)
+/// that every transition of the window shares (y_t = mean_t + G_t^T u + e_t, e_t ~ N(0, S_t)):
+/// the lower Cholesky factor of Lambda = I + sum_t W_t W_t^T and b = sum_t W_t z_t, with
+/// W_t = G_t L_t^-T (k x p) and z_t = L_t^-1 r_t for S_t = L_t L_t^T. The coordinates are the
+/// ensemble's N members.
+#[derive(Clone, Debug)]
+struct Information {
+    factor: Mat<f64>,
+    b: Vec<f64>,
+}
+
+impl Information {
+    /// Sums over no transition: Lambda = I_k, b = 0.
+    fn new(k: usize) -> Self {
+        Self {
+            factor: Mat::identity(k, k),
+            b: vec![0.0; k],
+        }
+    }
+
+    /// Back to no transition.
+    fn reset(&mut self) {
+        let k = self.b.len();
+        self.factor = Mat::identity(k, k);
+        self.b.fill(0.0);
+    }
+
+    /// A transition's W_t and z_t into Lambda and b (b first: the update consumes W). On an
+    /// error the factor may be clobbered: rebuild.
+    #[inline(always)]
+    fn add(&mut self, w: Mat<f64>, z: &[f64]) -> Result<()> {
+        for (bi, wz) in self.b.iter_mut().zip(times(&w, z)) {
+            *bi += wz;
+        }
+        self.update(w, 1.0)
+    }
+
+    /// A transition's W_t and z_t out of Lambda and b. An error (a downdate lost to rounding)
+    /// leaves the factor clobbered: rebuild.
+    #[inline(always)]
+    fn remove(&mut self, w: Mat<f64>, z: &[f64]) -> Result<()> {
+        for (bi, wz) in self.b.iter_mut().zip(times(&w, z)) {
+            *bi -= wz;
+        }
+        self.update(w, -1.0)
+    }
+
+    /// Lambda's factor after Lambda + sign W W^T (W is consumed by the update).
+    #[inline(always)]
+    fn update(&mut self, mut w: Mat<f64>, sign: f64) -> Result<()> {
+        let mut alpha = Col::<f64>::full(w.ncols(), sign);
+        rank_r_update_clobber(self.factor.as_mut(), w.as_mut(), alpha.as_diagonal_mut()).map_err(
+            |_| Error::NotPositiveDefinite {
+                what: "window information matrix".into(),
+            },
+        )
+    }
+
+    /// `(b^T Lambda^-1 b, log|Lambda|)`: what the shared coordinates take off the window's
+    /// quadratic form and add to its log-determinant.
+    fn terms(&self) -> (f64, f64) {
+        let k = self.b.len();
+        let mut y = Mat::from_fn(k, 1, |i, _| self.b[i]);
+        solve_lower_triangular_in_place(self.factor.as_ref(), y.as_mut(), Par::Seq);
+        (
+            (0..k).map(|i| y[(i, 0)] * y[(i, 0)]).sum::<f64>(),
+            2.0 * (0..k).map(|i| self.factor[(i, i)].ln()).sum::<f64>(),
+        )
+    }
+}
+
+/// W_t = G_t L_t^-T (k x p) from G_t (`g`, k x p with column j at `g[j k..]`) and the p x p
+/// lower factor L_t.
+#[inline(always)]
+fn columns(g: &[f64], l: &[f64], p: usize) -> Mat<f64> {
+    let dp = g.len() / p;
+    // Row k of W solves L_t w = (row k of G_t) by forward substitution.
+    let mut w = Mat::zeros(dp, p);
+    let mut row = vec![0.0; p];
+    for k in 0..dp {
+        for (j, r) in row.iter_mut().enumerate() {
+            *r = g[j * dp + k];
+        }
+        forward_in_place(l, &mut row, p);
+        for (j, v) in row.iter().enumerate() {
+            w[(k, j)] = *v;
+        }
+    }
+    w
+}
+
+/// W z for W (k x p) and z (p).
+#[inline(always)]
+fn times<'a>(w: &'a Mat<f64>, z: &'a [f64]) -> impl Iterator<Item = f64> + 'a {
+    (0..w.nrows()).map(move |k| (0..w.ncols()).map(|j| w[(k, j)] * z[j]).sum())
 }
 
 #[cfg(test)]

@@ -21,9 +21,7 @@
 use std::collections::VecDeque;
 use std::sync::Arc;
 
-use faer::linalg::cholesky::llt::update::rank_r_update_clobber;
-use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
-use faer::{Col, Mat, Par, Side};
+use faer::{Mat, Side};
 use serde::{Deserialize, Serialize};
 
 use super::kalman::WindowPosterior;
@@ -83,78 +81,6 @@ pub struct WindowScorer {
     /// The window's log-determinant and quadratic form: sums of the rows' terms.
     log_det: f64,
     quad: f64,
-}
-
-/// The running sums of a window's information form over k latent coordinates u ~ N(0, I_k)
-/// that every transition of the window shares (y_t = mean_t + G_t^T u + e_t, e_t ~ N(0, S_t)):
-/// the lower Cholesky factor of Lambda = I + sum_t W_t W_t^T and b = sum_t W_t z_t, with
-/// W_t = G_t L_t^-T (k x p) and z_t = L_t^-1 r_t for S_t = L_t L_t^T. The coordinates are the
-/// last layer's d p whitened weights for one model ([`WindowScorer`]), an ensemble's N members
-/// for [`super::EnsembleWindow`].
-#[derive(Clone, Debug)]
-pub(super) struct Information {
-    factor: Mat<f64>,
-    b: Vec<f64>,
-}
-
-impl Information {
-    /// Sums over no transition: Lambda = I_k, b = 0.
-    pub(super) fn new(k: usize) -> Self {
-        Self {
-            factor: Mat::identity(k, k),
-            b: vec![0.0; k],
-        }
-    }
-
-    /// Back to no transition.
-    pub(super) fn reset(&mut self) {
-        let k = self.b.len();
-        self.factor = Mat::identity(k, k);
-        self.b.fill(0.0);
-    }
-
-    /// A transition's W_t and z_t into Lambda and b (b first: the update consumes W). On an
-    /// error the factor may be clobbered: rebuild.
-    #[inline(always)]
-    pub(super) fn add(&mut self, w: Mat<f64>, z: &[f64]) -> Result<()> {
-        for (bi, wz) in self.b.iter_mut().zip(times(&w, z)) {
-            *bi += wz;
-        }
-        self.update(w, 1.0)
-    }
-
-    /// A transition's W_t and z_t out of Lambda and b. An error (a downdate lost to rounding)
-    /// leaves the factor clobbered: rebuild.
-    #[inline(always)]
-    pub(super) fn remove(&mut self, w: Mat<f64>, z: &[f64]) -> Result<()> {
-        for (bi, wz) in self.b.iter_mut().zip(times(&w, z)) {
-            *bi -= wz;
-        }
-        self.update(w, -1.0)
-    }
-
-    /// Lambda's factor after Lambda + sign W W^T (W is consumed by the update).
-    #[inline(always)]
-    fn update(&mut self, mut w: Mat<f64>, sign: f64) -> Result<()> {
-        let mut alpha = Col::<f64>::full(w.ncols(), sign);
-        rank_r_update_clobber(self.factor.as_mut(), w.as_mut(), alpha.as_diagonal_mut()).map_err(
-            |_| Error::NotPositiveDefinite {
-                what: "window information matrix".into(),
-            },
-        )
-    }
-
-    /// `(b^T Lambda^-1 b, log|Lambda|)`: what the shared coordinates take off the window's
-    /// quadratic form and add to its log-determinant.
-    pub(super) fn terms(&self) -> (f64, f64) {
-        let k = self.b.len();
-        let mut y = Mat::from_fn(k, 1, |i, _| self.b[i]);
-        solve_lower_triangular_in_place(self.factor.as_ref(), y.as_mut(), Par::Seq);
-        (
-            (0..k).map(|i| y[(i, 0)] * y[(i, 0)]).sum::<f64>(),
-            2.0 * (0..k).map(|i| self.factor[(i, i)].ln()).sum::<f64>(),
-        )
-    }
 }
 
 /// The Gaussian log-density of a window of `n` transitions of `p` outputs from its total
@@ -531,26 +457,6 @@ fn inverse_of(l: &[f64], p: usize) -> Vec<f64> {
     out
 }
 
-/// W_t = G_t L_t^-T (k x p) from G_t (`g`, k x p with column j at `g[j k..]`) and the p x p
-/// lower factor L_t.
-#[inline(always)]
-pub(super) fn columns(g: &[f64], l: &[f64], p: usize) -> Mat<f64> {
-    let dp = g.len() / p;
-    // Row k of W solves L_t w = (row k of G_t) by forward substitution.
-    let mut w = Mat::zeros(dp, p);
-    let mut row = vec![0.0; p];
-    for k in 0..dp {
-        for (j, r) in row.iter_mut().enumerate() {
-            *r = g[j * dp + k];
-        }
-        forward_in_place(l, &mut row, p);
-        for (j, v) in row.iter().enumerate() {
-            w[(k, j)] = *v;
-        }
-    }
-    w
-}
-
 /// The lower Cholesky factor of a p x p row-major covariance; an error when it is not positive
 /// definite.
 pub(super) fn small_cholesky(c: &[f64], p: usize) -> Result<Vec<f64>> {
@@ -580,7 +486,7 @@ pub(super) fn forward(l: &[f64], v: &[f64], p: usize) -> Vec<f64> {
 
 /// v <- L^-1 v for a p x p row-major lower-triangular L.
 #[inline(always)]
-fn forward_in_place(l: &[f64], v: &mut [f64], p: usize) {
+pub(super) fn forward_in_place(l: &[f64], v: &mut [f64], p: usize) {
     for j in 0..p {
         let known: f64 = (0..j).map(|k| l[j * p + k] * v[k]).sum();
         v[j] = (v[j] - known) / l[j * p + j];
@@ -592,17 +498,14 @@ pub(super) fn log_det_of(l: &[f64], p: usize) -> f64 {
     2.0 * (0..p).map(|j| l[j * p + j].ln()).sum::<f64>()
 }
 
-/// W z for W (k x p) and z (p).
-#[inline(always)]
-fn times<'a>(w: &'a Mat<f64>, z: &'a [f64]) -> impl Iterator<Item = f64> + 'a {
-    (0..w.nrows()).map(move |k| (0..w.ncols()).map(|j| w[(k, j)] * z[j]).sum())
-}
-
 #[cfg(test)]
 mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
     use rand_distr::StandardNormal;
+
+    use faer::Par;
+    use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
 
     use super::*;
     use crate::model::blr::{Batch, BlrConfig, Method};
