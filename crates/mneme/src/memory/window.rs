@@ -525,6 +525,26 @@ mod tests {
         (phi, chol, y)
     }
 
+    /// Row `t`'s noise covariance and residual from the posterior mean, out of rows
+    /// `(phi, chol, y)` with `(d, p)` features and outputs.
+    fn row_terms(
+        post: &Posterior,
+        (d, p): (usize, usize),
+        (phi, chol, y): (&[f64], &[f64], &[f64]),
+        t: usize,
+    ) -> Result<(Vec<f64>, Vec<f64>)> {
+        let row = Batch::new(
+            d,
+            p,
+            &phi[t * d..(t + 1) * d],
+            &chol[t * p * p..(t + 1) * p * p],
+        )?;
+        let mean = post.predict_mean(&row)?;
+        let mut noise = vec![0.0; p * p];
+        row.covariance_row(0, &mut noise);
+        Ok((noise, (0..p).map(|j| y[t * p + j] - mean[j]).collect()))
+    }
+
     #[test]
     fn incremental_window_equals_direct_joint_likelihood() -> Result<()> {
         // Features in blocks shorter and longer than the kernels' lanes.
@@ -546,16 +566,7 @@ mod tests {
             let (phi2, chol2, y2) = rows(&mut rng, 1000, d, p);
             let jac = -0.25;
             let push = |scorer: &mut WindowScorer, t: usize| -> Result<()> {
-                let rows = Batch::new(
-                    d,
-                    p,
-                    &phi2[t * d..(t + 1) * d],
-                    &chol2[t * p * p..(t + 1) * p * p],
-                )?;
-                let mean = post.predict_mean(&rows)?;
-                let mut noise = vec![0.0; p * p];
-                rows.covariance_row(0, &mut noise);
-                let resid: Vec<f64> = (0..p).map(|j| y2[t * p + j] - mean[j]).collect();
+                let (noise, resid) = row_terms(&post, (d, p), (&phi2, &chol2, &y2), t)?;
                 scorer.push(&post, &phi2[t * d..(t + 1) * d], &noise, &resid)
             };
             // The direct joint log-likelihood of rows lo..hi.
@@ -650,17 +661,14 @@ mod tests {
             let mut scorer = WindowScorer::new(&post, w, 0.0, scale)?.with_likelihood(form);
             let mut per_step = Vec::new();
             for t in 0..7 {
+                let (noise, resid) = row_terms(&post, (d, p), (&phi2, &chol2, &y2), t)?;
+                scorer.push(&post, &phi2[t * d..(t + 1) * d], &noise, &resid)?;
                 let row = Batch::new(
                     d,
                     p,
                     &phi2[t * d..(t + 1) * d],
                     &chol2[t * p * p..(t + 1) * p * p],
                 )?;
-                let mean = post.predict_mean(&row)?;
-                let mut noise = vec![0.0; p * p];
-                row.covariance_row(0, &mut noise);
-                let resid: Vec<f64> = (0..p).map(|j| y2[t * p + j] - mean[j]).collect();
-                scorer.push(&post, &phi2[t * d..(t + 1) * d], &noise, &resid)?;
                 // The step's covariance from the posterior's per-row predictive.
                 let pred = &post.predict(&row)?[0];
                 let c: Vec<f64> = (0..p * p)
