@@ -628,6 +628,60 @@ mod tests {
         Ok(())
     }
 
+    /// A joint window pushed through at every [`crate::simd::Level`] (and as built) gives
+    /// bitwise the same log-likelihoods, growing and sliding, for feature blocks shorter and
+    /// longer than the kernel's lanes.
+    #[test]
+    fn every_level_gives_the_same_window_bits() -> Result<()> {
+        use crate::simd::{Kernel, Level, dispatch_at};
+        struct Push<'a> {
+            scorer: &'a mut WindowScorer,
+            post: &'a Posterior,
+            row: (&'a [f64], &'a [f64], &'a [f64]),
+        }
+        impl Kernel for Push<'_> {
+            type Output = Result<()>;
+            fn run<const WIDE: bool>(self) -> Result<()> {
+                let (phi, noise, resid) = self.row;
+                self.scorer.push_body(self.post, phi, noise, resid)
+            }
+        }
+        for (d, p) in [(3, 2), (13, 3)] {
+            let mut rng = ChaCha8Rng::seed_from_u64(9);
+            let (phi, chol, y) = rows(&mut rng, 40, d, p);
+            let post = Posterior::fit(
+                &Batch::new(d, p, &phi, &chol)?,
+                &y,
+                None,
+                &BlrConfig::default(),
+            )?;
+            let (phi2, chol2, y2) = rows(&mut rng, 30, d, p);
+            let run = |level: Option<Level>| -> Result<Vec<u64>> {
+                let mut scorer = WindowScorer::new(&post, 5, -0.1, 1.3)?;
+                let mut bits = Vec::new();
+                for t in 0..30 {
+                    let (noise, resid) = row_terms(&post, (d, p), (&phi2, &chol2, &y2), t)?;
+                    let push = Push {
+                        scorer: &mut scorer,
+                        post: &post,
+                        row: (&phi2[t * d..(t + 1) * d], &noise, &resid),
+                    };
+                    match level {
+                        Some(level) => dispatch_at(level, push)?,
+                        None => push.run::<false>()?,
+                    }
+                    bits.push(scorer.log_likelihood()?.to_bits());
+                }
+                Ok(bits)
+            };
+            let built = run(None)?;
+            for level in Level::ALL {
+                assert_eq!(built, run(Some(level))?, "d = {d}: {}", level.name());
+            }
+        }
+        Ok(())
+    }
+
     /// log N(r; 0, c) for a p x p row-major covariance.
     fn gaussian_ll(r: &[f64], c: &[f64]) -> f64 {
         let p = r.len();
