@@ -162,11 +162,11 @@ fn bench_step_work(memory: &Memory, threads: usize) -> anyhow::Result<Timing> {
     Ok(Timing::from_samples(ms))
 }
 
-fn bench_steps(threads: usize) -> anyhow::Result<Vec<StepRow>> {
+fn bench_steps(default_threads: usize) -> anyhow::Result<Vec<StepRow>> {
     let mut out = Vec::new();
     for blocks in [4, 32] {
         let memory = memory_of(blocks, 100)?;
-        for threads in [1, threads] {
+        for threads in [1, default_threads] {
             out.push(StepRow {
                 blocks,
                 threads,

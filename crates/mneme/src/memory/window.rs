@@ -297,7 +297,10 @@ impl WindowScorer {
             log_det: 0.0,
             quad: 0.0,
         });
-        let (Some(mut g_old), Some(old)) = (leaving, self.entries.front()) else {
+        let Some(mut g_old) = leaving else {
+            return Ok(());
+        };
+        let Some(old) = self.entries.pop_front() else {
             return Ok(());
         };
         state.adjust(&mut g_old, &old.phi);
@@ -305,14 +308,10 @@ impl WindowScorer {
             Ok((log_det, quad)) if log_det.is_finite() && quad.is_finite() => {
                 self.log_det -= log_det;
                 self.quad -= quad;
-                self.entries.pop_front();
+                Ok(())
             }
-            _ => {
-                self.entries.pop_front();
-                self.rebuild()?;
-            }
+            _ => self.rebuild(),
         }
-        Ok(())
     }
 
     /// [`Self::push`] into an ablated window: the step's own density into the sums.
@@ -525,6 +524,18 @@ mod tests {
         (phi, chol, y)
     }
 
+    /// A posterior fitted (default prior: zero mean) to `n` random rows of `d` features and
+    /// `p` outputs.
+    fn fitted(rng: &mut ChaCha8Rng, n: usize, d: usize, p: usize) -> Result<Posterior> {
+        let (phi, chol, y) = rows(rng, n, d, p);
+        Posterior::fit(
+            &Batch::new(d, p, &phi, &chol)?,
+            &y,
+            None,
+            &BlrConfig::default(),
+        )
+    }
+
     /// Row `t`'s noise covariance and residual from the posterior mean, out of rows
     /// `(phi, chol, y)` with `(d, p)` features and outputs.
     fn row_terms(
@@ -551,16 +562,7 @@ mod tests {
         for (d, p) in [(4, 3), (11, 2)] {
             let w = 5;
             let mut rng = ChaCha8Rng::seed_from_u64(1);
-            let (phi, chol, y) = rows(&mut rng, 30, d, p);
-            let post = Posterior::fit(
-                &Batch::new(d, p, &phi, &chol)?,
-                &y,
-                None,
-                &BlrConfig {
-                    prior_mean: crate::model::blr::PriorMean::Zero,
-                    ..Default::default()
-                },
-            )?;
+            let post = fitted(&mut rng, 30, d, p)?;
             // 1000 rows through windows of 2 and 5: each grows, then slides (each slide takes the
             // oldest row out of the window's posterior) nearly 1000 times.
             let (phi2, chol2, y2) = rows(&mut rng, 1000, d, p);
@@ -648,13 +650,7 @@ mod tests {
         }
         for (d, p) in [(3, 2), (13, 3)] {
             let mut rng = ChaCha8Rng::seed_from_u64(9);
-            let (phi, chol, y) = rows(&mut rng, 40, d, p);
-            let post = Posterior::fit(
-                &Batch::new(d, p, &phi, &chol)?,
-                &y,
-                None,
-                &BlrConfig::default(),
-            )?;
+            let post = fitted(&mut rng, 40, d, p)?;
             let (phi2, chol2, y2) = rows(&mut rng, 30, d, p);
             let run = |level: Option<Level>| -> Result<Vec<u64>> {
                 let mut scorer = WindowScorer::new(&post, 5, -0.1, 1.3)?;
@@ -698,13 +694,7 @@ mod tests {
     fn each_ablated_window_is_the_product_of_its_per_step_densities() -> Result<()> {
         let (d, p, w) = (3, 2, 4);
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let (phi, chol, y) = rows(&mut rng, 20, d, p);
-        let post = Posterior::fit(
-            &Batch::new(d, p, &phi, &chol)?,
-            &y,
-            None,
-            &BlrConfig::default(),
-        )?;
+        let post = fitted(&mut rng, 20, d, p)?;
         let (phi2, chol2, y2) = rows(&mut rng, 7, d, p);
         let scale = 1.7;
         for form in [
