@@ -1,8 +1,13 @@
 //! The world model (network + Bayesian last layer): calibration, epistemic behaviour,
 //! window likelihoods and persistence.
 
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
 use super::synthetic::{sample, true_mean};
-use super::{Dataset, ModelConfig, WorldModel};
+use super::world::z_rows;
+use super::{Dataset, ModelConfig, Network, Workspace, WorldModel};
 use crate::Result;
 
 fn config() -> ModelConfig {
@@ -14,6 +19,11 @@ fn config() -> ModelConfig {
 /// Fraction of rows whose targets fall inside the central interval of each level, per output,
 /// under the full predictive marginal (aleatoric + epistemic).
 fn coverage(model: &WorldModel, data: &Dataset) -> Result<Vec<[f64; 3]>> {
+    coverage_of(model, data, true)
+}
+
+/// [`coverage`], with or without the epistemic part of the marginal variance.
+fn coverage_of(model: &WorldModel, data: &Dataset, epistemic: bool) -> Result<Vec<[f64; 3]>> {
     let pred = model.predict(data.inputs())?;
     let p = pred.output_dim;
     let z = [
@@ -24,7 +34,12 @@ fn coverage(model: &WorldModel, data: &Dataset) -> Result<Vec<[f64; 3]>> {
     let mut hits = vec![[0.0; 3]; p];
     for i in 0..pred.rows {
         for j in 0..p {
-            let var = pred.aleatoric[i * p * p + j * p + j] + pred.epistemic[i * p * p + j * p + j];
+            let e = if epistemic {
+                pred.epistemic[i * p * p + j * p + j]
+            } else {
+                0.0
+            };
+            let var = pred.aleatoric[i * p * p + j * p + j] + e;
             let r = (data.targets()[i * p + j] - pred.mean[i * p + j]).abs();
             for (h, zz) in hits[j].iter_mut().zip(z) {
                 *h += f64::from(u8::from(r <= zz * var.sqrt())) / pred.rows as f64;
@@ -49,6 +64,91 @@ fn predictive_intervals_are_calibrated_on_heteroskedastic_data() -> Result<()> {
             );
         }
     }
+    Ok(())
+}
+
+/// Targets of a system that `net`'s features represent everywhere: `y = B^T phi(x) + e` with
+/// `B` the last-layer weights `weights` (d x p row-major, z-scored units) and `e` drawn from the
+/// network's own heteroskedastic, correlated covariance head Sigma(x); original units.
+fn represented(
+    net: &Network,
+    inputs: &[f64],
+    weights: &[f64],
+    rng: &mut ChaCha8Rng,
+) -> Result<Dataset> {
+    let (d, p) = (net.feature_dim(), net.output_dim());
+    let rows = z_rows(net, inputs, &mut Workspace::default())?;
+    let norm = net.normalizer();
+    let n = inputs.len() / net.input_dim();
+    let mut y = vec![0.0; n * p];
+    for i in 0..n {
+        let phi = &rows.phi[i * d..(i + 1) * d];
+        let l = &rows.chol[i * p * p..(i + 1) * p * p];
+        // Noise L^-T eps with Sigma = (L L^T)^-1: back substitution through L^T.
+        let eps: Vec<f64> = (0..p).map(|_| rng.sample(StandardNormal)).collect();
+        let mut noise = vec![0.0; p];
+        for j in (0..p).rev() {
+            let s: f64 = (j + 1..p).map(|k| l[k * p + j] * noise[k]).sum();
+            noise[j] = (eps[j] - s) / l[j * p + j];
+        }
+        for j in 0..p {
+            let mean: f64 = (0..d).map(|k| phi[k] * weights[k * p + j]).sum();
+            y[i * p + j] = norm.y_mean[j] + norm.y_std[j] * (mean + noise[j]);
+        }
+    }
+    Dataset::new(inputs.to_vec(), y, net.input_dim(), p)
+}
+
+/// Off the training region, on a system the features represent there too, the predictive
+/// intervals hold their nominal coverage within 0.04 (issue 14): the network is trained on
+/// the synthetic heteroskedastic system over x in [-2, 2]^2; then, for each of 100 draws of
+/// last-layer weights from the prior the evidence chose, targets `B^T phi(x)` plus noise from
+/// the network's covariance head (known, heteroskedastic, correlated) are generated at the
+/// 1000 training inputs and at 1000 inputs with x1 in [2.5, 4] (outside the data). The last
+/// layer is refitted on the training rows (evidence as by default) and scored on the others,
+/// pooled over the draws: the average over the prior is what a Bayesian predictive promises.
+/// Without the epistemic term the same 90% intervals fall short there (0.73-0.83 over outputs
+/// in four seed triples), so the test sees it. Measured in those four: per output and level
+/// within 0.013 of nominal, joint 90% 0.876-0.895.
+#[test]
+fn intervals_hold_their_coverage_off_the_training_region_the_features_represent() -> Result<()> {
+    let cfg = config();
+    let (fitted, _) = WorldModel::fit(&cfg, &sample(1000, 41))?;
+    let net = fitted.network().clone();
+    let prior = fitted.posterior().prior()?;
+    let train_x = sample(1000, 42).inputs().to_vec();
+    let mut rng = ChaCha8Rng::seed_from_u64(43);
+    let off_x: Vec<f64> = (0..1000)
+        .flat_map(|_| [rng.random_range(2.5..4.0), rng.random_range(-2.0..2.0)])
+        .collect();
+    let draws = 100;
+    let (mut full, mut aleatoric, mut joint) = (vec![[0.0; 3]; 2], vec![[0.0; 3]; 2], 0.0);
+    for _ in 0..draws {
+        let weights = prior.sample_weights(1, &mut rng);
+        let train = represented(&net, &train_x, &weights, &mut rng)?;
+        let off = represented(&net, &off_x, &weights, &mut rng)?;
+        let model = WorldModel::from_network(net.clone(), &train, &cfg.blr)?;
+        for (sum, epistemic) in [(&mut full, true), (&mut aleatoric, false)] {
+            for (s, c) in sum.iter_mut().zip(coverage_of(&model, &off, epistemic)?) {
+                for (a, b) in s.iter_mut().zip(c) {
+                    *a += b / draws as f64;
+                }
+            }
+        }
+        joint += model.evaluate(&off)?.mahalanobis_coverage_90 / draws as f64;
+    }
+    eprintln!("off the region: full {full:?}, joint 90% {joint:.3}; aleatoric only {aleatoric:?}");
+    for (j, c) in full.iter().enumerate() {
+        for (got, nominal) in c.iter().zip([0.5, 0.9, 0.95]) {
+            assert!(
+                (got - nominal).abs() <= 0.04,
+                "output {j}, {nominal}: {got:.3}"
+            );
+        }
+    }
+    let without = aleatoric.iter().map(|c| c[1]).sum::<f64>() / aleatoric.len() as f64;
+    assert!(without < 0.86, "aleatoric only, 90%: {without:.3}");
+    assert!((joint - 0.9).abs() <= 0.04, "joint 90%: {joint:.3}");
     Ok(())
 }
 
