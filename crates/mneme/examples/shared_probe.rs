@@ -17,24 +17,8 @@ use std::path::Path;
 mod common;
 
 use anyhow::{Context, Result};
-use common::{Fit, RunEpisodes, Study, fit_of, predictive_row, quantile};
+use common::{Fit, RunEpisodes, Study, coded, fit_of, predictive_row, quantile};
 use mneme::model::{Dataset, WorldModel};
-
-/// `data` with each row's input extended by the one-hot code of block `k` of `blocks`.
-fn coded(data: &Dataset, k: usize, blocks: usize) -> Result<Dataset> {
-    let dx = data.input_dim();
-    let mut x = Vec::with_capacity(data.rows() * (dx + blocks));
-    for row in data.inputs().chunks_exact(dx) {
-        x.extend_from_slice(row);
-        x.extend((0..blocks).map(|j| if j == k { 1.0 } else { 0.0 }));
-    }
-    Ok(Dataset::new(
-        x,
-        data.targets().to_vec(),
-        dx + blocks,
-        data.output_dim(),
-    )?)
-}
 
 /// How `model`'s predictive fits `data`.
 fn score(model: &WorldModel, data: &Dataset) -> Result<Fit> {
