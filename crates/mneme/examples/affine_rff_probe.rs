@@ -26,6 +26,22 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
+/// Per column of the row-major `values` (`dim` columns): the mean and the standard deviation
+/// (at least `floor`).
+fn moments(values: &[f64], dim: usize, floor: f64) -> (Vec<f64>, Vec<f64>) {
+    let n = (values.len() / dim) as f64;
+    let col = |j: usize| values.chunks_exact(dim).map(move |x| x[j]);
+    let mean: Vec<f64> = (0..dim).map(|j| col(j).sum::<f64>() / n).collect();
+    let std = (0..dim)
+        .map(|j| {
+            (col(j).map(|v| (v - mean[j]).powi(2)).sum::<f64>() / n)
+                .sqrt()
+                .max(floor)
+        })
+        .collect();
+    (mean, std)
+}
+
 /// Random Fourier features of the state with an action-affine expansion.
 struct Features {
     mean: Vec<f64>,
@@ -43,14 +59,7 @@ impl Features {
         let s_dim = dim - a;
         let n = fit.rows() as f64;
         let col = |j: usize| fit.inputs().chunks_exact(dim).map(move |x| x[j]);
-        let mean: Vec<f64> = (0..dim).map(|j| col(j).sum::<f64>() / n).collect();
-        let std: Vec<f64> = (0..dim)
-            .map(|j| {
-                (col(j).map(|v| (v - mean[j]).powi(2)).sum::<f64>() / n)
-                    .sqrt()
-                    .max(1e-9)
-            })
-            .collect();
+        let (mean, std) = moments(fit.inputs(), dim, 1e-9);
         let u_std = (s_dim..dim)
             .map(|j| (col(j).map(|v| v * v).sum::<f64>() / n).sqrt().max(1e-9))
             .collect();
@@ -190,16 +199,8 @@ struct Affine {
 impl Affine {
     fn fit(fit: &Dataset, a: usize) -> Result<Self> {
         let p = fit.output_dim();
-        let n = fit.rows() as f64;
         let col = |j: usize| fit.targets().chunks_exact(p).map(move |y| y[j]);
-        let y_mean: Vec<f64> = (0..p).map(|j| col(j).sum::<f64>() / n).collect();
-        let y_std: Vec<f64> = (0..p)
-            .map(|j| {
-                (col(j).map(|v| (v - y_mean[j]).powi(2)).sum::<f64>() / n)
-                    .sqrt()
-                    .max(1e-12)
-            })
-            .collect();
+        let (y_mean, y_std) = moments(fit.targets(), p, 1e-12);
         let mut best: Option<(f64, Affine)> = None;
         for length in [0.5, 1.0, 2.0, 4.0, 8.0] {
             let features = Features::new(fit, a, 150, length, 7);

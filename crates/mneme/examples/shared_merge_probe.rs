@@ -67,30 +67,31 @@ fn main() -> Result<()> {
             .into_iter()
             .filter(|e| run.of_env(e).len() > k)
             .collect();
+        // Each case: its name, its candidates and the memory's environments.
+        let line = |case: &str, a: &str, names: &[String], candidates: Vec<&common::Episode>| {
+            let blocks = block_rows(run, names, k)?;
+            for (e, _, c) in candidates {
+                let d = test(run, &blocks, c)?;
+                let cols: Vec<String> = names
+                    .iter()
+                    .zip(&d)
+                    .map(|(n, v)| format!("{n}:{v:+.2}"))
+                    .collect();
+                println!("{dir} {case} {a} ep{e} {}", cols.join(" "));
+            }
+            anyhow::Ok(())
+        };
         for a in &enough {
-            let mut order = vec![a.clone()];
-            order.extend(enough.iter().filter(|e| *e != a).cloned());
-            let blocks = block_rows(run, &order, k)?;
-            for (e, _, c) in run.of_env(a).into_iter().skip(k).take(3) {
-                let d = test(run, &blocks, c)?;
-                let cols: Vec<String> = order
-                    .iter()
-                    .zip(&d)
-                    .map(|(n, v)| format!("{n}:{v:+.2}"))
-                    .collect();
-                println!("{dir} known {a} ep{e} {}", cols.join(" "));
-            }
             let rest: Vec<String> = enough.iter().filter(|e| *e != a).cloned().collect();
-            let blocks = block_rows(run, &rest, k)?;
-            for (e, _, c) in run.of_env(a).into_iter().take(2) {
-                let d = test(run, &blocks, c)?;
-                let cols: Vec<String> = rest
-                    .iter()
-                    .zip(&d)
-                    .map(|(n, v)| format!("{n}:{v:+.2}"))
-                    .collect();
-                println!("{dir} new {a} ep{e} {}", cols.join(" "));
-            }
+            let mut order = vec![a.clone()];
+            order.extend(rest.iter().cloned());
+            line(
+                "known",
+                a,
+                &order,
+                run.of_env(a).into_iter().skip(k).take(3).collect(),
+            )?;
+            line("new", a, &rest, run.of_env(a).into_iter().take(2).collect())?;
         }
     }
     Ok(())
