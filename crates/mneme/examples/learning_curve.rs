@@ -17,9 +17,11 @@
 //! With `--shared`, the block borrows the others' data as a memory with features shared by its
 //! blocks would: one network trained on A's first K episodes and the first 30 of every other
 //! environment, each row's input extended by its environment's one-hot code, and A's last layer
-//! fitted on A's K episodes alone on those features (code A; the later and other rows are scored
-//! with code A too). `--shared-uncoded`: the same without the codes (one feature map for every
-//! environment, only the last layers tell them apart). No forward scale in these modes.
+//! fitted on A's K episodes alone on those features, through the network with A's code held
+//! fixed (`Network::with_inputs_fixed`: the block's network as a memory would hold it; the
+//! later and other rows are scored through it too). `--shared-uncoded`: the same without the
+//! codes (one feature map for every environment, only the last layers tell them apart). No
+//! forward scale in these modes.
 //!
 //! `cargo run --release -p mneme --example learning_curve -- RUN_DIR [--shared | --shared-uncoded]`
 
@@ -64,15 +66,12 @@ fn main() -> Result<()> {
                 Ok(d.clone())
             }
         };
-        let later = code(
-            &concat(&mine[30..40].iter().map(|e| &e.2).collect::<Vec<_>>())?,
-            0,
-        )?;
+        let later = concat(&mine[30..40].iter().map(|e| &e.2).collect::<Vec<_>>())?;
         let other_parts: Vec<&Dataset> = others
             .iter()
             .flat_map(|o| run.of_env(o).into_iter().take(10).map(|e| &e.2))
             .collect();
-        let other = code(&concat(&other_parts)?, 0)?;
+        let other = concat(&other_parts)?;
         let borrowed = others
             .iter()
             .enumerate()
@@ -81,16 +80,24 @@ fn main() -> Result<()> {
                 code(&concat(&eps)?, j + 1)
             })
             .collect::<Result<Vec<_>>>()?;
+        // A's code held fixed in the shared network: the block's network as a memory holds it.
+        let dim = later.input_dim();
+        let fixed: Vec<(usize, f64)> = (0..blocks)
+            .map(|j| (dim + j, if j == 0 { 1.0 } else { 0.0 }))
+            .collect();
         for k in [1usize, 3, 10, 30] {
-            let fit = code(
-                &concat(&mine[..k].iter().map(|e| &e.2).collect::<Vec<_>>())?,
-                0,
-            )?;
+            let fit = concat(&mine[..k].iter().map(|e| &e.2).collect::<Vec<_>>())?;
             let model = if shared {
                 let mut parts: Vec<&Dataset> = borrowed.iter().collect();
-                parts.push(&fit);
+                let coded_fit = code(&fit, 0)?;
+                parts.push(&coded_fit);
                 let (net, _) = WorldModel::fit(cfg, &concat(&parts)?)?;
-                WorldModel::from_network(net.network().clone(), &fit, net.blr_config())?
+                let block = if uncoded {
+                    net.network().clone()
+                } else {
+                    net.network().with_inputs_fixed(&fixed)?
+                };
+                WorldModel::from_network(block, &fit, net.blr_config())?
             } else {
                 WorldModel::fit(cfg, &fit)?.0
             };

@@ -134,6 +134,119 @@ impl Network {
         Ok(net)
     }
 
+    /// This network with some inputs held at constants and removed: `fixed` lists `(column,
+    /// value)` pairs, values in original units. Each fixed input's contribution through the
+    /// first hidden layer is folded into that layer's bias, and through the input skip into the
+    /// heads' bias rows, so for every remaining input `x` the returned network gives the hidden
+    /// features, the mean and the covariance head this one gives at `x` with the fixed columns
+    /// put back (to f32 rounding); its features drop the fixed inputs' skip entries. A memory
+    /// whose blocks share one network with a block code among its inputs gives each block the
+    /// network with its code fixed. Errors on a column out of range, a column listed twice,
+    /// a non-finite value, or fixing every input.
+    pub fn with_inputs_fixed(&self, fixed: &[(usize, f64)]) -> Result<Self> {
+        let dim = self.input_dim;
+        let mut value = vec![None; dim];
+        for &(c, v) in fixed {
+            if c >= dim {
+                return Err(Error::dims(
+                    "fixed input column (below the input dimension)",
+                    dim,
+                    c,
+                ));
+            }
+            if value[c].is_some() {
+                return Err(Error::config(
+                    "fixed inputs",
+                    format!("column {c} is listed twice"),
+                ));
+            }
+            if !v.is_finite() {
+                return Err(Error::non_finite(format!(
+                    "fixed value of input column {c}"
+                )));
+            }
+            value[c] = Some(((v - self.norm.x_mean[c]) / self.norm.x_std[c]) as f32);
+        }
+        let kept: Vec<usize> = (0..dim).filter(|&c| value[c].is_none()).collect();
+        if kept.is_empty() {
+            return Err(Error::config("fixed inputs", "every input is fixed"));
+        }
+        let norm = Normalizer {
+            x_mean: kept.iter().map(|&c| self.norm.x_mean[c]).collect(),
+            x_std: kept.iter().map(|&c| self.norm.x_std[c]).collect(),
+            y_mean: self.norm.y_mean.clone(),
+            y_std: self.norm.y_std.clone(),
+        };
+        let mut out = Self::from_layout_only(&self.config, norm);
+        let (w, p, q) = (
+            self.config.hidden_width,
+            self.output_dim,
+            tri_len(self.output_dim),
+        );
+        let (d_old, d_new) = (self.feature_dim(), out.feature_dim());
+        for (l, (&(wo, bo, fan_in), &(nwo, nbo, _))) in self
+            .layout
+            .hidden
+            .iter()
+            .zip(&out.layout.hidden)
+            .enumerate()
+        {
+            let mut bias = self.params[bo..bo + w].to_vec();
+            let weight = |r: usize| &self.params[wo + r * w..wo + (r + 1) * w];
+            if l == 0 {
+                for (r, z) in value.iter().enumerate() {
+                    if let Some(z) = z {
+                        for (b, wv) in bias.iter_mut().zip(weight(r)) {
+                            *b += z * wv;
+                        }
+                    }
+                }
+                for (i, &r) in kept.iter().enumerate() {
+                    out.params[nwo + i * w..nwo + (i + 1) * w].copy_from_slice(weight(r));
+                }
+            } else {
+                out.params[nwo..nwo + fan_in * w]
+                    .copy_from_slice(&self.params[wo..wo + fan_in * w]);
+            }
+            out.params[nbo..nbo + w].copy_from_slice(&bias);
+        }
+        // The heads' rows: features [h, x_z, 1] (or [x_z, 1] without hidden layers); a fixed
+        // input's skip row folds into the bias row, the last.
+        let offset = if self.layout.hidden.is_empty() { 0 } else { w };
+        let skip = d_old - 1 > offset;
+        for (head, new_head, width) in [
+            (self.layout.mean, out.layout.mean, p),
+            (self.layout.cov, out.layout.cov, q),
+        ] {
+            let row = |r: usize| &self.params[head + r * width..head + (r + 1) * width];
+            let mut bias = row(d_old - 1).to_vec();
+            let mut rows: Vec<usize> = (0..offset).collect();
+            if skip {
+                for (c, z) in value.iter().enumerate() {
+                    match z {
+                        Some(z) => {
+                            for (b, v) in bias.iter_mut().zip(row(offset + c)) {
+                                *b += z * v;
+                            }
+                        }
+                        None => rows.push(offset + c),
+                    }
+                }
+            }
+            for (i, &r) in rows.iter().enumerate() {
+                out.params[new_head + i * width..new_head + (i + 1) * width]
+                    .copy_from_slice(row(r));
+            }
+            out.params[new_head + (d_new - 1) * width..new_head + d_new * width]
+                .copy_from_slice(&bias);
+        }
+        if let (Some(b), Some(nb)) = (self.layout.bounds, out.layout.bounds) {
+            out.params[nb..nb + 2 * p].copy_from_slice(&self.params[b..b + 2 * p]);
+        }
+        out.refresh_heads();
+        Ok(out)
+    }
+
     /// Rebuilds the fused head matrix `[Z | W_c]` (`d x (p + q)`) from the parameters; called
     /// after every change of the parameters. One GEMM over the features then serves both heads
     /// (matrixmultiply packs its left operand on every call, so two narrow GEMMs cost twice).

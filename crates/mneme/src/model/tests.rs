@@ -186,3 +186,92 @@ fn shipped_model_toml_is_the_default() -> crate::Result<()> {
     );
     Ok(())
 }
+
+/// A network with inputs held at constants gives, on the remaining inputs, the features, the
+/// mean and the covariance head of the full network with those columns put back (to f32
+/// rounding), with and without hidden layers and the input skip; bad fixings are errors.
+#[test]
+fn fixing_inputs_folds_them_into_the_biases() -> crate::Result<()> {
+    use rand::Rng;
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    let (dim, p, n) = (5, 3, 40);
+    let x: Vec<f64> = (0..n * dim).map(|_| rng.random_range(-2.0..2.0)).collect();
+    let y: Vec<f64> = (0..n * p).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let fixed = [(1, 0.7), (3, -2.5)];
+    for (layers, skip) in [(3, true), (2, false), (0, false)] {
+        let mut cfg = ModelConfig::default().network;
+        (cfg.hidden_layers, cfg.hidden_width, cfg.input_skip) = (layers, 16, skip);
+        let norm = Normalizer::fit(&x, dim, &y, p);
+        let mut net = Network::init(&cfg, norm, &mut rng)?;
+        // Trained-looking weights everywhere, the heads and biases included.
+        let params: Vec<f32> = net
+            .params()
+            .iter()
+            .map(|_| rng.random_range(-0.5..0.5))
+            .collect();
+        net = Network::from_parts(&cfg, net.normalizer().clone(), params)?;
+        let folded = net.with_inputs_fixed(&fixed)?;
+        assert_eq!(folded.input_dim(), dim - 2);
+        let kept: Vec<f32> = x
+            .chunks_exact(dim)
+            .flat_map(|r| [r[0], r[2], r[4]])
+            .map(|v| v as f32)
+            .collect();
+        let full: Vec<f32> = x
+            .chunks_exact(dim)
+            .flat_map(|r| [r[0], 0.7, r[2], -2.5, r[4]])
+            .map(|v| v as f32)
+            .collect();
+        let (mut wa, mut wb) = (Workspace::default(), Workspace::default());
+        let (a, b) = (
+            net.forward(&full, &mut wa)?,
+            folded.forward(&kept, &mut wb)?,
+        );
+        let close = |u: &[f32], v: &[f32], what: &str| {
+            for (i, (s, t)) in u.iter().zip(v).enumerate() {
+                assert!(
+                    (s - t).abs() <= 1e-4 * (1.0 + s.abs()),
+                    "{layers} {skip} {what} {i}: {s} {t}"
+                );
+            }
+        };
+        close(a.mean, b.mean, "mean");
+        close(a.precision_chol, b.precision_chol, "precision factor");
+        // The features less the fixed inputs' skip entries.
+        let w = if layers == 0 { 0 } else { cfg.hidden_width };
+        let keep_feature = |k: usize| {
+            let skipped = layers == 0 || skip;
+            !(skipped && (k == w + 1 || k == w + 3) && k < a.feature_dim - 1)
+        };
+        let want: Vec<f32> = a
+            .features
+            .chunks_exact(a.feature_dim)
+            .flat_map(|r| {
+                r.iter()
+                    .enumerate()
+                    .filter(|(k, _)| keep_feature(*k))
+                    .map(|(_, v)| *v)
+            })
+            .collect();
+        assert_eq!(want.len(), b.features.len());
+        close(&want, b.features, "features");
+    }
+    let (net, _) = quick().fit(&sample(100, 3))?;
+    assert!(
+        net.with_inputs_fixed(&[(2, 0.0)]).is_err(),
+        "column out of range"
+    );
+    assert!(
+        net.with_inputs_fixed(&[(0, 0.0), (0, 1.0)]).is_err(),
+        "listed twice"
+    );
+    assert!(
+        net.with_inputs_fixed(&[(0, f64::NAN)]).is_err(),
+        "not finite"
+    );
+    assert!(
+        net.with_inputs_fixed(&[(0, 0.0), (1, 0.0)]).is_err(),
+        "every input"
+    );
+    Ok(())
+}
