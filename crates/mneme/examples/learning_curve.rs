@@ -30,7 +30,7 @@ mod common;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use common::{RunEpisodes, coded, fit_of, predictive_row, quantile};
+use common::{RunEpisodes, fit_of, predictive_row, quantile};
 use mneme::model::{Calibration, Dataset, WorldModel, scale_from_scores};
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
@@ -61,7 +61,7 @@ fn main() -> Result<()> {
         // Code 0 is A's; the others' codes follow in order.
         let code = |d: &Dataset, k: usize| {
             if shared && !uncoded {
-                coded(d, k, blocks)
+                Ok(d.with_one_hot(k, blocks)?)
             } else {
                 Ok(d.clone())
             }

@@ -17,12 +17,14 @@
 //! lacks A, c one of A's first 2 episodes: should be inserted, every d negative).
 //!
 //! `cargo run --release -p mneme --example shared_merge_probe -- K RUN_DIR...` prints one line
-//! per candidate: folder, case, A, the candidate, every block's min-fold d (A's first).
+//! per candidate: folder, case, A, the candidate, every block's min-fold d (A's first). With
+//! `OTHERS=N` in the environment the blocks of the other environments hold their first N
+//! episodes (a young block A in a grown memory); by default K.
 
 mod common;
 
 use anyhow::{Context, Result};
-use common::{RunEpisodes, coded, mean_ll, probe_args};
+use common::{RunEpisodes, mean_ll, probe_args};
 use mneme::model::{Dataset, WorldModel};
 
 /// Per block of `blocks` (rows per block), the smaller over the two folds of c of d_j.
@@ -34,26 +36,34 @@ fn test(run: &RunEpisodes, blocks: &[Dataset], c: &Dataset) -> Result<Vec<f64>> 
         let mut rows: Vec<Dataset> = blocks
             .iter()
             .enumerate()
-            .map(|(j, b)| coded(b, j, n))
-            .collect::<Result<_>>()?;
-        rows.push(coded(given, n - 1, n)?);
+            .map(|(j, b)| b.with_one_hot(j, n))
+            .collect::<mneme::Result<_>>()?;
+        rows.push(given.with_one_hot(n - 1, n)?);
         let all = Dataset::concat(&rows.iter().collect::<Vec<_>>())?.context("no rows")?;
         let (net, _) = WorldModel::fit(&run.config.memory.model, &all)?;
         let model =
             |r: &Dataset| WorldModel::from_network(net.network().clone(), r, net.blr_config());
-        let own = mean_ll(&model(&rows[n - 1])?, &coded(held, n - 1, n)?)?;
+        let own = mean_ll(&model(&rows[n - 1])?, &held.with_one_hot(n - 1, n)?)?;
         for (j, o) in out.iter_mut().enumerate() {
-            let d = mean_ll(&model(&rows[j])?, &coded(held, j, n)?)? - own;
+            let d = mean_ll(&model(&rows[j])?, &held.with_one_hot(j, n)?)? - own;
             *o = o.min(d);
         }
     }
     Ok(out)
 }
 
-fn block_rows(run: &RunEpisodes, envs: &[String], k: usize) -> Result<Vec<Dataset>> {
+/// The blocks of `envs`: the first `k` episodes of `a`'s, the first `others` of every other's.
+fn block_rows(
+    run: &RunEpisodes,
+    envs: &[String],
+    a: &str,
+    k: usize,
+    others: usize,
+) -> Result<Vec<Dataset>> {
     envs.iter()
         .map(|e| {
-            let parts: Vec<&Dataset> = run.of_env(e).iter().take(k).map(|x| &x.2).collect();
+            let take = if e == a { k } else { others };
+            let parts: Vec<&Dataset> = run.of_env(e).iter().take(take).map(|x| &x.2).collect();
             Dataset::concat(&parts)?.context("empty block")
         })
         .collect()
@@ -61,15 +71,19 @@ fn block_rows(run: &RunEpisodes, envs: &[String], k: usize) -> Result<Vec<Datase
 
 fn main() -> Result<()> {
     let (k, runs) = probe_args("shared_merge_probe")?;
+    let others = match std::env::var("OTHERS") {
+        Ok(v) => v.parse().context("OTHERS must be a count of episodes")?,
+        Err(_) => k,
+    };
     for (dir, run) in &runs {
         let enough: Vec<String> = run
             .envs()
             .into_iter()
-            .filter(|e| run.of_env(e).len() > k)
+            .filter(|e| run.of_env(e).len() > k.max(others))
             .collect();
         // Each case: its name, its candidates and the memory's environments.
         let line = |case: &str, a: &str, names: &[String], candidates: Vec<&common::Episode>| {
-            let blocks = block_rows(run, names, k)?;
+            let blocks = block_rows(run, names, a, k, others)?;
             for (e, _, c) in candidates {
                 let d = test(run, &blocks, c)?;
                 let cols: Vec<String> = names

@@ -17,7 +17,7 @@ use std::path::Path;
 mod common;
 
 use anyhow::{Context, Result};
-use common::{Fit, RunEpisodes, Study, coded, fit_of, predictive_row, quantile};
+use common::{Fit, RunEpisodes, Study, fit_of, predictive_row, quantile};
 use mneme::model::{Dataset, WorldModel};
 
 /// How `model`'s predictive fits `data`.
@@ -52,8 +52,8 @@ fn main() -> Result<()> {
         let all = studies_of_run
             .iter()
             .enumerate()
-            .map(|(k, (_, study))| coded(&study.fit, k, blocks))
-            .collect::<Result<Vec<_>>>()?;
+            .map(|(k, (_, study))| study.fit.with_one_hot(k, blocks))
+            .collect::<mneme::Result<Vec<_>>>()?;
         let (shared, _) = WorldModel::fit(
             cfg,
             &Dataset::concat(&all.iter().collect::<Vec<_>>())?.context("no rows")?,
@@ -72,8 +72,8 @@ fn main() -> Result<()> {
             let block =
                 WorldModel::from_network(shared.network().clone(), &all[k], shared.blr_config())?;
             let (mut own_l, mut own_o) = (score(&own, later)?, score(&own, other)?);
-            let mut sh_l = score(&block, &coded(later, k, blocks)?)?;
-            let mut sh_o = score(&block, &coded(other, k, blocks)?)?;
+            let mut sh_l = score(&block, &later.with_one_hot(k, blocks)?)?;
+            let mut sh_o = score(&block, &other.with_one_hot(k, blocks)?)?;
             let (own_later, own_other) = (own_l.coverage, own_o.coverage);
             let (sh_later, sh_other) = (sh_l.coverage, sh_o.coverage);
             let (own_rmse, sh_rmse) = (own_l.rmse.clone(), sh_l.rmse.clone());

@@ -164,22 +164,6 @@ impl Halves {
     }
 }
 
-/// `data` with each row's input extended by the one-hot code of block `k` of `blocks`.
-pub fn coded(data: &Dataset, k: usize, blocks: usize) -> Result<Dataset> {
-    let dx = data.input_dim();
-    let mut x = Vec::with_capacity(data.rows() * (dx + blocks));
-    for row in data.inputs().chunks_exact(dx) {
-        x.extend_from_slice(row);
-        x.extend((0..blocks).map(|j| if j == k { 1.0 } else { 0.0 }));
-    }
-    Ok(Dataset::new(
-        x,
-        data.targets().to_vec(),
-        dx + blocks,
-        data.output_dim(),
-    )?)
-}
-
 /// The squared Mahalanobis distance of `r` under the covariance `cov` (p x p); an error when
 /// `cov` is not positive definite.
 pub fn mahalanobis2(cov: &Mat<f64>, r: &[f64]) -> Result<f64> {

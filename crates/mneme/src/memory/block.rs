@@ -71,6 +71,19 @@ pub struct MemoryConfig {
     /// needs `window_likelihood = "joint"`, `change_detection = "window"` and
     /// `merge_test = "held_out"`.
     pub ensemble: usize,
+    /// One feature network for all blocks (`true`) instead of one per block (`false`, the
+    /// default). After every episode's decision one network is trained on every block's
+    /// transitions (each block's episodes chosen as for a merge, see `refit_episodes`), each
+    /// row's input extended by its block's one-hot code; every block's network is then that
+    /// network with its code held fixed ([`crate::model::Network::with_inputs_fixed`]) and its
+    /// Bayesian last layer is refitted on all of its transitions. A young block so borrows
+    /// features learnt on the others' data: on the arm's long run a block of 10 episodes
+    /// covers 0.90-0.96 of its later transitions uncalibrated in 3 of 4 environments against
+    /// 0.25-0.57 with its own features (docs/EXPERIMENTS.md, "A young block on features shared
+    /// with the others"). Not the default: not yet measured in the experiment. Costs one
+    /// training on all blocks' data per episode. Needs `ensemble = 1` and
+    /// `model.calibration = "none"`.
+    pub shared_features: bool,
     /// Architecture and training of candidates and of merged blocks' retraining.
     pub model: ModelConfig,
 }
@@ -104,6 +117,7 @@ impl Default for MemoryConfig {
             held_out_start_rows: 5,
             refit_episodes: 20,
             ensemble: 1,
+            shared_features: false,
             model: ModelConfig::default(),
         }
     }
@@ -153,6 +167,20 @@ impl MemoryConfig {
             ));
         }
         self.validate_ensemble()?;
+        if self.shared_features && self.ensemble > 1 {
+            return Err(Error::config(
+                "memory.shared_features",
+                "shared features give every block one network and its last layer; an ensemble \
+                 memory (memory.ensemble > 1) has several networks per block",
+            ));
+        }
+        if self.shared_features && self.model.calibration != crate::model::Calibration::None {
+            return Err(Error::config(
+                "memory.shared_features",
+                "a shared network's blocks are not calibrated by a cross-fit yet: set \
+                 memory.model.calibration = \"none\"",
+            ));
+        }
         self.model.validate()
     }
 
@@ -489,7 +517,54 @@ impl Memory {
     /// episode) and inserts it as a new block; returns its id.
     pub fn insert(&mut self, data: Dataset, episode: usize, seed: u64) -> Result<usize> {
         let trained = self.train(&data, &[data.rows()], seed, true)?;
-        Ok(self.push_block(trained, data, episode))
+        let id = self.push_block(trained, data, episode);
+        self.share_features(seed)?;
+        Ok(id)
+    }
+
+    /// With [`MemoryConfig::shared_features`]: trains one network with seed `seed` on every
+    /// block's transitions (the episodes [`refit_subset`] keeps), each row's input extended by
+    /// its block's one-hot code (its position among the blocks), and gives every block that
+    /// network with its code held fixed and a Bayesian last layer fitted on all its
+    /// transitions. Nothing without it.
+    fn share_features(&mut self, seed: u64) -> Result<()> {
+        if !self.config.shared_features || self.blocks.is_empty() {
+            return Ok(());
+        }
+        let n = self.blocks.len();
+        let mut parts = Vec::new();
+        for (k, block) in self.blocks.iter().enumerate() {
+            let lengths: Vec<usize> = block.history.iter().map(|e| e.transitions).collect();
+            let ranges = episode_ranges(&lengths);
+            for e in refit_subset(lengths.len(), self.config.refit_episodes) {
+                parts.push(
+                    block
+                        .data
+                        .slice_rows(ranges[e].clone())?
+                        .with_one_hot(k, n)?,
+                );
+            }
+        }
+        let all = Dataset::concat(&parts.iter().collect::<Vec<_>>())?
+            .ok_or_else(|| Error::config("memory", "no transitions to share features on"))?;
+        let (net, report) = self.model_config(seed).fit(&all)?;
+        let loss = report
+            .best_holdout_nll
+            .or(report.history.last().map(|e| e.train_loss))
+            .unwrap_or(f64::NAN);
+        let dim = net.input_dim() - n;
+        for (k, block) in self.blocks.iter_mut().enumerate() {
+            let code: Vec<(usize, f64)> = (0..n)
+                .map(|j| (dim + j, f64::from(u8::from(j == k))))
+                .collect();
+            let own = net.with_inputs_fixed(&code)?;
+            block.model = WorldModel::from_network(own, &block.data, &self.config.model.blr)?;
+            block.train_loss = loss;
+        }
+        for id in self.blocks.iter().map(|b| b.id).collect::<Vec<_>>() {
+            self.prepare_window(id);
+        }
+        Ok(())
     }
 
     fn push_block(&mut self, trained: Trained, data: Dataset, episode: usize) -> usize {
@@ -717,13 +792,21 @@ impl Memory {
                     transitions: data.rows(),
                 });
                 let episodes: Vec<usize> = history.iter().map(|e| e.transitions).collect();
-                let trained = self.train_merged(&merged, &episodes, seed)?;
+                // With shared features every block's model comes from the shared network.
+                let trained = if self.config.shared_features {
+                    None
+                } else {
+                    Some(self.train_merged(&merged, &episodes, seed)?)
+                };
                 let block = &mut self.blocks[index];
                 block.history = history;
-                block.model = trained.model;
-                block.members = trained.members;
                 block.data = merged;
-                block.train_loss = trained.loss;
+                if let Some(trained) = trained {
+                    block.model = trained.model;
+                    block.members = trained.members;
+                    block.train_loss = trained.loss;
+                }
+                self.share_features(seed)?;
                 self.prepare_window(target);
                 self.last_used = Some(target);
                 Ok(Decision {
@@ -757,6 +840,7 @@ impl Memory {
                 };
                 candidate.members = self.train_members(&data, &[data.rows()], seed)?;
                 let id = self.push_block(candidate, data, episode);
+                self.share_features(seed)?;
                 Ok(Decision {
                     action: DecisionKind::Inserted,
                     block: id,

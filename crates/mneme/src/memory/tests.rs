@@ -1020,3 +1020,98 @@ fn a_block_past_the_refit_limit_trains_on_its_subset_and_fits_the_last_layer_on_
     );
     Ok(())
 }
+
+/// With shared features every block holds the one network trained on all blocks' coded
+/// transitions, its code held fixed, and a last layer on its own transitions: exactly what
+/// that training gives by hand; the blocks' networks differ only in the first layer's and the
+/// heads' biases; each block explains its own sign better than the other's.
+#[test]
+fn shared_features_give_every_block_the_shared_network_with_its_code() -> Result<()> {
+    let mut memory = Memory::new(MemoryConfig {
+        shared_features: true,
+        ..small_config()
+    })?;
+    let (plus, minus) = (flip_data(1.0, 200, 31), flip_data(-1.0, 200, 32));
+    let a = memory.insert(plus.clone(), 0, 5)?;
+    let b = memory.insert(minus.clone(), 1, 6)?;
+    assert_eq!(memory.blocks().len(), 2);
+    // By hand: the network of the last insert's seed on both blocks' coded rows.
+    let mut config = memory.config().model.clone();
+    config.train.seed = 6;
+    let coded = Dataset::concat(&[&plus.with_one_hot(0, 2)?, &minus.with_one_hot(1, 2)?])?
+        .expect("two blocks");
+    let (net, _) = config.fit(&coded)?;
+    for (id, data, code) in [(a, &plus, [1.0, 0.0]), (b, &minus, [0.0, 1.0])] {
+        let block = memory.block(id).ok_or(Error::NoBlock { id })?;
+        let own = net.with_inputs_fixed(&[(3, code[0]), (4, code[1])])?;
+        assert_eq!(block.model.network(), &own, "block {id}'s network");
+        let want = WorldModel::from_network(own, data, &config.blr)?;
+        let probe = flip_data(1.0, 10, 40);
+        assert_eq!(
+            block.model.predict(probe.inputs())?,
+            want.predict(probe.inputs())?,
+            "block {id}'s last layer is fitted on its own rows"
+        );
+    }
+    // One network: the deeper layers are the same; the first layer's bias carries the code.
+    let (na, nb) = (
+        memory
+            .block(a)
+            .ok_or(Error::NoBlock { id: a })?
+            .model
+            .network(),
+        memory
+            .block(b)
+            .ok_or(Error::NoBlock { id: b })?
+            .model
+            .network(),
+    );
+    let tensor = |n: &crate::model::Network, name: &str| -> Vec<f32> {
+        let t = n.tensors().iter().find(|t| t.name == name).expect("tensor");
+        n.params()[t.offset..t.offset + t.len()].to_vec()
+    };
+    assert_eq!(tensor(na, "hidden.1.weight"), tensor(nb, "hidden.1.weight"));
+    assert_eq!(tensor(na, "hidden.0.weight"), tensor(nb, "hidden.0.weight"));
+    assert_ne!(tensor(na, "hidden.0.bias"), tensor(nb, "hidden.0.bias"));
+    // Each block explains fresh data of its own sign better than the other block does.
+    for (sign, own, other) in [(1.0, a, b), (-1.0, b, a)] {
+        let fresh = flip_data(sign, 100, 50);
+        let ll = |id: usize| -> Result<f64> {
+            let m = &memory.block(id).ok_or(Error::NoBlock { id })?.model;
+            m.log_likelihood(fresh.inputs(), fresh.targets())
+        };
+        assert!(ll(own)? > ll(other)?, "sign {sign}");
+    }
+    // A merge retrains the shared network too: the merged block keeps its code.
+    let decision = memory.end_episode(flip_data(1.0, 100, 33), 2, 7)?;
+    assert_eq!(
+        (decision.action, decision.block),
+        (DecisionKind::Merged, a),
+        "{}",
+        decision.reason
+    );
+    assert_eq!(
+        memory.block(a).ok_or(Error::NoBlock { id: a })?.data.rows(),
+        300
+    );
+    // Settings it cannot serve are refused.
+    for bad in [
+        MemoryConfig {
+            shared_features: true,
+            ensemble: 3,
+            ..small_config()
+        },
+        MemoryConfig {
+            shared_features: true,
+            model: ModelConfig {
+                calibration: crate::model::Calibration::Likelihood,
+                ..small_config().model
+            },
+            ..small_config()
+        },
+    ] {
+        let err = Memory::new(bad).expect_err("refused");
+        assert!(err.to_string().contains("shared_features"), "{err}");
+    }
+    Ok(())
+}

@@ -116,6 +116,26 @@ impl Dataset {
         )
     }
 
+    /// The same rows with each input extended by the one-hot code of block `k` of `blocks`
+    /// (`blocks` more columns, 1 in column `D + k`): the inputs of a feature network shared by
+    /// blocks ([`crate::memory::MemoryConfig::shared_features`]).
+    pub fn with_one_hot(&self, k: usize, blocks: usize) -> Result<Self> {
+        if k >= blocks {
+            return Err(Error::dims(
+                "one-hot code (below the number of blocks)",
+                blocks,
+                k,
+            ));
+        }
+        let dx = self.input_dim;
+        let mut x = Vec::with_capacity(self.rows() * (dx + blocks));
+        for row in self.inputs.chunks_exact(dx) {
+            x.extend_from_slice(row);
+            x.extend((0..blocks).map(|j| f64::from(u8::from(j == k))));
+        }
+        Self::new(x, self.targets.clone(), dx + blocks, self.output_dim)
+    }
+
     /// The rows of `parts` (of equal dimensions) one after another; `None` for no parts.
     pub fn concat(parts: &[&Dataset]) -> Result<Option<Self>> {
         let Some(first) = parts.first() else {
