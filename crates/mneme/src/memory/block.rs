@@ -449,10 +449,7 @@ impl Memory {
     ) -> Result<Trained> {
         let (model, report, cross) =
             WorldModel::fit_calibrated(&self.model_config(seed), data, episodes)?;
-        let loss = report
-            .best_holdout_nll
-            .or(report.history.last().map(|e| e.train_loss))
-            .unwrap_or(f64::NAN);
+        let loss = block_loss(&report);
         Ok(Trained {
             model,
             members: if members {
@@ -474,11 +471,7 @@ impl Memory {
         if kept.len() == episodes.len() {
             return self.train(data, episodes, seed, true);
         }
-        let ranges = episode_ranges(episodes);
-        let parts = kept
-            .iter()
-            .map(|&e| data.slice_rows(ranges[e].clone()))
-            .collect::<Result<Vec<_>>>()?;
+        let parts = episode_rows(data, episodes, &kept)?;
         let subset = Dataset::concat(&parts.iter().collect::<Vec<_>>())?
             .ok_or_else(|| Error::config("memory", "nothing to retrain on"))?;
         let lengths: Vec<usize> = kept.iter().map(|&e| episodes[e]).collect();
@@ -535,23 +528,15 @@ impl Memory {
         let mut parts = Vec::new();
         for (k, block) in self.blocks.iter().enumerate() {
             let lengths: Vec<usize> = block.history.iter().map(|e| e.transitions).collect();
-            let ranges = episode_ranges(&lengths);
-            for e in refit_subset(lengths.len(), self.config.refit_episodes) {
-                parts.push(
-                    block
-                        .data
-                        .slice_rows(ranges[e].clone())?
-                        .with_one_hot(k, n)?,
-                );
+            let kept = refit_subset(lengths.len(), self.config.refit_episodes);
+            for rows in episode_rows(&block.data, &lengths, &kept)? {
+                parts.push(rows.with_one_hot(k, n)?);
             }
         }
         let all = Dataset::concat(&parts.iter().collect::<Vec<_>>())?
             .ok_or_else(|| Error::config("memory", "no transitions to share features on"))?;
         let (net, report) = self.model_config(seed).fit(&all)?;
-        let loss = report
-            .best_holdout_nll
-            .or(report.history.last().map(|e| e.train_loss))
-            .unwrap_or(f64::NAN);
+        let loss = block_loss(&report);
         let dim = net.input_dim() - n;
         for (k, block) in self.blocks.iter_mut().enumerate() {
             let code: Vec<(usize, f64)> = (0..n)
@@ -850,6 +835,24 @@ impl Memory {
             }
         }
     }
+}
+
+/// The training loss recorded for a block (see [`Block::train_loss`]): the best hold-out NLL,
+/// else the last epoch's training loss.
+fn block_loss(report: &crate::model::TrainReport) -> f64 {
+    report
+        .best_holdout_nll
+        .or(report.history.last().map(|e| e.train_loss))
+        .unwrap_or(f64::NAN)
+}
+
+/// The rows of episodes `kept` (indices into `lengths`, the episodes' lengths in order) of a
+/// block's `data`, one data set each.
+fn episode_rows(data: &Dataset, lengths: &[usize], kept: &[usize]) -> Result<Vec<Dataset>> {
+    let ranges = episode_ranges(lengths);
+    kept.iter()
+        .map(|&e| data.slice_rows(ranges[e].clone()))
+        .collect()
 }
 
 /// The rows of each episode of a block's data, from the episodes' lengths in order.
