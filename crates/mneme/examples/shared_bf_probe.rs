@@ -31,10 +31,7 @@ use mneme::model::{Dataset, WorldModel};
 fn memory(run: &RunEpisodes, envs: &[String], k: usize) -> Result<Vec<(String, WorldModel)>> {
     let rows: Vec<Dataset> = envs
         .iter()
-        .map(|e| {
-            let parts: Vec<&Dataset> = run.of_env(e).iter().take(k).map(|x| &x.2).collect();
-            Dataset::concat(&parts)?.context("empty block")
-        })
+        .map(|e| run.first_rows(e, k))
         .collect::<Result<_>>()?;
     let cfg = &run.config.memory.model;
     let all = Dataset::concat(&rows.iter().collect::<Vec<_>>())?.context("no rows")?;

@@ -61,11 +61,7 @@ fn block_rows(
     others: usize,
 ) -> Result<Vec<Dataset>> {
     envs.iter()
-        .map(|e| {
-            let take = if e == a { k } else { others };
-            let parts: Vec<&Dataset> = run.of_env(e).iter().take(take).map(|x| &x.2).collect();
-            Dataset::concat(&parts)?.context("empty block")
-        })
+        .map(|e| run.first_rows(e, if e == a { k } else { others }))
         .collect()
 }
 

@@ -66,6 +66,12 @@ impl RunEpisodes {
             .collect()
     }
 
+    /// The rows of `env`'s first `n` episodes, one data set.
+    pub fn first_rows(&self, env: &str, n: usize) -> Result<Dataset> {
+        let parts: Vec<&Dataset> = self.of_env(env).iter().take(n).map(|e| &e.2).collect();
+        Dataset::concat(&parts)?.context("no episodes")
+    }
+
     /// The candidates a block of `env`'s first `k` episodes is probed with: up to `later` of
     /// its later episodes, then the first `others` of every other environment.
     pub fn candidates(&self, env: &str, k: usize, later: usize, others: usize) -> Vec<&Episode> {
