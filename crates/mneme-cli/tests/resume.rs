@@ -18,17 +18,19 @@ use common::{CHEAP, mneme};
 const SCHEDULE: &str = "e1,e1,e2,e1,e2";
 
 /// Starts `mneme args` and kills it after `after` unless it ends first; whether it finished.
-fn run_until(args: &[&str], after: Duration) -> bool {
+/// Its error output goes to `log` (shown when it fails).
+fn run_until(args: &[&str], after: Duration, log: &Path) -> bool {
     let mut child = Command::new(env!("CARGO_BIN_EXE_mneme"))
         .args(args)
         .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
+        .stderr(fs::File::create(log).unwrap())
         .spawn()
         .unwrap();
     let start = Instant::now();
     while start.elapsed() < after {
         if let Some(status) = child.try_wait().unwrap() {
-            assert!(status.success(), "{args:?} failed");
+            let stderr = fs::read_to_string(log).unwrap_or_default();
+            assert!(status.success(), "{args:?} failed: {stderr}");
             return true;
         }
         std::thread::sleep(Duration::from_millis(5));
@@ -66,15 +68,18 @@ fn a_run_killed_anywhere_resumes_to_the_same_summary() {
             args.extend_from_slice(&common);
             // Killed at a random point of the first run, then of each resume, up to 3 times.
             let mut kills = 0;
-            let mut finished = run_until(&args, duration.mul_f64(rng.random_range(0.05..1.0)));
+            let log = root.path().join("stderr.log");
+            let mut finished =
+                run_until(&args, duration.mul_f64(rng.random_range(0.05..1.0)), &log);
             while !finished {
                 kills += 1;
                 let resume = ["run", "--resume", dir_arg];
-                finished = if kills < 3 {
-                    run_until(&resume, duration.mul_f64(rng.random_range(0.05..0.8)))
+                let after = if kills < 3 {
+                    duration.mul_f64(rng.random_range(0.05..0.8))
                 } else {
-                    run_until(&resume, Duration::from_secs(600))
+                    Duration::from_secs(600)
                 };
+                finished = run_until(&resume, after, &log);
             }
             let got = fs::read(dir.join("summary.json")).unwrap();
             assert!(got == want, "seed {seed}, trial {trial}: {kills} kills");
@@ -104,6 +109,22 @@ fn resume_refuses_what_it_cannot_continue() {
     let out = mneme(&["run", "--out", dir.to_str().unwrap(), "--episodes", "2"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--resume"));
+    // A run killed after it was moved into place, before its work folder was removed, only
+    // has that removal left; a finished run without one has nothing to resume.
+    fs::create_dir_all(&dir).unwrap();
+    fs::write(dir.join("summary.json"), "{}").unwrap();
+    let out = mneme(&["run", "--resume", dir.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(!partial(&dir).exists() && dir.join("summary.json").exists());
+    let out = mneme(&["run", "--resume", dir.to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("nothing to resume"));
+    fs::remove_dir_all(&dir).unwrap();
+    fs::create_dir_all(partial(&dir)).unwrap();
     // --resume takes the run's own settings.
     let out = mneme(&["run", "--resume", dir.to_str().unwrap(), "--seed", "2"]);
     assert!(!out.status.success());

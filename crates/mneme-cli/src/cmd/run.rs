@@ -178,6 +178,18 @@ pub fn run(args: RunArgs) -> Result<()> {
     let (dir, config) = match &args.resume {
         Some(dir) => {
             let work = work_folder(dir);
+            if dir.exists() && work.exists() {
+                // Killed after the finished run was moved into place, before its work folder
+                // was removed: only that removal is left to do.
+                std::fs::remove_dir_all(&work)
+                    .with_context(|| format!("removing {}", work.display()))?;
+                outln!(
+                    "{} had finished before it was killed: removed its work folder {}",
+                    dir.display(),
+                    work.display()
+                )?;
+                return Ok(());
+            }
             anyhow::ensure!(
                 !dir.exists(),
                 "{} is a finished run already: nothing to resume",

@@ -132,7 +132,8 @@ pub(crate) fn save(
 
 /// The checkpoint in `dir` (or the one a kill during a swap left as `NAME.old`) with the
 /// records of its episodes without their steps ([`episode_records`] reads those), `None` when
-/// there is none yet. The episodes' file is cut back to those records.
+/// there is none yet. The episodes' file is cut back to those records (removed when there is
+/// no checkpoint).
 pub(crate) fn load(
     dir: &Path,
     seed: u64,
@@ -143,6 +144,11 @@ pub(crate) fn load(
     } else if old.join(STATE_FILE).is_file() {
         old
     } else {
+        // Records appended by a run killed before its first checkpoint belong to none.
+        let episodes = episodes_file(dir);
+        if episodes.exists() {
+            fs::remove_file(&episodes).map_err(|e| Error::io(&episodes, e))?;
+        }
         return Ok(None);
     };
     let path = from.join(STATE_FILE);

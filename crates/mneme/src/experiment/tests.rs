@@ -94,6 +94,23 @@ fn a_checkpointed_run_reads_its_steps_back_into_the_same_record() -> Result<()> 
 }
 
 #[test]
+fn a_run_killed_before_its_first_checkpoint_starts_over() -> Result<()> {
+    // A kill after the first episode's record was appended but before its checkpoint was
+    // swapped in leaves a line that belongs to no checkpoint: it must not become episode 0.
+    let config = tiny_config(7);
+    let dir = tempfile::tempdir().map_err(|e| Error::io("tempdir", e))?;
+    let checkpoint = dir.path().join("checkpoint");
+    let episodes = dir.path().join("checkpoint.episodes.jsonl");
+    std::fs::write(&episodes, b"{\"episode\": 0}\n").map_err(|e| Error::io(&episodes, e))?;
+    let mut a = run(&config, &mut |_| {})?;
+    let mut b = run_checkpointed(&config, Some(&checkpoint), &mut |_| {})?;
+    without_clocks(&mut a);
+    without_clocks(&mut b);
+    assert_eq!(a.record, b.record);
+    Ok(())
+}
+
+#[test]
 fn bad_configs_name_what_is_wrong() {
     let err = |text: &str| {
         ExperimentConfig::from_toml(text, "x.toml")
