@@ -219,8 +219,10 @@ impl Agent {
     }
 
     /// Ends the episode and returns the memory's decision: a dict with `action` (`"merged"`
-    /// or `"inserted"`), `block`, `reason`, `tests` (the test against every block) and
-    /// `faults` (the numerical faults met in the episode: blocks that skipped a step).
+    /// or `"inserted"`), `block`, `reason`, `tests` (the test against every block),
+    /// `faults` (the numerical faults met in the episode: blocks that skipped a step) and,
+    /// when `memory.consolidate` absorbed a block after the decision, `absorbed` (`block`,
+    /// `into`, `reason`).
     fn end_episode(&mut self, py: Python<'_>) -> PyResult<Py<PyAny>> {
         let inner = &mut self.inner;
         let faults = inner.faults().to_vec();

@@ -65,7 +65,8 @@ class Agent:
     def end_episode(self) -> dict[str, Any]:
         """Ends the episode: ``{"action": "merged"|"inserted", "block", "reason", "tests",
         "faults"}`` (``faults``: the numerical faults met in the episode, blocks that skipped a
-        step)."""
+        step), and ``"absorbed"`` (``{"block", "into", "reason"}``) when ``memory.consolidate``
+        absorbed a block after the decision."""
     def save(self, path: Path) -> None:
         """Saves the memory (the format of ``mneme memory``)."""
     @property

@@ -476,6 +476,7 @@ impl Agent {
                 block: id,
                 tests: Vec::new(),
                 reason: "the memory was empty".into(),
+                absorbed: None,
             }
         } else {
             update(&mut self.memory, data, episode, seed)?

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use crate::memory::{Decision, DecisionKind, MergeTest};
 use crate::report::{
     BlockEnv, EpisodeKind, EpisodeSummary, MemoryAction, MemoryDecision, MemorySummary, Metrics,
-    RunData, RunTiming, StepRecord, Summary, SwitchDetection, SwitchEpisode,
+    RunData, RunTiming, StepRecord, Summary, SwitchDetection, SwitchEpisode, resolve,
 };
 
 /// Everything one episode produced: what [`summarise`] turns into the run record. Any runner
@@ -48,11 +48,23 @@ pub struct RunInfo {
     pub merge_test: MergeTest,
 }
 
-/// Transitions per environment in each block, after the first `episodes` episodes.
+/// The blocks absorbed into others by the end of the first `episodes` episodes: absorbed id
+/// -> the id it joined.
+fn absorptions(logs: &[EpisodeRecord], episodes: usize) -> BTreeMap<usize, usize> {
+    logs[..episodes]
+        .iter()
+        .filter_map(|l| l.decision.absorbed.as_ref())
+        .map(|a| (a.block, a.into))
+        .collect()
+}
+
+/// Transitions per environment in each block, after the first `episodes` episodes (an
+/// absorbed block's in the block that absorbed it).
 fn composition(logs: &[EpisodeRecord], episodes: usize) -> BTreeMap<usize, BTreeMap<&str, usize>> {
+    let absorbed = absorptions(logs, episodes);
     let mut out: BTreeMap<usize, BTreeMap<&str, usize>> = BTreeMap::new();
     for log in &logs[..episodes] {
-        *out.entry(log.decision.block)
+        *out.entry(resolve(&absorbed, log.decision.block))
             .or_default()
             .entry(log.env.as_str())
             .or_default() += log.steps.len();
@@ -87,6 +99,7 @@ fn decision_record(d: &Decision, test: MergeTest) -> MemoryDecision {
         p_backward: chosen.map(|t| t.p_backward),
         tests,
         reason: d.reason.clone(),
+        absorbed: d.absorbed.clone(),
     }
 }
 
@@ -207,6 +220,7 @@ pub fn summarise(info: RunInfo, logs: Vec<EpisodeRecord>, runtime_s: f64) -> Run
         memory: MemorySummary {
             blocks: final_blocks.len(),
             block_envs,
+            absorbed: absorptions(&logs, logs.len()),
         },
         metrics,
     };

@@ -5,7 +5,8 @@ use serde::{Deserialize, Serialize};
 
 use super::WindowLikelihood;
 use super::merge::{
-    ChiSquareTest, HeldOutFolds, HeldOutSettings, MergeTest, chi_square_test, held_out_test,
+    ChiSquareTest, HeldOutFolds, HeldOutSettings, MergeTest, absorb_test, chi_square_test,
+    held_out_test,
 };
 use crate::model::{CrossFit, Dataset, ModelConfig, Predictive, WorldModel, member_seed};
 use crate::{Error, Result};
@@ -84,6 +85,14 @@ pub struct MemoryConfig {
     /// training on all blocks' data per episode. Needs `ensemble = 1` and
     /// `model.calibration = "none"`.
     pub shared_features: bool,
+    /// Whether decisions are revisited (`true`) as the memory grows (default `false`). After
+    /// every decision of the merge test, each block's episodes are tested again, as one
+    /// candidate, against every block at least as large (by the held-out test's folds, the
+    /// episodes' own half-models those of their first test, see [`super::absorb_test`]); the
+    /// block that passes and explains them best absorbs them (at most one absorption per
+    /// episode), so a block that a young memory's test could not yet place with its own
+    /// dynamics joins them once the memory knows better. Needs `merge_test = "held_out"`.
+    pub consolidate: bool,
     /// Architecture and training of candidates and of merged blocks' retraining.
     pub model: ModelConfig,
 }
@@ -118,6 +127,7 @@ impl Default for MemoryConfig {
             refit_episodes: 20,
             ensemble: 1,
             shared_features: false,
+            consolidate: false,
             model: ModelConfig::default(),
         }
     }
@@ -187,6 +197,16 @@ impl MemoryConfig {
     /// `ensemble` is at least 1, and an ensemble (> 1) runs only with the settings it has a
     /// meaning for.
     fn validate_ensemble(&self) -> Result<()> {
+        if self.consolidate && self.merge_test != MergeTest::HeldOut {
+            return Err(Error::config(
+                "memory.consolidate",
+                format!(
+                    "revisits the decisions of the held-out test and needs merge_test = \
+                     \"held_out\", got {:?}",
+                    self.merge_test.name()
+                ),
+            ));
+        }
         let n = self.ensemble;
         if n == 0 {
             return Err(Error::config(
@@ -261,6 +281,10 @@ pub struct Block {
     pub train_loss: f64,
     /// Last episode in which it drove at least one step.
     pub last_used_episode: Option<usize>,
+    /// Per row of `data`, its log-density under its episode's half-model that did not see it
+    /// ([`HeldOutFolds::reference`]): what [`MemoryConfig::consolidate`] tests the block's
+    /// episodes with again. NaN where unknown (the episode was not tested that way).
+    pub reference: Vec<f64>,
 }
 
 impl Block {
@@ -301,6 +325,21 @@ pub struct Decision {
     /// The test against every block that existed.
     pub tests: Vec<ChiSquareTest>,
     /// Why, in words.
+    pub reason: String,
+    /// A block absorbed into another after the decision ([`MemoryConfig::consolidate`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub absorbed: Option<Absorption>,
+}
+
+/// One block absorbed into another by [`MemoryConfig::consolidate`]: its data, episodes and
+/// references join the other block, whose model is retrained; its id is gone.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Absorption {
+    /// The absorbed block.
+    pub block: usize,
+    /// The block it joined.
+    pub into: usize,
+    /// Why, in words (the test that decided).
     pub reason: String,
 }
 
@@ -509,8 +548,14 @@ impl Memory {
     /// Trains a model (or an ensemble, see [`MemoryConfig::ensemble`]) on `data` (one
     /// episode) and inserts it as a new block; returns its id.
     pub fn insert(&mut self, data: Dataset, episode: usize, seed: u64) -> Result<usize> {
-        let trained = self.train(&data, &[data.rows()], seed, true)?;
-        let id = self.push_block(trained, data, episode);
+        let mut trained = self.train(&data, &[data.rows()], seed, true)?;
+        let folds = if self.config.consolidate && data.rows() >= 4 {
+            Some(self.held_out_folds(&data, seed, trained.cross.take())?)
+        } else {
+            None
+        };
+        let reference = reference_of(folds.as_ref(), data.rows());
+        let id = self.push_block(trained, data, reference, episode);
         self.share_features(seed)?;
         Ok(id)
     }
@@ -552,7 +597,13 @@ impl Memory {
         Ok(())
     }
 
-    fn push_block(&mut self, trained: Trained, data: Dataset, episode: usize) -> usize {
+    fn push_block(
+        &mut self,
+        trained: Trained,
+        data: Dataset,
+        reference: Vec<f64>,
+        episode: usize,
+    ) -> usize {
         let id = self.next_id;
         self.next_id += 1;
         self.blocks.push(Block {
@@ -567,6 +618,7 @@ impl Memory {
             data,
             train_loss: trained.loss,
             last_used_episode: None,
+            reference,
         });
         self.prepare_window(id);
         self.last_used = Some(id);
@@ -668,34 +720,14 @@ impl Memory {
         // The candidate's other ensemble members are trained only if it is inserted.
         let mut candidate = self.train(&data, &[data.rows()], seed, false)?;
         let folds = match self.config.merge_test {
-            MergeTest::HeldOut if !self.blocks.is_empty() => {
-                // The candidate's cross-fit: the episode's halves, each with the model of the
-                // other (calibrated like the candidate).
-                let settings = HeldOutSettings {
-                    student_dof: self.config.held_out_dof,
-                    tolerance: self.config.held_out_tolerance,
-                    start_rows: self.config.held_out_start_rows,
-                };
-                let folds = match candidate.cross.take() {
-                    Some(c) => Ok(c),
-                    None => CrossFit::new(&self.model_config(seed), &data, &[data.rows()]),
-                }
-                .and_then(|cross| {
-                    let [first, second] = cross.folds;
-                    HeldOutFolds::new([second, first], settings)
-                });
-                // Half-models that cannot score the other half leave nothing to test against:
-                // every block is untestable and the episode becomes a block of its own.
-                match folds {
-                    Ok(folds) => Some(Ok(folds)),
-                    Err(Error::NonFinite { what }) => Some(Err(format!(
-                        "the episode's half-models give a non-finite value in their {what}"
-                    ))),
-                    Err(e) => return Err(e),
-                }
+            MergeTest::HeldOut
+                if !self.blocks.is_empty() || (self.config.consolidate && data.rows() >= 4) =>
+            {
+                Some(self.held_out_folds(&data, seed, candidate.cross.take())?)
             }
             _ => None,
         };
+        let reference = reference_of(folds.as_ref(), data.rows());
         let mut tests = Vec::with_capacity(self.blocks.len());
         for b in &self.blocks {
             tests.push(match &folds {
@@ -717,6 +749,7 @@ impl Memory {
         );
         let test = self.config.merge_test;
         let replace = matches!(target, Target::Replace(_));
+        let by_test = matches!(target, Target::ByTest);
         let chosen_reason = match &target {
             Target::Chosen(_, reason) => Some(reason.clone()),
             _ => None,
@@ -753,7 +786,7 @@ impl Memory {
                     })
             }
         };
-        match best {
+        let mut decision = match best {
             Some((target, reason)) => {
                 let index = self
                     .blocks
@@ -786,6 +819,11 @@ impl Memory {
                 let block = &mut self.blocks[index];
                 block.history = history;
                 block.data = merged;
+                if replace {
+                    block.reference = reference;
+                } else {
+                    block.reference.extend_from_slice(&reference);
+                }
                 if let Some(trained) = trained {
                     block.model = trained.model;
                     block.members = trained.members;
@@ -794,12 +832,13 @@ impl Memory {
                 self.share_features(seed)?;
                 self.prepare_window(target);
                 self.last_used = Some(target);
-                Ok(Decision {
+                Decision {
                     action: DecisionKind::Merged,
                     block: target,
                     reason,
                     tests,
-                })
+                    absorbed: None,
+                }
             }
             None => {
                 let reason = if let Some(reason) = chosen_reason {
@@ -824,16 +863,162 @@ impl Memory {
                     format!("no block passes the {} test{best}", test.name())
                 };
                 candidate.members = self.train_members(&data, &[data.rows()], seed)?;
-                let id = self.push_block(candidate, data, episode);
+                let id = self.push_block(candidate, data, reference, episode);
                 self.share_features(seed)?;
-                Ok(Decision {
+                Decision {
                     action: DecisionKind::Inserted,
                     block: id,
                     tests,
                     reason,
-                })
+                    absorbed: None,
+                }
+            }
+        };
+        if by_test {
+            decision.absorbed = self.consolidate(seed)?;
+        }
+        Ok(decision)
+    }
+
+    /// The held-out test's settings.
+    fn held_out_settings(&self) -> HeldOutSettings {
+        HeldOutSettings {
+            student_dof: self.config.held_out_dof,
+            tolerance: self.config.held_out_tolerance,
+            start_rows: self.config.held_out_start_rows,
+        }
+    }
+
+    /// The held-out test's folds of episode `data` (`cross`: its cross-fit when training made
+    /// one already, else one is trained with seed `seed`); `Err(fault)` when its half-models
+    /// cannot score the other half: nothing to test against.
+    fn held_out_folds(
+        &self,
+        data: &Dataset,
+        seed: u64,
+        cross: Option<CrossFit>,
+    ) -> Result<std::result::Result<HeldOutFolds, String>> {
+        // The candidate's cross-fit: the episode's halves, each with the model of the other
+        // (calibrated like the candidate).
+        let folds = match cross {
+            Some(c) => Ok(c),
+            None => CrossFit::new(&self.model_config(seed), data, &[data.rows()]),
+        }
+        .and_then(|cross| {
+            let [first, second] = cross.folds;
+            HeldOutFolds::new([second, first], self.held_out_settings())
+        });
+        match folds {
+            Ok(folds) => Ok(Ok(folds)),
+            Err(Error::NonFinite { what }) => Ok(Err(format!(
+                "the episode's half-models give a non-finite value in their {what}"
+            ))),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// With [`MemoryConfig::consolidate`]: tests every block's episodes again, as one
+    /// candidate, against every other block ([`absorb_test`]); a block whose best-ranked other
+    /// block is at least as large (as many episodes: older) and passes is absorbed into it,
+    /// the one that explains its block best of all when several are. `None` when none is.
+    fn consolidate(&mut self, seed: u64) -> Result<Option<Absorption>> {
+        if !self.config.consolidate || self.blocks.len() < 2 {
+            return Ok(None);
+        }
+        let settings = self.held_out_settings();
+        let (threshold, tolerance) = (
+            self.config.p_value_threshold,
+            self.config.held_out_tolerance,
+        );
+        let test = self.config.merge_test;
+        let mut best: Option<(usize, usize, ChiSquareTest)> = None;
+        for (bi, b) in self.blocks.iter().enumerate() {
+            if b.reference.iter().any(|v| !v.is_finite()) {
+                continue;
+            }
+            let lengths: Vec<usize> = b.history.iter().map(|e| e.transitions).collect();
+            let mut top: Option<(usize, ChiSquareTest)> = None;
+            for (ai, a) in self.blocks.iter().enumerate().filter(|(ai, _)| *ai != bi) {
+                let t = absorb_test(
+                    a.id,
+                    &a.predictive(),
+                    &b.data,
+                    &b.reference,
+                    &lengths,
+                    settings,
+                )?;
+                if top.as_ref().is_none_or(|(_, u)| t.compare(u, test).is_gt()) {
+                    top = Some((ai, t));
+                }
+            }
+            let Some((ai, t)) = top else { continue };
+            let a = &self.blocks[ai];
+            let larger = a.history.len() > b.history.len()
+                || (a.history.len() == b.history.len() && a.id < b.id);
+            if larger
+                && t.passes(threshold, tolerance)
+                && best.as_ref().is_none_or(|(_, _, u)| t.effect > u.effect)
+            {
+                best = Some((bi, ai, t));
             }
         }
+        let Some((bi, ai, t)) = best else {
+            return Ok(None);
+        };
+        let verdict = t.verdict(threshold, tolerance).unwrap_or_default();
+        let b = self.blocks.remove(bi);
+        let ai = if ai > bi { ai - 1 } else { ai };
+        let merged = Dataset::concat(&[&self.blocks[ai].data, &b.data])?
+            .ok_or_else(|| Error::config("memory", "nothing to absorb"))?;
+        let mut history = self.blocks[ai].history.clone();
+        history.extend(b.history.iter().map(|e| BlockEvent {
+            kind: EventKind::Merged,
+            ..e.clone()
+        }));
+        let episodes: Vec<usize> = history.iter().map(|e| e.transitions).collect();
+        let trained = if self.config.shared_features {
+            None
+        } else {
+            Some(self.train_merged(&merged, &episodes, seed)?)
+        };
+        let a = &mut self.blocks[ai];
+        a.data = merged;
+        a.history = history;
+        a.reference.extend_from_slice(&b.reference);
+        a.last_used_episode = a.last_used_episode.max(b.last_used_episode);
+        if let Some(trained) = trained {
+            a.model = trained.model;
+            a.members = trained.members;
+            a.train_loss = trained.loss;
+        }
+        let into = a.id;
+        if self.last_used == Some(b.id) {
+            self.last_used = Some(into);
+        }
+        self.share_features(seed)?;
+        self.prepare_window(into);
+        Ok(Some(Absorption {
+            block: b.id,
+            into,
+            reason: format!(
+                "block {} absorbed into block {into}: its {} episode(s), tested again against \
+                 the memory as it is now, pass block {into} ({verdict})",
+                b.id,
+                b.history.len()
+            ),
+        }))
+    }
+}
+
+/// Per row of an episode of `rows` transitions, its reference log-density from the held-out
+/// test's `folds` ([`HeldOutFolds::reference`]); NaN when there are none.
+fn reference_of(
+    folds: Option<&std::result::Result<HeldOutFolds, String>>,
+    rows: usize,
+) -> Vec<f64> {
+    match folds {
+        Some(Ok(folds)) => folds.reference(),
+        _ => vec![f64::NAN; rows],
     }
 }
 

@@ -295,6 +295,17 @@ impl HeldOutFolds {
     }
 }
 
+impl HeldOutFolds {
+    /// Every row of the episode, in its order (the first half, then the second), with its
+    /// log-density under the half-model that did not see it: what [`absorb_test`] compares a
+    /// block with when the episode is tested again later.
+    pub fn reference(&self) -> Vec<f64> {
+        let mut out = self.own[1].clone();
+        out.extend_from_slice(&self.own[0]);
+        out
+    }
+}
+
 /// The first `n / 2` rows of `data` and the rest.
 pub fn halves(data: &Dataset) -> Result<[Dataset; 2]> {
     let (n, h) = (data.rows(), data.rows() / 2);
@@ -343,37 +354,109 @@ pub fn held_out_test(
     block: &Predictive<'_>,
 ) -> Result<ChiSquareTest> {
     let settings = folds.settings;
+    let mut d: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+    for ((d, held), own) in d.iter_mut().zip(&folds.held).zip(&folds.own) {
+        let theirs = match block_densities(block, held, settings) {
+            Ok(v) => v,
+            Err(untestable) => return Ok(ChiSquareTest::untestable(block_id, untestable?)),
+        };
+        *d = theirs.iter().zip(own).map(|(a, b)| a - b).collect();
+        if let Some(fault) = non_finite_row(&theirs, own) {
+            return Ok(ChiSquareTest::untestable(block_id, fault));
+        }
+    }
+    let start_effect = (settings.start_rows > 0).then(|| {
+        let start = &d[1][..settings.start_rows.min(d[1].len())];
+        start.iter().sum::<f64>() / start.len() as f64
+    });
+    from_differences(block_id, &d, settings.tolerance, start_effect)
+}
+
+/// [`MergeTest::HeldOut`] of a block's episodes, as candidates again, against another block
+/// `block_id`: `data` holds the episodes (their lengths in rows, in order, in `episodes`) and
+/// `reference` every row's log-density under its episode's half-model that did not see it
+/// ([`HeldOutFolds::reference`], kept from the episode's own test). The forward fold pools
+/// the episodes' second halves, the backward fold their first halves; there is no start
+/// check. The episodes' half-models are those of their first test, so a later test costs no
+/// training: the block predicts the rows again as it is now.
+pub fn absorb_test(
+    block_id: usize,
+    block: &Predictive<'_>,
+    data: &Dataset,
+    reference: &[f64],
+    episodes: &[usize],
+    settings: HeldOutSettings,
+) -> Result<ChiSquareTest> {
+    crate::error::check_len("reference log-densities", data.rows(), reference.len())?;
+    let total: usize = episodes.iter().sum();
+    crate::error::check_len("episode lengths (sum)", data.rows(), total)?;
+    let theirs = match block_densities(block, data, settings) {
+        Ok(v) => v,
+        Err(untestable) => return Ok(ChiSquareTest::untestable(block_id, untestable?)),
+    };
+    if let Some(fault) = non_finite_row(&theirs, reference) {
+        return Ok(ChiSquareTest::untestable(block_id, fault));
+    }
+    let mut d: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+    let mut start = 0;
+    for &n in episodes {
+        let half = start + n / 2;
+        for i in start..start + n {
+            d[usize::from(i < half)].push(theirs[i] - reference[i]);
+        }
+        start += n;
+    }
+    if d.iter().any(|f| f.len() < 2) {
+        return Err(Error::config(
+            "held-out test",
+            "an episode needs at least 4 transitions",
+        ));
+    }
+    from_differences(block_id, &d, settings.tolerance, None)
+}
+
+/// `block`'s per-row log-densities of `held`; `Err(Ok(fault))` when they are not finite (the
+/// block is untestable there), `Err(Err(e))` on any other error.
+fn block_densities(
+    block: &Predictive<'_>,
+    held: &Dataset,
+    settings: HeldOutSettings,
+) -> std::result::Result<Vec<f64>, Result<String>> {
+    match block.row_log_likelihoods(held.inputs(), held.targets(), settings.student_dof) {
+        Ok(v) => Ok(v),
+        Err(Error::NonFinite { what }) => Err(Ok(format!(
+            "non-finite value in its {what} on the held-out half"
+        ))),
+        Err(e) => Err(Err(e)),
+    }
+}
+
+/// Why the per-row log-densities `theirs` (the block's) and `own` (the episode's half-models')
+/// cannot be compared, when a row of either is not finite.
+fn non_finite_row(theirs: &[f64], own: &[f64]) -> Option<String> {
+    let i = theirs
+        .iter()
+        .zip(own)
+        .position(|(a, b)| !(a - b).is_finite())?;
+    Some(format!(
+        "the log-densities of held-out row {i} are not both finite (the block's {}, the \
+         episode's half-model's {})",
+        theirs[i], own[i]
+    ))
+}
+
+/// The held-out test's record from the per-row log-density differences of its two folds
+/// (forward, backward).
+fn from_differences(
+    block_id: usize,
+    d: &[Vec<f64>; 2],
+    tolerance: f64,
+    start_effect: Option<f64>,
+) -> Result<ChiSquareTest> {
     let mut out = [(0.0, 0, 0.0, 0.0); 2];
-    let mut start_effect = None;
-    for (fold, ((o, held), own)) in out.iter_mut().zip(&folds.held).zip(&folds.own).enumerate() {
-        let theirs =
-            match block.row_log_likelihoods(held.inputs(), held.targets(), settings.student_dof) {
-                Ok(v) => v,
-                Err(Error::NonFinite { what }) => {
-                    return Ok(ChiSquareTest::untestable(
-                        block_id,
-                        format!("non-finite value in its {what} on the held-out half"),
-                    ));
-                }
-                Err(e) => return Err(e),
-            };
-        let d: Vec<f64> = theirs.iter().zip(own).map(|(a, b)| a - b).collect();
-        if let Some(i) = d.iter().position(|v| !v.is_finite()) {
-            return Ok(ChiSquareTest::untestable(
-                block_id,
-                format!(
-                    "the log-densities of held-out row {i} are not both finite (the block's {}, \
-                     the episode's half-model's {})",
-                    theirs[i], own[i]
-                ),
-            ));
-        }
-        let (z, p) = vuong(&d, settings.tolerance)?;
-        *o = (z, held.rows(), p, d.iter().sum::<f64>() / d.len() as f64);
-        if fold == 1 && settings.start_rows > 0 {
-            let start = &d[..settings.start_rows.min(d.len())];
-            start_effect = Some(start.iter().sum::<f64>() / start.len() as f64);
-        }
+    for (o, d) in out.iter_mut().zip(d) {
+        let (z, p) = vuong(d, tolerance)?;
+        *o = (z, d.len(), p, d.iter().sum::<f64>() / d.len() as f64);
     }
     Ok(ChiSquareTest {
         block: block_id,

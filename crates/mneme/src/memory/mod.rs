@@ -15,12 +15,13 @@ mod select;
 mod window;
 
 pub use block::{
-    Block, BlockEvent, ChangeDetection, Decision, DecisionKind, EventKind, Memory, MemoryConfig,
+    Absorption, Block, BlockEvent, ChangeDetection, Decision, DecisionKind, EventKind, Memory,
+    MemoryConfig,
 };
 pub use ensemble::EnsembleWindow;
 pub use merge::{
-    ChiSquareTest, HeldOutFolds, HeldOutSettings, MergeTest, chi_square_test, chi2_sf, halves,
-    held_out_test,
+    ChiSquareTest, HeldOutFolds, HeldOutSettings, MergeTest, absorb_test, chi_square_test, chi2_sf,
+    halves, held_out_test,
 };
 pub use npy::{from_npy, to_npy};
 pub use persist::{

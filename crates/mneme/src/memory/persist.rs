@@ -7,6 +7,9 @@
 //!                                   absent for the method's blocks)
 //! DIR/gen-N/block-ID/inputs.npy     its transitions' model inputs (n x D, f64)
 //! DIR/gen-N/block-ID/targets.npy    their targets s' - s (n x p, f64)
+//! DIR/gen-N/block-ID/reference.npy  each transition's log-density under its episode's own
+//!                                   half-model (n x 1, f64; NaN: unknown; absent in older
+//!                                   memories)
 //! ```
 //!
 //! A save writes a complete new generation beside the old one, fsyncs it, then atomically
@@ -26,6 +29,8 @@ use crate::io::atomic_write;
 use crate::model::{Dataset, WorldModel};
 use crate::{Error, Result};
 
+/// A block's reference log-densities ([`super::Block::reference`], n x 1).
+const REFERENCE_FILE: &str = "reference.npy";
 /// Name of the manifest inside a memory directory.
 pub const MANIFEST_FILE: &str = "manifest.json";
 /// `format` field of the manifest.
@@ -187,6 +192,7 @@ impl Memory {
             for (name, data, cols) in [
                 ("inputs.npy", b.data.inputs(), d),
                 ("targets.npy", b.data.targets(), p),
+                (REFERENCE_FILE, b.reference.as_slice(), 1),
             ] {
                 let path = bdir.join(name);
                 before_write(&path)?;
@@ -280,6 +286,15 @@ impl Memory {
                 }
                 Ok(data)
             };
+            // Memories saved before consolidation existed have no references: unknown (NaN).
+            let reference = if m
+                .checksums
+                .contains_key(&format!("{}/{REFERENCE_FILE}", b.dir))
+            {
+                read(REFERENCE_FILE, 1)?
+            } else {
+                vec![f64::NAN; b.transitions]
+            };
             let data = Dataset::new(
                 read("inputs.npy", m.input_dim)?,
                 read("targets.npy", m.output_dim)?,
@@ -307,6 +322,7 @@ impl Memory {
                 history: b.history.clone(),
                 train_loss: b.train_loss,
                 last_used_episode: b.last_used_episode,
+                reference,
             });
         }
         m.config.validate()?;

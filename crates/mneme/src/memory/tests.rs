@@ -674,6 +674,8 @@ pub(crate) fn assert_same_memory(a: &Memory, b: &Memory) -> Result<()> {
         assert_eq!(x.history, y.history);
         assert_eq!(x.train_loss.to_bits(), y.train_loss.to_bits());
         assert_eq!(x.last_used_episode, y.last_used_episode);
+        let bits = |v: &[f64]| v.iter().map(|r| r.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&x.reference), bits(&y.reference));
         assert_eq!(x.members.len(), y.members.len());
         for (mx, my) in x.ensemble().into_iter().zip(y.ensemble()) {
             assert_eq!(mx.predict(probe.inputs())?, my.predict(probe.inputs())?);
@@ -1113,5 +1115,115 @@ fn shared_features_give_every_block_the_shared_network_with_its_code() -> Result
         let err = Memory::new(bad).expect_err("refused");
         assert!(err.to_string().contains("shared_features"), "{err}");
     }
+    Ok(())
+}
+
+/// [`small_config`] with decisions revisited ([`MemoryConfig::consolidate`]) and the held-out
+/// test at no margin: a block passes unless it predicts a half significantly worse than the
+/// episode's own half-model does.
+fn consolidating_config() -> MemoryConfig {
+    MemoryConfig {
+        consolidate: true,
+        held_out_tolerance: 0.0,
+        held_out_start_rows: 0,
+        ..small_config()
+    }
+}
+
+#[test]
+fn a_blocks_reference_is_its_episodes_held_out_test_kept_for_later() -> Result<()> {
+    let config = consolidating_config();
+    let mut memory = Memory::new(config.clone())?;
+    let data = flip_data(1.0, 100, 3);
+    let id = memory.insert(data.clone(), 0, 7)?;
+    // Each half's rows under the model of the other half, in the episode's order.
+    let mut model = config.model.clone();
+    model.train.seed = 7;
+    let cross = crate::model::CrossFit::new(&model, &data, &[100])?;
+    let [(first, of_second), (second, of_first)] = cross.folds;
+    let mut want = of_second.row_log_likelihoods(first.inputs(), first.targets(), None)?;
+    want.extend(of_first.row_log_likelihoods(second.inputs(), second.targets(), None)?);
+    let block = memory.block(id).ok_or(Error::NoBlock { id })?.clone();
+    assert_eq!(block.reference, want);
+    // Tested again against a block, the episode's kept reference gives the test it had.
+    let other = memory.insert(flip_data(1.0, 200, 4), 1, 8)?;
+    let against = memory.block(other).ok_or(Error::NoBlock { id: other })?;
+    let settings = HeldOutSettings {
+        student_dof: None,
+        tolerance: 0.0,
+        start_rows: 0,
+    };
+    let folds = HeldOutFolds::new([(second, of_first), (first, of_second)], settings)?;
+    let direct = held_out_test(&folds, other, &against.predictive())?;
+    let again = absorb_test(
+        other,
+        &against.predictive(),
+        &block.data,
+        &block.reference,
+        &[100],
+        settings,
+    )?;
+    assert_eq!(direct, again);
+    // Bad shapes are named.
+    let e = absorb_test(
+        other,
+        &against.predictive(),
+        &block.data,
+        &want[..99],
+        &[100],
+        settings,
+    )
+    .err()
+    .map(|e| e.to_string())
+    .unwrap_or_default();
+    assert!(e.contains("reference log-densities"), "{e}");
+    Ok(())
+}
+
+#[test]
+fn consolidation_absorbs_a_block_of_the_same_dynamics_and_keeps_the_flipped_apart() -> Result<()> {
+    let mut memory = Memory::new(consolidating_config())?;
+    memory.insert(flip_data(1.0, 100, 1), 0, 1)?;
+    // A second episode of the same dynamics kept apart by the caller, as a young memory's test
+    // may keep it: a redundant block. A caller's decision is not revisited at once.
+    let kept = memory.end_episode_chosen(flip_data(1.0, 100, 2), 1, 2, None, "kept apart")?;
+    assert_eq!(kept.action, DecisionKind::Inserted);
+    assert!(kept.absorbed.is_none());
+    assert_eq!(memory.blocks().len(), 2);
+    // The next decision of the test revisits it: the flipped episode is a block of its own,
+    // the redundant block joins the first.
+    let d = memory.end_episode(flip_data(-1.0, 100, 3), 2, 3)?;
+    assert_eq!(
+        (d.action, d.block),
+        (DecisionKind::Inserted, 2),
+        "{}",
+        d.reason
+    );
+    let a = d.absorbed.ok_or(Error::NoBlock { id: 1 })?;
+    assert_eq!((a.block, a.into), (1, 0));
+    assert!(a.reason.contains("absorbed into block 0"), "{}", a.reason);
+    let ids: Vec<usize> = memory.blocks().iter().map(|b| b.id).collect();
+    assert_eq!(ids, [0, 2]);
+    let first = memory.block(0).ok_or(Error::NoBlock { id: 0 })?;
+    let episodes: Vec<usize> = first.history.iter().map(|e| e.episode).collect();
+    assert_eq!(episodes, [0, 1]);
+    assert_eq!(first.data.rows(), 200);
+    assert!(first.reference.len() == 200 && first.reference.iter().all(|r| r.is_finite()));
+    // The consolidated memory round-trips with its references.
+    let dir = tempfile::tempdir().map_err(|e| Error::io("tempdir", e))?;
+    memory.save(dir.path())?;
+    assert_same_memory(&memory, &Memory::load(dir.path())?)?;
+    // Consolidation revisits the held-out test and needs it.
+    let e = Memory::new(MemoryConfig {
+        merge_test: MergeTest::Literal,
+        ..consolidating_config()
+    })
+    .err()
+    .map(|e| e.to_string())
+    .unwrap_or_default();
+    assert!(
+        e.contains("memory.consolidate") && e.contains("held_out"),
+        "{e}"
+    );
     Ok(())
 }

@@ -296,7 +296,10 @@ fn decisions(h: &mut String, run: &RunData) {
             d.block,
             prob(d.p_forward),
             prob(d.p_backward),
-            escape(&d.reason)
+            escape(&match &d.absorbed {
+                Some(a) => format!("{}; then {}", d.reason, a.reason),
+                None => d.reason.clone(),
+            })
         );
         if d.tests.is_empty() {
             h.push_str("none");

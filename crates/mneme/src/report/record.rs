@@ -5,6 +5,7 @@
 //! report renders them. Unknown JSON keys are ignored when reading, so a newer writer's extra
 //! fields do not break an older report.
 
+use std::collections::BTreeMap;
 use std::fs;
 use std::path::Path;
 
@@ -167,6 +168,10 @@ pub struct MemoryDecision {
     /// Why, naming the rule that decided and its numbers, e.g. "block 1 passes: both p-values
     /// 0.412 (forward) and 0.873 (backward) exceed 0.05".
     pub reason: String,
+    /// A block absorbed into another after the decision (`memory.consolidate`); absent when
+    /// none was.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub absorbed: Option<crate::memory::Absorption>,
 }
 
 /// One merge test of the candidate against one block, as recorded: the memory's own type.
@@ -179,16 +184,41 @@ pub struct MemorySummary {
     pub blocks: usize,
     /// Per block: the majority environment of its data and that majority's share.
     pub block_envs: Vec<BlockEnv>,
+    /// Blocks absorbed into others during the run (`memory.consolidate`): absorbed id -> the
+    /// id it joined. Absent when none was.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub absorbed: BTreeMap<usize, usize>,
 }
 
 impl MemorySummary {
-    /// The majority environment of block `block`'s data (`None` for an id without a block).
+    /// The block at the end of the run that holds block `block`'s data: `block` itself, or
+    /// the block it was absorbed into (followed to the end).
+    pub fn final_block(&self, block: usize) -> usize {
+        resolve(&self.absorbed, block)
+    }
+
+    /// The majority environment of the data of block `block` (or of the block it was
+    /// absorbed into) at the end of the run; `None` for an id without a block.
     pub fn env_of(&self, block: usize) -> Option<&str> {
+        let block = self.final_block(block);
         self.block_envs
             .iter()
             .find(|b| b.block == block)
             .map(|b| b.env.as_str())
     }
+}
+
+/// `block` followed through `absorbed` (absorbed id -> the id it joined) to a block that was
+/// not absorbed.
+pub fn resolve(absorbed: &BTreeMap<usize, usize>, mut block: usize) -> usize {
+    // An absorbed block is gone, so a chain has no cycle; the bound guards bad files.
+    for _ in 0..=absorbed.len() {
+        match absorbed.get(&block) {
+            Some(&into) => block = into,
+            None => break,
+        }
+    }
+    block
 }
 
 /// Which environment a block's data came from.

@@ -67,6 +67,7 @@ pub fn sample_run() -> RunData {
                 block_env(1, "e2", 0.97),
                 block_env(2, "e3", 1.0),
             ],
+            absorbed: Default::default(),
         },
         metrics: Metrics {
             success_rate,
@@ -273,6 +274,7 @@ fn episode(k: usize, p: &Plan) -> (EpisodeSummary, Vec<StepRecord>) {
             p_backward: chosen.map(|t| t.p_backward),
             tests,
             reason,
+            absorbed: None,
         },
         faults: Vec::new(),
     };

@@ -53,7 +53,8 @@ pub struct RunFigures {
     pub blocks: usize,
     /// Blocks minus environments met (negative: environments share a block).
     pub redundant: i64,
-    /// Episodes merged into a block whose majority environment is another.
+    /// Episodes merged into a block whose majority environment is another, directly or when
+    /// the block they were inserted as was absorbed (`memory.consolidate`).
     pub cross_merges: usize,
     /// Episodes inserted as a new block while a block of their environment existed.
     pub false_inserts: usize,
@@ -95,6 +96,11 @@ impl RunFigures {
                 MemoryAction::Inserted => {
                     if existing.iter().any(|&b| env_of(b) == Some(env)) {
                         false_inserts += 1;
+                    }
+                    // A block absorbed later joined another block's episodes.
+                    let absorbed = summary.memory.final_block(d.block) != d.block;
+                    if absorbed && env_of(d.block) != Some(env) {
+                        cross_merges += 1;
                     }
                     existing.push(d.block);
                 }
@@ -291,6 +297,7 @@ mod tests {
                             p_backward: None,
                             tests: vec![],
                             reason: String::new(),
+                            absorbed: None,
                         },
                         faults: Vec::new(),
                     },
@@ -307,6 +314,7 @@ mod tests {
                         purity,
                     })
                     .collect(),
+                absorbed: Default::default(),
             },
             metrics: Metrics {
                 success_rate: f64::NAN,
@@ -317,6 +325,29 @@ mod tests {
                 },
             },
         }
+    }
+
+    /// Absorbed blocks (`memory.consolidate`) count where their episodes ended up.
+    #[test]
+    fn an_absorbed_block_counts_in_the_block_that_absorbed_it() {
+        use MemoryAction::Inserted;
+        // a, b, a, b: the second a is inserted as block 2 and absorbed into block 0 (a), the
+        // second b as block 3 and absorbed into block 0 too: a merge across environments.
+        let mut c = summary(
+            &[
+                ("a", false, false, Inserted, 0),
+                ("b", true, false, Inserted, 1),
+                ("a", true, true, Inserted, 2),
+                ("b", true, true, Inserted, 3),
+            ],
+            &[("a", 0.75), ("b", 1.0)],
+            None,
+        );
+        c.memory.absorbed = BTreeMap::from([(2, 0), (3, 0)]);
+        assert_eq!(c.memory.final_block(3), 0);
+        assert_eq!(c.memory.env_of(3), Some("a"));
+        let f = RunFigures::of("C", &c);
+        assert_eq!((f.cross_merges, f.false_inserts), (1, 2));
     }
 
     /// Two runs whose figures are counted by hand.
