@@ -476,7 +476,7 @@ impl Agent {
                 block: id,
                 tests: Vec::new(),
                 reason: "the memory was empty".into(),
-                absorbed: None,
+                absorbed: Vec::new(),
             }
         } else {
             update(&mut self.memory, data, episode, seed)?

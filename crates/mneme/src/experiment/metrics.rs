@@ -53,7 +53,7 @@ pub struct RunInfo {
 fn absorptions(logs: &[EpisodeRecord], episodes: usize) -> BTreeMap<usize, usize> {
     logs[..episodes]
         .iter()
-        .filter_map(|l| l.decision.absorbed.as_ref())
+        .flat_map(|l| &l.decision.absorbed)
         .map(|a| (a.block, a.into))
         .collect()
 }

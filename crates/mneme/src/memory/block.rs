@@ -86,12 +86,13 @@ pub struct MemoryConfig {
     /// `model.calibration = "none"`.
     pub shared_features: bool,
     /// Whether decisions are revisited (`true`) as the memory grows (default `false`). After
-    /// every decision of the merge test, each block's episodes are tested again, as one
-    /// candidate, against every block at least as large (by the held-out test's folds, the
-    /// episodes' own half-models those of their first test, see [`super::absorb_test`]); the
-    /// block that passes and explains them best absorbs them (at most one absorption per
-    /// episode), so a block that a young memory's test could not yet place with its own
-    /// dynamics joins them once the memory knows better. Needs `merge_test = "held_out"`.
+    /// every decision of the merge test, each block's episodes (at most `refit_episodes` of
+    /// them) are tested again, as one candidate, against the other blocks (the held-out test's
+    /// folds, the episodes' own half-models those of their first test: no training, see
+    /// [`super::absorb_test`]); a block whose best-ranked other block is larger and passes on
+    /// both halves pooled joins it, until no block does. A block that a young memory's test
+    /// could not yet place with its own dynamics so joins them once the memory knows better.
+    /// Needs `merge_test = "held_out"`.
     pub consolidate: bool,
     /// Architecture and training of candidates and of merged blocks' retraining.
     pub model: ModelConfig,
@@ -326,9 +327,10 @@ pub struct Decision {
     pub tests: Vec<ChiSquareTest>,
     /// Why, in words.
     pub reason: String,
-    /// A block absorbed into another after the decision ([`MemoryConfig::consolidate`]).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub absorbed: Option<Absorption>,
+    /// The blocks absorbed into others after the decision, in order
+    /// ([`MemoryConfig::consolidate`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub absorbed: Vec<Absorption>,
 }
 
 /// One block absorbed into another by [`MemoryConfig::consolidate`]: its data, episodes and
@@ -837,7 +839,7 @@ impl Memory {
                     block: target,
                     reason,
                     tests,
-                    absorbed: None,
+                    absorbed: Vec::new(),
                 }
             }
             None => {
@@ -870,7 +872,7 @@ impl Memory {
                     block: id,
                     tests,
                     reason,
-                    absorbed: None,
+                    absorbed: Vec::new(),
                 }
             }
         };
@@ -917,55 +919,85 @@ impl Memory {
         }
     }
 
-    /// With [`MemoryConfig::consolidate`]: tests every block's episodes again, as one
-    /// candidate, against every other block ([`absorb_test`]); a block whose best-ranked other
-    /// block is at least as large (as many episodes: older) and passes is absorbed into it,
-    /// the one that explains its block best of all when several are. `None` when none is.
-    fn consolidate(&mut self, seed: u64) -> Result<Option<Absorption>> {
-        if !self.config.consolidate || self.blocks.len() < 2 {
+    /// With [`MemoryConfig::consolidate`]: [`Memory::absorb_one`] until no block is absorbed.
+    fn consolidate(&mut self, seed: u64) -> Result<Vec<Absorption>> {
+        let mut out = Vec::new();
+        if !self.config.consolidate {
+            return Ok(out);
+        }
+        while let Some(a) = self.absorb_one(seed)? {
+            out.push(a);
+        }
+        Ok(out)
+    }
+
+    /// Tests every block's episodes again (at most `refit_episodes` of them, [`refit_subset`]),
+    /// as one candidate, against every other block ([`absorb_test`]). A block whose
+    /// best-ranked other block holds more episodes (as many: is older) and passes on both
+    /// halves pooled (the p-value over all the rows above the threshold) is absorbed into it,
+    /// which is retrained; of several, the one with the largest effect. `None` when none is.
+    ///
+    /// Only the smaller block is tested against the larger: a block of one episode predicts
+    /// anything vaguely, as vaguely as an episode's half-models, so the test of a larger
+    /// block against it has no power (docs/EXPERIMENTS.md, "Revisiting decisions").
+    fn absorb_one(&mut self, seed: u64) -> Result<Option<Absorption>> {
+        if self.blocks.len() < 2 {
             return Ok(None);
         }
         let settings = self.held_out_settings();
-        let (threshold, tolerance) = (
-            self.config.p_value_threshold,
-            self.config.held_out_tolerance,
-        );
+        let threshold = self.config.p_value_threshold;
         let test = self.config.merge_test;
-        let mut best: Option<(usize, usize, ChiSquareTest)> = None;
+        let mut best: Option<(usize, usize, ChiSquareTest, f64)> = None;
         for (bi, b) in self.blocks.iter().enumerate() {
             if b.reference.iter().any(|v| !v.is_finite()) {
                 continue;
             }
+            // At most `refit_episodes` of its episodes, as a merge retrains on: the cost of a
+            // retest stops growing with the block.
             let lengths: Vec<usize> = b.history.iter().map(|e| e.transitions).collect();
-            let mut top: Option<(usize, ChiSquareTest)> = None;
+            let kept = refit_subset(lengths.len(), self.config.refit_episodes);
+            let ranges = episode_ranges(&lengths);
+            let parts = episode_rows(&b.data, &lengths, &kept)?;
+            let data = Dataset::concat(&parts.iter().collect::<Vec<_>>())?
+                .ok_or_else(|| Error::config("memory", "a block without transitions"))?;
+            let reference: Vec<f64> = kept
+                .iter()
+                .flat_map(|&e| b.reference[ranges[e].clone()].iter().copied())
+                .collect();
+            let lengths: Vec<usize> = kept.iter().map(|&e| lengths[e]).collect();
+            let mut top: Option<(usize, ChiSquareTest, f64)> = None;
             for (ai, a) in self.blocks.iter().enumerate().filter(|(ai, _)| *ai != bi) {
-                let t = absorb_test(
-                    a.id,
-                    &a.predictive(),
-                    &b.data,
-                    &b.reference,
-                    &lengths,
-                    settings,
-                )?;
-                if top.as_ref().is_none_or(|(_, u)| t.compare(u, test).is_gt()) {
-                    top = Some((ai, t));
+                let (t, pooled) =
+                    absorb_test(a.id, &a.predictive(), &data, &reference, &lengths, settings)?;
+                if top
+                    .as_ref()
+                    .is_none_or(|(_, u, _)| t.compare(u, test).is_gt())
+                {
+                    top = Some((ai, t, pooled));
                 }
             }
-            let Some((ai, t)) = top else { continue };
-            let a = &self.blocks[ai];
-            let larger = a.history.len() > b.history.len()
-                || (a.history.len() == b.history.len() && a.id < b.id);
-            if larger
-                && t.passes(threshold, tolerance)
-                && best.as_ref().is_none_or(|(_, _, u)| t.effect > u.effect)
+            let Some((ai, t, pooled)) = top else { continue };
+            let size = |b: &Block| (b.history.len(), std::cmp::Reverse(b.id));
+            if size(&self.blocks[ai]) > size(b)
+                && t.fault.is_none()
+                && pooled > threshold
+                && best.as_ref().is_none_or(|(_, _, u, _)| t.effect > u.effect)
             {
-                best = Some((bi, ai, t));
+                best = Some((bi, ai, t, pooled));
             }
         }
-        let Some((bi, ai, t)) = best else {
+        let Some((bi, ai, t, pooled)) = best else {
             return Ok(None);
         };
-        let verdict = t.verdict(threshold, tolerance).unwrap_or_default();
+        let because = format!(
+            "its {} episode(s), tested again against the memory as it is now, give p = {pooled:.3} \
+             over both halves, above {threshold} (mean {:+.1} nats per transition; the halves' \
+             p-values {:.3} (forward) and {:.3} (backward))",
+            self.blocks[bi].history.len(),
+            t.effect,
+            t.p_forward,
+            t.p_backward
+        );
         let b = self.blocks.remove(bi);
         let ai = if ai > bi { ai - 1 } else { ai };
         let merged = Dataset::concat(&[&self.blocks[ai].data, &b.data])?
@@ -1000,12 +1032,7 @@ impl Memory {
         Ok(Some(Absorption {
             block: b.id,
             into,
-            reason: format!(
-                "block {} absorbed into block {into}: its {} episode(s), tested again against \
-                 the memory as it is now, pass block {into} ({verdict})",
-                b.id,
-                b.history.len()
-            ),
+            reason: format!("block {} absorbed into block {into}: {because}", b.id),
         }))
     }
 }

@@ -378,7 +378,8 @@ pub fn held_out_test(
 /// ([`HeldOutFolds::reference`], kept from the episode's own test). The forward fold pools
 /// the episodes' second halves, the backward fold their first halves; there is no start
 /// check. The episodes' half-models are those of their first test, so a later test costs no
-/// training: the block predicts the rows again as it is now.
+/// training: the block predicts the rows again as it is now. Also the p-value of both folds'
+/// rows pooled (Vuong's, as for one fold; 0 when the block is untestable).
 pub fn absorb_test(
     block_id: usize,
     block: &Predictive<'_>,
@@ -386,16 +387,16 @@ pub fn absorb_test(
     reference: &[f64],
     episodes: &[usize],
     settings: HeldOutSettings,
-) -> Result<ChiSquareTest> {
+) -> Result<(ChiSquareTest, f64)> {
     crate::error::check_len("reference log-densities", data.rows(), reference.len())?;
     let total: usize = episodes.iter().sum();
     crate::error::check_len("episode lengths (sum)", data.rows(), total)?;
     let theirs = match block_densities(block, data, settings) {
         Ok(v) => v,
-        Err(untestable) => return Ok(ChiSquareTest::untestable(block_id, untestable?)),
+        Err(untestable) => return Ok((ChiSquareTest::untestable(block_id, untestable?), 0.0)),
     };
     if let Some(fault) = non_finite_row(&theirs, reference) {
-        return Ok(ChiSquareTest::untestable(block_id, fault));
+        return Ok((ChiSquareTest::untestable(block_id, fault), 0.0));
     }
     let mut d: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
     let mut start = 0;
@@ -412,7 +413,9 @@ pub fn absorb_test(
             "an episode needs at least 4 transitions",
         ));
     }
-    from_differences(block_id, &d, settings.tolerance, None)
+    let pooled: Vec<f64> = d.concat();
+    let (_, p) = vuong(&pooled, settings.tolerance)?;
+    Ok((from_differences(block_id, &d, settings.tolerance, None)?, p))
 }
 
 /// `block`'s per-row log-densities of `held`; `Err(Ok(fault))` when they are not finite (the

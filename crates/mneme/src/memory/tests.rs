@@ -1155,7 +1155,7 @@ fn a_blocks_reference_is_its_episodes_held_out_test_kept_for_later() -> Result<(
     };
     let folds = HeldOutFolds::new([(second, of_first), (first, of_second)], settings)?;
     let direct = held_out_test(&folds, other, &against.predictive())?;
-    let again = absorb_test(
+    let (again, pooled) = absorb_test(
         other,
         &against.predictive(),
         &block.data,
@@ -1164,6 +1164,19 @@ fn a_blocks_reference_is_its_episodes_held_out_test_kept_for_later() -> Result<(
         settings,
     )?;
     assert_eq!(direct, again);
+    // The pooled p-value is Vuong's over both halves' differences at once.
+    let d: Vec<f64> = against
+        .predictive()
+        .row_log_likelihoods(block.data.inputs(), block.data.targets(), None)?
+        .iter()
+        .zip(&block.reference)
+        .map(|(a, b)| a - b)
+        .collect();
+    let mean = d.iter().sum::<f64>() / 100.0;
+    let sd = (d.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / 99.0).sqrt();
+    let z = 10.0 * mean / sd;
+    let want_p = 0.5 * statrs::function::erf::erfc(-z / std::f64::consts::SQRT_2);
+    assert!((pooled - want_p).abs() < 1e-9, "{pooled} {want_p}");
     // Bad shapes are named.
     let e = absorb_test(
         other,
@@ -1188,7 +1201,7 @@ fn consolidation_absorbs_a_block_of_the_same_dynamics_and_keeps_the_flipped_apar
     // may keep it: a redundant block. A caller's decision is not revisited at once.
     let kept = memory.end_episode_chosen(flip_data(1.0, 100, 2), 1, 2, None, "kept apart")?;
     assert_eq!(kept.action, DecisionKind::Inserted);
-    assert!(kept.absorbed.is_none());
+    assert!(kept.absorbed.is_empty());
     assert_eq!(memory.blocks().len(), 2);
     // The next decision of the test revisits it: the flipped episode is a block of its own,
     // the redundant block joins the first.
@@ -1199,8 +1212,9 @@ fn consolidation_absorbs_a_block_of_the_same_dynamics_and_keeps_the_flipped_apar
         "{}",
         d.reason
     );
-    let a = d.absorbed.ok_or(Error::NoBlock { id: 1 })?;
-    assert_eq!((a.block, a.into), (1, 0));
+    let pairs: Vec<(usize, usize)> = d.absorbed.iter().map(|a| (a.block, a.into)).collect();
+    assert_eq!(pairs, [(1, 0)]);
+    let a = &d.absorbed[0];
     assert!(a.reason.contains("absorbed into block 0"), "{}", a.reason);
     let ids: Vec<usize> = memory.blocks().iter().map(|b| b.id).collect();
     assert_eq!(ids, [0, 2]);

@@ -296,10 +296,12 @@ fn decisions(h: &mut String, run: &RunData) {
             d.block,
             prob(d.p_forward),
             prob(d.p_backward),
-            escape(&match &d.absorbed {
-                Some(a) => format!("{}; then {}", d.reason, a.reason),
-                None => d.reason.clone(),
-            })
+            escape(
+                &std::iter::once(d.reason.as_str())
+                    .chain(d.absorbed.iter().map(|a| a.reason.as_str()))
+                    .collect::<Vec<_>>()
+                    .join("; then ")
+            )
         );
         if d.tests.is_empty() {
             h.push_str("none");

@@ -168,10 +168,10 @@ pub struct MemoryDecision {
     /// Why, naming the rule that decided and its numbers, e.g. "block 1 passes: both p-values
     /// 0.412 (forward) and 0.873 (backward) exceed 0.05".
     pub reason: String,
-    /// A block absorbed into another after the decision (`memory.consolidate`); absent when
-    /// none was.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub absorbed: Option<crate::memory::Absorption>,
+    /// The blocks absorbed into others after the decision (`memory.consolidate`), in order;
+    /// absent when none was.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub absorbed: Vec<crate::memory::Absorption>,
 }
 
 /// One merge test of the candidate against one block, as recorded: the memory's own type.

@@ -274,7 +274,7 @@ fn episode(k: usize, p: &Plan) -> (EpisodeSummary, Vec<StepRecord>) {
             p_backward: chosen.map(|t| t.p_backward),
             tests,
             reason,
-            absorbed: None,
+            absorbed: Vec::new(),
         },
         faults: Vec::new(),
     };

@@ -297,7 +297,7 @@ mod tests {
                             p_backward: None,
                             tests: vec![],
                             reason: String::new(),
-                            absorbed: None,
+                            absorbed: Vec::new(),
                         },
                         faults: Vec::new(),
                     },
