@@ -262,6 +262,14 @@ fn merge_test_configs_parse() -> Result<()> {
             "literal-calibrated-random30",
             include_str!("../../../../configs/merge-tests/literal-calibrated-random30.toml"),
         ),
+        (
+            "consolidated",
+            include_str!("../../../../configs/merge-tests/consolidated.toml"),
+        ),
+        (
+            "consolidated-random30",
+            include_str!("../../../../configs/merge-tests/consolidated-random30.toml"),
+        ),
     ];
     for (name, text) in files {
         let c = ExperimentConfig::from_toml(text, name)?;
@@ -272,6 +280,24 @@ fn merge_test_configs_parse() -> Result<()> {
             name.contains("calibrated"),
             "{name}"
         );
+        let consolidated = name.starts_with("consolidated");
+        let m = &c.memory;
+        assert_eq!(
+            (m.consolidate, m.shared_features),
+            (consolidated, consolidated),
+            "{name}"
+        );
+        if consolidated {
+            assert_eq!(
+                (
+                    m.held_out_tolerance,
+                    m.held_out_start_rows,
+                    m.held_out_threshold
+                ),
+                (0.0, 0, 0.5),
+                "{name}"
+            );
+        }
         let random = name.ends_with("random30");
         assert_eq!(
             c.schedule.kind == super::ScheduleKind::Random,

@@ -29,8 +29,15 @@ pub struct MemoryConfig {
     /// How the block that drives is chosen and the episode's block decided (see
     /// [`ChangeDetection`]); `window`, the method, by default.
     pub change_detection: ChangeDetection,
-    /// A candidate merges into a block when both chi^2 p-values exceed this.
+    /// A candidate merges into a block when both chi^2 p-values exceed this (the chi^2 tests;
+    /// also CUSUM's alpha, see [`ChangeDetection::Cusum`]); in (0, 1), default 0.05.
     pub p_value_threshold: f64,
+    /// The held-out test's threshold on each fold's p-value `Phi(z)` (and consolidation's on
+    /// the pooled one), in (0, 1); default 0.05. At 0.5 a block passes a fold when it
+    /// predicts the held-out half at least as well on average as the model of the episode's
+    /// other half does (z >= 0 with no tolerance: a cross-validated choice between the two,
+    /// no significance level); at 0.05 only a significant shortfall rejects.
+    pub held_out_threshold: f64,
     /// Which test decides a merge (see [`MergeTest`]).
     pub merge_test: MergeTest,
     /// Degrees of freedom nu (> 0) of the per-row predictive the held-out test compares: unset
@@ -89,9 +96,11 @@ pub struct MemoryConfig {
     /// every decision of the merge test, each block's episodes (at most `refit_episodes` of
     /// them) are tested again, as one candidate, against the other blocks (the held-out test's
     /// folds, the episodes' own half-models those of their first test: no training, see
-    /// [`super::absorb_test`]); a block whose best-ranked other block is larger and passes on
-    /// both halves pooled joins it, until no block does. A block that a young memory's test
-    /// could not yet place with its own dynamics so joins them once the memory knows better.
+    /// [`super::absorb_test`]); a block that passes a larger block on both halves pooled joins
+    /// the largest it passes, until no block does. A block that a young memory's test could
+    /// not yet place with its own dynamics so joins them once the memory knows better. A
+    /// candidate that passes several blocks joins the one with the most episodes (a pass
+    /// against a larger block is the more powerful test), then the one that explains it best.
     /// Needs `merge_test = "held_out"`.
     pub consolidate: bool,
     /// Architecture and training of candidates and of merged blocks' retraining.
@@ -121,6 +130,7 @@ impl Default for MemoryConfig {
             window_likelihood: WindowLikelihood::Joint,
             change_detection: ChangeDetection::Window,
             p_value_threshold: 0.05,
+            held_out_threshold: 0.05,
             merge_test: MergeTest::default(),
             held_out_dof: None,
             held_out_tolerance: 125.0,
@@ -135,6 +145,15 @@ impl Default for MemoryConfig {
 }
 
 impl MemoryConfig {
+    /// The p-value threshold of the configured merge test: `held_out_threshold` for the
+    /// held-out test, `p_value_threshold` for the chi^2 tests.
+    pub fn threshold(&self) -> f64 {
+        match self.merge_test {
+            MergeTest::HeldOut => self.held_out_threshold,
+            _ => self.p_value_threshold,
+        }
+    }
+
     /// Checks ranges.
     pub fn validate(&self) -> Result<()> {
         if self.window == 0 {
@@ -170,12 +189,13 @@ impl MemoryConfig {
                 "must be at least 1 (episodes a merged block's network is retrained on)",
             ));
         }
-        let t = self.p_value_threshold;
-        if !(t > 0.0 && t < 1.0) {
-            return Err(Error::config(
-                "memory.p_value_threshold",
-                format!("must be in (0, 1), got {t}"),
-            ));
+        for (field, t) in [
+            ("memory.p_value_threshold", self.p_value_threshold),
+            ("memory.held_out_threshold", self.held_out_threshold),
+        ] {
+            if !(t > 0.0 && t < 1.0) {
+                return Err(Error::config(field, format!("must be in (0, 1), got {t}")));
+            }
         }
         self.validate_ensemble()?;
         if self.shared_features && self.ensemble > 1 {
@@ -745,10 +765,7 @@ impl Memory {
                 )?,
             });
         }
-        let (threshold, tolerance) = (
-            self.config.p_value_threshold,
-            self.config.held_out_tolerance,
-        );
+        let (threshold, tolerance) = (self.config.threshold(), self.config.held_out_tolerance);
         let test = self.config.merge_test;
         let replace = matches!(target, Target::Replace(_));
         let by_test = matches!(target, Target::ByTest);
@@ -769,15 +786,26 @@ impl Memory {
                     .iter()
                     .filter(|t| t.passes(threshold, tolerance))
                     .collect();
+                // With consolidation the block with the most episodes comes first: a pass
+                // against a larger block is the more powerful test.
+                let size = |t: &ChiSquareTest| {
+                    let episodes = self.block(t.block).map_or(0, |b| b.history.len());
+                    if self.config.consolidate { episodes } else { 0 }
+                };
                 passing
                     .iter()
                     .copied()
-                    .max_by(|a, b| a.compare(b, test))
+                    .max_by(|a, b| size(a).cmp(&size(b)).then(a.compare(b, test)))
                     .map(|t| {
                         let why = t.verdict(threshold, tolerance).unwrap_or_default();
                         let chosen = if passing.len() > 1 {
+                            let largest = if self.config.consolidate {
+                                format!("as the largest ({} episodes), then ", size(t))
+                            } else {
+                                String::new()
+                            };
                             format!(
-                                "; chosen among {} passing blocks {}",
+                                "; chosen among {} passing blocks {largest}{}",
                                 passing.len(),
                                 t.ranking(test)
                             )
@@ -932,10 +960,11 @@ impl Memory {
     }
 
     /// Tests every block's episodes again (at most `refit_episodes` of them, [`refit_subset`]),
-    /// as one candidate, against every other block ([`absorb_test`]). A block whose
-    /// best-ranked other block holds more episodes (as many: is older) and passes on both
-    /// halves pooled (the p-value over all the rows above the threshold) is absorbed into it,
-    /// which is retrained; of several, the one with the largest effect. `None` when none is.
+    /// as one candidate, against every block with more episodes (as many: older;
+    /// [`absorb_test`]). A block that passes one on both halves pooled (the p-value over all
+    /// the rows above the threshold) is absorbed into the largest it passes (then the one
+    /// that explains it best), which is retrained; of several such blocks, the one with the
+    /// largest effect goes first. `None` when none passes.
     ///
     /// Only the smaller block is tested against the larger: a block of one episode predicts
     /// anything vaguely, as vaguely as an episode's half-models, so the test of a larger
@@ -945,7 +974,7 @@ impl Memory {
             return Ok(None);
         }
         let settings = self.held_out_settings();
-        let threshold = self.config.p_value_threshold;
+        let threshold = self.config.held_out_threshold;
         let test = self.config.merge_test;
         let mut best: Option<(usize, usize, ChiSquareTest, f64)> = None;
         for (bi, b) in self.blocks.iter().enumerate() {
@@ -965,24 +994,25 @@ impl Memory {
                 .flat_map(|&e| b.reference[ranges[e].clone()].iter().copied())
                 .collect();
             let lengths: Vec<usize> = kept.iter().map(|&e| lengths[e]).collect();
+            // The largest of the larger blocks that pass, then the best explaining.
+            let size = |b: &Block| (b.history.len(), std::cmp::Reverse(b.id));
             let mut top: Option<(usize, ChiSquareTest, f64)> = None;
-            for (ai, a) in self.blocks.iter().enumerate().filter(|(ai, _)| *ai != bi) {
+            for (ai, a) in self.blocks.iter().enumerate() {
+                if size(a) <= size(b) {
+                    continue;
+                }
                 let (t, pooled) =
                     absorb_test(a.id, &a.predictive(), &data, &reference, &lengths, settings)?;
-                if top
-                    .as_ref()
-                    .is_none_or(|(_, u, _)| t.compare(u, test).is_gt())
-                {
+                let better = |(aj, u, _): &(usize, ChiSquareTest, f64)| {
+                    let (mine, theirs) = (size(a).0, self.blocks[*aj].history.len());
+                    mine.cmp(&theirs).then(t.compare(u, test)).is_gt()
+                };
+                if t.fault.is_none() && pooled > threshold && top.as_ref().is_none_or(better) {
                     top = Some((ai, t, pooled));
                 }
             }
             let Some((ai, t, pooled)) = top else { continue };
-            let size = |b: &Block| (b.history.len(), std::cmp::Reverse(b.id));
-            if size(&self.blocks[ai]) > size(b)
-                && t.fault.is_none()
-                && pooled > threshold
-                && best.as_ref().is_none_or(|(_, _, u, _)| t.effect > u.effect)
-            {
+            if best.as_ref().is_none_or(|(_, _, u, _)| t.effect > u.effect) {
                 best = Some((bi, ai, t, pooled));
             }
         }

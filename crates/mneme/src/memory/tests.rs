@@ -942,14 +942,14 @@ fn an_untestable_block_fails_with_its_fault_and_ranks_last() -> Result<()> {
         "{fault}"
     );
     let why = bad
-        .verdict(cfg.p_value_threshold, cfg.held_out_tolerance)
+        .verdict(cfg.threshold(), cfg.held_out_tolerance)
         .expect_err("an untestable block fails");
     assert!(
         why.starts_with(&format!("it could not be tested: {fault}")),
         "{why}"
     );
     let ok = held_out_test(&folds, 0, &Predictive::Bayesian(&good))?;
-    assert!(ok.fault.is_none() && ok.passes(cfg.p_value_threshold, cfg.held_out_tolerance));
+    assert!(ok.fault.is_none() && ok.passes(cfg.threshold(), cfg.held_out_tolerance));
     assert_eq!(
         bad.compare(&ok, MergeTest::HeldOut),
         std::cmp::Ordering::Less
@@ -1238,6 +1238,29 @@ fn consolidation_absorbs_a_block_of_the_same_dynamics_and_keeps_the_flipped_apar
     assert!(
         e.contains("memory.consolidate") && e.contains("held_out"),
         "{e}"
+    );
+    Ok(())
+}
+
+#[test]
+fn with_consolidation_a_candidate_joins_the_largest_block_it_passes() -> Result<()> {
+    let mut memory = Memory::new(consolidating_config())?;
+    memory.insert(flip_data(1.0, 100, 1), 0, 1)?;
+    memory.end_episode_chosen(flip_data(1.0, 100, 2), 1, 2, Some(0), "merged")?;
+    memory.end_episode_chosen(flip_data(1.0, 100, 3), 2, 3, None, "kept apart")?;
+    let d = memory.end_episode(flip_data(1.0, 100, 4), 3, 4)?;
+    let passing: Vec<usize> = d
+        .tests
+        .iter()
+        .filter(|t| t.passes(0.05, 0.0))
+        .map(|t| t.block)
+        .collect();
+    assert_eq!(passing, [0, 1], "{}", d.reason);
+    assert_eq!((d.action, d.block), (DecisionKind::Merged, 0));
+    assert!(
+        d.reason.contains("as the largest (2 episodes)"),
+        "{}",
+        d.reason
     );
     Ok(())
 }
