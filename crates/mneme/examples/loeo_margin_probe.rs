@@ -107,16 +107,8 @@ fn blocks(
 
 fn main() -> Result<()> {
     let (k, runs) = probe_args("loeo_margin_probe")?;
-    let others = match std::env::var("OTHERS") {
-        Ok(v) => v.parse().context("OTHERS must be a count of episodes")?,
-        Err(_) => k,
-    };
+    let others = common::others(k)?;
     for (dir, run) in &runs {
-        let enough: Vec<String> = run
-            .envs()
-            .into_iter()
-            .filter(|e| run.of_env(e).len() > k.max(others))
-            .collect();
         let line = |case: &str, a: &str, names: &[String], candidates: Vec<&common::Episode>| {
             let memory = blocks(run, names, a, k, others)?;
             for (e, _, c) in candidates {
@@ -130,17 +122,8 @@ fn main() -> Result<()> {
             }
             anyhow::Ok(())
         };
-        for a in &enough {
-            let rest: Vec<String> = enough.iter().filter(|e| *e != a).cloned().collect();
-            let mut order = vec![a.clone()];
-            order.extend(rest.iter().cloned());
-            line(
-                "known",
-                a,
-                &order,
-                run.of_env(a).into_iter().skip(k).take(3).collect(),
-            )?;
-            line("new", a, &rest, run.of_env(a).into_iter().take(2).collect())?;
+        for (case, a, names, candidates) in run.merge_cases(k, others) {
+            line(case, &a, &names, candidates)?;
         }
     }
     Ok(())

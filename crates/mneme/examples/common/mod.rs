@@ -17,6 +17,10 @@ use mneme::model::{Dataset, WorldModel};
 /// One episode of a run's memory: its index, the block holding it and its transitions.
 pub type Episode = (usize, usize, Dataset);
 
+/// A case of [`RunEpisodes::merge_cases`]: its name, the environment A, the memory's
+/// environments and the candidate episodes.
+pub type MergeCase<'a> = (&'static str, String, Vec<String>, Vec<&'a Episode>);
+
 /// A run folder's config and memory episodes, with each episode's true environment.
 pub struct RunEpisodes {
     /// The run's resolved config (`config.toml`).
@@ -78,6 +82,33 @@ impl RunEpisodes {
         let mut out: Vec<&Episode> = self.of_env(env).into_iter().skip(k).take(later).collect();
         for other in self.envs().iter().filter(|o| *o != env) {
             out.extend(self.of_env(other).into_iter().take(others));
+        }
+        out
+    }
+
+    /// The two cases of the merge probes for each environment A with more than `k.max(others)`
+    /// episodes: `known` (A's 3 episodes after its first `k`, against a memory of every such
+    /// environment, A's first) and `new` (A's first 2, against a memory of the others): per
+    /// case its name, A, the memory's environments and the candidates.
+    pub fn merge_cases(&self, k: usize, others: usize) -> Vec<MergeCase<'_>> {
+        let enough: Vec<String> = self
+            .envs()
+            .into_iter()
+            .filter(|e| self.of_env(e).len() > k.max(others))
+            .collect();
+        let mut out = Vec::new();
+        for a in &enough {
+            let rest: Vec<String> = enough.iter().filter(|e| *e != a).cloned().collect();
+            let mut known = vec![a.clone()];
+            known.extend(rest.iter().cloned());
+            let mine = self.of_env(a);
+            out.push((
+                "known",
+                a.clone(),
+                known,
+                mine.iter().skip(k).take(3).copied().collect(),
+            ));
+            out.push(("new", a.clone(), rest, mine.into_iter().take(2).collect()));
         }
         out
     }
@@ -236,6 +267,15 @@ pub fn predictive_row(pred: &mneme::model::WorldPredictions, i: usize) -> (Vec<f
 pub fn quantile(v: &mut [f64], q: f64) -> f64 {
     v.sort_by(f64::total_cmp);
     v[((v.len() as f64 * q) as usize).min(v.len() - 1)]
+}
+
+/// The episodes of the other environments' blocks in the merge probes: `OTHERS` from the
+/// environment, else `k`.
+pub fn others(k: usize) -> Result<usize> {
+    match std::env::var("OTHERS") {
+        Ok(v) => v.parse().context("OTHERS must be a count of episodes"),
+        Err(_) => Ok(k),
+    }
 }
 
 /// A probe's arguments `K RUN_DIR...`: the block size and the run folders, each loaded.

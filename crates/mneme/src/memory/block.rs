@@ -824,43 +824,16 @@ impl Memory {
                     .position(|b| b.id == target)
                     .ok_or(Error::NoBlock { id: target })?;
                 // The latest-model baseline starts the block afresh from this episode.
-                let kept = (!replace).then(|| &self.blocks[index]);
-                let mut parts: Vec<&Dataset> = kept.map(|b| &b.data).into_iter().collect();
-                parts.push(&data);
-                let merged = Dataset::concat(&parts)?
-                    .ok_or_else(|| Error::config("memory", "nothing to merge"))?;
-                let mut history = kept.map_or_else(Vec::new, |b| b.history.clone());
-                history.push(BlockEvent {
-                    kind: if history.is_empty() {
+                let event = BlockEvent {
+                    kind: if replace {
                         EventKind::Created
                     } else {
                         EventKind::Merged
                     },
                     episode,
                     transitions: data.rows(),
-                });
-                let episodes: Vec<usize> = history.iter().map(|e| e.transitions).collect();
-                // With shared features every block's model comes from the shared network.
-                let trained = if self.config.shared_features {
-                    None
-                } else {
-                    Some(self.train_merged(&merged, &episodes, seed)?)
                 };
-                let block = &mut self.blocks[index];
-                block.history = history;
-                block.data = merged;
-                if replace {
-                    block.reference = reference;
-                } else {
-                    block.reference.extend_from_slice(&reference);
-                }
-                if let Some(trained) = trained {
-                    block.model = trained.model;
-                    block.members = trained.members;
-                    block.train_loss = trained.loss;
-                }
-                self.share_features(seed)?;
-                self.prepare_window(target);
+                self.join(index, !replace, &data, vec![event], &reference, seed)?;
                 self.last_used = Some(target);
                 Decision {
                     action: DecisionKind::Merged,
@@ -908,6 +881,52 @@ impl Memory {
             decision.absorbed = self.consolidate(seed)?;
         }
         Ok(decision)
+    }
+
+    /// Adds the episodes `events` (their rows `data`, in order, with their `reference`) to
+    /// block `index` (`keep` false: in place of its own, the latest-model baseline), retrains
+    /// it (as a merged block; with shared features every block, from the shared network) and
+    /// readies its window.
+    fn join(
+        &mut self,
+        index: usize,
+        keep: bool,
+        data: &Dataset,
+        events: Vec<BlockEvent>,
+        reference: &[f64],
+        seed: u64,
+    ) -> Result<()> {
+        let block = &self.blocks[index];
+        let mut parts: Vec<&Dataset> = if keep { vec![&block.data] } else { Vec::new() };
+        parts.push(data);
+        let merged =
+            Dataset::concat(&parts)?.ok_or_else(|| Error::config("memory", "nothing to merge"))?;
+        let (mut history, mut references) = if keep {
+            (block.history.clone(), block.reference.clone())
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        history.extend(events);
+        references.extend_from_slice(reference);
+        let episodes: Vec<usize> = history.iter().map(|e| e.transitions).collect();
+        let trained = if self.config.shared_features {
+            None
+        } else {
+            Some(self.train_merged(&merged, &episodes, seed)?)
+        };
+        let block = &mut self.blocks[index];
+        block.history = history;
+        block.data = merged;
+        block.reference = references;
+        if let Some(trained) = trained {
+            block.model = trained.model;
+            block.members = trained.members;
+            block.train_loss = trained.loss;
+        }
+        let id = block.id;
+        self.share_features(seed)?;
+        self.prepare_window(id);
+        Ok(())
     }
 
     /// The held-out test's settings.
@@ -1030,35 +1049,21 @@ impl Memory {
         );
         let b = self.blocks.remove(bi);
         let ai = if ai > bi { ai - 1 } else { ai };
-        let merged = Dataset::concat(&[&self.blocks[ai].data, &b.data])?
-            .ok_or_else(|| Error::config("memory", "nothing to absorb"))?;
-        let mut history = self.blocks[ai].history.clone();
-        history.extend(b.history.iter().map(|e| BlockEvent {
-            kind: EventKind::Merged,
-            ..e.clone()
-        }));
-        let episodes: Vec<usize> = history.iter().map(|e| e.transitions).collect();
-        let trained = if self.config.shared_features {
-            None
-        } else {
-            Some(self.train_merged(&merged, &episodes, seed)?)
-        };
+        let events = b
+            .history
+            .iter()
+            .map(|e| BlockEvent {
+                kind: EventKind::Merged,
+                ..e.clone()
+            })
+            .collect();
         let a = &mut self.blocks[ai];
-        a.data = merged;
-        a.history = history;
-        a.reference.extend_from_slice(&b.reference);
         a.last_used_episode = a.last_used_episode.max(b.last_used_episode);
-        if let Some(trained) = trained {
-            a.model = trained.model;
-            a.members = trained.members;
-            a.train_loss = trained.loss;
-        }
         let into = a.id;
         if self.last_used == Some(b.id) {
             self.last_used = Some(into);
         }
-        self.share_features(seed)?;
-        self.prepare_window(into);
+        self.join(ai, true, &b.data, events, &b.reference, seed)?;
         Ok(Some(Absorption {
             block: b.id,
             into,
