@@ -325,7 +325,10 @@ impl Memory {
                 reference,
             });
         }
-        m.config.validate()?;
+        // A manifest whose settings are out of range names itself.
+        m.config
+            .validate()
+            .map_err(|e| corrupt(&dir.join(MANIFEST_FILE), e.to_string()))?;
         Ok(Memory::from_parts(m.config, blocks, m.last_used, m.next_id))
     }
 }
