@@ -788,9 +788,9 @@ impl Memory {
                     .collect();
                 // With consolidation the block with the most episodes comes first: a pass
                 // against a larger block is the more powerful test.
-                let size = |t: &ChiSquareTest| {
-                    let episodes = self.block(t.block).map_or(0, |b| b.history.len());
-                    if self.config.consolidate { episodes } else { 0 }
+                let size = |t: &ChiSquareTest| match self.block(t.block) {
+                    Some(b) if self.config.consolidate => b.history.len(),
+                    _ => 0,
                 };
                 passing
                     .iter()

@@ -356,9 +356,9 @@ pub fn held_out_test(
     let settings = folds.settings;
     let mut d: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
     for ((d, held), own) in d.iter_mut().zip(&folds.held).zip(&folds.own) {
-        let theirs = match block_densities(block, held, settings) {
+        let theirs = match block_densities(block, held, settings)? {
             Ok(v) => v,
-            Err(untestable) => return Ok(ChiSquareTest::untestable(block_id, untestable?)),
+            Err(fault) => return Ok(ChiSquareTest::untestable(block_id, fault)),
         };
         *d = theirs.iter().zip(own).map(|(a, b)| a - b).collect();
         if let Some(fault) = non_finite_row(&theirs, own) {
@@ -391,9 +391,9 @@ pub fn absorb_test(
     crate::error::check_len("reference log-densities", data.rows(), reference.len())?;
     let total: usize = episodes.iter().sum();
     crate::error::check_len("episode lengths (sum)", data.rows(), total)?;
-    let theirs = match block_densities(block, data, settings) {
+    let theirs = match block_densities(block, data, settings)? {
         Ok(v) => v,
-        Err(untestable) => return Ok((ChiSquareTest::untestable(block_id, untestable?), 0.0)),
+        Err(fault) => return Ok((ChiSquareTest::untestable(block_id, fault), 0.0)),
     };
     if let Some(fault) = non_finite_row(&theirs, reference) {
         return Ok((ChiSquareTest::untestable(block_id, fault), 0.0));
@@ -418,19 +418,19 @@ pub fn absorb_test(
     Ok((from_differences(block_id, &d, settings.tolerance, None)?, p))
 }
 
-/// `block`'s per-row log-densities of `held`; `Err(Ok(fault))` when they are not finite (the
-/// block is untestable there), `Err(Err(e))` on any other error.
+/// `block`'s per-row log-densities of `held`, or why they cannot be had (`Ok(Err(fault))`: a
+/// non-finite value, the block is untestable there).
 fn block_densities(
     block: &Predictive<'_>,
     held: &Dataset,
     settings: HeldOutSettings,
-) -> std::result::Result<Vec<f64>, Result<String>> {
+) -> Result<std::result::Result<Vec<f64>, String>> {
     match block.row_log_likelihoods(held.inputs(), held.targets(), settings.student_dof) {
-        Ok(v) => Ok(v),
-        Err(Error::NonFinite { what }) => Err(Ok(format!(
+        Ok(v) => Ok(Ok(v)),
+        Err(Error::NonFinite { what }) => Ok(Err(format!(
             "non-finite value in its {what} on the held-out half"
         ))),
-        Err(e) => Err(Err(e)),
+        Err(e) => Err(e),
     }
 }
 
