@@ -270,6 +270,14 @@ fn merge_test_configs_parse() -> Result<()> {
             "consolidated-random30",
             include_str!("../../../../configs/merge-tests/consolidated-random30.toml"),
         ),
+        (
+            "block-features",
+            include_str!("../../../../configs/merge-tests/block-features.toml"),
+        ),
+        (
+            "block-features-random30",
+            include_str!("../../../../configs/merge-tests/block-features-random30.toml"),
+        ),
     ];
     for (name, text) in files {
         let c = ExperimentConfig::from_toml(text, name)?;
@@ -280,8 +288,14 @@ fn merge_test_configs_parse() -> Result<()> {
             name.contains("calibrated"),
             "{name}"
         );
-        let consolidated = name.starts_with("consolidated");
+        let on_features = name.starts_with("block-features");
+        let consolidated = name.starts_with("consolidated") || on_features;
         let m = &c.memory;
+        assert_eq!(
+            m.held_out_reference == crate::memory::HeldOutReference::BlockFeatures,
+            on_features,
+            "{name}"
+        );
         assert_eq!(
             (m.consolidate, m.shared_features),
             (consolidated, consolidated),

@@ -5,8 +5,8 @@ use serde::{Deserialize, Serialize};
 
 use super::WindowLikelihood;
 use super::merge::{
-    ChiSquareTest, HeldOutFolds, HeldOutSettings, MergeTest, absorb_test, chi_square_test,
-    held_out_test,
+    ChiSquareTest, HeldOutFolds, HeldOutReference, HeldOutSettings, MergeTest, absorb_test,
+    chi_square_test, held_out_test, reference_on_features,
 };
 use crate::model::{CrossFit, Dataset, ModelConfig, Predictive, WorldModel, member_seed};
 use crate::{Error, Result};
@@ -40,6 +40,14 @@ pub struct MemoryConfig {
     pub held_out_threshold: f64,
     /// Which test decides a merge (see [`MergeTest`]).
     pub merge_test: MergeTest,
+    /// What the held-out test compares a block with (see [`HeldOutReference`]): the
+    /// episode's own half-models (`halves`, the default) or the block's own network with a
+    /// last layer fitted on the other half (`block_features`; needs `merge_test =
+    /// "held_out"` and `ensemble = 1`). With shared features a block of one episode of other
+    /// dynamics predicts an episode better than its half-models do (their networks learnt on
+    /// half an episode): `block_features` leaves the block only the advantage of its last
+    /// layer's rows (docs/EXPERIMENTS.md, "The reference on the block's features").
+    pub held_out_reference: HeldOutReference,
     /// Degrees of freedom nu (> 0) of the per-row predictive the held-out test compares: unset
     /// (the default) is the Gaussian, a nu the Student t (robust to rows where a model is far
     /// more confident than right). Not the default: docs/EXPERIMENTS.md, "Student-t rows".
@@ -96,7 +104,8 @@ pub struct MemoryConfig {
     /// every decision of the merge test, each block's episodes (at most `refit_episodes` of
     /// them) are tested again, as one candidate, against the other blocks (the held-out test's
     /// folds, the episodes' own half-models those of their first test: no training, see
-    /// [`super::absorb_test`]); a block that passes a larger block on both halves pooled joins
+    /// [`super::absorb_test`]; with `held_out_reference = "block_features"` a last layer on
+    /// the other block's network per half, [`super::reference_on_features`]); a block that passes a larger block on both halves pooled joins
     /// the largest it passes, until no block does. A block that a young memory's test could
     /// not yet place with its own dynamics so joins them once the memory knows better. A
     /// candidate that passes several blocks joins the one with the most episodes (a pass
@@ -132,6 +141,7 @@ impl Default for MemoryConfig {
             p_value_threshold: 0.05,
             held_out_threshold: 0.05,
             merge_test: MergeTest::default(),
+            held_out_reference: HeldOutReference::default(),
             held_out_dof: None,
             held_out_tolerance: 125.0,
             held_out_start_rows: 5,
@@ -218,6 +228,25 @@ impl MemoryConfig {
     /// `ensemble` is at least 1, and an ensemble (> 1) runs only with the settings it has a
     /// meaning for.
     fn validate_ensemble(&self) -> Result<()> {
+        if self.held_out_reference == HeldOutReference::BlockFeatures {
+            if self.merge_test != MergeTest::HeldOut {
+                return Err(Error::config(
+                    "memory.held_out_reference",
+                    format!(
+                        "\"block_features\" is the held-out test's reference and needs \
+                         merge_test = \"held_out\", got {:?}",
+                        self.merge_test.name()
+                    ),
+                ));
+            }
+            if self.ensemble > 1 {
+                return Err(Error::config(
+                    "memory.held_out_reference",
+                    "\"block_features\" fits a last layer on a block's network; an ensemble \
+                     memory (memory.ensemble > 1) has several networks per block",
+                ));
+            }
+        }
         if self.consolidate && self.merge_test != MergeTest::HeldOut {
             return Err(Error::config(
                 "memory.consolidate",
@@ -753,7 +782,13 @@ impl Memory {
         let mut tests = Vec::with_capacity(self.blocks.len());
         for b in &self.blocks {
             tests.push(match &folds {
-                Some(Ok(folds)) => held_out_test(folds, b.id, &b.predictive())?,
+                Some(Ok(folds)) => match self.config.held_out_reference {
+                    HeldOutReference::Halves => held_out_test(folds, b.id, &b.predictive())?,
+                    HeldOutReference::BlockFeatures => match folds.on_features(&b.model)? {
+                        Ok(folds) => held_out_test(&folds, b.id, &b.predictive())?,
+                        Err(fault) => ChiSquareTest::untestable(b.id, fault),
+                    },
+                },
                 Some(Err(fault)) => ChiSquareTest::untestable(b.id, fault.clone()),
                 None => chi_square_test(
                     &candidate.model,
@@ -773,6 +808,7 @@ impl Memory {
             Target::Chosen(_, reason) => Some(reason.clone()),
             _ => None,
         };
+        let mut reverse: Vec<(usize, f64)> = Vec::new();
         let best = match target {
             Target::Chosen(block, reason) => block.map(|id| (id, reason)),
             Target::Replace(block) => block.map(|id| {
@@ -782,10 +818,20 @@ impl Memory {
                 )
             }),
             Target::ByTest => {
-                let passing: Vec<&ChiSquareTest> = tests
-                    .iter()
-                    .filter(|t| t.passes(threshold, tolerance))
-                    .collect();
+                // With the block-features reference a block of one episode passes only if the
+                // candidate's model explains that episode too (the pooled p of it, per block).
+                let mut passing: Vec<&ChiSquareTest> = Vec::new();
+                for t in tests.iter().filter(|t| t.passes(threshold, tolerance)) {
+                    let block = self.block(t.block).ok_or(Error::NoBlock { id: t.block })?;
+                    if self.two_way(block, 1) {
+                        let p = self.explains(&candidate.model, block)?;
+                        reverse.push((t.block, p));
+                        if p <= threshold {
+                            continue;
+                        }
+                    }
+                    passing.push(t);
+                }
                 // With consolidation the block with the most episodes comes first: a pass
                 // against a larger block is the more powerful test.
                 let size = |t: &ChiSquareTest| match self.block(t.block) {
@@ -812,7 +858,19 @@ impl Memory {
                         } else {
                             String::new()
                         };
-                        (t.block, format!("block {} passes: {why}{chosen}", t.block))
+                        let back = reverse.iter().find(|(b, _)| *b == t.block).map_or(
+                            String::new(),
+                            |(_, p)| {
+                                format!(
+                                    "; its one episode is explained by the candidate's model too \
+                                     (p = {p:.3} over both halves)"
+                                )
+                            },
+                        );
+                        (
+                            t.block,
+                            format!("block {} passes: {why}{back}{chosen}", t.block),
+                        )
                     })
             }
         };
@@ -850,6 +908,18 @@ impl Memory {
                     "latest model: the first model".to_string()
                 } else if tests.is_empty() {
                     "the memory was empty".to_string()
+                } else if !reverse.is_empty() {
+                    let each: Vec<String> = reverse
+                        .iter()
+                        .map(|(b, p)| format!("block {b}'s under the candidate's model p = {p:.3}"))
+                        .collect();
+                    format!(
+                        "no block passes the {} test both ways: every block that passes holds one \
+                         episode, which the candidate's model does not explain (over both \
+                         halves, not above {threshold}: {})",
+                        test.name(),
+                        each.join(", ")
+                    )
                 } else {
                     let best = tests
                         .iter()
@@ -980,7 +1050,8 @@ impl Memory {
 
     /// Tests every block's episodes again (at most `refit_episodes` of them, [`refit_subset`]),
     /// as one candidate, against every block with more episodes (as many: older;
-    /// [`absorb_test`]). A block that passes one on both halves pooled (the p-value over all
+    /// [`absorb_test`], the reference the episodes' kept half-models' densities or, with
+    /// [`HeldOutReference::BlockFeatures`], [`reference_on_features`] on the other block). A block that passes one on both halves pooled (the p-value over all
     /// the rows above the threshold) is absorbed into the largest it passes (then the one
     /// that explains it best), which is retrained; of several such blocks, the one with the
     /// largest effect goes first. `None` when none passes.
@@ -995,53 +1066,70 @@ impl Memory {
         let settings = self.held_out_settings();
         let threshold = self.config.held_out_threshold;
         let test = self.config.merge_test;
-        let mut best: Option<(usize, usize, ChiSquareTest, f64)> = None;
+        let mut best: Option<(usize, usize, ChiSquareTest, Pass)> = None;
+        let on_features = self.config.held_out_reference == HeldOutReference::BlockFeatures;
         for (bi, b) in self.blocks.iter().enumerate() {
-            if b.reference.iter().any(|v| !v.is_finite()) {
+            if !on_features && b.reference.iter().any(|v| !v.is_finite()) {
                 continue;
             }
-            // At most `refit_episodes` of its episodes, as a merge retrains on: the cost of a
-            // retest stops growing with the block.
-            let lengths: Vec<usize> = b.history.iter().map(|e| e.transitions).collect();
-            let kept = refit_subset(lengths.len(), self.config.refit_episodes);
-            let ranges = episode_ranges(&lengths);
-            let parts = episode_rows(&b.data, &lengths, &kept)?;
-            let data = Dataset::concat(&parts.iter().collect::<Vec<_>>())?
-                .ok_or_else(|| Error::config("memory", "a block without transitions"))?;
-            let reference: Vec<f64> = kept
-                .iter()
-                .flat_map(|&e| b.reference[ranges[e].clone()].iter().copied())
-                .collect();
-            let lengths: Vec<usize> = kept.iter().map(|&e| lengths[e]).collect();
+            let (data, reference, lengths) = self.retested(b)?;
             // The largest of the larger blocks that pass, then the best explaining.
             let size = |b: &Block| (b.history.len(), std::cmp::Reverse(b.id));
-            let mut top: Option<(usize, ChiSquareTest, f64)> = None;
+            let mut top: Option<(usize, ChiSquareTest, Pass)> = None;
             for (ai, a) in self.blocks.iter().enumerate() {
                 if size(a) <= size(b) {
                     continue;
                 }
+                // With the block-features reference, on a's network: computed per pair.
+                let on_a;
+                let reference = if on_features {
+                    match reference_on_features(&a.model, &data, &lengths, settings.student_dof)? {
+                        Ok(r) => on_a = r,
+                        Err(_) => continue,
+                    }
+                    &on_a
+                } else {
+                    &reference
+                };
                 let (t, pooled) =
-                    absorb_test(a.id, &a.predictive(), &data, &reference, &lengths, settings)?;
-                let better = |(aj, u, _): &(usize, ChiSquareTest, f64)| {
+                    absorb_test(a.id, &a.predictive(), &data, reference, &lengths, settings)?;
+                let better = |(aj, u, _): &(usize, ChiSquareTest, Pass)| {
                     let (mine, theirs) = (size(a).0, self.blocks[*aj].history.len());
                     mine.cmp(&theirs).then(t.compare(u, test)).is_gt()
                 };
-                if t.fault.is_none() && pooled > threshold && top.as_ref().is_none_or(better) {
-                    top = Some((ai, t, pooled));
+                if t.fault.is_some() || pooled <= threshold || !top.as_ref().is_none_or(better) {
+                    continue;
                 }
+                // Between blocks of as many episodes, the evidence both ways.
+                let back = if self.two_way(a, b.history.len()) {
+                    let p = self.explains(&b.model, a)?;
+                    if p <= threshold {
+                        continue;
+                    }
+                    Some(p)
+                } else {
+                    None
+                };
+                top = Some((ai, t, Pass { pooled, back }));
             }
-            let Some((ai, t, pooled)) = top else { continue };
+            let Some((ai, t, pass)) = top else { continue };
             if best.as_ref().is_none_or(|(_, _, u, _)| t.effect > u.effect) {
-                best = Some((bi, ai, t, pooled));
+                best = Some((bi, ai, t, pass));
             }
         }
-        let Some((bi, ai, t, pooled)) = best else {
+        let Some((bi, ai, t, Pass { pooled, back })) = best else {
             return Ok(None);
         };
+        let back = back.map_or(String::new(), |p| {
+            format!(
+                "; and the other block's episodes are explained by its model (p = {p:.3} over \
+                 both halves)"
+            )
+        });
         let because = format!(
             "its {} episode(s), tested again against the memory as it is now, give p = {pooled:.3} \
              over both halves, above {threshold} (mean {:+.1} nats per transition; the halves' \
-             p-values {:.3} (forward) and {:.3} (backward))",
+             p-values {:.3} (forward) and {:.3} (backward)){back}",
             self.blocks[bi].history.len(),
             t.effect,
             t.p_forward,
@@ -1069,6 +1157,58 @@ impl Memory {
             into,
             reason: format!("block {} absorbed into block {into}: {because}", b.id),
         }))
+    }
+}
+
+/// A retest's pass: the pooled p-value, and the other way's where it was needed
+/// ([`Memory::two_way`]).
+struct Pass {
+    pooled: f64,
+    back: Option<f64>,
+}
+
+impl Memory {
+    /// Block `b`'s episodes as a retest tests them: at most `refit_episodes` of them, as a
+    /// merge retrains on (the cost of a retest stops growing with the block), their rows,
+    /// kept references and lengths.
+    fn retested(&self, b: &Block) -> Result<(Dataset, Vec<f64>, Vec<usize>)> {
+        let lengths: Vec<usize> = b.history.iter().map(|e| e.transitions).collect();
+        let kept = refit_subset(lengths.len(), self.config.refit_episodes);
+        let ranges = episode_ranges(&lengths);
+        let parts = episode_rows(&b.data, &lengths, &kept)?;
+        let data = Dataset::concat(&parts.iter().collect::<Vec<_>>())?
+            .ok_or_else(|| Error::config("memory", "a block without transitions"))?;
+        let reference: Vec<f64> = kept
+            .iter()
+            .flat_map(|&e| b.reference[ranges[e].clone()].iter().copied())
+            .collect();
+        let lengths: Vec<usize> = kept.iter().map(|&e| lengths[e]).collect();
+        Ok((data, reference, lengths))
+    }
+
+    /// Whether a pass against `block` by a candidate of `episodes` episodes needs the evidence
+    /// the other way too ([`Memory::explains`]): with [`HeldOutReference::BlockFeatures`], when
+    /// the block holds no more episodes than the candidate. A block that young predicts
+    /// another environment about as vaguely as the reference does, so a pass against it alone
+    /// is weak evidence (docs/EXPERIMENTS.md, "The reference on the block's features").
+    fn two_way(&self, block: &Block, episodes: usize) -> bool {
+        self.config.held_out_reference == HeldOutReference::BlockFeatures
+            && block.history.len() <= episodes
+    }
+
+    /// How well `model` explains block `block`'s episodes: the pooled p-value of their retest
+    /// ([`Memory::retested`], [`absorb_test`]) against `model`, with the block-features
+    /// reference on `model`'s network (0 when a density is not finite).
+    pub(super) fn explains(&self, model: &WorldModel, block: &Block) -> Result<f64> {
+        let settings = self.held_out_settings();
+        let (data, _, lengths) = self.retested(block)?;
+        let Ok(reference) = reference_on_features(model, &data, &lengths, settings.student_dof)?
+        else {
+            return Ok(0.0);
+        };
+        let pred = Predictive::Bayesian(model);
+        let (t, pooled) = absorb_test(block.id, &pred, &data, &reference, &lengths, settings)?;
+        Ok(if t.fault.is_none() { pooled } else { 0.0 })
     }
 }
 

@@ -239,6 +239,22 @@ fn supported_inputs(data: &Dataset, other: &WorldModel, other_data: &Dataset) ->
         .collect())
 }
 
+/// What [`MergeTest::HeldOut`] compares a block's predictive of an episode's held-out half
+/// with.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeldOutReference {
+    /// The episode's own half-models: each half's model (its own network and last layer)
+    /// predicts the other half (the default).
+    #[default]
+    Halves,
+    /// The block's own network with a Bayesian last layer fitted on the other half
+    /// ([`HeldOutFolds::on_features`], [`reference_on_features`]): the block and its reference
+    /// differ only in the rows their last layers were fitted on, so a block whose network was
+    /// trained on more data (shared features) gains nothing from that alone.
+    BlockFeatures,
+}
+
 /// Settings of [`MergeTest::HeldOut`] (see the fields of the same names in
 /// [`crate::memory::MemoryConfig`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -303,6 +319,75 @@ impl HeldOutFolds {
         let mut out = self.own[1].clone();
         out.extend_from_slice(&self.own[0]);
         out
+    }
+
+    /// The same folds with [`HeldOutReference::BlockFeatures`]: each held-out half's
+    /// densities under `features`' network with a last layer fitted on the other half (and
+    /// `features`' prior), in place of the half-models'. `Ok(Err(fault))` when they are not
+    /// finite.
+    pub fn on_features(&self, features: &WorldModel) -> Result<std::result::Result<Self, String>> {
+        let [second, first] = &self.held;
+        let dof = self.settings.student_dof;
+        Ok(
+            cross_densities(features, first, second, dof)?.map(|[of_first, of_second]| Self {
+                held: self.held.clone(),
+                own: [of_second, of_first],
+                settings: self.settings,
+            }),
+        )
+    }
+}
+
+/// Per row of the episodes in `data` (their lengths in rows, in order, in `episodes`), its
+/// log-density under `features`' network with a Bayesian last layer fitted on the other half
+/// of its episode ([`halves`]): [`HeldOutReference::BlockFeatures`]'s reference for
+/// [`absorb_test`]. `Ok(Err(fault))` when a density is not finite.
+pub fn reference_on_features(
+    features: &WorldModel,
+    data: &Dataset,
+    episodes: &[usize],
+    student_dof: Option<f64>,
+) -> Result<std::result::Result<Vec<f64>, String>> {
+    let total: usize = episodes.iter().sum();
+    crate::error::check_len("episode lengths (sum)", data.rows(), total)?;
+    let mut out = Vec::with_capacity(data.rows());
+    let mut start = 0;
+    for &n in episodes {
+        let [first, second] = halves(&data.slice_rows(start..start + n)?)?;
+        match cross_densities(features, &first, &second, student_dof)? {
+            Ok([a, b]) => {
+                out.extend(a);
+                out.extend(b);
+            }
+            Err(fault) => return Ok(Err(fault)),
+        }
+        start += n;
+    }
+    Ok(Ok(out))
+}
+
+/// `first`'s per-row log-densities under `features`' network with a last layer fitted on
+/// `second`, and `second`'s with one fitted on `first`; `Ok(Err(fault))` when not finite.
+fn cross_densities(
+    features: &WorldModel,
+    first: &Dataset,
+    second: &Dataset,
+    student_dof: Option<f64>,
+) -> Result<std::result::Result<[Vec<f64>; 2], String>> {
+    let densities = |given: &Dataset, held: &Dataset| -> Result<Vec<f64>> {
+        let model =
+            WorldModel::from_network(features.network().clone(), given, features.blr_config())?;
+        model.row_log_likelihoods(held.inputs(), held.targets(), student_dof)
+    };
+    let both =
+        || -> Result<[Vec<f64>; 2]> { Ok([densities(second, first)?, densities(first, second)?]) };
+    match both() {
+        Ok(v) => Ok(Ok(v)),
+        Err(Error::NonFinite { what }) => Ok(Err(format!(
+            "the block's network with a last layer on half the episode gives a non-finite \
+             value in its {what}"
+        ))),
+        Err(e) => Err(e),
     }
 }
 

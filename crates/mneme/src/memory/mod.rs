@@ -20,8 +20,8 @@ pub use block::{
 };
 pub use ensemble::EnsembleWindow;
 pub use merge::{
-    ChiSquareTest, HeldOutFolds, HeldOutSettings, MergeTest, absorb_test, chi_square_test, chi2_sf,
-    halves, held_out_test,
+    ChiSquareTest, HeldOutFolds, HeldOutReference, HeldOutSettings, MergeTest, absorb_test,
+    chi_square_test, chi2_sf, halves, held_out_test, reference_on_features,
 };
 pub use npy::{from_npy, to_npy};
 pub use persist::{

@@ -1264,3 +1264,128 @@ fn with_consolidation_a_candidate_joins_the_largest_block_it_passes() -> Result<
     );
     Ok(())
 }
+
+/// [`HeldOutReference::BlockFeatures`]: each held-out half is compared with the block's own
+/// network and a last layer fitted on the other half. The folds' densities are exactly that;
+/// a retest's reference ([`reference_on_features`]) is the same per episode, so a retest of
+/// one episode gives the test it had.
+#[test]
+fn the_block_features_reference_is_a_last_layer_on_the_other_half() -> Result<()> {
+    let cfg = small_config();
+    let fit = |d: &Dataset| -> Result<WorldModel> { Ok(WorldModel::fit(&cfg.model, d)?.0) };
+    let block = fit(&flip_data(1.0, 300, 3))?;
+    let episode = flip_data(1.0, 40, 4);
+    let [a, b] = halves(&episode)?;
+    let settings = HeldOutSettings {
+        student_dof: None,
+        tolerance: 0.0,
+        start_rows: 0,
+    };
+    let folds = HeldOutFolds::new([(b.clone(), fit(&a)?), (a.clone(), fit(&b)?)], settings)?;
+    let on = folds.on_features(&block)?.map_err(Error::non_finite)?;
+    let layer = |given: &Dataset| {
+        WorldModel::from_network(block.network().clone(), given, block.blr_config())
+    };
+    let ll = |m: &WorldModel, d: &Dataset| m.row_log_likelihoods(d.inputs(), d.targets(), None);
+    let (of_a, of_b) = (ll(&layer(&b)?, &a)?, ll(&layer(&a)?, &b)?);
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let d_forward: Vec<f64> = ll(&block, &b)?
+        .iter()
+        .zip(&of_b)
+        .map(|(x, y)| x - y)
+        .collect();
+    let d_backward: Vec<f64> = ll(&block, &a)?
+        .iter()
+        .zip(&of_a)
+        .map(|(x, y)| x - y)
+        .collect();
+    let test = held_out_test(&on, 0, &Predictive::Bayesian(&block))?;
+    let want = 0.5 * (mean(&d_forward) + mean(&d_backward));
+    assert!(
+        (test.effect - want).abs() < 1e-9 * want.abs().max(1.0),
+        "{test:?} {want}"
+    );
+    assert_ne!(
+        test,
+        held_out_test(&folds, 0, &Predictive::Bayesian(&block))?
+    );
+    // A retest's reference, episode by episode, in the rows' order.
+    let mut want = of_a.clone();
+    want.extend(&of_b);
+    let got = reference_on_features(&block, &episode, &[40], None)?.map_err(Error::non_finite)?;
+    assert_eq!(got, want);
+    let (again, _) = absorb_test(
+        0,
+        &Predictive::Bayesian(&block),
+        &episode,
+        &got,
+        &[40],
+        settings,
+    )?;
+    assert_eq!(again, test);
+    let two = Dataset::concat(&[&episode, &flip_data(1.0, 30, 5)])?.expect("rows");
+    let both = reference_on_features(&block, &two, &[40, 30], None)?.map_err(Error::non_finite)?;
+    assert_eq!(&both[..40], &want[..]);
+    let e = reference_on_features(&block, &two, &[40, 31], None)
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(e.contains("episode lengths"), "{e}");
+    Ok(())
+}
+
+/// The memory with [`HeldOutReference::BlockFeatures`] merges the same dynamics and inserts the
+/// flipped, at no margin; settings it cannot serve are refused with the setting's name.
+#[test]
+fn with_the_block_features_reference_the_memory_merges_the_same_and_inserts_the_flipped()
+-> Result<()> {
+    let config = MemoryConfig {
+        held_out_reference: HeldOutReference::BlockFeatures,
+        held_out_threshold: 0.5,
+        ..consolidating_config()
+    };
+    let mut memory = Memory::new(config.clone())?;
+    memory.insert(flip_data(1.0, 300, 3), 0, 3)?;
+    // A block of one episode: the candidate's model must explain it too, and the reason says so.
+    let same = memory.clone().end_episode(flip_data(1.0, 100, 4), 1, 4)?;
+    assert_eq!(
+        (same.action, same.block),
+        (DecisionKind::Merged, 0),
+        "{}",
+        same.reason
+    );
+    let back = "its one episode is explained by the candidate's model too";
+    assert!(same.reason.contains(back), "{}", same.reason);
+    let flipped = memory.end_episode(flip_data(-1.0, 100, 5), 1, 5)?;
+    assert_eq!(flipped.action, DecisionKind::Inserted, "{}", flipped.reason);
+    assert!(flipped.tests[0].effect < -5.0, "{:?}", flipped.tests[0]);
+    // The other way's evidence: a model of the same dynamics explains the block's episode
+    // (trained on more rows than the reference's half episode), the flipped one does not.
+    let block = memory.block(0).ok_or(Error::NoBlock { id: 0 })?.clone();
+    let fit = |sign: f64| -> Result<WorldModel> {
+        Ok(WorldModel::fit(&config.model, &flip_data(sign, 1000, 8))?.0)
+    };
+    let (same, flipped) = (
+        memory.explains(&fit(1.0)?, &block)?,
+        memory.explains(&fit(-1.0)?, &block)?,
+    );
+    assert!(same > 0.5 && flipped < 1e-6, "{same} {flipped}");
+    for bad in [
+        MemoryConfig {
+            merge_test: MergeTest::Literal,
+            consolidate: false,
+            ..config.clone()
+        },
+        MemoryConfig {
+            ensemble: 3,
+            ..config
+        },
+    ] {
+        let e = Memory::new(bad)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(e.contains("memory.held_out_reference"), "{e}");
+    }
+    Ok(())
+}
