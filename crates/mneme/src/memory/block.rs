@@ -105,8 +105,10 @@ pub struct MemoryConfig {
     /// them) are tested again, as one candidate, against the other blocks (the held-out test's
     /// folds, the episodes' own half-models those of their first test: no training, see
     /// [`super::absorb_test`]; with `held_out_reference = "block_features"` a last layer on
-    /// the other block's network per half, [`super::reference_on_features`]); a block that passes a larger block on both halves pooled joins
-    /// the largest it passes, until no block does. A block that a young memory's test could
+    /// the other block's network per half, [`super::reference_on_features`]); a block that
+    /// passes a larger block on both halves pooled joins the largest it passes, until no block
+    /// does (with `block_features`, a block of as many episodes only if each explains the
+    /// other). A block that a young memory's test could
     /// not yet place with its own dynamics so joins them once the memory knows better. A
     /// candidate that passes several blocks joins the one with the most episodes (a pass
     /// against a larger block is the more powerful test), then the one that explains it best.
@@ -1051,10 +1053,12 @@ impl Memory {
     /// Tests every block's episodes again (at most `refit_episodes` of them, [`refit_subset`]),
     /// as one candidate, against every block with more episodes (as many: older;
     /// [`absorb_test`], the reference the episodes' kept half-models' densities or, with
-    /// [`HeldOutReference::BlockFeatures`], [`reference_on_features`] on the other block). A block that passes one on both halves pooled (the p-value over all
-    /// the rows above the threshold) is absorbed into the largest it passes (then the one
-    /// that explains it best), which is retrained; of several such blocks, the one with the
-    /// largest effect goes first. `None` when none passes.
+    /// [`HeldOutReference::BlockFeatures`], [`reference_on_features`] on the other block). A
+    /// block that passes one on both halves pooled (the p-value over all the rows above the
+    /// threshold; against a block of as many episodes with `BlockFeatures`, also the other way,
+    /// [`Memory::two_way`]) is absorbed into the largest it passes (then the one that explains
+    /// it best), which is retrained; of several such blocks, the one with the largest effect
+    /// goes first. `None` when none passes.
     ///
     /// Only the smaller block is tested against the larger: a block of one episode predicts
     /// anything vaguely, as vaguely as an episode's half-models, so the test of a larger
