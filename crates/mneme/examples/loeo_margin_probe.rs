@@ -20,7 +20,7 @@
 mod common;
 
 use anyhow::{Context, Result};
-use common::{Halves, RunEpisodes, mean_ll, probe_args};
+use common::{Halves, RunEpisodes, mean_ll, probe_args, shared_blocks};
 use mneme::model::{Dataset, WorldModel};
 
 /// A block on shared features: its episodes, its model and its margin.
@@ -48,7 +48,6 @@ fn blocks(
     k: usize,
     others: usize,
 ) -> Result<Vec<Block>> {
-    let n = envs.len();
     let episodes: Vec<Vec<&Dataset>> = envs
         .iter()
         .map(|e| {
@@ -56,24 +55,15 @@ fn blocks(
             run.of_env(e).into_iter().take(take).map(|x| &x.2).collect()
         })
         .collect();
-    let mut coded = Vec::new();
-    for (j, eps) in episodes.iter().enumerate() {
-        for d in eps {
-            coded.push(d.with_one_hot(j, n)?);
-        }
-    }
-    let all = Dataset::concat(&coded.iter().collect::<Vec<_>>())?.context("no rows")?;
+    let rows: Vec<Dataset> = episodes
+        .iter()
+        .map(|eps| Dataset::concat(eps)?.context("empty block"))
+        .collect::<Result<_>>()?;
     let cfg = &run.config.memory.model;
-    let (net, _) = WorldModel::fit(cfg, &all)?;
-    let dim = net.input_dim() - n;
+    let models = shared_blocks(cfg, &rows)?;
     let mut out = Vec::new();
-    for (j, eps) in episodes.iter().enumerate() {
-        let code: Vec<(usize, f64)> = (0..n)
-            .map(|i| (dim + i, f64::from(u8::from(i == j))))
-            .collect();
-        let own = net.network().with_inputs_fixed(&code)?;
-        let rows = Dataset::concat(eps)?.context("empty block")?;
-        let model = WorldModel::from_network(own.clone(), &rows, &cfg.blr)?;
+    for ((j, eps), model) in episodes.iter().enumerate().zip(models) {
+        let own = model.network();
         let mut worst = f64::INFINITY;
         if eps.len() > 1 {
             for e in 0..eps.len() {

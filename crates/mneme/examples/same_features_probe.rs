@@ -20,8 +20,8 @@
 
 mod common;
 
-use anyhow::{Context, Result};
-use common::{Halves, RunEpisodes, mean_ll, probe_args};
+use anyhow::Result;
+use common::{Halves, RunEpisodes, mean_ll, probe_args, shared_blocks};
 use mneme::model::{Dataset, WorldModel};
 
 /// The blocks of `envs` (the first `k` episodes of `a`'s, the first `others` of every other's)
@@ -39,26 +39,7 @@ fn blocks(
         .map(|e| run.first_rows(e, if e == a { k } else { others }))
         .collect::<Result<_>>()?;
     rows.extend(extra.cloned());
-    let n = rows.len();
-    let coded: Vec<Dataset> = rows
-        .iter()
-        .enumerate()
-        .map(|(j, r)| r.with_one_hot(j, n))
-        .collect::<mneme::Result<_>>()?;
-    let all = Dataset::concat(&coded.iter().collect::<Vec<_>>())?.context("no rows")?;
-    let cfg = &run.config.memory.model;
-    let (net, _) = WorldModel::fit(cfg, &all)?;
-    let dim = net.input_dim() - n;
-    rows.iter()
-        .enumerate()
-        .map(|(j, r)| {
-            let code: Vec<(usize, f64)> = (0..n)
-                .map(|i| (dim + i, f64::from(u8::from(i == j))))
-                .collect();
-            let own = net.network().with_inputs_fixed(&code)?;
-            Ok(WorldModel::from_network(own, r, &cfg.blr)?)
-        })
-        .collect()
+    shared_blocks(&run.config.memory.model, &rows)
 }
 
 /// The smaller fold's statistic with the reference on `block`'s features, and with the

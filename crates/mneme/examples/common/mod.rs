@@ -173,6 +173,35 @@ impl RunEpisodes {
     }
 }
 
+/// One network trained on every block's rows, each row's input extended by its block's one-hot
+/// code (as `memory.shared_features` trains it), and per block that network with its code held
+/// fixed and a Bayesian last layer fitted on its rows.
+pub fn shared_blocks(
+    cfg: &mneme::model::ModelConfig,
+    blocks: &[Dataset],
+) -> Result<Vec<WorldModel>> {
+    let n = blocks.len();
+    let coded: Vec<Dataset> = blocks
+        .iter()
+        .enumerate()
+        .map(|(j, r)| r.with_one_hot(j, n))
+        .collect::<mneme::Result<_>>()?;
+    let all = Dataset::concat(&coded.iter().collect::<Vec<_>>())?.context("no rows")?;
+    let (net, _) = WorldModel::fit(cfg, &all)?;
+    let dim = net.input_dim() - n;
+    blocks
+        .iter()
+        .enumerate()
+        .map(|(j, r)| {
+            let code: Vec<(usize, f64)> = (0..n)
+                .map(|i| (dim + i, f64::from(u8::from(i == j))))
+                .collect();
+            let own = net.network().with_inputs_fixed(&code)?;
+            Ok(WorldModel::from_network(own, r, &cfg.blr)?)
+        })
+        .collect()
+}
+
 /// Mean per-row log-density of `d` under `m` (Gaussian rows).
 pub fn mean_ll(m: &WorldModel, d: &Dataset) -> Result<f64> {
     let v = m.row_log_likelihoods(d.inputs(), d.targets(), None)?;
