@@ -335,7 +335,8 @@ pub struct Block {
     pub last_used_episode: Option<usize>,
     /// Per row of `data`, its log-density under its episode's half-model that did not see it
     /// ([`HeldOutFolds::reference`]): what [`MemoryConfig::consolidate`] tests the block's
-    /// episodes with again. NaN where unknown (the episode was not tested that way).
+    /// episodes with again. NaN where unknown (the episode was not tested that way, or with
+    /// `held_out_reference = "block_features"`, whose retests fit their reference anew).
     pub reference: Vec<f64>,
 }
 
@@ -1012,13 +1013,22 @@ impl Memory {
 
     /// The held-out test's folds of episode `data` (`cross`: its cross-fit when training made
     /// one already, else one is trained with seed `seed`); `Err(fault)` when its half-models
-    /// cannot score the other half: nothing to test against.
+    /// cannot score the other half: nothing to test against. With
+    /// [`HeldOutReference::BlockFeatures`] the halves alone ([`HeldOutFolds::unreferenced`]: no
+    /// half-model is trained, and the episode's kept reference is NaN).
     fn held_out_folds(
         &self,
         data: &Dataset,
         seed: u64,
         cross: Option<CrossFit>,
     ) -> Result<std::result::Result<HeldOutFolds, String>> {
+        // With the block-features reference the half-models are not part of the test.
+        if self.config.held_out_reference == HeldOutReference::BlockFeatures {
+            return Ok(Ok(HeldOutFolds::unreferenced(
+                data,
+                self.held_out_settings(),
+            )?));
+        }
         // The candidate's cross-fit: the episode's halves, each with the model of the other
         // (calibrated like the candidate).
         let folds = match cross {
@@ -1162,16 +1172,7 @@ impl Memory {
             reason: format!("block {} absorbed into block {into}: {because}", b.id),
         }))
     }
-}
 
-/// A retest's pass: the pooled p-value, and the other way's where it was needed
-/// ([`Memory::two_way`]).
-struct Pass {
-    pooled: f64,
-    back: Option<f64>,
-}
-
-impl Memory {
     /// Block `b`'s episodes as a retest tests them: at most `refit_episodes` of them, as a
     /// merge retrains on (the cost of a retest stops growing with the block), their rows,
     /// kept references and lengths.
@@ -1214,6 +1215,13 @@ impl Memory {
         let (t, pooled) = absorb_test(block.id, &pred, &data, &reference, &lengths, settings)?;
         Ok(if t.fault.is_none() { pooled } else { 0.0 })
     }
+}
+
+/// A retest's pass: the pooled p-value, and the other way's where it was needed
+/// ([`Memory::two_way`]).
+struct Pass {
+    pooled: f64,
+    back: Option<f64>,
 }
 
 /// Per row of an episode of `rows` transitions, its reference log-density from the held-out

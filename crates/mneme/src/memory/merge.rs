@@ -282,22 +282,8 @@ impl HeldOutFolds {
     /// The folds `(held-out half, model trained on the other half)`: the second half then the
     /// first; densities as [`WorldModel::row_log_likelihoods`].
     pub fn new(folds: [(Dataset, WorldModel); 2], settings: HeldOutSettings) -> Result<Self> {
-        let tolerance = settings.tolerance;
-        if !(tolerance >= 0.0 && tolerance.is_finite()) {
-            return Err(Error::config(
-                "held-out test",
-                format!("the tolerance must be finite and >= 0, got {tolerance}"),
-            ));
-        }
         let [(forward, forward_model), (backward, backward_model)] = folds;
-        for half in [&forward, &backward] {
-            if half.rows() < 2 {
-                return Err(Error::config(
-                    "held-out test",
-                    "an episode needs at least 4 transitions",
-                ));
-            }
-        }
+        check_folds(&settings, [&forward, &backward])?;
         let dof = settings.student_dof;
         let own = [
             forward_model.row_log_likelihoods(forward.inputs(), forward.targets(), dof)?,
@@ -309,6 +295,40 @@ impl HeldOutFolds {
             settings,
         })
     }
+
+    /// The folds of episode `data` ([`halves`]) with no reference of their own: for
+    /// [`HeldOutReference::BlockFeatures`], whose reference [`HeldOutFolds::on_features`] fits
+    /// on each block's network, so no half-model is trained; [`HeldOutFolds::reference`] is
+    /// NaN.
+    pub fn unreferenced(data: &Dataset, settings: HeldOutSettings) -> Result<Self> {
+        let [first, second] = halves(data)?;
+        check_folds(&settings, [&second, &first])?;
+        let own = [vec![f64::NAN; second.rows()], vec![f64::NAN; first.rows()]];
+        Ok(Self {
+            held: [second, first],
+            own,
+            settings,
+        })
+    }
+}
+
+/// The held-out test's checks of its settings and halves: a finite tolerance >= 0, at least
+/// two rows a half.
+fn check_folds(settings: &HeldOutSettings, held: [&Dataset; 2]) -> Result<()> {
+    let tolerance = settings.tolerance;
+    if !(tolerance >= 0.0 && tolerance.is_finite()) {
+        return Err(Error::config(
+            "held-out test",
+            format!("the tolerance must be finite and >= 0, got {tolerance}"),
+        ));
+    }
+    if held.iter().any(|half| half.rows() < 2) {
+        return Err(Error::config(
+            "held-out test",
+            "an episode needs at least 4 transitions",
+        ));
+    }
+    Ok(())
 }
 
 impl HeldOutFolds {
@@ -350,20 +370,60 @@ pub fn reference_on_features(
 ) -> Result<std::result::Result<Vec<f64>, String>> {
     let total: usize = episodes.iter().sum();
     crate::error::check_len("episode lengths (sum)", data.rows(), total)?;
-    let mut out = Vec::with_capacity(data.rows());
+    let mut ranges = Vec::with_capacity(episodes.len());
     let mut start = 0;
     for &n in episodes {
-        let [first, second] = halves(&data.slice_rows(start..start + n)?)?;
-        match cross_densities(features, &first, &second, student_dof)? {
+        ranges.push(start..start + n);
+        start += n;
+    }
+    // Two Bayesian last layers per episode, each its own evidence search: the episodes on the
+    // cores at once (each fit is sequential and deterministic, so the densities do not depend
+    // on the threads).
+    let per_episode = |rows: &std::ops::Range<usize>| {
+        let [first, second] = halves(&data.slice_rows(rows.clone())?)?;
+        cross_densities(features, &first, &second, student_dof)
+    };
+    let mut out = Vec::with_capacity(data.rows());
+    for densities in parallel_map(&ranges, per_episode, "the block-features reference")? {
+        match densities? {
             Ok([a, b]) => {
                 out.extend(a);
                 out.extend(b);
             }
             Err(fault) => return Ok(Err(fault)),
         }
-        start += n;
     }
     Ok(Ok(out))
+}
+
+/// `f` of every item, in order, computed on up to as many scoped threads as the machine has
+/// cores (contiguous chunks of the items); `what` names the work if a thread panics.
+fn parallel_map<T: Sync, R: Send>(
+    items: &[T],
+    f: impl Fn(&T) -> R + Sync,
+    what: &str,
+) -> Result<Vec<R>> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if threads < 2 || items.len() < 2 {
+        return Ok(items.iter().map(&f).collect());
+    }
+    let chunk = items.len().div_ceil(threads);
+    let f = &f;
+    std::thread::scope(|scope| {
+        let mut chunks = items.chunks(chunk);
+        let first = chunks.next().unwrap_or_default();
+        let handles: Vec<_> = chunks
+            .map(|c| scope.spawn(move || c.iter().map(f).collect::<Vec<R>>()))
+            .collect();
+        let mut out: Vec<R> = first.iter().map(f).collect();
+        for h in handles {
+            out.extend(
+                h.join()
+                    .map_err(|_| Error::WorkerPanicked { what: what.into() })?,
+            );
+        }
+        Ok(out)
+    })
 }
 
 /// `first`'s per-row log-densities under `features`' network with a last layer fitted on

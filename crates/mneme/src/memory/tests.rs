@@ -1309,6 +1309,14 @@ fn the_block_features_reference_is_a_last_layer_on_the_other_half() -> Result<()
         test,
         held_out_test(&folds, 0, &Predictive::Bayesian(&block))?
     );
+    // The same folds without half-models: the same test on the block's features.
+    let bare = HeldOutFolds::unreferenced(&episode, settings)?;
+    assert!(bare.reference().iter().all(|v| v.is_nan()));
+    let on_bare = bare.on_features(&block)?.map_err(Error::non_finite)?;
+    assert_eq!(
+        held_out_test(&on_bare, 0, &Predictive::Bayesian(&block))?,
+        test
+    );
     // A retest's reference, episode by episode, in the rows' order.
     let mut want = of_a.clone();
     want.extend(&of_b);
@@ -1323,9 +1331,20 @@ fn the_block_features_reference_is_a_last_layer_on_the_other_half() -> Result<()
         settings,
     )?;
     assert_eq!(again, test);
-    let two = Dataset::concat(&[&episode, &flip_data(1.0, 30, 5)])?.expect("rows");
+    // Several episodes (computed on several threads): each episode's own reference, in order.
+    let (second, third) = (flip_data(1.0, 30, 5), flip_data(-1.0, 20, 6));
+    let two = Dataset::concat(&[&episode, &second])?.expect("rows");
     let both = reference_on_features(&block, &two, &[40, 30], None)?.map_err(Error::non_finite)?;
     assert_eq!(&both[..40], &want[..]);
+    let three = Dataset::concat(&[&episode, &second, &third])?.expect("rows");
+    let all =
+        reference_on_features(&block, &three, &[40, 30, 20], None)?.map_err(Error::non_finite)?;
+    let alone = |d: &Dataset| -> Result<Vec<f64>> {
+        reference_on_features(&block, d, &[d.rows()], None)?.map_err(Error::non_finite)
+    };
+    assert_eq!(all[..70], both[..]);
+    assert_eq!(all[70..], alone(&third)?[..]);
+    assert_eq!(both[40..], alone(&second)?[..]);
     let e = reference_on_features(&block, &two, &[40, 31], None)
         .err()
         .map(|e| e.to_string())
