@@ -43,4 +43,9 @@ pub struct CalibrationStudy {
     pub configured: Calibration,
     /// One entry per environment, in order of first appearance.
     pub envs: Vec<EnvCalibration>,
+    /// The environments left out because a numerical fault stopped their study (a model whose
+    /// predictive is not finite or not positive definite on some row), each with the fault;
+    /// absent from the JSON when there is none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<String>,
 }
