@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use super::WindowLikelihood;
 use super::merge::{
     ChiSquareTest, HeldOutFolds, HeldOutReference, HeldOutSettings, MergeTest, absorb_test,
-    chi_square_test, held_out_test, reference_on_features,
+    chi_square_test, episode_ranges, held_out_test, reference_on_features,
 };
 use crate::model::{CrossFit, Dataset, ModelConfig, Predictive, WorldModel, member_seed};
 use crate::{Error, Result};
@@ -827,7 +827,7 @@ impl Memory {
                 for t in tests.iter().filter(|t| t.passes(threshold, tolerance)) {
                     let block = self.block(t.block).ok_or(Error::NoBlock { id: t.block })?;
                     if self.two_way(block, 1) {
-                        let p = self.explains(&candidate.model, block)?;
+                        let p = self.explains(&candidate.model, &self.retested(block)?)?;
                         reverse.push((t.block, p));
                         if p <= threshold {
                             continue;
@@ -1082,11 +1082,22 @@ impl Memory {
         let test = self.config.merge_test;
         let mut best: Option<(usize, usize, ChiSquareTest, Pass)> = None;
         let on_features = self.config.held_out_reference == HeldOutReference::BlockFeatures;
-        for (bi, b) in self.blocks.iter().enumerate() {
+        // Every block's retested episodes, sliced once for all pairs.
+        let retests: Vec<Retest> = self
+            .blocks
+            .iter()
+            .map(|b| self.retested(b))
+            .collect::<Result<_>>()?;
+        for ((bi, b), retest) in self.blocks.iter().enumerate().zip(&retests) {
             if !on_features && b.reference.iter().any(|v| !v.is_finite()) {
                 continue;
             }
-            let (data, reference, lengths) = self.retested(b)?;
+            let Retest {
+                data,
+                reference,
+                lengths,
+                ..
+            } = retest;
             // The largest of the larger blocks that pass, then the best explaining.
             let size = |b: &Block| (b.history.len(), std::cmp::Reverse(b.id));
             let mut top: Option<(usize, ChiSquareTest, Pass)> = None;
@@ -1097,16 +1108,16 @@ impl Memory {
                 // With the block-features reference, on a's network: computed per pair.
                 let on_a;
                 let reference = if on_features {
-                    match reference_on_features(&a.model, &data, &lengths, settings.student_dof)? {
+                    match reference_on_features(&a.model, data, lengths, settings.student_dof)? {
                         Ok(r) => on_a = r,
                         Err(_) => continue,
                     }
                     &on_a
                 } else {
-                    &reference
+                    reference
                 };
                 let (t, pooled) =
-                    absorb_test(a.id, &a.predictive(), &data, reference, &lengths, settings)?;
+                    absorb_test(a.id, &a.predictive(), data, reference, lengths, settings)?;
                 let better = |(aj, u, _): &(usize, ChiSquareTest, Pass)| {
                     let (mine, theirs) = (size(a).0, self.blocks[*aj].history.len());
                     mine.cmp(&theirs).then(t.compare(u, test)).is_gt()
@@ -1116,7 +1127,7 @@ impl Memory {
                 }
                 // Between blocks of as many episodes, the evidence both ways.
                 let back = if self.two_way(a, b.history.len()) {
-                    let p = self.explains(&b.model, a)?;
+                    let p = self.explains(&b.model, &retests[ai])?;
                     if p <= threshold {
                         continue;
                     }
@@ -1174,9 +1185,8 @@ impl Memory {
     }
 
     /// Block `b`'s episodes as a retest tests them: at most `refit_episodes` of them, as a
-    /// merge retrains on (the cost of a retest stops growing with the block), their rows,
-    /// kept references and lengths.
-    fn retested(&self, b: &Block) -> Result<(Dataset, Vec<f64>, Vec<usize>)> {
+    /// merge retrains on (the cost of a retest stops growing with the block).
+    pub(super) fn retested(&self, b: &Block) -> Result<Retest> {
         let lengths: Vec<usize> = b.history.iter().map(|e| e.transitions).collect();
         let kept = refit_subset(lengths.len(), self.config.refit_episodes);
         let ranges = episode_ranges(&lengths);
@@ -1188,7 +1198,12 @@ impl Memory {
             .flat_map(|&e| b.reference[ranges[e].clone()].iter().copied())
             .collect();
         let lengths: Vec<usize> = kept.iter().map(|&e| lengths[e]).collect();
-        Ok((data, reference, lengths))
+        Ok(Retest {
+            id: b.id,
+            data,
+            reference,
+            lengths,
+        })
     }
 
     /// Whether a pass against `block` by a candidate of `episodes` episodes needs the evidence
@@ -1201,20 +1216,31 @@ impl Memory {
             && block.history.len() <= episodes
     }
 
-    /// How well `model` explains block `block`'s episodes: the pooled p-value of their retest
-    /// ([`Memory::retested`], [`absorb_test`]) against `model`, with the block-features
-    /// reference on `model`'s network (0 when a density is not finite).
-    pub(super) fn explains(&self, model: &WorldModel, block: &Block) -> Result<f64> {
+    /// How well `model` explains a block's episodes (`retest`, [`Memory::retested`]): the
+    /// pooled p-value of their retest ([`absorb_test`]) against `model`, with the
+    /// block-features reference on `model`'s network (0 when a density is not finite).
+    pub(super) fn explains(&self, model: &WorldModel, retest: &Retest) -> Result<f64> {
         let settings = self.held_out_settings();
-        let (data, _, lengths) = self.retested(block)?;
-        let Ok(reference) = reference_on_features(model, &data, &lengths, settings.student_dof)?
+        let Retest {
+            id, data, lengths, ..
+        } = retest;
+        let Ok(reference) = reference_on_features(model, data, lengths, settings.student_dof)?
         else {
             return Ok(0.0);
         };
         let pred = Predictive::Bayesian(model);
-        let (t, pooled) = absorb_test(block.id, &pred, &data, &reference, &lengths, settings)?;
+        let (t, pooled) = absorb_test(*id, &pred, data, &reference, lengths, settings)?;
         Ok(if t.fault.is_none() { pooled } else { 0.0 })
     }
+}
+
+/// A block's episodes as a retest tests them ([`Memory::retested`]): the block's id, their
+/// rows, their kept references ([`Block::reference`]) and their lengths in rows.
+pub(super) struct Retest {
+    id: usize,
+    data: Dataset,
+    reference: Vec<f64>,
+    lengths: Vec<usize>,
 }
 
 /// A retest's pass: the pooled p-value, and the other way's where it was needed
@@ -1251,18 +1277,6 @@ fn episode_rows(data: &Dataset, lengths: &[usize], kept: &[usize]) -> Result<Vec
     let ranges = episode_ranges(lengths);
     kept.iter()
         .map(|&e| data.slice_rows(ranges[e].clone()))
-        .collect()
-}
-
-/// The rows of each episode of a block's data, from the episodes' lengths in order.
-fn episode_ranges(lengths: &[usize]) -> Vec<std::ops::Range<usize>> {
-    let mut start = 0;
-    lengths
-        .iter()
-        .map(|&n| {
-            start += n;
-            start - n..start
-        })
         .collect()
 }
 

@@ -370,12 +370,7 @@ pub fn reference_on_features(
 ) -> Result<std::result::Result<Vec<f64>, String>> {
     let total: usize = episodes.iter().sum();
     crate::error::check_len("episode lengths (sum)", data.rows(), total)?;
-    let mut ranges = Vec::with_capacity(episodes.len());
-    let mut start = 0;
-    for &n in episodes {
-        ranges.push(start..start + n);
-        start += n;
-    }
+    let ranges = episode_ranges(episodes);
     // Two Bayesian last layers per episode, each its own evidence search: the episodes on the
     // cores at once (each fit is sequential and deterministic, so the densities do not depend
     // on the threads).
@@ -394,6 +389,18 @@ pub fn reference_on_features(
         }
     }
     Ok(Ok(out))
+}
+
+/// The rows of each episode of a block's data, from the episodes' lengths in order.
+pub(super) fn episode_ranges(lengths: &[usize]) -> Vec<std::ops::Range<usize>> {
+    let mut start = 0;
+    lengths
+        .iter()
+        .map(|&n| {
+            start += n;
+            start - n..start
+        })
+        .collect()
 }
 
 /// `f` of every item, in order, computed on up to as many scoped threads as the machine has

@@ -1384,9 +1384,10 @@ fn with_the_block_features_reference_the_memory_merges_the_same_and_inserts_the_
     let fit = |sign: f64| -> Result<WorldModel> {
         Ok(WorldModel::fit(&config.model, &flip_data(sign, 1000, 8))?.0)
     };
+    let retest = memory.retested(&block)?;
     let (same, flipped) = (
-        memory.explains(&fit(1.0)?, &block)?,
-        memory.explains(&fit(-1.0)?, &block)?,
+        memory.explains(&fit(1.0)?, &retest)?,
+        memory.explains(&fit(-1.0)?, &retest)?,
     );
     assert!(same > 0.5 && flipped < 1e-6, "{same} {flipped}");
     for bad in [
