@@ -72,6 +72,11 @@ fn a_run_killed_anywhere_resumes_to_the_same_summary() {
             let mut finished =
                 run_until(&args, duration.mul_f64(rng.random_range(0.05..1.0)), &log);
             while !finished {
+                // A kill that came after the run's last write (its folder renamed into place)
+                // leaves a finished run: nothing to resume.
+                if dir.join("summary.json").exists() && !partial(&dir).exists() {
+                    break;
+                }
                 kills += 1;
                 let resume = ["run", "--resume", dir_arg];
                 let after = if kills < 3 {
