@@ -434,7 +434,8 @@ fn parallel_map<T: Sync, R: Send>(
 }
 
 /// `first`'s per-row log-densities under `features`' network with a last layer fitted on
-/// `second`, and `second`'s with one fitted on `first`; `Ok(Err(fault))` when not finite.
+/// `second`, and `second`'s with one fitted on `first`; `Ok(Err(fault))` on a numerical fault
+/// (a non-finite value, a matrix that does not factor: [`Error::is_numerical`]).
 fn cross_densities(
     features: &WorldModel,
     first: &Dataset,
@@ -450,9 +451,8 @@ fn cross_densities(
         || -> Result<[Vec<f64>; 2]> { Ok([densities(second, first)?, densities(first, second)?]) };
     match both() {
         Ok(v) => Ok(Ok(v)),
-        Err(Error::NonFinite { what }) => Ok(Err(format!(
-            "the block's network with a last layer on half the episode gives a non-finite \
-             value in its {what}"
+        Err(e) if e.is_numerical() => Ok(Err(format!(
+            "the block's network with a last layer on half the episode fails: {e}"
         ))),
         Err(e) => Err(e),
     }
@@ -487,8 +487,8 @@ fn vuong(d: &[f64], tolerance: f64) -> Result<(f64, f64)> {
 /// held-out rows.
 ///
 /// With a tolerance delta > 0 the null hypothesis is that the block predicts the held-out half
-/// at most delta nats per transition worse than the model of the other half
-/// (`E[d] >= -delta`), so `z = sqrt(n) (mean(d) + delta) / sd(d)`: an equivalence margin.
+/// at most delta nats per transition worse than its reference on the other half
+/// ([`HeldOutReference`]; `E[d] >= -delta`), so `z = sqrt(n) (mean(d) + delta) / sd(d)`: an equivalence margin.
 /// Without one (delta = 0) any significant shortfall rejects, and the shortfall of a block of
 /// the *same* dynamics away from its data is significant: its models are more confident there
 /// than right (see [`crate::memory::MemoryConfig::held_out_tolerance`] for what was measured).
