@@ -866,9 +866,11 @@ fn decision_reasons_state_what_decided() -> Result<()> {
 }
 
 /// Rescaling the state's units (every input and target times 1000) changes no merge decision
-/// of a fixed scenario, for the default held-out test and the seed's chi-square test: the
-/// models are fitted on z-scored data, and both tests compare log-densities or Mahalanobis
-/// distances, which a change of units shifts alike or leaves alone.
+/// of a fixed scenario, for the default held-out test, the block-features test (shared
+/// features, decisions revisited, no constant in the system's units) and the seed's
+/// chi-square test: the models are fitted on z-scored data, and the tests compare
+/// log-densities of the same rows (their ratios do not change with the units) or Mahalanobis
+/// distances, which a change of units leaves alone.
 #[test]
 fn merge_decisions_do_not_depend_on_the_units() -> Result<()> {
     let scaled = |d: Dataset, c: f64| -> Result<Dataset> {
@@ -876,30 +878,48 @@ fn merge_decisions_do_not_depend_on_the_units() -> Result<()> {
         let y = d.targets().iter().map(|v| v * c).collect();
         Dataset::new(x, y, d.input_dim(), d.output_dim())
     };
-    for test in [MergeTest::HeldOut, MergeTest::Literal] {
-        let run = |c: f64| -> Result<Vec<(DecisionKind, usize)>> {
-            let mut memory = Memory::new(MemoryConfig {
-                merge_test: test,
-                ..small_config()
-            })?;
+    let literal = MemoryConfig {
+        merge_test: MergeTest::Literal,
+        ..small_config()
+    };
+    for (name, config) in [
+        ("default", small_config()),
+        ("block features", block_features_config()),
+        ("literal", literal),
+    ] {
+        // Each decision, the blocks consolidation absorbed after it, and the final blocks'
+        // episodes.
+        type Decisions = Vec<(DecisionKind, usize, Vec<(usize, usize)>)>;
+        let run = |c: f64| -> Result<(Decisions, Vec<Vec<usize>>)> {
+            let mut memory = Memory::new(config.clone())?;
             memory.insert(scaled(flip_data(1.0, 150, 41), c)?, 0, 41)?;
             let mut out = Vec::new();
             for (k, sign) in [1.0, -1.0, -1.0, 1.0].into_iter().enumerate() {
                 let seed = 42 + k as u64;
                 let episode = scaled(flip_data(sign, 100, seed), c)?;
                 let d = memory.end_episode(episode, k + 1, seed)?;
-                out.push((d.action, d.block));
+                let absorbed = d.absorbed.iter().map(|a| (a.block, a.into)).collect();
+                out.push((d.action, d.block, absorbed));
             }
-            Ok(out)
+            let mut blocks: Vec<Vec<usize>> = (memory.blocks().iter())
+                .map(|b| {
+                    let mut e: Vec<usize> = b.history.iter().map(|h| h.episode).collect();
+                    e.sort_unstable();
+                    e
+                })
+                .collect();
+            blocks.sort();
+            Ok((out, blocks))
         };
         let (plain, thousand) = (run(1.0)?, run(1000.0)?);
-        assert_eq!(plain, thousand, "{test:?}");
-        // The scenario exercises both outcomes: same dynamics merge, the flip is inserted.
-        use DecisionKind::{Inserted, Merged};
+        assert_eq!(plain, thousand, "{name}");
+        // The scenario exercises both outcomes: episodes of the same dynamics end in one
+        // block, the flipped ones in another.
         assert_eq!(
-            plain,
-            [(Merged, 0), (Inserted, 1), (Merged, 1), (Merged, 0)],
-            "{test:?}"
+            plain.1,
+            [vec![0, 1, 4], vec![2, 3]],
+            "{name}: {:?}",
+            plain.0
         );
     }
     Ok(())
@@ -1353,15 +1373,26 @@ fn the_block_features_reference_is_a_last_layer_on_the_other_half() -> Result<()
     Ok(())
 }
 
+/// [`consolidating_config`] with the held-out test that has no constant in the system's units
+/// (`configs/merge-tests/block-features.toml`): the block's network with a last layer on the
+/// other half as the reference, p = 0.5, on shared features.
+fn block_features_config() -> MemoryConfig {
+    MemoryConfig {
+        held_out_reference: HeldOutReference::BlockFeatures,
+        held_out_threshold: 0.5,
+        shared_features: true,
+        ..consolidating_config()
+    }
+}
+
 /// The memory with [`HeldOutReference::BlockFeatures`] merges the same dynamics and inserts the
 /// flipped, at no margin; settings it cannot serve are refused with the setting's name.
 #[test]
 fn with_the_block_features_reference_the_memory_merges_the_same_and_inserts_the_flipped()
 -> Result<()> {
     let config = MemoryConfig {
-        held_out_reference: HeldOutReference::BlockFeatures,
-        held_out_threshold: 0.5,
-        ..consolidating_config()
+        shared_features: false,
+        ..block_features_config()
     };
     let mut memory = Memory::new(config.clone())?;
     memory.insert(flip_data(1.0, 300, 3), 0, 3)?;

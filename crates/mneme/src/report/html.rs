@@ -276,8 +276,10 @@ fn decisions(h: &mut String, run: &RunData) {
         "<p class=\"caption\">After every episode a candidate model is trained on its data and \
          tested against every block with the run's <code>memory.merge_test</code> (see \
          config.toml): for <code>held_out</code> the statistics are Vuong's z of the two folds \
-         (the block against a model of the other half of the episode, on held-out rows: dof; \
-         shifted by <code>memory.held_out_tolerance</code> nats per transition), \
+         (the block against its reference on the episode's held-out half: by default a model \
+         of the other half, with <code>memory.held_out_reference = \"block_features\"</code> \
+         the block's network with a last layer fitted on the other half; dof: the held-out \
+         rows; shifted by <code>memory.held_out_tolerance</code> nats per transition), \
          for the chi² tests T = r<sup>T</sup>C<sup>-1</sup>r of both directions; both p-values \
          must exceed the threshold to merge. p-values are against the chosen block. The effect \
          ranks passing blocks: for <code>held_out</code> the mean log-density difference per \
