@@ -1,13 +1,15 @@
 //! A second system for the agent, written here: a damped pendulum under gravity whose motor
 //! polarity flips between regimes (as the arm's actuators do), asked to hold a target angle.
 //!
-//! `cargo run --release -p mneme --example pendulum -- [SEED]` runs the schedule
-//! `+ + + - - - + -` (episode 0 explores) and prints each episode's decision and final error.
-//! The memory should form one block per regime; `crates/mneme/tests/examples.rs` checks it.
+//! `cargo run --release -p mneme --example pendulum -- [SEED] [CONFIG]` runs the schedule
+//! `+ + + - - - + -` (episode 0 explores) and prints each episode's decision, its reason and
+//! final error; CONFIG, an experiment config file, sets the memory from its `[memory]` table
+//! (e.g. `configs/merge-tests/block-features.toml`). The memory should form one block per
+//! regime; `crates/mneme/tests/examples.rs` checks it at the defaults.
 
 use mneme::agent::{Agent, AgentConfig};
 use mneme::env::{Env, EnvSpec, GoalCost, InputTransform};
-use mneme::memory::DecisionKind;
+use mneme::memory::{DecisionKind, MemoryConfig};
 use rand::{Rng, RngCore, SeedableRng};
 
 /// Gravity (m/s^2), length (m), mass (kg), damping (N m s), torque limit (N m), period (s).
@@ -99,6 +101,8 @@ pub struct EpisodeResult {
     pub polarity: f64,
     /// Merged or inserted, and into which block.
     pub decision: (DecisionKind, usize),
+    /// Why, and the blocks consolidation absorbed after it.
+    pub reason: String,
     /// Mean |angle - target| over the episode's last [`SETTLE_STEPS`] steps (rad).
     pub final_error: f64,
 }
@@ -115,15 +119,21 @@ pub const SCHEDULE: [f64; 8] = [1.0, 1.0, 1.0, -1.0, -1.0, -1.0, 1.0, -1.0];
 /// Control steps per episode (3 s).
 pub const STEPS: usize = 60;
 
-/// Runs [`SCHEDULE`] from `seed`: targets uniform in [-1, 1] rad, cost
+/// Runs [`SCHEDULE`] from `seed` with the default memory: targets uniform in [-1, 1] rad, cost
 /// `(angle - target)^2 + 0.01 u^2`; returns every episode and the number of blocks at the end.
 pub fn run(seed: u64) -> mneme::Result<(Vec<EpisodeResult>, usize)> {
+    run_with(seed, MemoryConfig::default())
+}
+
+/// [`run`] with the memory `memory`.
+pub fn run_with(seed: u64, memory: MemoryConfig) -> mneme::Result<(Vec<EpisodeResult>, usize)> {
     let config = AgentConfig {
         seed,
         exploration: mneme::agent::ExplorationConfig {
             steps: STEPS,
             ..Default::default()
         },
+        memory,
         ..Default::default()
     };
     let spec = Pendulum::new(1.0).spec().clone();
@@ -146,9 +156,14 @@ pub fn run(seed: u64) -> mneme::Result<(Vec<EpisodeResult>, usize)> {
             }
         }
         let d = agent.end_episode()?;
+        let mut reason = d.reason.clone();
+        for a in &d.absorbed {
+            reason.push_str(&format!("; then {}", a.reason));
+        }
         out.push(EpisodeResult {
             polarity,
             decision: (d.action, d.block),
+            reason,
             final_error: settle,
         });
     }
@@ -157,18 +172,26 @@ pub fn run(seed: u64) -> mneme::Result<(Vec<EpisodeResult>, usize)> {
 
 #[allow(dead_code)] // the tests include this file for `run` only
 fn main() -> mneme::Result<()> {
-    let seed = std::env::args()
-        .nth(1)
+    let mut args = std::env::args().skip(1);
+    let seed = args
+        .next()
         .map(|s| {
             s.parse::<u64>()
                 .map_err(|e| mneme::Error::config("seed", format!("`{s}`: {e}")))
         })
         .transpose()?
         .unwrap_or(0);
-    let (episodes, blocks) = run(seed)?;
+    let memory = match args.next() {
+        Some(path) => {
+            let text = std::fs::read_to_string(&path).map_err(|e| mneme::Error::io(&path, e))?;
+            mneme::experiment::ExperimentConfig::from_toml(&text, &path)?.memory
+        }
+        None => MemoryConfig::default(),
+    };
+    let (episodes, blocks) = run_with(seed, memory)?;
     for (i, e) in episodes.iter().enumerate() {
         println!(
-            "episode {i} polarity {:+}: {:?} block {}, final error {:.3} rad{}",
+            "episode {i} polarity {:+}: {:?} block {}, final error {:.3} rad{}\n  {}",
             e.polarity,
             e.decision.0,
             e.decision.1,
@@ -177,7 +200,8 @@ fn main() -> mneme::Result<()> {
                 " (reached)"
             } else {
                 ""
-            }
+            },
+            e.reason
         );
     }
     println!("{blocks} blocks");
