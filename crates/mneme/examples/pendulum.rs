@@ -9,7 +9,7 @@
 
 use mneme::agent::{Agent, AgentConfig};
 use mneme::env::{Env, EnvSpec, GoalCost, InputTransform};
-use mneme::memory::{DecisionKind, MemoryConfig};
+use mneme::memory::{DecisionKind, Memory, MemoryConfig};
 use rand::{Rng, RngCore, SeedableRng};
 
 /// Gravity (m/s^2), length (m), mass (kg), damping (N m s), torque limit (N m), period (s).
@@ -122,11 +122,12 @@ pub const STEPS: usize = 60;
 /// Runs [`SCHEDULE`] from `seed` with the default memory: targets uniform in [-1, 1] rad, cost
 /// `(angle - target)^2 + 0.01 u^2`; returns every episode and the number of blocks at the end.
 pub fn run(seed: u64) -> mneme::Result<(Vec<EpisodeResult>, usize)> {
-    run_with(seed, MemoryConfig::default())
+    let (episodes, memory) = run_with(seed, MemoryConfig::default())?;
+    Ok((episodes, memory.blocks().len()))
 }
 
-/// [`run`] with the memory `memory`.
-pub fn run_with(seed: u64, memory: MemoryConfig) -> mneme::Result<(Vec<EpisodeResult>, usize)> {
+/// [`run`] with the memory configured by `memory`; returns the memory itself at the end.
+pub fn run_with(seed: u64, memory: MemoryConfig) -> mneme::Result<(Vec<EpisodeResult>, Memory)> {
     let config = AgentConfig {
         seed,
         exploration: mneme::agent::ExplorationConfig {
@@ -167,7 +168,7 @@ pub fn run_with(seed: u64, memory: MemoryConfig) -> mneme::Result<(Vec<EpisodeRe
             final_error: settle,
         });
     }
-    Ok((out, agent.memory().blocks().len()))
+    Ok((out, agent.memory().clone()))
 }
 
 #[allow(dead_code)] // the tests include this file for `run` only
@@ -188,7 +189,7 @@ fn main() -> mneme::Result<()> {
         }
         None => MemoryConfig::default(),
     };
-    let (episodes, blocks) = run_with(seed, memory)?;
+    let (episodes, memory) = run_with(seed, memory)?;
     for (i, e) in episodes.iter().enumerate() {
         println!(
             "episode {i} polarity {:+}: {:?} block {}, final error {:.3} rad{}\n  {}",
@@ -204,6 +205,6 @@ fn main() -> mneme::Result<()> {
             e.reason
         );
     }
-    println!("{blocks} blocks");
+    println!("{} blocks", memory.blocks().len());
     Ok(())
 }
