@@ -278,6 +278,14 @@ fn merge_test_configs_parse() -> Result<()> {
             "block-features-random30",
             include_str!("../../../../configs/merge-tests/block-features-random30.toml"),
         ),
+        (
+            "block-prior",
+            include_str!("../../../../configs/merge-tests/block-prior.toml"),
+        ),
+        (
+            "block-prior-random30",
+            include_str!("../../../../configs/merge-tests/block-prior-random30.toml"),
+        ),
     ];
     for (name, text) in files {
         let c = ExperimentConfig::from_toml(text, name)?;
@@ -288,14 +296,17 @@ fn merge_test_configs_parse() -> Result<()> {
             name.contains("calibrated"),
             "{name}"
         );
-        let on_features = name.starts_with("block-features");
-        let consolidated = name.starts_with("consolidated") || on_features;
+        use crate::memory::HeldOutReference;
+        let reference = if name.starts_with("block-features") {
+            HeldOutReference::BlockFeatures
+        } else if name.starts_with("block-prior") {
+            HeldOutReference::BlockPrior
+        } else {
+            HeldOutReference::Halves
+        };
+        let consolidated = name.starts_with("consolidated") || reference.on_block_network();
         let m = &c.memory;
-        assert_eq!(
-            m.held_out_reference == crate::memory::HeldOutReference::BlockFeatures,
-            on_features,
-            "{name}"
-        );
+        assert_eq!(m.held_out_reference, reference, "{name}");
         assert_eq!(
             (m.consolidate, m.shared_features),
             (consolidated, consolidated),

@@ -47,6 +47,8 @@ pub struct MemoryConfig {
     /// dynamics predicts an episode better than its half-models do (their networks learnt on
     /// half an episode): `block_features` leaves the block only the advantage of its last
     /// layer's rows (docs/EXPERIMENTS.md, "The reference on the block's features").
+    /// `block_prior` (the same needs) compares with the block's network and that last
+    /// layer's prior, which has seen nothing of the episode.
     pub held_out_reference: HeldOutReference,
     /// Degrees of freedom nu (> 0) of the per-row predictive the held-out test compares: unset
     /// (the default) is the Gaussian, a nu the Student t (robust to rows where a model is far
@@ -230,13 +232,14 @@ impl MemoryConfig {
     /// `ensemble` is at least 1, and an ensemble (> 1) runs only with the settings it has a
     /// meaning for.
     fn validate_ensemble(&self) -> Result<()> {
-        if self.held_out_reference == HeldOutReference::BlockFeatures {
+        if self.held_out_reference.on_block_network() {
             if self.merge_test != MergeTest::HeldOut {
                 return Err(Error::config(
                     "memory.held_out_reference",
                     format!(
-                        "\"block_features\" is the held-out test's reference and needs \
-                         merge_test = \"held_out\", got {:?}",
+                        "{:?} is the held-out test's reference and needs merge_test = \
+                         \"held_out\", got {:?}",
+                        self.held_out_reference.name(),
                         self.merge_test.name()
                     ),
                 ));
@@ -244,8 +247,9 @@ impl MemoryConfig {
             if self.ensemble > 1 {
                 return Err(Error::config(
                     "memory.held_out_reference",
-                    "\"block_features\" fits a last layer on a block's network; an ensemble \
-                     memory (memory.ensemble > 1) has several networks per block",
+                    "a reference on the block's network (block_features, block_prior) fits a \
+                     last layer on it; an ensemble memory (memory.ensemble > 1) has several \
+                     networks per block",
                 ));
             }
         }
@@ -787,7 +791,7 @@ impl Memory {
             tests.push(match &folds {
                 Some(Ok(folds)) => match self.config.held_out_reference {
                     HeldOutReference::Halves => held_out_test(folds, b.id, &b.predictive())?,
-                    HeldOutReference::BlockFeatures => match folds.on_features(&b.model)? {
+                    r => match folds.on_features(&b.model, r)? {
                         Ok(folds) => held_out_test(&folds, b.id, &b.predictive())?,
                         Err(fault) => ChiSquareTest::untestable(b.id, fault),
                     },
@@ -1023,7 +1027,7 @@ impl Memory {
         cross: Option<CrossFit>,
     ) -> Result<std::result::Result<HeldOutFolds, String>> {
         // With the block-features reference the half-models are not part of the test.
-        if self.config.held_out_reference == HeldOutReference::BlockFeatures {
+        if self.config.held_out_reference.on_block_network() {
             return Ok(Ok(HeldOutFolds::unreferenced(
                 data,
                 self.held_out_settings(),
@@ -1081,7 +1085,8 @@ impl Memory {
         let threshold = self.config.held_out_threshold;
         let test = self.config.merge_test;
         let mut best: Option<(usize, usize, ChiSquareTest, Pass)> = None;
-        let on_features = self.config.held_out_reference == HeldOutReference::BlockFeatures;
+        let on_network = self.config.held_out_reference;
+        let on_features = on_network.on_block_network();
         // Every block's retested episodes, sliced once for all pairs.
         let retests: Vec<Retest> = self
             .blocks
@@ -1108,7 +1113,13 @@ impl Memory {
                 // With the block-features reference, on a's network: computed per pair.
                 let on_a;
                 let reference = if on_features {
-                    match reference_on_features(&a.model, data, lengths, settings.student_dof)? {
+                    match reference_on_features(
+                        &a.model,
+                        data,
+                        lengths,
+                        settings.student_dof,
+                        on_network,
+                    )? {
                         Ok(r) => on_a = r,
                         Err(_) => continue,
                     }
@@ -1212,8 +1223,7 @@ impl Memory {
     /// another environment about as vaguely as the reference does, so a pass against it alone
     /// is weak evidence (docs/EXPERIMENTS.md, "The reference on the block's features").
     fn two_way(&self, block: &Block, episodes: usize) -> bool {
-        self.config.held_out_reference == HeldOutReference::BlockFeatures
-            && block.history.len() <= episodes
+        self.config.held_out_reference.on_block_network() && block.history.len() <= episodes
     }
 
     /// How well `model` explains a block's episodes (`retest`, [`Memory::retested`]): the
@@ -1224,7 +1234,13 @@ impl Memory {
         let Retest {
             id, data, lengths, ..
         } = retest;
-        let Ok(reference) = reference_on_features(model, data, lengths, settings.student_dof)?
+        let Ok(reference) = reference_on_features(
+            model,
+            data,
+            lengths,
+            settings.student_dof,
+            self.config.held_out_reference,
+        )?
         else {
             return Ok(0.0);
         };

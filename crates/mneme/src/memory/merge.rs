@@ -253,6 +253,28 @@ pub enum HeldOutReference {
     /// differ only in the rows their last layers were fitted on, so a block whose network was
     /// trained on more data (shared features) gains nothing from that alone.
     BlockFeatures,
+    /// The block's own network with that last layer's prior: the prior scale and output
+    /// covariance the evidence chose on the other half, no row of the episode seen (a
+    /// measurement option, docs/EXPERIMENTS.md, "The unit-free test as the default: measured,
+    /// not kept"). A block passes a half when it predicts it better than its own features do
+    /// knowing nothing of the episode.
+    BlockPrior,
+}
+
+impl HeldOutReference {
+    /// Whether the reference is on the block's own network (every option but `halves`).
+    pub fn on_block_network(self) -> bool {
+        self != Self::Halves
+    }
+
+    /// The config's name of the option.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Halves => "halves",
+            Self::BlockFeatures => "block_features",
+            Self::BlockPrior => "block_prior",
+        }
+    }
 }
 
 /// Settings of [`MergeTest::HeldOut`] (see the fields of the same names in
@@ -341,32 +363,41 @@ impl HeldOutFolds {
         out
     }
 
-    /// The same folds with [`HeldOutReference::BlockFeatures`]: each held-out half's
-    /// densities under `features`' network with a last layer fitted on the other half (and
-    /// `features`' prior), in place of the half-models'. `Ok(Err(fault))` when they are not
-    /// finite.
-    pub fn on_features(&self, features: &WorldModel) -> Result<std::result::Result<Self, String>> {
+    /// The same folds with a reference on the block's network ([`HeldOutReference::BlockFeatures`]
+    /// or [`HeldOutReference::BlockPrior`], `reference`): each held-out half's densities under
+    /// `features`' network with a last layer fitted on the other half (and `features`' prior),
+    /// or that last layer's prior, in place of the half-models'. `Ok(Err(fault))` when they
+    /// are not finite.
+    pub fn on_features(
+        &self,
+        features: &WorldModel,
+        reference: HeldOutReference,
+    ) -> Result<std::result::Result<Self, String>> {
         let [second, first] = &self.held;
         let dof = self.settings.student_dof;
         Ok(
-            cross_densities(features, first, second, dof)?.map(|[of_first, of_second]| Self {
-                held: self.held.clone(),
-                own: [of_second, of_first],
-                settings: self.settings,
-            }),
+            cross_densities(features, first, second, dof, reference)?.map(
+                |[of_first, of_second]| Self {
+                    held: self.held.clone(),
+                    own: [of_second, of_first],
+                    settings: self.settings,
+                },
+            ),
         )
     }
 }
 
 /// Per row of the episodes in `data` (their lengths in rows, in order, in `episodes`), its
 /// log-density under `features`' network with a Bayesian last layer fitted on the other half
-/// of its episode ([`halves`]): [`HeldOutReference::BlockFeatures`]'s reference for
+/// of its episode ([`halves`]), or under that last layer's prior
+/// ([`HeldOutReference::BlockPrior`], `reference`): the reference on the block's network for
 /// [`absorb_test`]. `Ok(Err(fault))` when a density is not finite.
 pub fn reference_on_features(
     features: &WorldModel,
     data: &Dataset,
     episodes: &[usize],
     student_dof: Option<f64>,
+    reference: HeldOutReference,
 ) -> Result<std::result::Result<Vec<f64>, String>> {
     let total: usize = episodes.iter().sum();
     crate::error::check_len("episode lengths (sum)", data.rows(), total)?;
@@ -376,7 +407,7 @@ pub fn reference_on_features(
     // on the threads).
     let per_episode = |rows: &std::ops::Range<usize>| {
         let [first, second] = halves(&data.slice_rows(rows.clone())?)?;
-        cross_densities(features, &first, &second, student_dof)
+        cross_densities(features, &first, &second, student_dof, reference)
     };
     let mut out = Vec::with_capacity(data.rows());
     for densities in parallel_map(&ranges, per_episode, "the block-features reference")? {
@@ -434,17 +465,22 @@ fn parallel_map<T: Sync, R: Send>(
 }
 
 /// `first`'s per-row log-densities under `features`' network with a last layer fitted on
-/// `second`, and `second`'s with one fitted on `first`; `Ok(Err(fault))` on a numerical fault
-/// (a non-finite value, a matrix that does not factor: [`Error::is_numerical`]).
+/// `second`, and `second`'s with one fitted on `first` (with [`HeldOutReference::BlockPrior`]
+/// under that last layer's prior); `Ok(Err(fault))` on a numerical fault (a non-finite value,
+/// a matrix that does not factor: [`Error::is_numerical`]).
 fn cross_densities(
     features: &WorldModel,
     first: &Dataset,
     second: &Dataset,
     student_dof: Option<f64>,
+    reference: HeldOutReference,
 ) -> Result<std::result::Result<[Vec<f64>; 2], String>> {
     let densities = |given: &Dataset, held: &Dataset| -> Result<Vec<f64>> {
-        let model =
+        let mut model =
             WorldModel::from_network(features.network().clone(), given, features.blr_config())?;
+        if reference == HeldOutReference::BlockPrior {
+            model = model.with_prior_last_layer()?;
+        }
         model.row_log_likelihoods(held.inputs(), held.targets(), student_dof)
     };
     let both =

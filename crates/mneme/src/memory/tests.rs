@@ -1302,7 +1302,9 @@ fn the_block_features_reference_is_a_last_layer_on_the_other_half() -> Result<()
         start_rows: 0,
     };
     let folds = HeldOutFolds::new([(b.clone(), fit(&a)?), (a.clone(), fit(&b)?)], settings)?;
-    let on = folds.on_features(&block)?.map_err(Error::non_finite)?;
+    let on = folds
+        .on_features(&block, HeldOutReference::BlockFeatures)?
+        .map_err(Error::non_finite)?;
     let layer = |given: &Dataset| {
         WorldModel::from_network(block.network().clone(), given, block.blr_config())
     };
@@ -1332,7 +1334,9 @@ fn the_block_features_reference_is_a_last_layer_on_the_other_half() -> Result<()
     // The same folds without half-models: the same test on the block's features.
     let bare = HeldOutFolds::unreferenced(&episode, settings)?;
     assert!(bare.reference().iter().all(|v| v.is_nan()));
-    let on_bare = bare.on_features(&block)?.map_err(Error::non_finite)?;
+    let on_bare = bare
+        .on_features(&block, HeldOutReference::BlockFeatures)?
+        .map_err(Error::non_finite)?;
     assert_eq!(
         held_out_test(&on_bare, 0, &Predictive::Bayesian(&block))?,
         test
@@ -1340,7 +1344,14 @@ fn the_block_features_reference_is_a_last_layer_on_the_other_half() -> Result<()
     // A retest's reference, episode by episode, in the rows' order.
     let mut want = of_a.clone();
     want.extend(&of_b);
-    let got = reference_on_features(&block, &episode, &[40], None)?.map_err(Error::non_finite)?;
+    let got = reference_on_features(
+        &block,
+        &episode,
+        &[40],
+        None,
+        HeldOutReference::BlockFeatures,
+    )?
+    .map_err(Error::non_finite)?;
     assert_eq!(got, want);
     let (again, _) = absorb_test(
         0,
@@ -1354,22 +1365,97 @@ fn the_block_features_reference_is_a_last_layer_on_the_other_half() -> Result<()
     // Several episodes (computed on several threads): each episode's own reference, in order.
     let (second, third) = (flip_data(1.0, 30, 5), flip_data(-1.0, 20, 6));
     let two = Dataset::concat(&[&episode, &second])?.expect("rows");
-    let both = reference_on_features(&block, &two, &[40, 30], None)?.map_err(Error::non_finite)?;
+    let both = reference_on_features(
+        &block,
+        &two,
+        &[40, 30],
+        None,
+        HeldOutReference::BlockFeatures,
+    )?
+    .map_err(Error::non_finite)?;
     assert_eq!(&both[..40], &want[..]);
     let three = Dataset::concat(&[&episode, &second, &third])?.expect("rows");
-    let all =
-        reference_on_features(&block, &three, &[40, 30, 20], None)?.map_err(Error::non_finite)?;
+    let all = reference_on_features(
+        &block,
+        &three,
+        &[40, 30, 20],
+        None,
+        HeldOutReference::BlockFeatures,
+    )?
+    .map_err(Error::non_finite)?;
     let alone = |d: &Dataset| -> Result<Vec<f64>> {
-        reference_on_features(&block, d, &[d.rows()], None)?.map_err(Error::non_finite)
+        reference_on_features(
+            &block,
+            d,
+            &[d.rows()],
+            None,
+            HeldOutReference::BlockFeatures,
+        )?
+        .map_err(Error::non_finite)
     };
     assert_eq!(all[..70], both[..]);
     assert_eq!(all[70..], alone(&third)?[..]);
     assert_eq!(both[40..], alone(&second)?[..]);
-    let e = reference_on_features(&block, &two, &[40, 31], None)
-        .err()
-        .map(|e| e.to_string())
-        .unwrap_or_default();
+    let e = reference_on_features(
+        &block,
+        &two,
+        &[40, 31],
+        None,
+        HeldOutReference::BlockFeatures,
+    )
+    .err()
+    .map(|e| e.to_string())
+    .unwrap_or_default();
     assert!(e.contains("episode lengths"), "{e}");
+    Ok(())
+}
+
+/// [`HeldOutReference::BlockPrior`]: each held-out half is compared with the block's network
+/// and the prior of a last layer fitted on the other half, which has seen no row of the
+/// episode; on the synthetic system the memory merges the same dynamics and inserts the
+/// flipped against it.
+#[test]
+fn the_block_prior_reference_is_the_last_layers_prior() -> Result<()> {
+    let config = MemoryConfig {
+        held_out_reference: HeldOutReference::BlockPrior,
+        shared_features: false,
+        ..block_features_config()
+    };
+    let block = WorldModel::fit(&config.model, &flip_data(1.0, 300, 3))?.0;
+    let episode = flip_data(1.0, 40, 4);
+    let [a, b] = halves(&episode)?;
+    let prior = |given: &Dataset| -> Result<WorldModel> {
+        WorldModel::from_network(block.network().clone(), given, block.blr_config())?
+            .with_prior_last_layer()
+    };
+    let ll = |m: &WorldModel, d: &Dataset| m.row_log_likelihoods(d.inputs(), d.targets(), None);
+    let mut want = ll(&prior(&b)?, &a)?;
+    want.extend(ll(&prior(&a)?, &b)?);
+    let got = reference_on_features(&block, &episode, &[40], None, HeldOutReference::BlockPrior)?
+        .map_err(Error::non_finite)?;
+    assert_eq!(got, want);
+    // The prior knows less of the episode than a last layer fitted on its other half.
+    let fitted = reference_on_features(
+        &block,
+        &episode,
+        &[40],
+        None,
+        HeldOutReference::BlockFeatures,
+    )?
+    .map_err(Error::non_finite)?;
+    assert!(got.iter().sum::<f64>() < fitted.iter().sum::<f64>());
+
+    let mut memory = Memory::new(config)?;
+    memory.insert(flip_data(1.0, 300, 3), 0, 3)?;
+    let same = memory.clone().end_episode(flip_data(1.0, 100, 4), 1, 4)?;
+    assert_eq!(
+        (same.action, same.block),
+        (DecisionKind::Merged, 0),
+        "{}",
+        same.reason
+    );
+    let flipped = memory.end_episode(flip_data(-1.0, 100, 5), 1, 5)?;
+    assert_eq!(flipped.action, DecisionKind::Inserted, "{}", flipped.reason);
     Ok(())
 }
 
