@@ -1431,18 +1431,13 @@ fn the_block_prior_reference_is_the_last_layers_prior() -> Result<()> {
     let ll = |m: &WorldModel, d: &Dataset| m.row_log_likelihoods(d.inputs(), d.targets(), None);
     let mut want = ll(&prior(&b)?, &a)?;
     want.extend(ll(&prior(&a)?, &b)?);
-    let got = reference_on_features(&block, &episode, &[40], None, HeldOutReference::BlockPrior)?
-        .map_err(Error::non_finite)?;
+    let on_block = |r: HeldOutReference| -> Result<Vec<f64>> {
+        reference_on_features(&block, &episode, &[40], None, r)?.map_err(Error::non_finite)
+    };
+    let got = on_block(HeldOutReference::BlockPrior)?;
     assert_eq!(got, want);
     // The prior knows less of the episode than a last layer fitted on its other half.
-    let fitted = reference_on_features(
-        &block,
-        &episode,
-        &[40],
-        None,
-        HeldOutReference::BlockFeatures,
-    )?
-    .map_err(Error::non_finite)?;
+    let fitted = on_block(HeldOutReference::BlockFeatures)?;
     assert!(got.iter().sum::<f64>() < fitted.iter().sum::<f64>());
 
     let mut memory = Memory::new(config)?;
