@@ -1440,6 +1440,14 @@ fn the_block_prior_reference_is_the_last_layers_prior() -> Result<()> {
     let fitted = on_block(HeldOutReference::BlockFeatures)?;
     assert!(got.iter().sum::<f64>() < fitted.iter().sum::<f64>());
 
+    same_merges_and_flipped_inserts(config)?;
+    Ok(())
+}
+
+/// A memory of `config` with one block of 300 rows: an episode of the same dynamics merges
+/// into it (tested on a clone), a flipped one is inserted. Returns the memory after the
+/// flipped episode and the two decisions.
+fn same_merges_and_flipped_inserts(config: MemoryConfig) -> Result<(Memory, [Decision; 2])> {
     let mut memory = Memory::new(config)?;
     memory.insert(flip_data(1.0, 300, 3), 0, 3)?;
     let same = memory.clone().end_episode(flip_data(1.0, 100, 4), 1, 4)?;
@@ -1451,7 +1459,7 @@ fn the_block_prior_reference_is_the_last_layers_prior() -> Result<()> {
     );
     let flipped = memory.end_episode(flip_data(-1.0, 100, 5), 1, 5)?;
     assert_eq!(flipped.action, DecisionKind::Inserted, "{}", flipped.reason);
-    Ok(())
+    Ok((memory, [same, flipped]))
 }
 
 /// [`consolidating_config`] with the held-out test that has no constant in the system's units
@@ -1475,20 +1483,10 @@ fn with_the_block_features_reference_the_memory_merges_the_same_and_inserts_the_
         shared_features: false,
         ..block_features_config()
     };
-    let mut memory = Memory::new(config.clone())?;
-    memory.insert(flip_data(1.0, 300, 3), 0, 3)?;
+    let (memory, [same, flipped]) = same_merges_and_flipped_inserts(config.clone())?;
     // A block of one episode: the candidate's model must explain it too, and the reason says so.
-    let same = memory.clone().end_episode(flip_data(1.0, 100, 4), 1, 4)?;
-    assert_eq!(
-        (same.action, same.block),
-        (DecisionKind::Merged, 0),
-        "{}",
-        same.reason
-    );
     let back = "its one episode is explained by the candidate's model too";
     assert!(same.reason.contains(back), "{}", same.reason);
-    let flipped = memory.end_episode(flip_data(-1.0, 100, 5), 1, 5)?;
-    assert_eq!(flipped.action, DecisionKind::Inserted, "{}", flipped.reason);
     assert!(flipped.tests[0].effect < -5.0, "{:?}", flipped.tests[0]);
     // The other way's evidence: a model of the same dynamics explains the block's episode
     // (trained on more rows than the reference's half episode), the flipped one does not.
