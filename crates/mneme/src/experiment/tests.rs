@@ -239,7 +239,7 @@ fn documented_config_file_equals_the_defaults() -> Result<()> {
 /// The configs the README's merge-test table was made with parse, and change only what they say.
 #[test]
 fn merge_test_configs_parse() -> Result<()> {
-    use crate::memory::MergeTest;
+    use crate::memory::{HeldOutReference, MergeTest};
     use crate::model::Calibration;
     let files = [
         (
@@ -296,7 +296,6 @@ fn merge_test_configs_parse() -> Result<()> {
             name.contains("calibrated"),
             "{name}"
         );
-        use crate::memory::HeldOutReference;
         let reference = if name.starts_with("block-features") {
             HeldOutReference::BlockFeatures
         } else if name.starts_with("block-prior") {

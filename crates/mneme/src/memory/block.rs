@@ -825,8 +825,9 @@ impl Memory {
                 )
             }),
             Target::ByTest => {
-                // With the block-features reference a block of one episode passes only if the
-                // candidate's model explains that episode too (the pooled p of it, per block).
+                // With a reference on the block's network a block of one episode passes only if
+                // the candidate's model explains that episode too (the pooled p of it, per
+                // block).
                 let mut passing: Vec<&ChiSquareTest> = Vec::new();
                 for t in tests.iter().filter(|t| t.passes(threshold, tolerance)) {
                     let block = self.block(t.block).ok_or(Error::NoBlock { id: t.block })?;
@@ -1026,7 +1027,7 @@ impl Memory {
         seed: u64,
         cross: Option<CrossFit>,
     ) -> Result<std::result::Result<HeldOutFolds, String>> {
-        // With the block-features reference the half-models are not part of the test.
+        // With a reference on the block's network the half-models are not part of the test.
         if self.config.held_out_reference.on_block_network() {
             return Ok(Ok(HeldOutFolds::unreferenced(
                 data,
@@ -1085,8 +1086,8 @@ impl Memory {
         let threshold = self.config.held_out_threshold;
         let test = self.config.merge_test;
         let mut best: Option<(usize, usize, ChiSquareTest, Pass)> = None;
-        let on_network = self.config.held_out_reference;
-        let on_features = on_network.on_block_network();
+        let kind = self.config.held_out_reference;
+        let on_features = kind.on_block_network();
         // Every block's retested episodes, sliced once for all pairs.
         let retests: Vec<Retest> = self
             .blocks
@@ -1110,7 +1111,7 @@ impl Memory {
                 if size(a) <= size(b) {
                     continue;
                 }
-                // With the block-features reference, on a's network: computed per pair.
+                // With a reference on the block's network, on a's network: computed per pair.
                 let on_a;
                 let reference = if on_features {
                     match reference_on_features(
@@ -1118,7 +1119,7 @@ impl Memory {
                         data,
                         lengths,
                         settings.student_dof,
-                        on_network,
+                        kind,
                     )? {
                         Ok(r) => on_a = r,
                         Err(_) => continue,
@@ -1218,7 +1219,8 @@ impl Memory {
     }
 
     /// Whether a pass against `block` by a candidate of `episodes` episodes needs the evidence
-    /// the other way too ([`Memory::explains`]): with [`HeldOutReference::BlockFeatures`], when
+    /// the other way too ([`Memory::explains`]): with a reference on the block's network
+    /// ([`HeldOutReference::on_block_network`]), when
     /// the block holds no more episodes than the candidate. A block that young predicts
     /// another environment about as vaguely as the reference does, so a pass against it alone
     /// is weak evidence (docs/EXPERIMENTS.md, "The reference on the block's features").
@@ -1228,7 +1230,7 @@ impl Memory {
 
     /// How well `model` explains a block's episodes (`retest`, [`Memory::retested`]): the
     /// pooled p-value of their retest ([`absorb_test`]) against `model`, with the
-    /// block-features reference on `model`'s network (0 when a density is not finite).
+    /// memory's reference on `model`'s network (0 when a density is not finite).
     pub(super) fn explains(&self, model: &WorldModel, retest: &Retest) -> Result<f64> {
         let settings = self.held_out_settings();
         let Retest {

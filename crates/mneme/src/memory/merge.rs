@@ -479,6 +479,7 @@ fn cross_densities(
         let mut model =
             WorldModel::from_network(features.network().clone(), given, features.blr_config())?;
         if reference == HeldOutReference::BlockPrior {
+            // The fit's evidence search chose the prior's alpha and V0; its posterior goes.
             model = model.with_prior_last_layer()?;
         }
         model.row_log_likelihoods(held.inputs(), held.targets(), student_dof)
@@ -524,7 +525,8 @@ fn vuong(d: &[f64], tolerance: f64) -> Result<(f64, f64)> {
 ///
 /// With a tolerance delta > 0 the null hypothesis is that the block predicts the held-out half
 /// at most delta nats per transition worse than its reference on the other half
-/// ([`HeldOutReference`]; `E[d] >= -delta`), so `z = sqrt(n) (mean(d) + delta) / sd(d)`: an equivalence margin.
+/// ([`HeldOutReference`]; `E[d] >= -delta`), so `z = sqrt(n) (mean(d) + delta) / sd(d)`: an
+/// equivalence margin.
 /// Without one (delta = 0) any significant shortfall rejects, and the shortfall of a block of
 /// the *same* dynamics away from its data is significant: its models are more confident there
 /// than right (see [`crate::memory::MemoryConfig::held_out_tolerance`] for what was measured).

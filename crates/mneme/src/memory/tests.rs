@@ -1342,16 +1342,12 @@ fn the_block_features_reference_is_a_last_layer_on_the_other_half() -> Result<()
         test
     );
     // A retest's reference, episode by episode, in the rows' order.
+    let on_block = |d: &Dataset, lengths: &[usize]| {
+        reference_on_features(&block, d, lengths, None, HeldOutReference::BlockFeatures)
+    };
     let mut want = of_a.clone();
     want.extend(&of_b);
-    let got = reference_on_features(
-        &block,
-        &episode,
-        &[40],
-        None,
-        HeldOutReference::BlockFeatures,
-    )?
-    .map_err(Error::non_finite)?;
+    let got = on_block(&episode, &[40])?.map_err(Error::non_finite)?;
     assert_eq!(got, want);
     let (again, _) = absorb_test(
         0,
@@ -1365,47 +1361,19 @@ fn the_block_features_reference_is_a_last_layer_on_the_other_half() -> Result<()
     // Several episodes (computed on several threads): each episode's own reference, in order.
     let (second, third) = (flip_data(1.0, 30, 5), flip_data(-1.0, 20, 6));
     let two = Dataset::concat(&[&episode, &second])?.expect("rows");
-    let both = reference_on_features(
-        &block,
-        &two,
-        &[40, 30],
-        None,
-        HeldOutReference::BlockFeatures,
-    )?
-    .map_err(Error::non_finite)?;
+    let both = on_block(&two, &[40, 30])?.map_err(Error::non_finite)?;
     assert_eq!(&both[..40], &want[..]);
     let three = Dataset::concat(&[&episode, &second, &third])?.expect("rows");
-    let all = reference_on_features(
-        &block,
-        &three,
-        &[40, 30, 20],
-        None,
-        HeldOutReference::BlockFeatures,
-    )?
-    .map_err(Error::non_finite)?;
-    let alone = |d: &Dataset| -> Result<Vec<f64>> {
-        reference_on_features(
-            &block,
-            d,
-            &[d.rows()],
-            None,
-            HeldOutReference::BlockFeatures,
-        )?
-        .map_err(Error::non_finite)
-    };
+    let all = on_block(&three, &[40, 30, 20])?.map_err(Error::non_finite)?;
+    let alone =
+        |d: &Dataset| -> Result<Vec<f64>> { on_block(d, &[d.rows()])?.map_err(Error::non_finite) };
     assert_eq!(all[..70], both[..]);
     assert_eq!(all[70..], alone(&third)?[..]);
     assert_eq!(both[40..], alone(&second)?[..]);
-    let e = reference_on_features(
-        &block,
-        &two,
-        &[40, 31],
-        None,
-        HeldOutReference::BlockFeatures,
-    )
-    .err()
-    .map(|e| e.to_string())
-    .unwrap_or_default();
+    let e = on_block(&two, &[40, 31])
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
     assert!(e.contains("episode lengths"), "{e}");
     Ok(())
 }
