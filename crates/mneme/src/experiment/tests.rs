@@ -239,7 +239,7 @@ fn documented_config_file_equals_the_defaults() -> Result<()> {
 /// The configs the README's merge-test table was made with parse, and change only what they say.
 #[test]
 fn merge_test_configs_parse() -> Result<()> {
-    use crate::memory::{HeldOutReference, MergeTest};
+    use crate::memory::{BlockChoice, HeldOutReference, MergeTest};
     use crate::model::Calibration;
     let files = [
         (
@@ -286,6 +286,14 @@ fn merge_test_configs_parse() -> Result<()> {
             "block-prior-random30",
             include_str!("../../../../configs/merge-tests/block-prior-random30.toml"),
         ),
+        (
+            "block-prior-likelihood",
+            include_str!("../../../../configs/merge-tests/block-prior-likelihood.toml"),
+        ),
+        (
+            "block-prior-likelihood-random30",
+            include_str!("../../../../configs/merge-tests/block-prior-likelihood-random30.toml"),
+        ),
     ];
     for (name, text) in files {
         let c = ExperimentConfig::from_toml(text, name)?;
@@ -306,6 +314,12 @@ fn merge_test_configs_parse() -> Result<()> {
         let consolidated = name.starts_with("consolidated") || reference.on_block_network();
         let m = &c.memory;
         assert_eq!(m.held_out_reference, reference, "{name}");
+        let likelihood = name.contains("likelihood");
+        assert_eq!(
+            (m.choose_block == BlockChoice::Likelihood, !m.absorb_equal),
+            (likelihood, likelihood),
+            "{name}"
+        );
         assert_eq!(
             (m.consolidate, m.shared_features),
             (consolidated, consolidated),

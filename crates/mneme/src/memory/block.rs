@@ -116,8 +116,44 @@ pub struct MemoryConfig {
     /// against a larger block is the more powerful test), then the one that explains it best.
     /// Needs `merge_test = "held_out"`.
     pub consolidate: bool,
+    /// How a candidate that passes several blocks chooses among them, at a decision and in
+    /// consolidation (see [`BlockChoice`]; default `ranking`).
+    pub choose_block: BlockChoice,
+    /// Whether consolidation may absorb a block into one of as many episodes, the older
+    /// (`true`, the default), or only into one of more (`false`). Two blocks of one episode
+    /// each are two single episodes: the held-out statistics of a one-episode block do not
+    /// tell its dynamics from another's (docs/EXPERIMENTS.md, "The block's own episodes as
+    /// the held-out test's reference"), so with `false` such a pair waits until a third
+    /// episode has joined one of them.
+    pub absorb_equal: bool,
     /// Architecture and training of candidates and of merged blocks' retraining.
     pub model: ModelConfig,
+}
+
+/// Which of several blocks that pass the merge test a candidate joins
+/// ([`MemoryConfig::choose_block`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BlockChoice {
+    /// The test's own ranking ([`ChiSquareTest::compare`]); with `consolidate`, the block with
+    /// the most episodes first (a pass against a larger block is the more powerful test).
+    #[default]
+    Ranking,
+    /// The block whose predictive gives the candidate's held-out rows the highest mean
+    /// log-density ([`ChiSquareTest::log_density`]): the block that explains them best, the
+    /// criterion of the per-step selection, whatever each block's reference. Needs
+    /// `merge_test = "held_out"`.
+    Likelihood,
+}
+
+impl BlockChoice {
+    /// The config's name of the option.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ranking => "ranking",
+            Self::Likelihood => "likelihood",
+        }
+    }
 }
 
 /// How the memory tells which dynamics it is in.
@@ -153,6 +189,8 @@ impl Default for MemoryConfig {
             ensemble: 1,
             shared_features: false,
             consolidate: false,
+            choose_block: BlockChoice::default(),
+            absorb_equal: true,
             model: ModelConfig::default(),
         }
     }
@@ -259,6 +297,16 @@ impl MemoryConfig {
                 format!(
                     "revisits the decisions of the held-out test and needs merge_test = \
                      \"held_out\", got {:?}",
+                    self.merge_test.name()
+                ),
+            ));
+        }
+        if self.choose_block == BlockChoice::Likelihood && self.merge_test != MergeTest::HeldOut {
+            return Err(Error::config(
+                "memory.choose_block",
+                format!(
+                    "\"likelihood\" chooses by the held-out test's log-densities and needs \
+                     merge_test = \"held_out\", got {:?}",
                     self.merge_test.name()
                 ),
             ));
@@ -840,20 +888,22 @@ impl Memory {
                     }
                     passing.push(t);
                 }
-                // With consolidation the block with the most episodes comes first: a pass
-                // against a larger block is the more powerful test.
+                // By the ranking, with consolidation the block with the most episodes first
+                // (a pass against a larger block is the more powerful test); or by the
+                // held-out log-density.
+                let by_size = self.config.consolidate && !self.by_likelihood();
                 let size = |t: &ChiSquareTest| match self.block(t.block) {
-                    Some(b) if self.config.consolidate => b.history.len(),
+                    Some(b) if by_size => b.history.len(),
                     _ => 0,
                 };
                 passing
                     .iter()
                     .copied()
-                    .max_by(|a, b| size(a).cmp(&size(b)).then(a.compare(b, test)))
+                    .max_by(|a, b| size(a).cmp(&size(b)).then(self.better(a, b)))
                     .map(|t| {
                         let why = t.verdict(threshold, tolerance).unwrap_or_default();
                         let chosen = if passing.len() > 1 {
-                            let largest = if self.config.consolidate {
+                            let largest = if by_size {
                                 format!("as the largest ({} episodes), then ", size(t))
                             } else {
                                 String::new()
@@ -861,7 +911,7 @@ impl Memory {
                             format!(
                                 "; chosen among {} passing blocks {largest}{}",
                                 passing.len(),
-                                t.ranking(test)
+                                self.ranking(t)
                             )
                         } else {
                             String::new()
@@ -1084,7 +1134,6 @@ impl Memory {
         }
         let settings = self.held_out_settings();
         let threshold = self.config.held_out_threshold;
-        let test = self.config.merge_test;
         let mut best: Option<(usize, usize, ChiSquareTest, Pass)> = None;
         let kind = self.config.held_out_reference;
         let on_features = kind.on_block_network();
@@ -1104,11 +1153,18 @@ impl Memory {
                 lengths,
                 ..
             } = retest;
-            // The largest of the larger blocks that pass, then the best explaining.
+            // The largest of the larger blocks that pass, then the best explaining (or the
+            // best explaining, `choose_block = "likelihood"`).
             let size = |b: &Block| (b.history.len(), std::cmp::Reverse(b.id));
+            let by_size = !self.by_likelihood();
             let mut top: Option<(usize, ChiSquareTest, Pass)> = None;
             for (ai, a) in self.blocks.iter().enumerate() {
-                if size(a) <= size(b) {
+                let larger = if self.config.absorb_equal {
+                    size(a) > size(b)
+                } else {
+                    a.history.len() > b.history.len()
+                };
+                if !larger {
                     continue;
                 }
                 // With a reference on the block's network, on a's network: computed per pair.
@@ -1132,7 +1188,12 @@ impl Memory {
                     absorb_test(a.id, &a.predictive(), data, reference, lengths, settings)?;
                 let better = |(aj, u, _): &(usize, ChiSquareTest, Pass)| {
                     let (mine, theirs) = (size(a).0, self.blocks[*aj].history.len());
-                    mine.cmp(&theirs).then(t.compare(u, test)).is_gt()
+                    let by = if by_size {
+                        mine.cmp(&theirs)
+                    } else {
+                        std::cmp::Ordering::Equal
+                    };
+                    by.then(self.better(&t, u)).is_gt()
                 };
                 if t.fault.is_some() || pooled <= threshold || !top.as_ref().is_none_or(better) {
                     continue;
@@ -1216,6 +1277,35 @@ impl Memory {
             reference,
             lengths,
         })
+    }
+
+    /// Whether blocks that pass are chosen by their held-out log-density
+    /// ([`BlockChoice::Likelihood`]).
+    fn by_likelihood(&self) -> bool {
+        self.config.choose_block == BlockChoice::Likelihood
+    }
+
+    /// How `a` compares with `b` as the block to join, both passing: by the test's ranking
+    /// ([`ChiSquareTest::compare`]) or, with [`BlockChoice::Likelihood`], by the held-out
+    /// log-density, then the ranking.
+    fn better(&self, a: &ChiSquareTest, b: &ChiSquareTest) -> std::cmp::Ordering {
+        let ranking = a.compare(b, self.config.merge_test);
+        if !self.by_likelihood() {
+            return ranking;
+        }
+        let density = |t: &ChiSquareTest| t.log_density.unwrap_or(f64::NEG_INFINITY);
+        density(a).total_cmp(&density(b)).then(ranking)
+    }
+
+    /// What [`Memory::better`] chose a block by, in words.
+    fn ranking(&self, t: &ChiSquareTest) -> String {
+        match t.log_density {
+            Some(l) if self.by_likelihood() => format!(
+                "by its mean log-density of the held-out rows, {l:+.1} nats per transition, \
+                 the highest"
+            ),
+            _ => t.ranking(self.config.merge_test),
+        }
     }
 
     /// Whether a pass against `block` by a candidate of `episodes` episodes needs the evidence

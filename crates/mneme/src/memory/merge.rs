@@ -95,6 +95,13 @@ pub struct ChiSquareTest {
     /// tolerance. `None` (absent from the JSON) otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub start_effect: Option<f64>,
+    /// `held_out`: the block's own mean log-density of the rows it was tested on (nats per
+    /// transition, both folds' held-out rows): its value depends on the state's units, a
+    /// difference between two blocks on the same rows does not. What
+    /// [`crate::memory::BlockChoice::Likelihood`] chooses by. `None` (absent from the JSON)
+    /// for the chi^2 tests and an untestable block.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub log_density: Option<f64>,
     /// Why the block could not be tested (its predictive is not finite on the episode's
     /// rows, e.g. far outside its data): it fails. `None` (absent from the JSON) otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -115,6 +122,7 @@ impl ChiSquareTest {
             p_backward: 0.0,
             effect: f64::NEG_INFINITY,
             start_effect: None,
+            log_density: None,
             fault: Some(fault),
         }
     }
@@ -545,6 +553,7 @@ pub fn held_out_test(
 ) -> Result<ChiSquareTest> {
     let settings = folds.settings;
     let mut d: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+    let mut density = Vec::new();
     for ((d, held), own) in d.iter_mut().zip(&folds.held).zip(&folds.own) {
         let theirs = match block_densities(block, held, settings)? {
             Ok(v) => v,
@@ -554,12 +563,21 @@ pub fn held_out_test(
         if let Some(fault) = non_finite_row(&theirs, own) {
             return Ok(ChiSquareTest::untestable(block_id, fault));
         }
+        density.extend(theirs);
     }
     let start_effect = (settings.start_rows > 0).then(|| {
         let start = &d[1][..settings.start_rows.min(d[1].len())];
         start.iter().sum::<f64>() / start.len() as f64
     });
-    from_differences(block_id, &d, settings.tolerance, start_effect)
+    Ok(ChiSquareTest {
+        log_density: Some(mean(&density)),
+        ..from_differences(block_id, &d, settings.tolerance, start_effect)?
+    })
+}
+
+/// The mean of `v` (NaN when empty).
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
 }
 
 /// [`MergeTest::HeldOut`] of a block's episodes, as candidates again, against another block
@@ -588,12 +606,15 @@ pub fn absorb_test(
     if let Some(fault) = non_finite_row(&theirs, reference) {
         return Ok((ChiSquareTest::untestable(block_id, fault), 0.0));
     }
-    let mut d: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+    // Per fold (the second halves, then the first) the differences and the block's densities.
+    let (mut d, mut density): ([Vec<f64>; 2], [Vec<f64>; 2]) = Default::default();
     let mut start = 0;
     for &n in episodes {
         let half = start + n / 2;
         for i in start..start + n {
-            d[usize::from(i < half)].push(theirs[i] - reference[i]);
+            let fold = usize::from(i < half);
+            d[fold].push(theirs[i] - reference[i]);
+            density[fold].push(theirs[i]);
         }
         start += n;
     }
@@ -605,7 +626,11 @@ pub fn absorb_test(
     }
     let pooled: Vec<f64> = d.concat();
     let (_, p) = vuong(&pooled, settings.tolerance)?;
-    Ok((from_differences(block_id, &d, settings.tolerance, None)?, p))
+    let t = ChiSquareTest {
+        log_density: Some(mean(&density.concat())),
+        ..from_differences(block_id, &d, settings.tolerance, None)?
+    };
+    Ok((t, p))
 }
 
 /// `block`'s per-row log-densities of `held`, or why they cannot be had (`Ok(Err(fault))`: a
@@ -649,7 +674,7 @@ fn from_differences(
     let mut out = [(0.0, 0, 0.0, 0.0); 2];
     for (o, d) in out.iter_mut().zip(d) {
         let (z, p) = vuong(d, tolerance)?;
-        *o = (z, d.len(), p, d.iter().sum::<f64>() / d.len() as f64);
+        *o = (z, d.len(), p, mean(d));
     }
     Ok(ChiSquareTest {
         block: block_id,
@@ -661,6 +686,7 @@ fn from_differences(
         p_backward: out[1].2,
         effect: 0.5 * (out[0].3 + out[1].3),
         start_effect,
+        log_density: None,
         fault: None,
     })
 }
@@ -745,6 +771,7 @@ pub fn chi_square_test(
         p_backward: p(stat_backward, dof_backward)?,
         effect: -ratio(stat_forward, dof_forward).max(ratio(stat_backward, dof_backward)),
         start_effect: None,
+        log_density: None,
         fault: None,
         stat_forward,
         dof_forward,

@@ -15,8 +15,8 @@ mod select;
 mod window;
 
 pub use block::{
-    Absorption, Block, BlockEvent, ChangeDetection, Decision, DecisionKind, EventKind, Memory,
-    MemoryConfig,
+    Absorption, Block, BlockChoice, BlockEvent, ChangeDetection, Decision, DecisionKind, EventKind,
+    Memory, MemoryConfig,
 };
 pub use ensemble::EnsembleWindow;
 pub use merge::{

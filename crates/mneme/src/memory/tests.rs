@@ -813,6 +813,7 @@ fn decision_reasons_state_what_decided() -> Result<()> {
         p_backward: 0.4,
         effect: -1.0,
         start_effect: None,
+        log_density: None,
         fault: None,
     };
     let with = |p: f64, start: Option<f64>| ChiSquareTest {
@@ -1285,6 +1286,74 @@ fn with_consolidation_a_candidate_joins_the_largest_block_it_passes() -> Result<
     Ok(())
 }
 
+/// [`BlockChoice::Likelihood`]: of the blocks a candidate passes it joins the one whose
+/// predictive gives its held-out rows the highest log-density, not the largest, and the reason
+/// says so.
+#[test]
+fn by_likelihood_a_candidate_joins_the_block_that_explains_it_best() -> Result<()> {
+    let config = MemoryConfig {
+        choose_block: BlockChoice::Likelihood,
+        ..consolidating_config()
+    };
+    let mut memory = Memory::new(config)?;
+    memory.insert(flip_data(1.0, 100, 1), 0, 1)?;
+    memory.end_episode_chosen(flip_data(1.0, 100, 2), 1, 2, Some(0), "merged")?;
+    memory.end_episode_chosen(flip_data(1.0, 300, 3), 2, 3, None, "kept apart")?;
+    let d = memory.end_episode(flip_data(1.0, 100, 4), 3, 4)?;
+    let passing: Vec<&ChiSquareTest> = d.tests.iter().filter(|t| t.passes(0.5, 0.0)).collect();
+    assert_eq!(passing.len(), 2, "{}", d.reason);
+    let density = |t: &ChiSquareTest| t.log_density.expect("a held-out log-density");
+    let best = passing
+        .iter()
+        .max_by(|a, b| density(a).total_cmp(&density(b)))
+        .expect("passing blocks");
+    assert_eq!((d.action, d.block), (DecisionKind::Merged, best.block));
+    assert!(
+        d.reason
+            .contains("by its mean log-density of the held-out rows")
+            && !d.reason.contains("as the largest"),
+        "{}",
+        d.reason
+    );
+    // The block of one 300-row episode explains the candidate better than the block of two
+    // 100-row episodes: the choice differs from the largest.
+    assert_eq!(best.block, 1, "{:?}", d.tests);
+    let e = Memory::new(MemoryConfig {
+        merge_test: MergeTest::Literal,
+        consolidate: false,
+        choose_block: BlockChoice::Likelihood,
+        ..small_config()
+    })
+    .err()
+    .map(|e| e.to_string())
+    .unwrap_or_default();
+    assert!(e.contains("memory.choose_block"), "{e}");
+    Ok(())
+}
+
+/// With `absorb_equal = false` consolidation does not join two blocks of one episode each; once
+/// a third episode has joined one of them, the other is absorbed into it.
+#[test]
+fn without_absorb_equal_a_single_episode_waits_for_a_larger_block() -> Result<()> {
+    let mut memory = Memory::new(MemoryConfig {
+        absorb_equal: false,
+        ..consolidating_config()
+    })?;
+    memory.insert(flip_data(1.0, 100, 1), 0, 1)?;
+    memory.end_episode_chosen(flip_data(1.0, 100, 2), 1, 2, None, "kept apart")?;
+    let d = memory.end_episode(flip_data(-1.0, 100, 3), 2, 3)?;
+    assert_eq!(d.action, DecisionKind::Inserted, "{}", d.reason);
+    assert!(d.absorbed.is_empty(), "{:?}", d.absorbed);
+    assert_eq!(memory.blocks().len(), 3);
+    let d = memory.end_episode(flip_data(1.0, 100, 4), 3, 4)?;
+    assert_eq!(d.action, DecisionKind::Merged, "{}", d.reason);
+    let pairs: Vec<(usize, usize)> = d.absorbed.iter().map(|a| (a.block, a.into)).collect();
+    let other = 1 - d.block;
+    assert_eq!(pairs, [(other, d.block)], "{}", d.reason);
+    assert_eq!(memory.blocks().len(), 2);
+    Ok(())
+}
+
 /// [`HeldOutReference::BlockFeatures`]: each held-out half is compared with the block's own
 /// network and a last layer fitted on the other half. The folds' densities are exactly that;
 /// a retest's reference ([`reference_on_features`]) is the same per episode, so a retest of
@@ -1327,6 +1396,10 @@ fn the_block_features_reference_is_a_last_layer_on_the_other_half() -> Result<()
         (test.effect - want).abs() < 1e-9 * want.abs().max(1.0),
         "{test:?} {want}"
     );
+    // The block's own log-density of both held-out halves, what choosing by likelihood uses.
+    let own = mean(&[ll(&block, &b)?, ll(&block, &a)?].concat());
+    let got = test.log_density.expect("a held-out log-density");
+    assert!((got - own).abs() < 1e-9 * own.abs().max(1.0), "{got} {own}");
     assert_ne!(
         test,
         held_out_test(&folds, 0, &Predictive::Bayesian(&block))?
