@@ -113,7 +113,9 @@ pub struct MemoryConfig {
     /// other). A block that a young memory's test could
     /// not yet place with its own dynamics so joins them once the memory knows better. A
     /// candidate that passes several blocks joins the one with the most episodes (a pass
-    /// against a larger block is the more powerful test), then the one that explains it best.
+    /// against a larger block is the more powerful test), then the one that explains it best
+    /// (with `choose_block = "likelihood"`: the one that explains it best, see
+    /// [`BlockChoice`]; with `absorb_equal = false` only into a block of more episodes).
     /// Needs `merge_test = "held_out"`.
     pub consolidate: bool,
     /// How a candidate that passes several blocks chooses among them, at a decision and in
@@ -1122,8 +1124,9 @@ impl Memory {
     /// block that passes one on both halves pooled (the p-value over all the rows above the
     /// threshold; against a block of as many episodes with `BlockFeatures`, also the other way,
     /// [`Memory::two_way`]) is absorbed into the largest it passes (then the one that explains
-    /// it best), which is retrained; of several such blocks, the one with the largest effect
-    /// goes first. `None` when none passes.
+    /// it best; with [`BlockChoice::Likelihood`] the one that explains it best), which is
+    /// retrained; of several such blocks, the one with the largest effect goes first. With
+    /// `absorb_equal = false` only blocks of more episodes are tried. `None` when none passes.
     ///
     /// Only the smaller block is tested against the larger: a block of one episode predicts
     /// anything vaguely, as vaguely as an episode's half-models, so the test of a larger
