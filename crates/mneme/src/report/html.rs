@@ -283,8 +283,10 @@ fn decisions(h: &mut String, run: &RunData) {
          for the chi² tests T = r<sup>T</sup>C<sup>-1</sup>r of both directions; both p-values \
          must exceed the threshold to merge. p-values are against the chosen block. The effect \
          ranks passing blocks: for <code>held_out</code> the mean log-density difference per \
-         transition, for the chi² tests minus the larger T / dof; start: the same over the episode's \
-         first transitions, which must not fall short by more than the tolerance.</p>\n",
+         transition (with <code>memory.choose_block = \"likelihood\"</code> the block's own mean \
+         log-density of the held-out rows ranks them instead), for the chi² tests minus the \
+         larger T / dof; start: the same over the episode's first transitions, which must not \
+         fall short by more than the tolerance.</p>\n",
     );
     h.push_str("<table class=\"decisions\"><tr><th>episode</th><th>env</th><th>decision</th><th>block</th><th>p forward</th><th>p backward</th><th>reason</th><th>all tests</th></tr>\n");
     for e in &run.summary.episodes {
