@@ -307,8 +307,9 @@ impl MemoryConfig {
             return Err(Error::config(
                 "memory.choose_block",
                 format!(
-                    "\"likelihood\" chooses by the held-out test's log-densities and needs \
-                     merge_test = \"held_out\", got {:?}",
+                    "{:?} chooses by the held-out test's log-densities and needs merge_test = \
+                     \"held_out\", got {:?}",
+                    self.choose_block.name(),
                     self.merge_test.name()
                 ),
             ));
