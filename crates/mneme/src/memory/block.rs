@@ -891,22 +891,15 @@ impl Memory {
                     }
                     passing.push(t);
                 }
-                // By the ranking, with consolidation the block with the most episodes first
-                // (a pass against a larger block is the more powerful test); or by the
-                // held-out log-density.
-                let by_size = self.config.consolidate && !self.by_likelihood();
-                let size = |t: &ChiSquareTest| match self.block(t.block) {
-                    Some(b) if by_size => b.history.len(),
-                    _ => 0,
-                };
+                let size = |t: &ChiSquareTest| self.block(t.block).map_or(0, |b| b.history.len());
                 passing
                     .iter()
                     .copied()
-                    .max_by(|a, b| size(a).cmp(&size(b)).then(self.better(a, b)))
+                    .max_by(|a, b| self.better((a, size(a)), (b, size(b))))
                     .map(|t| {
                         let why = t.verdict(threshold, tolerance).unwrap_or_default();
                         let chosen = if passing.len() > 1 {
-                            let largest = if by_size {
+                            let largest = if self.by_size() {
                                 format!("as the largest ({} episodes), then ", size(t))
                             } else {
                                 String::new()
@@ -1157,10 +1150,8 @@ impl Memory {
                 lengths,
                 ..
             } = retest;
-            // The largest of the larger blocks that pass, then the best explaining (or the
-            // best explaining, `choose_block = "likelihood"`).
+            // The block to join of the larger ones that pass, as [`Memory::better`] orders.
             let size = |b: &Block| (b.history.len(), std::cmp::Reverse(b.id));
-            let by_size = !self.by_likelihood();
             let mut top: Option<(usize, ChiSquareTest, Pass)> = None;
             for (ai, a) in self.blocks.iter().enumerate() {
                 let larger = if self.config.absorb_equal {
@@ -1191,13 +1182,8 @@ impl Memory {
                 let (t, pooled) =
                     absorb_test(a.id, &a.predictive(), data, reference, lengths, settings)?;
                 let better = |(aj, u, _): &(usize, ChiSquareTest, Pass)| {
-                    let (mine, theirs) = (size(a).0, self.blocks[*aj].history.len());
-                    let by = if by_size {
-                        mine.cmp(&theirs)
-                    } else {
-                        std::cmp::Ordering::Equal
-                    };
-                    by.then(self.better(&t, u)).is_gt()
+                    let theirs = self.blocks[*aj].history.len();
+                    self.better((&t, size(a).0), (u, theirs)).is_gt()
                 };
                 if t.fault.is_some() || pooled <= threshold || !top.as_ref().is_none_or(better) {
                     continue;
@@ -1289,16 +1275,32 @@ impl Memory {
         self.config.choose_block == BlockChoice::Likelihood
     }
 
-    /// How `a` compares with `b` as the block to join, both passing: by the test's ranking
-    /// ([`ChiSquareTest::compare`]) or, with [`BlockChoice::Likelihood`], by the held-out
-    /// log-density, then the ranking.
-    fn better(&self, a: &ChiSquareTest, b: &ChiSquareTest) -> std::cmp::Ordering {
+    /// Whether blocks that pass are chosen by their number of episodes first (with
+    /// consolidation, by the ranking: a pass against a larger block is the more powerful test).
+    fn by_size(&self) -> bool {
+        self.config.consolidate && !self.by_likelihood()
+    }
+
+    /// How block test `a` compares with `b` as the block to join, both passing, each with its
+    /// block's number of episodes: by the test's ranking ([`ChiSquareTest::compare`]), the
+    /// larger block first when [`Memory::by_size`]; or, with [`BlockChoice::Likelihood`], by
+    /// the held-out log-density, then the ranking.
+    fn better(
+        &self,
+        (a, a_episodes): (&ChiSquareTest, usize),
+        (b, b_episodes): (&ChiSquareTest, usize),
+    ) -> std::cmp::Ordering {
         let ranking = a.compare(b, self.config.merge_test);
-        if !self.by_likelihood() {
-            return ranking;
+        if self.by_likelihood() {
+            let density = |t: &ChiSquareTest| t.log_density.unwrap_or(f64::NEG_INFINITY);
+            return density(a).total_cmp(&density(b)).then(ranking);
         }
-        let density = |t: &ChiSquareTest| t.log_density.unwrap_or(f64::NEG_INFINITY);
-        density(a).total_cmp(&density(b)).then(ranking)
+        let size = if self.by_size() {
+            a_episodes.cmp(&b_episodes)
+        } else {
+            std::cmp::Ordering::Equal
+        };
+        size.then(ranking)
     }
 
     /// What [`Memory::better`] chose a block by, in words.
