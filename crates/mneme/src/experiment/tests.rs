@@ -294,6 +294,14 @@ fn merge_test_configs_parse() -> Result<()> {
             "block-prior-likelihood-random30",
             include_str!("../../../../configs/merge-tests/block-prior-likelihood-random30.toml"),
         ),
+        (
+            "block-prior-new-evidence",
+            include_str!("../../../../configs/merge-tests/block-prior-new-evidence.toml"),
+        ),
+        (
+            "block-prior-new-evidence-random30",
+            include_str!("../../../../configs/merge-tests/block-prior-new-evidence-random30.toml"),
+        ),
     ];
     for (name, text) in files {
         let c = ExperimentConfig::from_toml(text, name)?;
@@ -314,12 +322,14 @@ fn merge_test_configs_parse() -> Result<()> {
         let consolidated = name.starts_with("consolidated") || reference.on_block_network();
         let m = &c.memory;
         assert_eq!(m.held_out_reference, reference, "{name}");
-        let likelihood = name.contains("likelihood");
+        let new_evidence = name.contains("new-evidence");
+        let likelihood = name.contains("likelihood") || new_evidence;
         assert_eq!(
             (m.choose_block == BlockChoice::Likelihood, !m.absorb_equal),
             (likelihood, likelihood),
             "{name}"
         );
+        assert_eq!(m.retest_unchanged, !new_evidence, "{name}");
         assert_eq!(
             (m.consolidate, m.shared_features),
             (consolidated, consolidated),

@@ -128,6 +128,15 @@ pub struct MemoryConfig {
     /// the held-out test's reference"), so with `false` such a pair waits until a third
     /// episode has joined one of them.
     pub absorb_equal: bool,
+    /// Whether consolidation tests a pair of blocks again when neither has gained an episode
+    /// since their last test (`true`, the default: every pair after every decision), or only
+    /// pairs one of which gained data at this episode's end, by the decision or by an
+    /// absorption before (`false`). A pair's retest against the memory's networks as they are
+    /// now, retrained on other blocks' data (with shared features every block's), asks the
+    /// same question of the same episodes again: a pair that fails it after decision after
+    /// decision passes by chance in the end (docs/EXPERIMENTS.md, "The block-prior test's
+    /// merges across environments, row by row").
+    pub retest_unchanged: bool,
     /// Architecture and training of candidates and of merged blocks' retraining.
     pub model: ModelConfig,
 }
@@ -193,6 +202,7 @@ impl Default for MemoryConfig {
             consolidate: false,
             choose_block: BlockChoice::default(),
             absorb_equal: true,
+            retest_unchanged: true,
             model: ModelConfig::default(),
         }
     }
@@ -1002,7 +1012,7 @@ impl Memory {
             }
         };
         if by_test {
-            decision.absorbed = self.consolidate(seed)?;
+            decision.absorbed = self.consolidate(decision.block, seed)?;
         }
         Ok(decision)
     }
@@ -1100,12 +1110,16 @@ impl Memory {
     }
 
     /// With [`MemoryConfig::consolidate`]: [`Memory::absorb_one`] until no block is absorbed.
-    fn consolidate(&mut self, seed: u64) -> Result<Vec<Absorption>> {
+    /// `decided` is the block the decision merged into or inserted: the first block to have
+    /// gained data at this episode's end ([`MemoryConfig::retest_unchanged`]).
+    fn consolidate(&mut self, decided: usize, seed: u64) -> Result<Vec<Absorption>> {
         let mut out = Vec::new();
         if !self.config.consolidate {
             return Ok(out);
         }
-        while let Some(a) = self.absorb_one(seed)? {
+        let mut changed = vec![decided];
+        while let Some(a) = self.absorb_one(&changed, seed)? {
+            changed.push(a.into);
             out.push(a);
         }
         Ok(out)
@@ -1120,12 +1134,14 @@ impl Memory {
     /// [`Memory::two_way`]) is absorbed into the largest it passes (then the one that explains
     /// it best; with [`BlockChoice::Likelihood`] the one that explains it best), which is
     /// retrained; of several such blocks, the one with the largest effect goes first. With
-    /// `absorb_equal = false` only blocks of more episodes are tried. `None` when none passes.
+    /// `absorb_equal = false` only blocks of more episodes are tried; with `retest_unchanged =
+    /// false` only pairs with a block in `changed`, those that gained data at this episode's
+    /// end. `None` when none passes.
     ///
     /// Only the smaller block is tested against the larger: a block of one episode predicts
     /// anything vaguely, as vaguely as an episode's half-models, so the test of a larger
     /// block against it has no power (docs/EXPERIMENTS.md, "Revisiting decisions").
-    fn absorb_one(&mut self, seed: u64) -> Result<Option<Absorption>> {
+    fn absorb_one(&mut self, changed: &[usize], seed: u64) -> Result<Option<Absorption>> {
         if self.blocks.len() < 2 {
             return Ok(None);
         }
@@ -1159,7 +1175,8 @@ impl Memory {
                 } else {
                     a.history.len() > b.history.len()
                 };
-                if !larger {
+                let new_evidence = [a.id, b.id].iter().any(|id| changed.contains(id));
+                if !larger || !(self.config.retest_unchanged || new_evidence) {
                     continue;
                 }
                 // With a reference on the block's network, on a's network: computed per pair.

@@ -1354,6 +1354,47 @@ fn without_absorb_equal_a_single_episode_waits_for_a_larger_block() -> Result<()
     Ok(())
 }
 
+/// With `retest_unchanged = false` consolidation tests only pairs one of whose blocks gained
+/// data at this episode's end: two blocks of one dynamics that a decision kept apart stay apart
+/// while an episode of other dynamics is inserted (by default that episode's consolidation
+/// joins them), and join once one of them has grown.
+#[test]
+fn without_retest_unchanged_a_pair_waits_for_new_evidence() -> Result<()> {
+    let kept_apart = |retest_unchanged| -> Result<Memory> {
+        let mut memory = Memory::new(MemoryConfig {
+            retest_unchanged,
+            ..consolidating_config()
+        })?;
+        let a = memory.insert(flip_data(1.0, 100, 1), 0, 1)?;
+        memory.end_episode_chosen(flip_data(1.0, 100, 2), 1, 2, Some(a), "same")?;
+        memory.end_episode_chosen(flip_data(1.0, 100, 3), 2, 3, None, "kept apart")?;
+        Ok(memory)
+    };
+    let pairs = |d: &Decision| -> Vec<(usize, usize)> {
+        d.absorbed.iter().map(|a| (a.block, a.into)).collect()
+    };
+    let mut memory = kept_apart(true)?;
+    let d = memory.end_episode(flip_data(-1.0, 100, 4), 3, 4)?;
+    assert_eq!(d.action, DecisionKind::Inserted, "{}", d.reason);
+    assert_eq!(pairs(&d), [(1, 0)], "{:?}", d.absorbed);
+
+    let mut memory = kept_apart(false)?;
+    let d = memory.end_episode(flip_data(-1.0, 100, 4), 3, 4)?;
+    assert_eq!(d.action, DecisionKind::Inserted, "{}", d.reason);
+    assert!(d.absorbed.is_empty(), "{:?}", d.absorbed);
+    assert_eq!(memory.blocks().len(), 3);
+    let d = memory.end_episode(flip_data(1.0, 100, 5), 4, 5)?;
+    assert_eq!(d.action, DecisionKind::Merged, "{}", d.reason);
+    let joined = pairs(&d);
+    assert!(
+        matches!(joined[..], [(0, 1)] | [(1, 0)]),
+        "{:?}",
+        d.absorbed
+    );
+    assert_eq!(memory.blocks().len(), 2);
+    Ok(())
+}
+
 /// [`HeldOutReference::BlockFeatures`]: each held-out half is compared with the block's own
 /// network and a last layer fitted on the other half. The folds' densities are exactly that;
 /// a retest's reference ([`reference_on_features`]) is the same per episode, so a retest of
