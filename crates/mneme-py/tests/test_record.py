@@ -79,11 +79,13 @@ def test_recorder_follows_an_agent_that_starts_from_a_memory(tmp_path):
     assert not (tmp_path / "run" / "calibration.json").exists()
 
 
-def test_reacher_benchmark_runs_end_to_end(tmp_path):
+@pytest.mark.parametrize("state", ["joints", "observation"])
+def test_reacher_benchmark_runs_end_to_end(tmp_path, state):
     from mneme.bench import reacher
 
     schedule = ["none", "none", "first"]
-    agent, rec = reacher.run(0, tmp_path / "r", schedule, config=CHEAP, progress=False)
+    agent, rec = reacher.run(0, tmp_path / "r", schedule, config=CHEAP, progress=False,
+                             state=state)
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert summary["schedule"] == schedule and summary["dt_s"] == pytest.approx(0.02)
     assert all(len(e["blocks_used"]) == 50 for e in summary["episodes"])
@@ -95,3 +97,52 @@ def test_reacher_benchmark_runs_end_to_end(tmp_path):
     with pytest.raises(ValueError, match="at least 1"):
         reacher.paper_schedule(0)
     assert reacher.main(["--out", str(tmp_path / "x"), "--schedule", "none", "--repeat", "2"]) == 1
+    with pytest.raises(ValueError, match="state: expected one of"):
+        reacher.run(0, None, schedule, state="pixels")
+
+
+def test_reacher_joint_state_and_cost_agree_with_the_observation():
+    import gymnasium as gym
+    import numpy as np
+    from mneme.bench import reacher
+
+    env = gym.make("Reacher-v5")
+    cost = reacher.JointCost(env)
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset(seed=3)
+    s = reacher.joint_state(obs)
+    cost.goal = obs[4:6]
+    np.testing.assert_allclose(cost.fingertip(s[None])[0] - cost.goal, obs[8:10], atol=1e-6)
+    for _ in range(40):
+        obs, *_ = env.step(rng.uniform(-1.0, 1.0, 2))
+        nxt = reacher.joint_state(obs, s)
+        assert np.all(np.abs(nxt[:2] - s[:2]) < np.pi)
+        np.testing.assert_allclose(nxt[2:], obs[6:8])
+        # MuJoCo's body positions in the observation are those before the step's last
+        # substep (0.01 s): within the arm's length times the joints' rates times that.
+        lag = (cost.l1 + cost.l2) * np.sum(np.abs(nxt[2:])) * 0.01
+        cost.goal = obs[4:6]
+        np.testing.assert_allclose(cost.fingertip(nxt[None])[0] - cost.goal, obs[8:10],
+                                   atol=lag + 1e-6)
+        u = rng.uniform(-1.0, 1.0, (1, 2))
+        e = cost.fingertip(nxt[None])[0] - cost.goal
+        want = np.sum(e ** 2) + 0.01 * np.sum(u ** 2)
+        assert cost(nxt[None], u)[0] == pytest.approx(want, rel=1e-12)
+        s = nxt
+    # Across the branch cut the angle keeps going: pi - 0.05, then a step of +0.1 rad.
+    before = np.array([np.cos(np.pi - 0.05), 1.0, np.sin(np.pi - 0.05), 0.0, 0, 0, 0, 0, 0, 0])
+    after = before.copy()
+    after[[0, 2]] = np.cos(np.pi + 0.05), np.sin(np.pi + 0.05)
+    q = reacher.joint_state(after, reacher.joint_state(before))
+    assert q[0] == pytest.approx(np.pi + 0.05)
+    assert reacher.joint_state(after)[0] == pytest.approx(-np.pi + 0.05)
+
+
+def test_reacher_forms_one_block_per_regime():
+    """The defaults on the paper schedule's first seven episodes (none x 3, both x 3, none):
+    one pure block per regime, the return merged into the first. Measured on seeds 0-11: the
+    same blocks in all 12 (docs/EXPERIMENTS.md, "Reacher-v5 on its joint state")."""
+    from mneme.bench import reacher
+
+    agent, _ = reacher.run(0, None, reacher.PAPER_SCHEDULE[:7], progress=False)
+    assert [b["episodes"] for b in agent.memory.blocks] == [[0, 1, 2, 6], [3, 4, 5]]

@@ -4,10 +4,17 @@ switched between episodes, the joint-malfunction context of MBCD (Alegre et al. 
 Four regimes: ``none`` (as built), ``both``, ``first`` and ``second`` (those joints' actuators
 reversed), on a schedule of the paper's shape (``PAPER_SCHEDULE``: the arm's schedule with its
 environments e1..e4 mapped to these regimes in order). Each episode is Gymnasium's 50 steps;
-the agent observes the 10-dimensional observation, plans on the cost
-``|fingertip - target|^2 + 0.01 |u|^2`` (observation components 8 and 9 are
-``fingertip - target``), and an episode succeeds when the fingertip comes within 1 cm of the
-target. No setting is tuned to Reacher: the agent runs at mneme's defaults.
+the agent plans on the cost ``|fingertip - target|^2 + 0.01 |u|^2``, and an episode succeeds
+when the fingertip comes within 1 cm of the target. No setting is tuned to Reacher: the agent
+runs at mneme's defaults. What its models see (``state``):
+
+- ``"joints"`` (the default): the joint angles and rates recovered from the observation
+  (``q = atan2(sin q, cos q)``, unwrapped along the episode; the models see their cosine and
+  sine), the fingertip in the cost by forward kinematics with the link lengths read from the
+  MuJoCo model (``JointCost``): the state and the known cost PETS gives its models, and
+  ``mneme run`` the arm's;
+- ``"observation"``: the 10-dimensional observation itself, the cost on its components 8 and 9
+  (``fingertip - target``); the models must then learn the forward kinematics as well.
 
     python -m mneme.bench.reacher --seed 0 --out runs/reacher/seed-0
 
@@ -30,7 +37,8 @@ import mneme
 from mneme.envs import PolaritySchedule
 
 __all__ = [
-    "REGIMES", "PAPER_SCHEDULE", "SUCCESS_RADIUS", "STATE_NAMES", "paper_schedule", "run",
+    "REGIMES", "PAPER_SCHEDULE", "SUCCESS_RADIUS", "STATE_NAMES", "JOINT_NAMES", "STATES",
+    "JointCost", "joint_state", "paper_schedule", "run",
 ]
 
 #: Sign of each actuator per regime.
@@ -56,8 +64,47 @@ SUCCESS_RADIUS = 0.01
 #: Reacher-v5's observation components.
 STATE_NAMES = ["cos_q1", "cos_q2", "sin_q1", "sin_q2", "goal_x", "goal_y",
                "qd1", "qd2", "dx", "dy"]
-#: The task's cost: observation components ``fingertip - target``, goal 0, action weight 0.01.
-COST = dict(indices=[8, 9], goal=[0.0, 0.0], action_weight=0.01)
+#: The action weight of the task's cost.
+ACTION_WEIGHT = 0.01
+#: The task's cost on the observation: components ``fingertip - target``, goal 0.
+COST = dict(indices=[8, 9], goal=[0.0, 0.0], action_weight=ACTION_WEIGHT)
+#: The joint state's components (``state="joints"``): angles (rad) and rates (rad/s).
+JOINT_NAMES = ["q1", "q2", "qd1", "qd2"]
+#: What the agent's models may see: the joint state or the observation.
+STATES = ("joints", "observation")
+
+
+def joint_state(obs: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
+    """``[q1, q2, qd1, qd2]`` from a Reacher-v5 observation; with ``previous`` (the state one
+    step before) the angles are unwrapped to lie within pi of it, so that a step's change of
+    angle is its true change."""
+    q = np.arctan2(obs[2:4], obs[0:2])
+    if previous is not None:
+        q = previous[:2] + np.angle(np.exp(1j * (q - previous[:2])))
+    return np.array([q[0], q[1], obs[6], obs[7]])
+
+
+class JointCost:
+    """The task's cost on joint states, batched: ``|fingertip - goal|^2 + 0.01 |u|^2`` with
+    the fingertip ``l1 (cos q1, sin q1) + l2 (cos(q1 + q2), sin(q1 + q2))``, the link lengths
+    (m) read from the MuJoCo model of ``env`` (bodies ``body1`` and ``fingertip``). ``goal``
+    (m) is set at every reset."""
+
+    def __init__(self, env: gym.Env):
+        model = env.unwrapped.model
+        self.l1 = float(np.linalg.norm(model.body("body1").pos[:2]))
+        self.l2 = float(np.linalg.norm(model.body("fingertip").pos[:2]))
+        self.goal = np.zeros(2)
+
+    def fingertip(self, states: np.ndarray) -> np.ndarray:
+        """Fingertip positions ``(N, 2)`` (m) of joint states ``(N, >= 2)``."""
+        q1, q12 = states[:, 0], states[:, 0] + states[:, 1]
+        return np.stack([self.l1 * np.cos(q1) + self.l2 * np.cos(q12),
+                         self.l1 * np.sin(q1) + self.l2 * np.sin(q12)], axis=1)
+
+    def __call__(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        e = self.fingertip(states) - self.goal
+        return np.sum(e * e, axis=1) + ACTION_WEIGHT * np.sum(actions * actions, axis=1)
 
 
 def distance(obs: np.ndarray) -> float:
@@ -71,36 +118,47 @@ def run(
     schedule: Sequence[str] = PAPER_SCHEDULE,
     config: dict | str | None = None,
     progress: bool = True,
+    state: str = "joints",
 ) -> tuple[mneme.Agent, mneme.RunRecorder]:
-    """Runs the benchmark for ``seed`` on ``schedule`` (regime names) and, when ``out`` is
-    given, writes the run folder there. Returns the agent and the recorder."""
+    """Runs the benchmark for ``seed`` on ``schedule`` (regime names), the models seeing
+    ``state`` (one of ``STATES``), and, when ``out`` is given, writes the run folder there.
+    Returns the agent and the recorder."""
+    if state not in STATES:
+        raise ValueError(f"state: expected one of {list(STATES)}, got {state!r}")
     env = PolaritySchedule(gym.make("Reacher-v5"), REGIMES, schedule)
     space = env.action_space
+    joints = state == "joints"
+    cost = JointCost(env) if joints else None
     agent = mneme.Agent(
-        env.observation_space.shape[0],
+        len(JOINT_NAMES) if joints else env.observation_space.shape[0],
         space.shape[0],
         space.low,
         space.high,
-        mneme.GoalCost(**COST),
+        cost if cost is not None else mneme.GoalCost(**COST),
         config=config,
         seed=seed,
+        angle_dims=[0, 1] if joints else None,
     )
     dt = float(env.unwrapped.dt)
-    recorder = mneme.RunRecorder(dt, state_names=STATE_NAMES)
+    recorder = mneme.RunRecorder(dt, state_names=JOINT_NAMES if joints else STATE_NAMES)
     started = time.perf_counter()
     for episode in range(len(schedule)):
         obs, info = env.reset(seed=seed if episode == 0 else None)
         regime, target = info["regime"], obs[4:6].copy()
+        s = joint_state(obs) if joints else obs
+        if cost is not None:
+            cost.goal = target
         reached = None
         for t in range(env.spec.max_episode_steps or 50):
             clock = time.perf_counter()
-            action = agent.act(obs)
+            action = agent.act(s)
             plan_ms = (time.perf_counter() - clock) * 1e3
-            recorder.step(agent, regime, obs, action, target, distance(obs),
+            recorder.step(agent, regime, s, action, target, distance(obs),
                           plan_ms=plan_ms, point=target + obs[8:10])
             next_obs, _, terminated, truncated, info = env.step(action)
-            agent.observe(obs, action, next_obs)
-            obs = next_obs
+            next_s = joint_state(next_obs, s) if joints else next_obs
+            agent.observe(s, action, next_s)
+            obs, s = next_obs, next_s
             if reached is None and distance(obs) < SUCCESS_RADIUS:
                 reached = (t + 1) * dt
             if terminated or truncated:
@@ -129,13 +187,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="repeat every episode of the paper's schedule this many times "
                              "(longer stays; default 1)")
     parser.add_argument("--config", default=None, help="agent settings (a TOML file)")
+    parser.add_argument("--state", choices=STATES, default="joints",
+                        help="what the models see: the joint angles and rates (default) or "
+                             "the 10-D observation")
     parser.add_argument("--quiet", action="store_true", help="no line per episode")
     args = parser.parse_args(argv)
     try:
         if args.schedule and args.repeat != 1:
             raise ValueError("give --schedule or --repeat, not both")
         schedule = args.schedule.split(",") if args.schedule else paper_schedule(args.repeat)
-        run(args.seed, args.out, schedule, args.config, progress=not args.quiet)
+        run(args.seed, args.out, schedule, args.config, progress=not args.quiet,
+            state=args.state)
     except (ValueError, OSError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
