@@ -302,6 +302,16 @@ fn merge_test_configs_parse() -> Result<()> {
             "block-prior-new-evidence-random30",
             include_str!("../../../../configs/merge-tests/block-prior-new-evidence-random30.toml"),
         ),
+        (
+            "block-prior-equal-new-evidence",
+            include_str!("../../../../configs/merge-tests/block-prior-equal-new-evidence.toml"),
+        ),
+        (
+            "block-prior-equal-new-evidence-random30",
+            include_str!(
+                "../../../../configs/merge-tests/block-prior-equal-new-evidence-random30.toml"
+            ),
+        ),
     ];
     for (name, text) in files {
         let c = ExperimentConfig::from_toml(text, name)?;
@@ -324,9 +334,10 @@ fn merge_test_configs_parse() -> Result<()> {
         assert_eq!(m.held_out_reference, reference, "{name}");
         let new_evidence = name.contains("new-evidence");
         let likelihood = name.contains("likelihood") || new_evidence;
+        let equal = !likelihood || name.contains("equal");
         assert_eq!(
-            (m.choose_block == BlockChoice::Likelihood, !m.absorb_equal),
-            (likelihood, likelihood),
+            (m.choose_block == BlockChoice::Likelihood, m.absorb_equal),
+            (likelihood, equal),
             "{name}"
         );
         assert_eq!(m.retest_unchanged, !new_evidence, "{name}");
