@@ -1175,8 +1175,10 @@ impl Memory {
                 } else {
                     a.history.len() > b.history.len()
                 };
-                let new_evidence = [a.id, b.id].iter().any(|id| changed.contains(id));
-                if !larger || !(self.config.retest_unchanged || new_evidence) {
+                let retest = self.config.retest_unchanged
+                    || changed.contains(&a.id)
+                    || changed.contains(&b.id);
+                if !larger || !retest {
                     continue;
                 }
                 // With a reference on the block's network, on a's network: computed per pair.

@@ -134,7 +134,7 @@ def run(
         space.shape[0],
         space.low,
         space.high,
-        cost if cost is not None else mneme.GoalCost(**COST),
+        cost if joints else mneme.GoalCost(**COST),
         config=config,
         seed=seed,
         angle_dims=[0, 1] if joints else None,
@@ -146,7 +146,7 @@ def run(
         obs, info = env.reset(seed=seed if episode == 0 else None)
         regime, target = info["regime"], obs[4:6].copy()
         s = joint_state(obs) if joints else obs
-        if cost is not None:
+        if joints:
             cost.goal = target
         reached = None
         for t in range(env.spec.max_episode_steps or 50):
