@@ -1,29 +1,16 @@
 //! `mneme.Agent`: the agent loop of `mneme::agent::Agent` driven from a Python loop.
 
-use std::sync::{Arc, Mutex};
-
 use mneme::agent::AgentConfig;
 use mneme::env::{EnvSpec, InputTransform};
 use mneme::memory::Decision;
 use numpy::{AllowTypeChange, PyArray1, PyArrayLike1};
 use pyo3::prelude::*;
-use pyo3::types::PyString;
 
 use crate::array::{out1, vector};
 use crate::config::parse_config;
-use crate::cost::{CallableCost, GoalCost};
+use crate::cost::{ErrorSlot, Goal, PlannerCost, planner_cost, take_error};
 use crate::memory::Memory;
 use crate::{MnemeError, to_py, to_python};
-
-/// Where the goal of each `act` comes from.
-enum Goal {
-    /// The cost has none (a callable).
-    None,
-    /// Fixed at construction.
-    Fixed(Vec<f64>),
-    /// Read from these observation components.
-    FromObservation(Vec<usize>),
-}
 
 /// A new agent, or one that starts from `memory`.
 fn build(
@@ -37,6 +24,38 @@ fn build(
         Some(m) => mneme::agent::Agent::with_memory(config, spec, transform, cost, m),
         None => mneme::agent::Agent::new(config, spec, transform, cost),
     }
+}
+
+/// The spec of a system driven from Python, checked: `what` names the caller in errors.
+pub(crate) fn python_spec(
+    what: &str,
+    observation_dim: usize,
+    action_dim: usize,
+    action_low: PyArrayLike1<'_, f64, AllowTypeChange>,
+    action_high: PyArrayLike1<'_, f64, AllowTypeChange>,
+    angle_dims: Vec<usize>,
+) -> PyResult<EnvSpec> {
+    if observation_dim == 0 || action_dim == 0 {
+        return Err(MnemeError::new_err(format!(
+            "{what}: observation_dim and action_dim must be >= 1, got {observation_dim} and {action_dim}"
+        )));
+    }
+    if let Some(&d) = angle_dims.iter().find(|&&d| d >= observation_dim) {
+        return Err(MnemeError::new_err(format!(
+            "{what}: angle dimension {d} is outside the observation's {observation_dim}"
+        )));
+    }
+    Ok(EnvSpec {
+        name: "python".into(),
+        state_dim: observation_dim,
+        action_dim,
+        action_low: vector("action_low", action_low, Some(action_dim))?,
+        action_high: vector("action_high", action_high, Some(action_dim))?,
+        // Nothing the planner or the agent computes reads the control period (only run
+        // records do).
+        dt: 1.0,
+        angle_dims,
+    })
 }
 
 /// The default settings as a dict (the keys `config` accepts).
@@ -55,7 +74,7 @@ pub struct Agent {
     inner: mneme::agent::Agent,
     goal: Goal,
     /// The callable cost's first error in the current `act`, if the cost is a callable.
-    cost_error: Option<Arc<Mutex<Option<PyErr>>>>,
+    cost_error: Option<ErrorSlot>,
     last_decision: Option<Decision>,
     /// The numerical faults of the last finished episode.
     last_faults: Vec<String>,
@@ -81,11 +100,6 @@ impl Agent {
         angle_dims: Option<Vec<usize>>,
         memory: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
-        if observation_dim == 0 || action_dim == 0 {
-            return Err(MnemeError::new_err(format!(
-                "agent: observation_dim and action_dim must be >= 1, got {observation_dim} and {action_dim}"
-            )));
-        }
         let mut config: AgentConfig = parse_config(
             py,
             config,
@@ -96,22 +110,14 @@ impl Agent {
         if let Some(seed) = seed {
             config.seed = seed;
         }
-        let angle_dims = angle_dims.unwrap_or_default();
-        if let Some(&d) = angle_dims.iter().find(|&&d| d >= observation_dim) {
-            return Err(MnemeError::new_err(format!(
-                "agent: angle dimension {d} is outside the observation's {observation_dim}"
-            )));
-        }
-        let spec = EnvSpec {
-            name: "python".into(),
-            state_dim: observation_dim,
+        let spec = python_spec(
+            "agent",
+            observation_dim,
             action_dim,
-            action_low: vector("action_low", action_low, Some(action_dim))?,
-            action_high: vector("action_high", action_high, Some(action_dim))?,
-            // The agent never reads the control period (only run records do).
-            dt: 1.0,
-            angle_dims,
-        };
+            action_low,
+            action_high,
+            angle_dims.unwrap_or_default(),
+        )?;
         let transform = InputTransform::new(&spec);
         let memory = match memory.filter(|m| !m.is_none()) {
             None => None,
@@ -125,35 +131,15 @@ impl Agent {
                 }
             }),
         };
-        let (inner, goal, cost_error) = if let Ok(goal_cost) = cost.cast::<GoalCost>() {
-            let goal_cost = goal_cost.get();
-            if goal_cost.max_index() >= observation_dim {
-                return Err(MnemeError::new_err(format!(
-                    "goal cost: index {} is outside the observation's {observation_dim}",
-                    goal_cost.max_index()
-                )));
+        let (cost, goal, cost_error) = planner_cost("agent", cost, observation_dim, action_dim)?;
+        let inner = match cost {
+            PlannerCost::Goal(cost) => build(config, &spec, transform, cost, memory),
+            PlannerCost::Callable(cost) => {
+                config.mpc.rollout.num_chunks = 1;
+                build(config, &spec, transform, cost, memory)
             }
-            let goal = match (&goal_cost.goal, &goal_cost.goal_indices) {
-                (Some(g), _) => Goal::Fixed(g.clone()),
-                (None, Some(gi)) => Goal::FromObservation(gi.clone()),
-                (None, None) => Goal::Fixed(vec![0.0; goal_cost.cost.indices().len()]),
-            };
-            let rust_cost = goal_cost.cost.clone();
-            let inner = build(config, &spec, transform, rust_cost, memory).map_err(to_py)?;
-            (inner, goal, None)
-        } else {
-            if !cost.is_callable() || cost.is_instance_of::<PyString>() {
-                return Err(MnemeError::new_err(
-                    "agent: cost must be a mneme.GoalCost or a callable f(states, actions) -> costs",
-                ));
-            }
-            // One chunk: the callable sees the whole population at every predicted step.
-            config.mpc.rollout.num_chunks = 1;
-            let callable = CallableCost::new(cost.clone().unbind(), observation_dim, action_dim);
-            let error = Arc::clone(&callable.error);
-            let inner = build(config, &spec, transform, callable, memory).map_err(to_py)?;
-            (inner, Goal::None, Some(error))
-        };
+        }
+        .map_err(to_py)?;
         Ok(Self {
             inner,
             goal,
@@ -176,12 +162,7 @@ impl Agent {
         goal: Option<PyArrayLike1<'py, f64, AllowTypeChange>>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let obs = vector("observation", obs, Some(self.observation_dim))?;
-        let goal = match (goal, &self.goal) {
-            (Some(g), _) => vector("goal", g, None)?,
-            (None, Goal::None) => Vec::new(),
-            (None, Goal::Fixed(g)) => g.clone(),
-            (None, Goal::FromObservation(idx)) => idx.iter().map(|&i| obs[i]).collect(),
-        };
+        let goal = self.goal.resolve(&obs, goal)?;
         let inner = &mut self.inner;
         let (result, seconds) = py.detach(|| {
             let clock = std::time::Instant::now();
@@ -189,11 +170,7 @@ impl Agent {
             (result, clock.elapsed().as_secs_f64())
         });
         self.last_act_s = seconds;
-        if let Some(e) = self
-            .cost_error
-            .as_ref()
-            .and_then(|slot| slot.lock().unwrap_or_else(|p| p.into_inner()).take())
-        {
+        if let Some(e) = self.cost_error.as_ref().and_then(take_error) {
             return Err(e);
         }
         Ok(out1(py, result.map_err(to_py)?))

@@ -4,10 +4,97 @@
 use std::sync::{Arc, Mutex};
 
 use mneme::env::Cost;
-use numpy::{AllowTypeChange, PyArray1, PyArrayLike1, PyArrayMethods, PyUntypedArrayMethods};
+use numpy::{
+    AllowTypeChange, PyArray1, PyArray2, PyArrayLike1, PyArrayMethods, PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
+use pyo3::types::PyString;
 
+use crate::array::vector;
 use crate::{MnemeError, to_py};
+
+/// The first Python error raised inside a planner callback, kept until the planner returns.
+pub(crate) type ErrorSlot = Arc<Mutex<Option<PyErr>>>;
+
+/// Takes the error `slot` holds, if any.
+pub(crate) fn take_error(slot: &ErrorSlot) -> Option<PyErr> {
+    slot.lock().unwrap_or_else(|p| p.into_inner()).take()
+}
+
+/// Keeps `e` in `slot` unless an earlier error is already there.
+pub(crate) fn keep_error(slot: &ErrorSlot, e: PyErr) {
+    slot.lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .get_or_insert(e);
+}
+
+/// Where the goal of each planned step comes from.
+pub(crate) enum Goal {
+    /// The cost has none (a callable).
+    None,
+    /// Fixed at construction.
+    Fixed(Vec<f64>),
+    /// Read from these observation components.
+    FromObservation(Vec<usize>),
+}
+
+impl Goal {
+    /// The goal for observation `obs`, or `given` (the caller's override) when there is one.
+    pub(crate) fn resolve(
+        &self,
+        obs: &[f64],
+        given: Option<PyArrayLike1<'_, f64, AllowTypeChange>>,
+    ) -> PyResult<Vec<f64>> {
+        Ok(match (given, self) {
+            (Some(g), _) => vector("goal", g, None)?,
+            (None, Goal::None) => Vec::new(),
+            (None, Goal::Fixed(g)) => g.clone(),
+            (None, Goal::FromObservation(idx)) => idx.iter().map(|&i| obs[i]).collect(),
+        })
+    }
+}
+
+/// A cost from Python as the planner takes it.
+pub(crate) enum PlannerCost {
+    /// The built-in goal cost.
+    Goal(mneme::env::GoalCost),
+    /// A callable; the planner must run it on one chunk, so that it sees the whole population.
+    Callable(CallableCost),
+}
+
+/// A cost argument (`mneme.GoalCost` or a callable) checked against the dimensions (`what`
+/// names the caller in errors): the
+/// planner's cost, where its goal comes from, and the callable's error slot.
+pub(crate) fn planner_cost(
+    what: &str,
+    cost: &Bound<'_, PyAny>,
+    observation_dim: usize,
+    action_dim: usize,
+) -> PyResult<(PlannerCost, Goal, Option<ErrorSlot>)> {
+    if let Ok(goal_cost) = cost.cast::<GoalCost>() {
+        let goal_cost = goal_cost.get();
+        if goal_cost.max_index() >= observation_dim {
+            return Err(MnemeError::new_err(format!(
+                "goal cost: index {} is outside the observation's {observation_dim}",
+                goal_cost.max_index()
+            )));
+        }
+        let goal = match (&goal_cost.goal, &goal_cost.goal_indices) {
+            (Some(g), _) => Goal::Fixed(g.clone()),
+            (None, Some(gi)) => Goal::FromObservation(gi.clone()),
+            (None, None) => Goal::Fixed(vec![0.0; goal_cost.cost.indices().len()]),
+        };
+        return Ok((PlannerCost::Goal(goal_cost.cost.clone()), goal, None));
+    }
+    if !cost.is_callable() || cost.is_instance_of::<PyString>() {
+        return Err(MnemeError::new_err(format!(
+            "{what}: cost must be a mneme.GoalCost or a callable f(states, actions) -> costs"
+        )));
+    }
+    let callable = CallableCost::new(cost.clone().unbind(), observation_dim, action_dim);
+    let error = Arc::clone(&callable.error);
+    Ok((PlannerCost::Callable(callable), Goal::None, Some(error)))
+}
 
 /// Goal reaching on chosen observation components:
 /// `sum_k (obs[indices[k]] - goal[k])^2 + action_weight * |u|^2`.
@@ -93,6 +180,25 @@ impl GoalCost {
     }
 }
 
+/// The `(states, actions)` arrays a planner callback is called with.
+pub(crate) type Population<'py> = (Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<f32>>);
+
+/// Rows `(states, actions)` of a planned step as float32 arrays `(n, state_dim)` and
+/// `(n, action_dim)`, the arguments of a Python callback.
+pub(crate) fn population<'py>(
+    py: Python<'py>,
+    states: &[f32],
+    actions: &[f32],
+    n: usize,
+    state_dim: usize,
+    action_dim: usize,
+) -> PyResult<Population<'py>> {
+    Ok((
+        PyArray1::from_slice(py, states).reshape([n, state_dim])?,
+        PyArray1::from_slice(py, actions).reshape([n, action_dim])?,
+    ))
+}
+
 /// A Python callable `f(states, actions) -> costs` as a mneme [`Cost`]: `states` is a float32
 /// array `(N, observation_dim)`, `actions` `(N, action_dim)`, the result any array-like of N
 /// costs (a NaN ranks last, as from the built-in costs). The first error it raises (or a wrong result) is kept for the agent to raise
@@ -101,7 +207,7 @@ pub(crate) struct CallableCost {
     f: Py<PyAny>,
     state_dim: usize,
     action_dim: usize,
-    pub(crate) error: Arc<Mutex<Option<PyErr>>>,
+    pub(crate) error: ErrorSlot,
 }
 
 impl CallableCost {
@@ -121,9 +227,14 @@ impl CallableCost {
         actions: &[f32],
         n: usize,
     ) -> PyResult<Vec<f32>> {
-        let s = PyArray1::from_slice(py, states).reshape([n, self.state_dim])?;
-        let u = PyArray1::from_slice(py, actions).reshape([n, self.action_dim])?;
-        let out = self.f.bind(py).call1((s, u))?;
+        let out = self.f.bind(py).call1(population(
+            py,
+            states,
+            actions,
+            n,
+            self.state_dim,
+            self.action_dim,
+        )?)?;
         let arr = out
             .extract::<PyArrayLike1<'_, f32, AllowTypeChange>>()
             .map_err(|_| {
@@ -155,8 +266,7 @@ impl Cost for CallableCost {
             Ok(v) => costs.iter_mut().zip(v).for_each(|(c, v)| *c += v),
             Err(e) => {
                 costs.fill(f32::INFINITY);
-                let mut slot = self.error.lock().unwrap_or_else(|p| p.into_inner());
-                slot.get_or_insert(e);
+                keep_error(&self.error, e);
             }
         }
     }

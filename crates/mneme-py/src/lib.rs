@@ -1,4 +1,5 @@
-//! `mneme` for Python: the agent loop, world models and run records over NumPy arrays
+//! `mneme` for Python: the agent loop, MPC over given dynamics, world models and run records
+//! over NumPy arrays
 //! (PyO3, abi3). The Python package (`python/mneme`) re-exports these classes and adds the
 //! Gymnasium wrappers and the Reacher benchmark.
 
@@ -8,6 +9,7 @@ mod config;
 mod cost;
 mod memory;
 mod model;
+mod mpc;
 mod record;
 
 use pyo3::exceptions::{PyOSError, PyValueError};
@@ -44,6 +46,7 @@ fn _mneme(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<cost::GoalCost>()?;
     m.add_class::<memory::Memory>()?;
     m.add_class::<model::WorldModel>()?;
+    m.add_class::<mpc::Mpc>()?;
     m.add_class::<record::RunRecorder>()?;
     m.add_function(wrap_pyfunction!(agent::default_config, m)?)?;
     Ok(())

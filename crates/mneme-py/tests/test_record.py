@@ -101,6 +101,54 @@ def test_reacher_benchmark_runs_end_to_end(tmp_path, state):
         reacher.run(0, None, schedule, state="pixels")
 
 
+def test_reacher_true_dynamics_step_as_the_environment_does():
+    import gymnasium as gym
+    import numpy as np
+    from mneme.bench import reacher
+    from mneme.envs import PolaritySchedule
+
+    env = PolaritySchedule(gym.make("Reacher-v5"), reacher.REGIMES, ["first"])
+    dynamics = reacher.TrueDynamics(env)
+    dynamics.signs = np.asarray(reacher.REGIMES["first"])
+    rng = np.random.default_rng(1)
+    obs, _ = env.reset(seed=5)
+    dynamics.goal = obs[4:6]
+    s = reacher.joint_state(obs)
+    for _ in range(30):
+        u = rng.uniform(-1.0, 1.0, 2)
+        # The row to check among others (and repeated, as the planner's particles are).
+        batch = np.vstack([s, s + 0.1, s])
+        pred = dynamics(batch, np.vstack([u, -u, u]))
+        obs, *_ = env.step(u)
+        nxt = reacher.joint_state(obs, s)
+        np.testing.assert_allclose(pred[0], nxt, rtol=1e-9, atol=1e-9)
+        np.testing.assert_array_equal(pred[2], pred[0])
+        assert not np.allclose(pred[1], pred[0])
+        s = nxt
+
+
+def test_reacher_oracle_writes_its_episodes(tmp_path):
+    import json
+
+    from mneme.bench import reacher
+
+    out = tmp_path / "oracle"
+    assert reacher.main(["--oracle", "--schedule", "none,second", "--seed", "2", "--out",
+                         str(out), "--quiet", "--config", str(tmp_path / "cheap.toml")]) == 1
+    (tmp_path / "cheap.toml").write_text(
+        "[mpc.planner.icem]\npopulation_size = 16\nnum_elites = 4\nhorizon = 6\n"
+        "num_iterations = 2\n")
+    assert reacher.main(["--oracle", "--schedule", "none,second", "--seed", "2", "--out",
+                         str(out), "--quiet", "--config", str(tmp_path / "cheap.toml")]) == 0
+    summary = json.loads((out / "oracle.json").read_text())
+    assert [e["regime"] for e in summary["episodes"]] == ["none", "second"]
+    assert all(e["final_distance"] >= 0 and e["plan_ms"] > 0 for e in summary["episodes"])
+    reached = sum(e["reached_s"] is not None for e in summary["episodes"])
+    assert summary["success"] == reached / 2
+    # The folder is never overwritten.
+    assert reacher.main(["--oracle", "--schedule", "none", "--out", str(out), "--quiet"]) == 1
+
+
 def test_reacher_joint_state_and_cost_agree_with_the_observation():
     import gymnasium as gym
     import numpy as np

@@ -2,7 +2,8 @@
 
 A Bayesian-last-layer world model (closed-form aleatoric and epistemic uncertainty), a memory of
 one model per kind of dynamics met, per-step recognition of the remembered dynamics, and iCEM
-MPC over the selected model. The classes come from the Rust library (``mneme._mneme``);
+MPC over the selected model (:class:`Mpc` plans over dynamics you give, such as a true
+simulator). The classes come from the Rust library (``mneme._mneme``);
 :mod:`mneme.envs` has the Gymnasium wrappers and :mod:`mneme.bench.reacher` the Reacher
 benchmark.
 """
@@ -12,6 +13,7 @@ from ._mneme import (
     GoalCost,
     Memory,
     MnemeError,
+    Mpc,
     RunRecorder,
     WorldModel,
     default_config,
@@ -22,6 +24,7 @@ __all__ = [
     "GoalCost",
     "Memory",
     "MnemeError",
+    "Mpc",
     "RunRecorder",
     "WorldModel",
     "default_config",

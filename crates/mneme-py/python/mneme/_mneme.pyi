@@ -89,6 +89,34 @@ class Agent:
     @property
     def config(self) -> dict: ...
 
+DynamicsFn = Callable[[np.ndarray, np.ndarray], ArrayLike]
+"""``f(states (N, state_dim) float32, actions (N, action_dim) float32) -> next states
+(N, state_dim)``, called once per planned step for the whole population."""
+
+class Mpc:
+    """The agent's planner (iCEM with trajectory sampling, ``config``'s ``[mpc]`` keys) over
+    dynamics you give: MPC over a true simulator (the oracle a learned model is measured
+    against) or a model of your own. Non-finite next states rank their sequence last; an
+    error the callable raises is raised by ``act``. Identical particles (a deterministic
+    simulator) give the same plan as one."""
+
+    def __init__(
+        self,
+        state_dim: int,
+        action_dim: int,
+        action_low: ArrayLike,
+        action_high: ArrayLike,
+        cost: Union[GoalCost, CostFn],
+        dynamics: DynamicsFn,
+        *,
+        config: Config = None,
+        seed: Optional[int] = None,
+    ) -> None: ...
+    def act(self, state: ArrayLike, goal: Optional[ArrayLike] = None) -> np.ndarray:
+        """The first action of the plan from ``state``; warm-starts the next call's plan."""
+    def reset(self) -> None:
+        """Forgets the warm start: call at the start of every episode."""
+
 class Memory:
     """One block (a world model and its episodes) per kind of dynamics met."""
 

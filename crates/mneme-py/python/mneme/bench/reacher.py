@@ -25,20 +25,23 @@ figure and the report), which ``mneme table`` and ``mneme report`` read.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
 from typing import Sequence
 
 import gymnasium as gym
+import mujoco
 import numpy as np
+from mujoco import rollout
 
 import mneme
 from mneme.envs import PolaritySchedule
 
 __all__ = [
     "REGIMES", "PAPER_SCHEDULE", "SUCCESS_RADIUS", "STATE_NAMES", "JOINT_NAMES", "STATES",
-    "JointCost", "joint_state", "paper_schedule", "run",
+    "JointCost", "TrueDynamics", "joint_state", "paper_schedule", "run", "run_oracle",
 ]
 
 #: Sign of each actuator per regime.
@@ -105,6 +108,42 @@ class JointCost:
     def __call__(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
         e = self.fingertip(states) - self.goal
         return np.sum(e * e, axis=1) + ACTION_WEIGHT * np.sum(actions * actions, axis=1)
+
+
+class TrueDynamics:
+    """Reacher-v5's own MuJoCo simulation as batched dynamics on joint states, for
+    :class:`mneme.Mpc` (the oracle): each row's joint angles and rates are set (the target where
+    the episode put it, ``goal``), its action multiplied by the regime's ``signs``, and the
+    environment's ``frame_skip`` substeps run by ``mujoco.rollout``: the same next state as
+    ``env.step`` from that state. Rows that repeat (the planner's particles, identical for a
+    deterministic system) are simulated once."""
+
+    def __init__(self, env: gym.Env):
+        self.model = env.unwrapped.model
+        self.data = mujoco.MjData(self.model)
+        self.frame_skip = int(env.unwrapped.frame_skip)
+        self.signs = np.ones(self.model.nu)
+        self.goal = np.zeros(2)
+        self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        self._template = np.zeros(mujoco.mj_stateSize(self.model, self._spec))
+        mujoco.mj_getState(self.model, self.data, self._template, self._spec)
+        # The full-physics state is [time, qpos, qvel, ...].
+        self._qpos = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
+        self._qvel = self._qpos + self.model.nq
+
+    def __call__(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        # Deterministic: the particles' identical rows are simulated once.
+        rows, inverse = np.unique(np.hstack([states, actions]), axis=0, return_inverse=True)
+        states, actions = rows[:, :states.shape[1]], rows[:, states.shape[1]:]
+        n = len(states)
+        initial = np.tile(self._template, (n, 1))
+        initial[:, self._qpos:self._qpos + 2] = states[:, :2]
+        initial[:, self._qpos + 2:self._qpos + 4] = self.goal
+        initial[:, self._qvel:self._qvel + 2] = states[:, 2:4]
+        control = np.repeat((actions * self.signs)[:, None, :], self.frame_skip, axis=1)
+        final = rollout.rollout(self.model, self.data, initial, control)[0][:, -1]
+        return np.column_stack([final[:, self._qpos:self._qpos + 2],
+                                final[:, self._qvel:self._qvel + 2]])[inverse.ravel()]
 
 
 def distance(obs: np.ndarray) -> float:
@@ -175,6 +214,66 @@ def run(
     return agent, recorder
 
 
+def run_oracle(
+    seed: int,
+    schedule: Sequence[str] = PAPER_SCHEDULE,
+    config: dict | str | None = None,
+    progress: bool = True,
+) -> list[dict]:
+    """MPC over Reacher's true dynamics (:class:`TrueDynamics`, told each episode's regime)
+    with the agent's planner and settings (``config``), on the same episodes as :func:`run` for ``seed``: what the planner reaches
+    under the task's cost when the model is exact. Returns one record per episode: ``regime``,
+    ``reached_s`` (the time the fingertip first came within ``SUCCESS_RADIUS``, or None),
+    ``final_distance`` (m) and ``plan_ms`` (median per step)."""
+    env = PolaritySchedule(gym.make("Reacher-v5"), REGIMES, schedule)
+    space = env.action_space
+    cost, dynamics = JointCost(env), TrueDynamics(env)
+    mpc = mneme.Mpc(len(JOINT_NAMES), space.shape[0], space.low, space.high, cost, dynamics,
+                    config=config, seed=seed)
+    dt = float(env.unwrapped.dt)
+    records = []
+    for episode in range(len(schedule)):
+        obs, info = env.reset(seed=seed if episode == 0 else None)
+        cost.goal = dynamics.goal = obs[4:6].copy()
+        dynamics.signs = np.asarray(REGIMES[info["regime"]])
+        mpc.reset()
+        s, reached, times = joint_state(obs), None, []
+        for t in range(env.spec.max_episode_steps or 50):
+            clock = time.perf_counter()
+            action = mpc.act(s)
+            times.append((time.perf_counter() - clock) * 1e3)
+            obs, _, terminated, truncated, info = env.step(action)
+            s = joint_state(obs, s)
+            if reached is None and distance(obs) < SUCCESS_RADIUS:
+                reached = (t + 1) * dt
+            if terminated or truncated:
+                break
+        records.append(dict(regime=info["regime"], reached_s=reached,
+                            final_distance=distance(obs), plan_ms=float(np.median(times))))
+        if progress:
+            print(f"ep {episode} {info['regime']}: "
+                  f"{'reached in %.2f s' % reached if reached is not None else 'missed'} "
+                  f"({distance(obs):.3f} m)", file=sys.stderr, flush=True)
+    return records
+
+
+def oracle(seed: int, out: Path, schedule: Sequence[str], config: dict | str | None,
+           progress: bool = True) -> None:
+    """:func:`run_oracle`, its episodes and success rate written to ``out/oracle.json``."""
+    if out.exists():
+        raise ValueError(f"{out}: already exists; give a new run folder")
+    records = run_oracle(seed, schedule, config, progress)
+    reached = sum(r["reached_s"] is not None for r in records)
+    summary = dict(seed=seed, success_radius=SUCCESS_RADIUS, episodes=records,
+                   success=reached / len(records),
+                   median_final_distance=float(np.median([r["final_distance"]
+                                                          for r in records])))
+    out.mkdir(parents=True)
+    (out / "oracle.json").write_text(json.dumps(summary, indent=1))
+    print(f"oracle: reached {reached} of {len(records)}, median final distance "
+          f"{summary['median_final_distance']:.4f} m", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m mneme.bench.reacher", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -190,14 +289,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--state", choices=STATES, default="joints",
                         help="what the models see: the joint angles and rates (default) or "
                              "the 10-D observation")
+    parser.add_argument("--oracle", action="store_true",
+                        help="plan over the true simulation instead of learned models (no "
+                             "memory); writes oracle.json in --out")
     parser.add_argument("--quiet", action="store_true", help="no line per episode")
     args = parser.parse_args(argv)
     try:
         if args.schedule and args.repeat != 1:
             raise ValueError("give --schedule or --repeat, not both")
         schedule = args.schedule.split(",") if args.schedule else paper_schedule(args.repeat)
-        run(args.seed, args.out, schedule, args.config, progress=not args.quiet,
-            state=args.state)
+        if args.oracle:
+            oracle(args.seed, args.out, schedule, args.config, progress=not args.quiet)
+        else:
+            run(args.seed, args.out, schedule, args.config, progress=not args.quiet,
+                state=args.state)
     except (ValueError, OSError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

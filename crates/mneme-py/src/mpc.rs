@@ -1,0 +1,216 @@
+//! `mneme.Mpc`: the agent's planner (iCEM with trajectory sampling, its `[mpc]` settings) over
+//! dynamics given as a Python callable: MPC over a system's true simulator (the oracle a learned
+//! model is measured against) or over a model of the user's own.
+
+use mneme::agent::AgentConfig;
+use mneme::env::Cost;
+use mneme::plan::{DynamicsModel, Scratch};
+use numpy::{AllowTypeChange, PyArray1, PyArrayLike1, PyArrayLike2, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use rand::{RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::agent::python_spec;
+use crate::array::{out1, vector};
+use crate::config::parse_config;
+use crate::cost::{ErrorSlot, Goal, PlannerCost, keep_error, planner_cost, population, take_error};
+use crate::{MnemeError, to_py};
+
+/// A Python callable `f(states, actions) -> next_states` as the planner's dynamics model:
+/// `states` float32 `(N, state_dim)`, `actions` `(N, action_dim)`, the result any array-like of
+/// shape `(N, state_dim)`, called once per planned step for the whole population. Non-finite
+/// next states pass through (the planner ranks such a sequence last); the first error it raises
+/// (or a result of the wrong shape) stops the plan and is raised by `Mpc.act`.
+struct CallableDynamics {
+    f: Py<PyAny>,
+    state_dim: usize,
+    action_dim: usize,
+    error: ErrorSlot,
+}
+
+impl CallableDynamics {
+    fn call(
+        &self,
+        py: Python<'_>,
+        states: &[f32],
+        actions: &[f32],
+        next: &mut [f32],
+    ) -> PyResult<()> {
+        let n = next.len() / self.state_dim;
+        let out = self.f.bind(py).call1(population(
+            py,
+            states,
+            actions,
+            n,
+            self.state_dim,
+            self.action_dim,
+        )?)?;
+        let arr = out
+            .extract::<PyArrayLike2<'_, f32, AllowTypeChange>>()
+            .map_err(|_| {
+                MnemeError::new_err(format!(
+                    "dynamics callable: must return the next states as a 2-D array ({n}, {})",
+                    self.state_dim
+                ))
+            })?;
+        if arr.shape() != [n, self.state_dim] {
+            return Err(MnemeError::new_err(format!(
+                "dynamics callable: returned shape {:?} for ({n}, {})",
+                arr.shape(),
+                self.state_dim
+            )));
+        }
+        next.iter_mut()
+            .zip(arr.as_array().iter())
+            .for_each(|(dst, &v)| *dst = v);
+        Ok(())
+    }
+}
+
+impl DynamicsModel for CallableDynamics {
+    fn state_dim(&self) -> usize {
+        self.state_dim
+    }
+
+    fn action_dim(&self) -> usize {
+        self.action_dim
+    }
+
+    fn step(
+        &self,
+        states: &[f32],
+        actions: &[f32],
+        _num_particles: usize,
+        next: &mut [f32],
+        _scratch: &mut Scratch,
+        _rng: &mut dyn RngCore,
+    ) -> mneme::Result<()> {
+        Python::attach(|py| self.call(py, states, actions, next)).map_err(|e| {
+            keep_error(&self.error, e);
+            mneme::Error::config("dynamics callable", "raised an error")
+        })
+    }
+}
+
+/// Model-predictive control over dynamics you give: the agent's planner and settings
+/// (`config`'s `[mpc]` section, the same keys as `Agent`'s) planning over
+/// `dynamics(states, actions) -> next_states` (float32 arrays `(N, state_dim)`,
+/// `(N, action_dim)` -> `(N, state_dim)`), called once per planned step for the whole
+/// population. With a system's true simulator this is the oracle a learned model is compared
+/// against; a deterministic simulator needs one particle (`mpc.rollout.num_particles = 1`:
+/// identical particles give the same plan).
+#[pyclass(module = "mneme._mneme")]
+pub struct Mpc {
+    mpc: mneme::plan::Mpc,
+    dynamics: CallableDynamics,
+    cost: Box<dyn Cost + Send + Sync>,
+    goal: Goal,
+    cost_error: Option<ErrorSlot>,
+    rng: ChaCha8Rng,
+    state_dim: usize,
+}
+
+#[pymethods]
+impl Mpc {
+    #[new]
+    #[pyo3(signature = (state_dim, action_dim, action_low, action_high, cost, dynamics, *, config = None, seed = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        state_dim: usize,
+        action_dim: usize,
+        action_low: PyArrayLike1<'_, f64, AllowTypeChange>,
+        action_high: PyArrayLike1<'_, f64, AllowTypeChange>,
+        cost: &Bound<'_, PyAny>,
+        dynamics: &Bound<'_, PyAny>,
+        config: Option<&Bound<'_, PyAny>>,
+        seed: Option<u64>,
+    ) -> PyResult<Self> {
+        let mut config: AgentConfig = parse_config(
+            py,
+            config,
+            "mpc config",
+            AgentConfig::from_toml,
+            AgentConfig::validate,
+        )?;
+        let spec = python_spec(
+            "mpc",
+            state_dim,
+            action_dim,
+            action_low,
+            action_high,
+            vec![],
+        )?;
+        if !dynamics.is_callable() {
+            return Err(MnemeError::new_err(
+                "mpc: dynamics must be a callable f(states, actions) -> next_states",
+            ));
+        }
+        let (cost, goal, cost_error) = planner_cost("mpc", cost, state_dim, action_dim)?;
+        let cost: Box<dyn Cost + Send + Sync> = match cost {
+            PlannerCost::Goal(cost) => Box::new(cost),
+            PlannerCost::Callable(cost) => Box::new(cost),
+        };
+        // One chunk: the callable sees the whole population at every planned step.
+        config.mpc.rollout.num_chunks = 1;
+        let mpc = mneme::plan::Mpc::new(&config.mpc, &spec).map_err(to_py)?;
+        Ok(Self {
+            mpc,
+            dynamics: CallableDynamics {
+                f: dynamics.clone().unbind(),
+                state_dim,
+                action_dim,
+                error: ErrorSlot::default(),
+            },
+            cost,
+            goal,
+            cost_error,
+            rng: ChaCha8Rng::seed_from_u64(seed.unwrap_or(config.seed)),
+            state_dim,
+        })
+    }
+
+    /// The first action of the plan from `state` (`state_dim` values); `goal` overrides the
+    /// cost's goal for this step. The plan warm-starts the next call's.
+    #[pyo3(signature = (state, goal = None))]
+    fn act<'py>(
+        &mut self,
+        py: Python<'py>,
+        state: PyArrayLike1<'py, f64, AllowTypeChange>,
+        goal: Option<PyArrayLike1<'py, f64, AllowTypeChange>>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let state = vector("state", state, Some(self.state_dim))?;
+        if state.iter().any(|v| !v.is_finite()) {
+            return Err(MnemeError::new_err("mpc: state has non-finite values"));
+        }
+        let goal = self.goal.resolve(&state, goal)?;
+        let Self {
+            mpc,
+            dynamics,
+            cost,
+            rng,
+            ..
+        } = self;
+        let result = py.detach(|| {
+            mpc.act(dynamics, &**cost, &state, &goal, rng)
+                .map(<[f64]>::to_vec)
+        });
+        let raised = [Some(&self.dynamics.error), self.cost_error.as_ref()];
+        if let Some(e) = raised.into_iter().flatten().find_map(take_error) {
+            return Err(e);
+        }
+        Ok(out1(py, result.map_err(to_py)?))
+    }
+
+    /// Forgets the warm start: call at the start of every episode.
+    fn reset(&mut self) {
+        self.mpc.reset();
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Mpc(state_dim={}, action_dim={})",
+            self.state_dim, self.dynamics.action_dim
+        )
+    }
+}
