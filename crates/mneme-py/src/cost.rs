@@ -62,9 +62,9 @@ pub(crate) enum PlannerCost {
     Callable(CallableCost),
 }
 
-/// A cost argument (`mneme.GoalCost` or a callable) checked against the dimensions (`what`
-/// names the caller in errors): the
-/// planner's cost, where its goal comes from, and the callable's error slot.
+/// A cost argument (`mneme.GoalCost` or a callable) checked against the dimensions, `what`
+/// naming the caller in errors: the planner's cost, where its goal comes from, and the
+/// callable's error slot.
 pub(crate) fn planner_cost(
     what: &str,
     cost: &Bound<'_, PyAny>,

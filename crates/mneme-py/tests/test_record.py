@@ -145,8 +145,28 @@ def test_reacher_oracle_writes_its_episodes(tmp_path):
     assert all(e["final_distance"] >= 0 and e["plan_ms"] > 0 for e in summary["episodes"])
     reached = sum(e["reached_s"] is not None for e in summary["episodes"])
     assert summary["success"] == reached / 2
+    assert reacher.after_two_visits(["a", "a", "b", "a", "b", "b"]) == [
+        False, False, False, True, False, True]
+    row = reacher.oracle_table([out, out], "x")
+    # Two runs of none, second: no regime's third episode.
+    assert row.startswith(f"| x (2 runs) | {100 * reached / 2:.0f}% ({2 * reached} of 4) | - |")
+    assert reacher.main(["--table", str(out), "--label", "x"]) == 0
+    assert reacher.main(["--table", str(tmp_path / "none")]) == 1
     # The folder is never overwritten.
     assert reacher.main(["--oracle", "--schedule", "none", "--out", str(out), "--quiet"]) == 1
+
+
+def test_reacher_configs_parse_as_agent_settings():
+    from pathlib import Path
+
+    import mneme
+
+    folder = Path(__file__).resolve().parents[3] / "configs" / "reacher"
+    files = sorted(folder.glob("*.toml"))
+    assert [f.name for f in files] == ["larger-planner-new-evidence.toml", "larger-planner.toml"]
+    for f in files:
+        agent = mneme.Agent(4, 2, [-1.0, -1.0], [1.0, 1.0], mneme.GoalCost([0]), config=str(f))
+        assert agent.config["mpc"]["planner"]["icem"]["population_size"] == 300
 
 
 def test_reacher_joint_state_and_cost_agree_with_the_observation():

@@ -257,29 +257,59 @@ def run_oracle(
     return records
 
 
+def after_two_visits(regimes: Sequence[str]) -> list[bool]:
+    """For each episode, whether its regime had been met in two earlier episodes (the
+    episodes ``mneme table``'s "after two visits" counts)."""
+    seen: dict[str, int] = {}
+    flags = []
+    for regime in regimes:
+        flags.append(seen.get(regime, 0) >= 2)
+        seen[regime] = seen.get(regime, 0) + 1
+    return flags
+
+
 def oracle(seed: int, out: Path, schedule: Sequence[str], config: dict | str | None,
            progress: bool = True) -> None:
-    """:func:`run_oracle`, its episodes and success rate written to ``out/oracle.json``."""
+    """:func:`run_oracle`, its episodes and success written to ``out/oracle.json``."""
     if out.exists():
         raise ValueError(f"{out}: already exists; give a new run folder")
     records = run_oracle(seed, schedule, config, progress)
-    reached = sum(r["reached_s"] is not None for r in records)
     summary = dict(seed=seed, success_radius=SUCCESS_RADIUS, episodes=records,
-                   success=reached / len(records),
+                   success=sum(r["reached_s"] is not None for r in records) / len(records),
                    median_final_distance=float(np.median([r["final_distance"]
                                                           for r in records])))
     out.mkdir(parents=True)
     (out / "oracle.json").write_text(json.dumps(summary, indent=1))
-    print(f"oracle: reached {reached} of {len(records)}, median final distance "
+    print(f"oracle: success {summary['success']:.2f} of {len(records)} episodes, median final distance "
           f"{summary['median_final_distance']:.4f} m", file=sys.stderr)
+
+
+def oracle_table(folders: Sequence[Path], label: str) -> str:
+    """A Markdown row pooling the ``oracle.json`` of ``folders``: success of all episodes and
+    after two visits, the median final distance and the median time per planned step."""
+    runs = [json.loads((Path(f) / "oracle.json").read_text())["episodes"] for f in folders]
+    episodes = [e for r in runs for e in r]
+    later = [e for r in runs
+             for e, k in zip(r, after_two_visits([e["regime"] for e in r])) if k]
+    reached = sum(e["reached_s"] is not None for e in episodes)
+    reached_later = sum(e["reached_s"] is not None for e in later)
+    later = len(later)
+    final = np.median([e["final_distance"] for e in episodes])
+    plan = np.median([e["plan_ms"] for e in episodes])
+    def share(k: int, n: int) -> str:
+        return f"{100 * k / n:.0f}% ({k} of {n})" if n else "-"
+
+    return (f"| {label} ({len(runs)} runs) | {share(reached, len(episodes))} | "
+            f"{share(reached_later, later)} | {100 * final:.1f} cm | {plan:.0f} ms |")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m mneme.bench.reacher", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seed", type=int, default=0, help="the run's one seed (default 0)")
-    parser.add_argument("--out", type=Path, required=True,
-                        help="the run folder to write (must not exist)")
+    parser.add_argument("--out", type=Path,
+                        help="the run folder to write (must not exist; required but with "
+                             "--table)")
     parser.add_argument("--schedule", default=None,
                         help="comma-separated regimes (default: the paper's 18 episodes)")
     parser.add_argument("--repeat", type=int, default=1,
@@ -292,9 +322,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--oracle", action="store_true",
                         help="plan over the true simulation instead of learned models (no "
                              "memory); writes oracle.json in --out")
+    parser.add_argument("--table", type=Path, nargs="+", metavar="DIR",
+                        help="print the Markdown row of --oracle folders DIR... (labelled by "
+                             "--label) instead of running")
+    parser.add_argument("--label", default="oracle", help="the --table row's label")
     parser.add_argument("--quiet", action="store_true", help="no line per episode")
     args = parser.parse_args(argv)
     try:
+        if args.table:
+            print("| runs | success of episodes | after two visits | final distance, median "
+                  "| time per step, median |\n| --- | --- | --- | --- | --- |")
+            print(oracle_table(args.table, args.label))
+            return 0
+        if args.out is None:
+            raise ValueError("--out: the run folder to write is required")
         if args.schedule and args.repeat != 1:
             raise ValueError("give --schedule or --repeat, not both")
         schedule = args.schedule.split(",") if args.schedule else paper_schedule(args.repeat)
@@ -303,7 +344,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             run(args.seed, args.out, schedule, args.config, progress=not args.quiet,
                 state=args.state)
-    except (ValueError, OSError, RuntimeError) as e:
+    except (ValueError, OSError, RuntimeError, KeyError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
     print(args.out)
