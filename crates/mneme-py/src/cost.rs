@@ -4,9 +4,7 @@
 use std::sync::{Arc, Mutex};
 
 use mneme::env::Cost;
-use numpy::{
-    AllowTypeChange, PyArray1, PyArray2, PyArrayLike1, PyArrayMethods, PyUntypedArrayMethods,
-};
+use numpy::{AllowTypeChange, PyArray1, PyArrayLike1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyString;
 
@@ -91,8 +89,12 @@ pub(crate) fn planner_cost(
             "{what}: cost must be a mneme.GoalCost or a callable f(states, actions) -> costs"
         )));
     }
-    let callable = CallableCost::new(cost.clone().unbind(), observation_dim, action_dim);
-    let error = Arc::clone(&callable.error);
+    let callable = CallableCost(PopulationFn::new(
+        cost.clone().unbind(),
+        observation_dim,
+        action_dim,
+    ));
+    let error = Arc::clone(&callable.0.error);
     Ok((PlannerCost::Callable(callable), Goal::None, Some(error)))
 }
 
@@ -180,37 +182,17 @@ impl GoalCost {
     }
 }
 
-/// The `(states, actions)` arrays a planner callback is called with.
-pub(crate) type Population<'py> = (Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<f32>>);
-
-/// Rows `(states, actions)` of a planned step as float32 arrays `(n, state_dim)` and
-/// `(n, action_dim)`, the arguments of a Python callback.
-pub(crate) fn population<'py>(
-    py: Python<'py>,
-    states: &[f32],
-    actions: &[f32],
-    n: usize,
-    state_dim: usize,
-    action_dim: usize,
-) -> PyResult<Population<'py>> {
-    Ok((
-        PyArray1::from_slice(py, states).reshape([n, state_dim])?,
-        PyArray1::from_slice(py, actions).reshape([n, action_dim])?,
-    ))
-}
-
-/// A Python callable `f(states, actions) -> costs` as a mneme [`Cost`]: `states` is a float32
-/// array `(N, observation_dim)`, `actions` `(N, action_dim)`, the result any array-like of N
-/// costs (a NaN ranks last, as from the built-in costs). The first error it raises (or a wrong result) is kept for the agent to raise
-/// once the planner returns; meanwhile its rows cost +inf.
-pub(crate) struct CallableCost {
+/// A Python callable over a planned step's whole population, `f(states, actions)` with
+/// float32 arrays `(N, state_dim)` and `(N, action_dim)`, and the slot for the first error it
+/// raises (kept until the planner returns, as the planner's callbacks cannot raise).
+pub(crate) struct PopulationFn {
     f: Py<PyAny>,
-    state_dim: usize,
-    action_dim: usize,
+    pub(crate) state_dim: usize,
+    pub(crate) action_dim: usize,
     pub(crate) error: ErrorSlot,
 }
 
-impl CallableCost {
+impl PopulationFn {
     pub(crate) fn new(f: Py<PyAny>, state_dim: usize, action_dim: usize) -> Self {
         Self {
             f,
@@ -220,21 +202,36 @@ impl CallableCost {
         }
     }
 
-    fn call(
+    /// `f` called on the `n` rows of `states` and `actions` (row-major).
+    pub(crate) fn call<'py>(
+        &self,
+        py: Python<'py>,
+        states: &[f32],
+        actions: &[f32],
+        n: usize,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let s = PyArray1::from_slice(py, states).reshape([n, self.state_dim])?;
+        let u = PyArray1::from_slice(py, actions).reshape([n, self.action_dim])?;
+        self.f.bind(py).call1((s, u))
+    }
+}
+
+/// A Python callable `f(states, actions) -> costs` as a mneme [`Cost`]: `states` is a float32
+/// array `(N, observation_dim)`, `actions` `(N, action_dim)`, the result any array-like of N
+/// costs (a NaN ranks last, as from the built-in costs). The first error it raises (or a wrong
+/// result) is kept for the agent to raise once the planner returns; meanwhile its rows cost
+/// +inf.
+pub(crate) struct CallableCost(pub(crate) PopulationFn);
+
+impl CallableCost {
+    fn costs(
         &self,
         py: Python<'_>,
         states: &[f32],
         actions: &[f32],
         n: usize,
     ) -> PyResult<Vec<f32>> {
-        let out = self.f.bind(py).call1(population(
-            py,
-            states,
-            actions,
-            n,
-            self.state_dim,
-            self.action_dim,
-        )?)?;
+        let out = self.0.call(py, states, actions, n)?;
         let arr = out
             .extract::<PyArrayLike1<'_, f32, AllowTypeChange>>()
             .map_err(|_| {
@@ -261,12 +258,12 @@ impl Cost for CallableCost {
 
     fn add_stage_costs(&self, states: &[f32], actions: &[f32], _goal: &[f32], costs: &mut [f32]) {
         let n = costs.len();
-        let result = Python::attach(|py| self.call(py, states, actions, n));
+        let result = Python::attach(|py| self.costs(py, states, actions, n));
         match result {
             Ok(v) => costs.iter_mut().zip(v).for_each(|(c, v)| *c += v),
             Err(e) => {
                 costs.fill(f32::INFINITY);
-                keep_error(&self.error, e);
+                keep_error(&self.0.error, e);
             }
         }
     }

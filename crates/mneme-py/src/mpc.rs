@@ -13,7 +13,9 @@ use rand_chacha::ChaCha8Rng;
 use crate::agent::python_spec;
 use crate::array::{out1, vector};
 use crate::config::parse_config;
-use crate::cost::{ErrorSlot, Goal, PlannerCost, keep_error, planner_cost, population, take_error};
+use crate::cost::{
+    ErrorSlot, Goal, PlannerCost, PopulationFn, keep_error, planner_cost, take_error,
+};
 use crate::{MnemeError, to_py};
 
 /// A Python callable `f(states, actions) -> next_states` as the planner's dynamics model:
@@ -21,43 +23,30 @@ use crate::{MnemeError, to_py};
 /// shape `(N, state_dim)`, called once per planned step for the whole population. Non-finite
 /// next states pass through (the planner ranks such a sequence last); the first error it raises
 /// (or a result of the wrong shape) stops the plan and is raised by `Mpc.act`.
-struct CallableDynamics {
-    f: Py<PyAny>,
-    state_dim: usize,
-    action_dim: usize,
-    error: ErrorSlot,
-}
+struct CallableDynamics(PopulationFn);
 
 impl CallableDynamics {
-    fn call(
+    fn next_states(
         &self,
         py: Python<'_>,
         states: &[f32],
         actions: &[f32],
         next: &mut [f32],
     ) -> PyResult<()> {
-        let n = next.len() / self.state_dim;
-        let out = self.f.bind(py).call1(population(
-            py,
-            states,
-            actions,
-            n,
-            self.state_dim,
-            self.action_dim,
-        )?)?;
+        let p = self.0.state_dim;
+        let n = next.len() / p;
+        let out = self.0.call(py, states, actions, n)?;
         let arr = out
             .extract::<PyArrayLike2<'_, f32, AllowTypeChange>>()
             .map_err(|_| {
                 MnemeError::new_err(format!(
-                    "dynamics callable: must return the next states as a 2-D array ({n}, {})",
-                    self.state_dim
+                    "dynamics callable: must return the next states as a 2-D array ({n}, {p})"
                 ))
             })?;
-        if arr.shape() != [n, self.state_dim] {
+        if arr.shape() != [n, p] {
             return Err(MnemeError::new_err(format!(
-                "dynamics callable: returned shape {:?} for ({n}, {})",
-                arr.shape(),
-                self.state_dim
+                "dynamics callable: returned shape {:?} for ({n}, {p})",
+                arr.shape()
             )));
         }
         next.iter_mut()
@@ -69,11 +58,11 @@ impl CallableDynamics {
 
 impl DynamicsModel for CallableDynamics {
     fn state_dim(&self) -> usize {
-        self.state_dim
+        self.0.state_dim
     }
 
     fn action_dim(&self) -> usize {
-        self.action_dim
+        self.0.action_dim
     }
 
     fn step(
@@ -85,8 +74,8 @@ impl DynamicsModel for CallableDynamics {
         _scratch: &mut Scratch,
         _rng: &mut dyn RngCore,
     ) -> mneme::Result<()> {
-        Python::attach(|py| self.call(py, states, actions, next)).map_err(|e| {
-            keep_error(&self.error, e);
+        Python::attach(|py| self.next_states(py, states, actions, next)).map_err(|e| {
+            keep_error(&self.0.error, e);
             mneme::Error::config("dynamics callable", "raised an error")
         })
     }
@@ -156,12 +145,11 @@ impl Mpc {
         let mpc = mneme::plan::Mpc::new(&config.mpc, &spec).map_err(to_py)?;
         Ok(Self {
             mpc,
-            dynamics: CallableDynamics {
-                f: dynamics.clone().unbind(),
+            dynamics: CallableDynamics(PopulationFn::new(
+                dynamics.clone().unbind(),
                 state_dim,
                 action_dim,
-                error: ErrorSlot::default(),
-            },
+            )),
             cost,
             goal,
             cost_error,
@@ -195,7 +183,7 @@ impl Mpc {
             mpc.act(dynamics, &**cost, &state, &goal, rng)
                 .map(<[f64]>::to_vec)
         });
-        let raised = [Some(&self.dynamics.error), self.cost_error.as_ref()];
+        let raised = [Some(&self.dynamics.0.error), self.cost_error.as_ref()];
         if let Some(e) = raised.into_iter().flatten().find_map(take_error) {
             return Err(e);
         }
@@ -210,7 +198,7 @@ impl Mpc {
     fn __repr__(&self) -> String {
         format!(
             "Mpc(state_dim={}, action_dim={})",
-            self.state_dim, self.dynamics.action_dim
+            self.state_dim, self.dynamics.0.action_dim
         )
     }
 }
