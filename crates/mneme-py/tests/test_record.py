@@ -90,6 +90,10 @@ def test_reacher_benchmark_runs_end_to_end(tmp_path, state):
     assert summary["schedule"] == schedule and summary["dt_s"] == pytest.approx(0.02)
     assert all(len(e["blocks_used"]) == 50 for e in summary["episodes"])
     assert summary["episodes"][0]["kind"] == "explore"
+    # none (explored, not counted), none (1 earlier), first (0 earlier).
+    ok = [int(e["success"]) for e in summary["episodes"]]
+    assert reacher.success_by_visit([tmp_path / "r"]).splitlines()[2] == (
+        f"| reached (1 runs) | {ok[2]} of 1 | {ok[1]} of 1 |")
     assert reacher.PAPER_SCHEDULE[:4] == ["none", "none", "none", "both"]
     assert len(reacher.PAPER_SCHEDULE) == 18 and set(reacher.PAPER_SCHEDULE) == set(reacher.REGIMES)
     assert reacher.paper_schedule(2)[:8] == ["none"] * 6 + ["both"] * 2
@@ -151,6 +155,10 @@ def test_reacher_oracle_writes_its_episodes(tmp_path):
     # Two runs of none, second: no regime's third episode.
     assert row.startswith(f"| x (2 runs) | {100 * reached / 2:.0f}% ({2 * reached} of 4) | - |")
     assert reacher.main(["--table", str(out), "--label", "x"]) == 0
+    by_visit = reacher.success_by_visit([out]).splitlines()
+    assert by_visit[0] == "| earlier episodes of the regime | 0 |"
+    assert by_visit[2] == f"| reached (1 runs) | {reached} of 2 |"
+    assert reacher.main(["--by-visit", str(out)]) == 0
     assert reacher.main(["--table", str(tmp_path / "none")]) == 1
     # The folder is never overwritten.
     assert reacher.main(["--oracle", "--schedule", "none", "--out", str(out), "--quiet"]) == 1

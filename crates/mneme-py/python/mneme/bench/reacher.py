@@ -303,6 +303,34 @@ def oracle_table(folders: Sequence[Path], label: str) -> str:
             f"{share(reached_later, later)} | {100 * final:.1f} cm | {plan:.0f} ms |")
 
 
+def success_by_visit(folders: Sequence[Path], cap: int = 8) -> str:
+    """Success of MPC episodes by how many earlier episodes their regime had had (``cap`` and
+    more pooled), over run folders of :func:`run` (``summary.json``) or :func:`oracle`
+    (``oracle.json``): a Markdown table, one column per count."""
+    hits: dict[int, list[int]] = {}
+    for folder in map(Path, folders):
+        if (folder / "summary.json").exists():
+            episodes = [(e["env"], e["kind"] == "mpc", e["success"]) for e in
+                        json.loads((folder / "summary.json").read_text())["episodes"]]
+        else:
+            episodes = [(e["regime"], True, e["reached_s"] is not None) for e in
+                        json.loads((folder / "oracle.json").read_text())["episodes"]]
+        seen: dict[str, int] = {}
+        for regime, planned, success in episodes:
+            k = min(seen.get(regime, 0), cap)
+            seen[regime] = seen.get(regime, 0) + 1
+            if planned:
+                tally = hits.setdefault(k, [0, 0])
+                tally[0] += bool(success)
+                tally[1] += 1
+    counts = sorted(hits)
+    head = " | ".join(f"{k}{'+' if k == cap else ''}" for k in counts)
+    row = " | ".join(f"{hits[k][0]} of {hits[k][1]}" for k in counts)
+    return (f"| earlier episodes of the regime | {head} |\n"
+            f"| --- | {' | '.join('---' for _ in counts)} |\n"
+            f"| reached ({len(folders)} runs) | {row} |")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m mneme.bench.reacher", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -326,6 +354,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="print the Markdown row of --oracle folders DIR... (labelled by "
                              "--label) instead of running")
     parser.add_argument("--label", default="oracle", help="the --table row's label")
+    parser.add_argument("--by-visit", type=Path, nargs="+", metavar="DIR",
+                        help="print the success of run or --oracle folders DIR... by the "
+                             "regime's earlier episodes instead of running")
     parser.add_argument("--quiet", action="store_true", help="no line per episode")
     args = parser.parse_args(argv)
     try:
@@ -333,6 +364,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             print("| runs | success of episodes | after two visits | final distance, median "
                   "| time per step, median |\n| --- | --- | --- | --- | --- |")
             print(oracle_table(args.table, args.label))
+            return 0
+        if args.by_visit:
+            print(success_by_visit(args.by_visit))
             return 0
         if args.out is None:
             raise ValueError("--out: the run folder to write is required")
