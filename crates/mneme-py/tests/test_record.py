@@ -112,11 +112,12 @@ def test_reacher_true_dynamics_step_as_the_environment_does():
     from mneme.envs import PolaritySchedule
 
     env = PolaritySchedule(gym.make("Reacher-v5"), reacher.REGIMES, ["first"])
-    dynamics = reacher.TrueDynamics(env)
-    dynamics.signs = np.asarray(reacher.REGIMES["first"])
+    dynamics = reacher.TrueDynamics(env, threads=2)
+    one_thread = reacher.TrueDynamics(env, threads=1)
+    dynamics.signs = one_thread.signs = np.asarray(reacher.REGIMES["first"])
     rng = np.random.default_rng(1)
     obs, _ = env.reset(seed=5)
-    dynamics.goal = obs[4:6]
+    dynamics.goal = one_thread.goal = obs[4:6]
     s = reacher.joint_state(obs)
     for _ in range(30):
         u = rng.uniform(-1.0, 1.0, 2)
@@ -126,6 +127,7 @@ def test_reacher_true_dynamics_step_as_the_environment_does():
         obs, *_ = env.step(u)
         nxt = reacher.joint_state(obs, s)
         np.testing.assert_allclose(pred[0], nxt, rtol=1e-9, atol=1e-9)
+        np.testing.assert_array_equal(one_thread(batch, np.vstack([u, -u, u])), pred)
         np.testing.assert_array_equal(pred[2], pred[0])
         assert not np.allclose(pred[1], pred[0])
         s = nxt

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -114,19 +115,22 @@ class TrueDynamics:
     """Reacher-v5's own MuJoCo simulation as batched dynamics on joint states, for
     :class:`mneme.Mpc` (the oracle): each row's joint angles and rates are set (the target where
     the episode put it, ``goal``), its action multiplied by the regime's ``signs``, and the
-    environment's ``frame_skip`` substeps run by ``mujoco.rollout``: the same next state as
-    ``env.step`` from that state. Rows that repeat (the planner's particles, identical for a
-    deterministic system) are simulated once."""
+    environment's ``frame_skip`` substeps run by ``mujoco.rollout`` on ``threads`` threads
+    (default: one per CPU; the rows are independent, so any count gives the same states): the
+    same next state as ``env.step`` from that state. Rows that repeat (the planner's particles,
+    identical for a deterministic system) are simulated once."""
 
-    def __init__(self, env: gym.Env):
+    def __init__(self, env: gym.Env, threads: int | None = None):
+        threads = threads or os.cpu_count() or 1
         self.model = env.unwrapped.model
-        self.data = mujoco.MjData(self.model)
+        self._datas = [mujoco.MjData(self.model) for _ in range(threads)]
+        self._pool = rollout.Rollout(nthread=threads)
         self.frame_skip = int(env.unwrapped.frame_skip)
         self.signs = np.ones(self.model.nu)
         self.goal = np.zeros(2)
         self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self._template = np.zeros(mujoco.mj_stateSize(self.model, self._spec))
-        mujoco.mj_getState(self.model, self.data, self._template, self._spec)
+        mujoco.mj_getState(self.model, mujoco.MjData(self.model), self._template, self._spec)
         # The full-physics state is [time, qpos, qvel, ...].
         self._qpos = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
         self._qvel = self._qpos + self.model.nq
@@ -141,7 +145,7 @@ class TrueDynamics:
         initial[:, self._qpos + 2:self._qpos + 4] = self.goal
         initial[:, self._qvel:self._qvel + 2] = states[:, 2:4]
         control = np.repeat((actions * self.signs)[:, None, :], self.frame_skip, axis=1)
-        final = rollout.rollout(self.model, self.data, initial, control)[0][:, -1]
+        final = self._pool.rollout(self.model, self._datas, initial, control)[0][:, -1]
         return np.column_stack([final[:, self._qpos:self._qpos + 2],
                                 final[:, self._qvel:self._qvel + 2]])[inverse.ravel()]
 
