@@ -183,8 +183,13 @@ impl Mpc {
             mpc.act(dynamics, &**cost, &state, &goal, rng)
                 .map(<[f64]>::to_vec)
         });
-        let raised = [Some(&self.dynamics.0.error), self.cost_error.as_ref()];
-        if let Some(e) = raised.into_iter().flatten().find_map(take_error) {
+        // Both slots are emptied, so that no error is left over for the next call.
+        let raised: Vec<PyErr> = [Some(&self.dynamics.0.error), self.cost_error.as_ref()]
+            .into_iter()
+            .flatten()
+            .filter_map(take_error)
+            .collect();
+        if let Some(e) = raised.into_iter().next() {
             return Err(e);
         }
         Ok(out1(py, result.map_err(to_py)?))

@@ -82,6 +82,29 @@ def test_errors_name_what_was_wrong():
         make(lambda s, u: s[:, :1]).act([0.0, 0.0])
     with pytest.raises(mneme.MnemeError, match="2-D array"):
         make(lambda s, u: "no").act([0.0, 0.0])
+    with pytest.raises(mneme.MnemeError, match="goal"):
+        mpc.act([0.0, 0.0], goal=[0.1, 0.2])
+
+    # Both callables fail in one plan (the cost on the first step, the dynamics on the
+    # second): an error is raised and none is left over for the next call.
+    failing = {"now": True, "calls": 0}
+
+    def flaky_dynamics(states, actions):
+        failing["calls"] += 1
+        if failing["now"] and failing["calls"] > 1:
+            raise RuntimeError("dynamics down")
+        return point_mass(states, actions)
+
+    def flaky_cost(states, actions):
+        if failing["now"]:
+            raise KeyError("cost down")
+        return states[:, 0] ** 2
+
+    both = make(flaky_dynamics, cost=flaky_cost)
+    with pytest.raises((RuntimeError, KeyError)):
+        both.act([0.0, 0.0])
+    failing["now"] = False
+    assert both.act([0.0, 0.0]).shape == (1,)
     # After an error the controller still plans.
     assert mpc.act([0.0, 0.0]).shape == (1,)
 

@@ -19,7 +19,10 @@ runs at mneme's defaults. What its models see (``state``):
     python -m mneme.bench.reacher --seed 0 --out runs/reacher/seed-0
 
 writes a run folder like ``mneme run``'s (``summary.json``, ``steps.csv``, the memory, the
-figure and the report), which ``mneme table`` and ``mneme report`` read.
+figure and the report), which ``mneme table`` and ``mneme report`` read. ``--oracle`` plans
+with the same MPC over Reacher's own simulation instead (``TrueDynamics``; no memory) and
+writes ``oracle.json``; ``--table DIR...`` pools oracle folders, ``--by-visit DIR...`` tallies
+success by the regime's earlier episodes.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ from mneme.envs import PolaritySchedule
 __all__ = [
     "REGIMES", "PAPER_SCHEDULE", "SUCCESS_RADIUS", "STATE_NAMES", "JOINT_NAMES", "STATES",
     "JointCost", "TrueDynamics", "joint_state", "paper_schedule", "run", "run_oracle",
+    "oracle_table", "success_by_visit",
 ]
 
 #: Sign of each actuator per regime.
@@ -225,8 +229,8 @@ def run_oracle(
     progress: bool = True,
 ) -> list[dict]:
     """MPC over Reacher's true dynamics (:class:`TrueDynamics`, told each episode's regime)
-    with the agent's planner and settings (``config``), on the same episodes as :func:`run` for ``seed``: what the planner reaches
-    under the task's cost when the model is exact. Returns one record per episode: ``regime``,
+    with the agent's planner and settings (``config``), on the same episodes as :func:`run`
+    for ``seed``: what the planner reaches under the task's cost when the model is exact. Returns one record per episode: ``regime``,
     ``reached_s`` (the time the fingertip first came within ``SUCCESS_RADIUS``, or None),
     ``final_distance`` (m) and ``plan_ms`` (median per step)."""
     env = PolaritySchedule(gym.make("Reacher-v5"), REGIMES, schedule)
@@ -261,15 +265,20 @@ def run_oracle(
     return records
 
 
+def earlier_episodes(regimes: Sequence[str]) -> list[int]:
+    """For each episode, how many earlier episodes its regime had had."""
+    seen: dict[str, int] = {}
+    counts = []
+    for regime in regimes:
+        counts.append(seen.get(regime, 0))
+        seen[regime] = counts[-1] + 1
+    return counts
+
+
 def after_two_visits(regimes: Sequence[str]) -> list[bool]:
     """For each episode, whether its regime had been met in two earlier episodes (the
     episodes ``mneme table``'s "after two visits" counts)."""
-    seen: dict[str, int] = {}
-    flags = []
-    for regime in regimes:
-        flags.append(seen.get(regime, 0) >= 2)
-        seen[regime] = seen.get(regime, 0) + 1
-    return flags
+    return [k >= 2 for k in earlier_episodes(regimes)]
 
 
 def oracle(seed: int, out: Path, schedule: Sequence[str], config: dict | str | None,
@@ -284,8 +293,8 @@ def oracle(seed: int, out: Path, schedule: Sequence[str], config: dict | str | N
                                                           for r in records])))
     out.mkdir(parents=True)
     (out / "oracle.json").write_text(json.dumps(summary, indent=1))
-    print(f"oracle: success {summary['success']:.2f} of {len(records)} episodes, median final distance "
-          f"{summary['median_final_distance']:.4f} m", file=sys.stderr)
+    print(f"oracle: success {summary['success']:.2f} of {len(records)} episodes, median final "
+          f"distance {summary['median_final_distance']:.4f} m", file=sys.stderr)
 
 
 def oracle_table(folders: Sequence[Path], label: str) -> str:
@@ -300,6 +309,7 @@ def oracle_table(folders: Sequence[Path], label: str) -> str:
     later = len(later)
     final = np.median([e["final_distance"] for e in episodes])
     plan = np.median([e["plan_ms"] for e in episodes])
+
     def share(k: int, n: int) -> str:
         return f"{100 * k / n:.0f}% ({k} of {n})" if n else "-"
 
@@ -319,12 +329,10 @@ def success_by_visit(folders: Sequence[Path], cap: int = 8) -> str:
         else:
             episodes = [(e["regime"], True, e["reached_s"] is not None) for e in
                         json.loads((folder / "oracle.json").read_text())["episodes"]]
-        seen: dict[str, int] = {}
-        for regime, planned, success in episodes:
-            k = min(seen.get(regime, 0), cap)
-            seen[regime] = seen.get(regime, 0) + 1
+        ks = earlier_episodes([regime for regime, _, _ in episodes])
+        for k, (_, planned, success) in zip(ks, episodes):
             if planned:
-                tally = hits.setdefault(k, [0, 0])
+                tally = hits.setdefault(min(k, cap), [0, 0])
                 tally[0] += bool(success)
                 tally[1] += 1
     counts = sorted(hits)
@@ -340,8 +348,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seed", type=int, default=0, help="the run's one seed (default 0)")
     parser.add_argument("--out", type=Path,
-                        help="the run folder to write (must not exist; required but with "
-                             "--table)")
+                        help="the run folder to write (must not exist; required unless "
+                             "--table or --by-visit)")
     parser.add_argument("--schedule", default=None,
                         help="comma-separated regimes (default: the paper's 18 episodes)")
     parser.add_argument("--repeat", type=int, default=1,
