@@ -8,7 +8,7 @@ use pyo3::prelude::*;
 
 use crate::array::{out1, vector};
 use crate::config::parse_config;
-use crate::cost::{ErrorSlot, Goal, PlannerCost, planner_cost, take_error};
+use crate::cost::{ErrorSlot, Goal, planner_cost, take_error};
 use crate::memory::Memory;
 use crate::{MnemeError, to_py, to_python};
 
@@ -131,15 +131,12 @@ impl Agent {
                 }
             }),
         };
-        let (cost, goal, cost_error) = planner_cost("agent", cost, observation_dim, action_dim)?;
-        let inner = match cost {
-            PlannerCost::Goal(cost) => build(config, &spec, transform, cost, memory),
-            PlannerCost::Callable(cost) => {
-                config.mpc.rollout.num_chunks = 1;
-                build(config, &spec, transform, cost, memory)
-            }
+        let (cost, goal) = planner_cost("agent", cost, observation_dim, action_dim)?;
+        let cost_error = cost.error_slot();
+        if cost.needs_one_chunk() {
+            config.mpc.rollout.num_chunks = 1;
         }
-        .map_err(to_py)?;
+        let inner = build(config, &spec, transform, cost, memory).map_err(to_py)?;
         Ok(Self {
             inner,
             goal,

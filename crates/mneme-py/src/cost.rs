@@ -60,15 +60,45 @@ pub(crate) enum PlannerCost {
     Callable(CallableCost),
 }
 
+impl PlannerCost {
+    /// Whether the planner must run the population as one chunk (a callable sees it whole).
+    pub(crate) fn needs_one_chunk(&self) -> bool {
+        matches!(self, Self::Callable(_))
+    }
+
+    /// The callable's error slot (shared with it); `None` for the goal cost.
+    pub(crate) fn error_slot(&self) -> Option<ErrorSlot> {
+        match self {
+            Self::Goal(_) => None,
+            Self::Callable(c) => Some(Arc::clone(&c.0.error)),
+        }
+    }
+}
+
+impl Cost for PlannerCost {
+    fn goal_dim(&self) -> usize {
+        match self {
+            Self::Goal(c) => c.goal_dim(),
+            Self::Callable(c) => c.goal_dim(),
+        }
+    }
+
+    fn add_stage_costs(&self, states: &[f32], actions: &[f32], goal: &[f32], costs: &mut [f32]) {
+        match self {
+            Self::Goal(c) => c.add_stage_costs(states, actions, goal, costs),
+            Self::Callable(c) => c.add_stage_costs(states, actions, goal, costs),
+        }
+    }
+}
+
 /// A cost argument (`mneme.GoalCost` or a callable) checked against the dimensions, `what`
-/// naming the caller in errors: the planner's cost, where its goal comes from, and the
-/// callable's error slot.
+/// naming the caller in errors: the planner's cost and where its goal comes from.
 pub(crate) fn planner_cost(
     what: &str,
     cost: &Bound<'_, PyAny>,
     observation_dim: usize,
     action_dim: usize,
-) -> PyResult<(PlannerCost, Goal, Option<ErrorSlot>)> {
+) -> PyResult<(PlannerCost, Goal)> {
     if let Ok(goal_cost) = cost.cast::<GoalCost>() {
         let goal_cost = goal_cost.get();
         if goal_cost.max_index() >= observation_dim {
@@ -82,7 +112,7 @@ pub(crate) fn planner_cost(
             (None, Some(gi)) => Goal::FromObservation(gi.clone()),
             (None, None) => Goal::Fixed(vec![0.0; goal_cost.cost.indices().len()]),
         };
-        return Ok((PlannerCost::Goal(goal_cost.cost.clone()), goal, None));
+        return Ok((PlannerCost::Goal(goal_cost.cost.clone()), goal));
     }
     if !cost.is_callable() || cost.is_instance_of::<PyString>() {
         return Err(MnemeError::new_err(format!(
@@ -94,8 +124,7 @@ pub(crate) fn planner_cost(
         observation_dim,
         action_dim,
     ));
-    let error = Arc::clone(&callable.0.error);
-    Ok((PlannerCost::Callable(callable), Goal::None, Some(error)))
+    Ok((PlannerCost::Callable(callable), Goal::None))
 }
 
 /// Goal reaching on chosen observation components:

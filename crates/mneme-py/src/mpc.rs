@@ -3,7 +3,6 @@
 //! model is measured against) or over a model of the user's own.
 
 use mneme::agent::AgentConfig;
-use mneme::env::Cost;
 use mneme::plan::{DynamicsModel, Scratch};
 use numpy::{AllowTypeChange, PyArray1, PyArrayLike1, PyArrayLike2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
@@ -86,17 +85,16 @@ impl DynamicsModel for CallableDynamics {
 /// `dynamics(states, actions) -> next_states` (float32 arrays `(N, state_dim)`,
 /// `(N, action_dim)` -> `(N, state_dim)`), called once per planned step for the whole
 /// population. With a system's true simulator this is the oracle a learned model is compared
-/// against; a deterministic simulator needs one particle (`mpc.rollout.num_particles = 1`:
-/// identical particles give the same plan).
+/// against; for a deterministic one the particles' rows repeat, and the callable may simulate
+/// each distinct row once (as the Reacher benchmark's `TrueDynamics` does).
 #[pyclass(module = "mneme._mneme")]
 pub struct Mpc {
     mpc: mneme::plan::Mpc,
     dynamics: CallableDynamics,
-    cost: Box<dyn Cost + Send + Sync>,
+    cost: PlannerCost,
     goal: Goal,
     cost_error: Option<ErrorSlot>,
     rng: ChaCha8Rng,
-    state_dim: usize,
 }
 
 #[pymethods]
@@ -135,12 +133,9 @@ impl Mpc {
                 "mpc: dynamics must be a callable f(states, actions) -> next_states",
             ));
         }
-        let (cost, goal, cost_error) = planner_cost("mpc", cost, state_dim, action_dim)?;
-        let cost: Box<dyn Cost + Send + Sync> = match cost {
-            PlannerCost::Goal(cost) => Box::new(cost),
-            PlannerCost::Callable(cost) => Box::new(cost),
-        };
-        // One chunk: the callable sees the whole population at every planned step.
+        let (cost, goal) = planner_cost("mpc", cost, state_dim, action_dim)?;
+        let cost_error = cost.error_slot();
+        // One chunk: the dynamics callable sees the whole population at every planned step.
         config.mpc.rollout.num_chunks = 1;
         let mpc = mneme::plan::Mpc::new(&config.mpc, &spec).map_err(to_py)?;
         Ok(Self {
@@ -154,7 +149,6 @@ impl Mpc {
             goal,
             cost_error,
             rng: ChaCha8Rng::seed_from_u64(seed.unwrap_or(config.seed)),
-            state_dim,
         })
     }
 
@@ -167,7 +161,7 @@ impl Mpc {
         state: PyArrayLike1<'py, f64, AllowTypeChange>,
         goal: Option<PyArrayLike1<'py, f64, AllowTypeChange>>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let state = vector("state", state, Some(self.state_dim))?;
+        let state = vector("state", state, Some(self.dynamics.0.state_dim))?;
         if state.iter().any(|v| !v.is_finite()) {
             return Err(MnemeError::new_err("mpc: state has non-finite values"));
         }
@@ -180,7 +174,7 @@ impl Mpc {
             ..
         } = self;
         let result = py.detach(|| {
-            mpc.act(dynamics, &**cost, &state, &goal, rng)
+            mpc.act(dynamics, cost, &state, &goal, rng)
                 .map(<[f64]>::to_vec)
         });
         // Both slots are emptied, so that no error is left over for the next call.
@@ -203,7 +197,7 @@ impl Mpc {
     fn __repr__(&self) -> String {
         format!(
             "Mpc(state_dim={}, action_dim={})",
-            self.state_dim, self.dynamics.0.action_dim
+            self.dynamics.0.state_dim, self.dynamics.0.action_dim
         )
     }
 }

@@ -159,6 +159,12 @@ def distance(obs: np.ndarray) -> float:
     return float(np.hypot(obs[8], obs[9]))
 
 
+def outcome(reached: float | None, obs: np.ndarray) -> str:
+    """An episode's end for the progress line: when it reached the target, and the distance."""
+    return (f"{'reached in %.2f s' % reached if reached is not None else 'missed'} "
+            f"({distance(obs):.3f} m)")
+
+
 def run(
     seed: int,
     out: Path | None,
@@ -213,10 +219,9 @@ def run(
         decision = agent.end_episode()
         recorder.end_episode(agent, reached, distance(obs))
         if progress:
-            print(f"ep {episode} {regime}: "
-                  f"{'reached in %.2f s' % reached if reached is not None else 'missed'} "
-                  f"({distance(obs):.3f} m), {decision['action']} block {decision['block']} "
-                  f"[{time.perf_counter() - started:.0f} s]", file=sys.stderr, flush=True)
+            print(f"ep {episode} {regime}: {outcome(reached, obs)}, {decision['action']} "
+                  f"block {decision['block']} [{time.perf_counter() - started:.0f} s]",
+                  file=sys.stderr, flush=True)
     if out is not None:
         recorder.save(out, agent)
     return agent, recorder
@@ -230,9 +235,10 @@ def run_oracle(
 ) -> list[dict]:
     """MPC over Reacher's true dynamics (:class:`TrueDynamics`, told each episode's regime)
     with the agent's planner and settings (``config``), on the same episodes as :func:`run`
-    for ``seed``: what the planner reaches under the task's cost when the model is exact. Returns one record per episode: ``regime``,
-    ``reached_s`` (the time the fingertip first came within ``SUCCESS_RADIUS``, or None),
-    ``final_distance`` (m) and ``plan_ms`` (median per step)."""
+    for ``seed``: what the planner reaches under the task's cost when the model is exact.
+    Returns one record per episode: ``regime``, ``reached_s`` (the time the fingertip first
+    came within ``SUCCESS_RADIUS``, or None), ``final_distance`` (m) and ``plan_ms`` (median
+    per step)."""
     env = PolaritySchedule(gym.make("Reacher-v5"), REGIMES, schedule)
     space = env.action_space
     cost, dynamics = JointCost(env), TrueDynamics(env)
@@ -242,26 +248,26 @@ def run_oracle(
     records = []
     for episode in range(len(schedule)):
         obs, info = env.reset(seed=seed if episode == 0 else None)
+        regime = info["regime"]
         cost.goal = dynamics.goal = obs[4:6].copy()
-        dynamics.signs = np.asarray(REGIMES[info["regime"]])
+        dynamics.signs = np.asarray(REGIMES[regime])
         mpc.reset()
         s, reached, times = joint_state(obs), None, []
         for t in range(env.spec.max_episode_steps or 50):
             clock = time.perf_counter()
             action = mpc.act(s)
             times.append((time.perf_counter() - clock) * 1e3)
-            obs, _, terminated, truncated, info = env.step(action)
+            obs, _, terminated, truncated, _ = env.step(action)
             s = joint_state(obs, s)
             if reached is None and distance(obs) < SUCCESS_RADIUS:
                 reached = (t + 1) * dt
             if terminated or truncated:
                 break
-        records.append(dict(regime=info["regime"], reached_s=reached,
+        records.append(dict(regime=regime, reached_s=reached,
                             final_distance=distance(obs), plan_ms=float(np.median(times))))
         if progress:
-            print(f"ep {episode} {info['regime']}: "
-                  f"{'reached in %.2f s' % reached if reached is not None else 'missed'} "
-                  f"({distance(obs):.3f} m)", file=sys.stderr, flush=True)
+            print(f"ep {episode} {regime}: {outcome(reached, obs)}", file=sys.stderr,
+                  flush=True)
     return records
 
 
