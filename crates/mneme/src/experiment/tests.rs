@@ -303,6 +303,14 @@ fn merge_test_configs_parse() -> Result<()> {
             include_str!("../../../../configs/merge-tests/block-prior-new-evidence-random30.toml"),
         ),
         (
+            "block-prior-folds",
+            include_str!("../../../../configs/merge-tests/block-prior-folds.toml"),
+        ),
+        (
+            "block-prior-folds-random30",
+            include_str!("../../../../configs/merge-tests/block-prior-folds-random30.toml"),
+        ),
+        (
             "block-prior-equal-new-evidence",
             include_str!("../../../../configs/merge-tests/block-prior-equal-new-evidence.toml"),
         ),
@@ -332,7 +340,9 @@ fn merge_test_configs_parse() -> Result<()> {
         let consolidated = name.starts_with("consolidated") || reference.on_block_network();
         let m = &c.memory;
         assert_eq!(m.held_out_reference, reference, "{name}");
-        let new_evidence = name.contains("new-evidence");
+        let folds = name.contains("folds");
+        assert_eq!(m.absorb_folds, folds, "{name}");
+        let new_evidence = name.contains("new-evidence") || folds;
         let likelihood = name.contains("likelihood") || new_evidence;
         let equal = !likelihood || name.contains("equal");
         assert_eq!(

@@ -137,6 +137,14 @@ pub struct MemoryConfig {
     /// decision passes by chance in the end (docs/EXPERIMENTS.md, "The block-prior test's
     /// merges across environments, row by row").
     pub retest_unchanged: bool,
+    /// Whether consolidation absorbs a block only when each fold passes (`true`: the second
+    /// halves of its episodes and their first halves, each above the threshold, as a
+    /// decision asks of a candidate's two halves), or when both folds pooled pass (`false`,
+    /// the default). The pooled p-value passes a block whose one fold it predicts far better
+    /// than its reference and whose other far worse: every absorption across environments
+    /// of the block-prior test on new evidence, over 40 runs, was such a pass
+    /// (docs/EXPERIMENTS.md, "Consolidation by both folds").
+    pub absorb_folds: bool,
     /// Architecture and training of candidates and of merged blocks' retraining.
     pub model: ModelConfig,
 }
@@ -203,6 +211,7 @@ impl Default for MemoryConfig {
             choose_block: BlockChoice::default(),
             absorb_equal: true,
             retest_unchanged: true,
+            absorb_folds: false,
             model: ModelConfig::default(),
         }
     }
@@ -1130,8 +1139,8 @@ impl Memory {
     /// [`absorb_test`], the reference the episodes' kept half-models' densities or, with
     /// [`HeldOutReference::BlockFeatures`], [`reference_on_features`] on the other block). A
     /// block that passes one on both halves pooled (the p-value over all the rows above the
-    /// threshold; against a block of as many episodes with `BlockFeatures`, also the other way,
-    /// [`Memory::two_way`]) is absorbed into the largest it passes (then the one that explains
+    /// threshold; with `absorb_folds` each half too; against a block of as many episodes with
+    /// a reference on the block's network, also the other way, [`Memory::two_way`]) is absorbed into the largest it passes (then the one that explains
     /// it best; with [`BlockChoice::Likelihood`] the one that explains it best), which is
     /// retrained; of several such blocks, the one with the largest effect goes first. With
     /// `absorb_equal = false` only blocks of more episodes are tried; with `retest_unchanged =
@@ -1204,7 +1213,13 @@ impl Memory {
                     let theirs = self.blocks[*aj].history.len();
                     self.better((&t, size(a).0), (u, theirs)).is_gt()
                 };
-                if t.fault.is_some() || pooled <= threshold || !top.as_ref().is_none_or(better) {
+                let folds = !self.config.absorb_folds
+                    || (t.p_forward > threshold && t.p_backward > threshold);
+                if t.fault.is_some()
+                    || pooled <= threshold
+                    || !folds
+                    || !top.as_ref().is_none_or(better)
+                {
                     continue;
                 }
                 // Between blocks of as many episodes, the evidence both ways.

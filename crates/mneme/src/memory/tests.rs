@@ -1395,6 +1395,51 @@ fn without_retest_unchanged_a_pair_waits_for_new_evidence() -> Result<()> {
     Ok(())
 }
 
+/// [`MemoryConfig::absorb_folds`]: a block whose episode follows block A's dynamics in its
+/// first half and the flipped dynamics in its second passes A on both halves pooled (the first
+/// half's reference, a model of the flipped half, explains it far worse than A does) though A
+/// predicts the flipped half about as badly as its reference does: pooled, consolidation
+/// absorbs it into A; by folds it stays apart, while a block of A's dynamics still joins A.
+#[test]
+fn by_folds_consolidation_absorbs_only_a_block_each_of_whose_halves_passes() -> Result<()> {
+    let consolidated = |absorb_folds, kept: Dataset| -> Result<(Memory, Decision)> {
+        // Between the mixed block's flipped fold (p = 0.101) and the same-dynamics block's
+        // folds (1.000 and 0.981).
+        let mut memory = Memory::new(MemoryConfig {
+            absorb_folds,
+            held_out_threshold: 0.25,
+            ..consolidating_config()
+        })?;
+        let a = memory.insert(flip_data(1.0, 100, 1), 0, 1)?;
+        memory.end_episode_chosen(flip_data(1.0, 100, 2), 1, 2, Some(a), "same")?;
+        memory.end_episode_chosen(kept, 2, 3, None, "kept apart")?;
+        let d = memory.end_episode(flip_data(-1.0, 100, 6), 3, 6)?;
+        assert_eq!(d.action, DecisionKind::Inserted, "{}", d.reason);
+        Ok((memory, d))
+    };
+    let mixed = || -> Result<Dataset> {
+        Dataset::concat(&[&flip_data(1.0, 50, 3), &flip_data(-1.0, 50, 4)])?
+            .ok_or_else(|| Error::config("test", "no rows"))
+    };
+    let pairs = |d: &Decision| -> Vec<(usize, usize)> {
+        d.absorbed.iter().map(|a| (a.block, a.into)).collect()
+    };
+    let (_, pooled) = consolidated(false, mixed()?)?;
+    assert_eq!(pairs(&pooled), [(1, 0)], "{:?}", pooled.absorbed);
+    let reason = &pooled.absorbed[0].reason;
+    assert!(
+        reason.contains("0.101 (forward) and 1.000 (backward)"),
+        "{reason}"
+    );
+    let (memory, by_folds) = consolidated(true, mixed()?)?;
+    assert!(by_folds.absorbed.is_empty(), "{:?}", by_folds.absorbed);
+    assert_eq!(memory.blocks().len(), 3);
+    let (memory, same) = consolidated(true, flip_data(1.0, 100, 5))?;
+    assert_eq!(pairs(&same), [(1, 0)], "{:?}", same.absorbed);
+    assert_eq!(memory.blocks().len(), 2);
+    Ok(())
+}
+
 /// [`HeldOutReference::BlockFeatures`]: each held-out half is compared with the block's own
 /// network and a last layer fitted on the other half. The folds' densities are exactly that;
 /// a retest's reference ([`reference_on_features`]) is the same per episode, so a retest of
