@@ -1,5 +1,5 @@
 """Would a ratio test on the decision's recorded effects place the inserted episodes better?
-(issue 14 probe, not kept; docs/EXPERIMENTS.md, "Consolidation by both folds").
+(issue 14 probe, not kept; docs/EXPERIMENTS.md, "A nearest-block ratio").
 
 Replays each run's decisions from `summary.json` and, for every inserted episode tested
 against two or more blocks, merges it instead into the block with the largest mean effect
