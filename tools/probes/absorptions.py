@@ -11,7 +11,7 @@ import collections
 import re
 import sys
 
-from pass_rates import summaries
+from pass_rates import replay, summaries
 
 FOLDS = re.compile(r"p-values ([0-9.]+) \(forward\) and ([0-9.]+) \(backward\)")
 
@@ -20,26 +20,19 @@ def tally(runs, threshold):
     """({("same" | "across", "both folds" | "one fold"): count}, [(seed, episode, p_forward,
     p_backward, absorbed block's episodes, absorbing block's episodes)] across)."""
     counts, across = collections.Counter(), []
-    for run in runs:
-        blocks = {}
-        for episode in run["episodes"]:
-            decision = episode.get("memory_decision")
-            if not decision:
-                continue
-            if decision["action"] == "inserted":
-                blocks[decision["block"]] = [episode["env"]]
-            else:
-                blocks[decision["block"]].append(episode["env"])
-            for absorbed in decision.get("absorbed", []):
-                a, into = blocks[absorbed["block"]], blocks[absorbed["into"]]
-                major = [collections.Counter(b).most_common(1)[0][0] for b in (a, into)]
-                pf, pb = map(float, FOLDS.search(absorbed["reason"]).groups())
-                kind = "same" if major[0] == major[1] else "across"
-                both = "both folds" if pf > threshold and pb > threshold else "one fold"
-                counts[(kind, both)] += 1
-                if kind == "across":
-                    across.append((run["seed"], episode["index"], pf, pb, len(a), len(into)))
-                blocks[absorbed["into"]] += blocks.pop(absorbed["block"])
+
+    def count(run, episode, absorbed, blocks):
+        a, into = blocks[absorbed["block"]], blocks[absorbed["into"]]
+        major = [collections.Counter(b).most_common(1)[0][0] for b in (a, into)]
+        pf, pb = map(float, FOLDS.search(absorbed["reason"]).groups())
+        kind = "same" if major[0] == major[1] else "across"
+        both = "both folds" if pf > threshold and pb > threshold else "one fold"
+        counts[(kind, both)] += 1
+        if kind == "across":
+            across.append((run["seed"], episode["index"], pf, pb, len(a), len(into)))
+
+    for _ in replay(runs, count):
+        pass
     return counts, across
 
 

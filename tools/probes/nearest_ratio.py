@@ -13,7 +13,7 @@ that join the episode's environment (good) and another (bad).
 import collections
 import sys
 
-from pass_rates import summaries
+from pass_rates import replay, summaries
 
 
 def main(args):
@@ -21,25 +21,14 @@ def main(args):
         sys.exit(__doc__)
     fraction, least, runs = float(args[0]), int(args[1]), summaries(args[2:])
     changed = collections.Counter()
-    for run in runs:
-        blocks = {}
-        for episode in run["episodes"]:
-            decision = episode.get("memory_decision")
-            if not decision:
-                continue
-            tests = sorted((t for t in decision.get("tests", []) if t["block"] in blocks),
-                           key=lambda t: -t["effect"])
-            if decision["action"] == "inserted" and len(tests) >= 2:
-                (d1, best), d2 = (tests[0]["effect"], tests[0]["block"]), tests[1]["effect"]
-                if d1 < 0 and d1 > fraction * d2 and len(blocks[best]) >= least:
-                    major = collections.Counter(blocks[best]).most_common(1)[0][0]
-                    changed["good" if major == episode["env"] else "bad"] += 1
-            if decision["action"] == "inserted":
-                blocks[decision["block"]] = [episode["env"]]
-            else:
-                blocks[decision["block"]].append(episode["env"])
-            for absorbed in decision.get("absorbed", []):
-                blocks[absorbed["into"]] += blocks.pop(absorbed["block"])
+    for _, episode, decision, blocks in replay(runs):
+        tests = sorted((t for t in decision.get("tests", []) if t["block"] in blocks),
+                       key=lambda t: -t["effect"])
+        if decision["action"] == "inserted" and len(tests) >= 2:
+            (d1, best), d2 = (tests[0]["effect"], tests[0]["block"]), tests[1]["effect"]
+            if d1 < 0 and d1 > fraction * d2 and len(blocks[best]) >= least:
+                major = collections.Counter(blocks[best]).most_common(1)[0][0]
+                changed["good" if major == episode["env"] else "bad"] += 1
     print(f"{len(runs)} runs: {changed['good']} inserts would join their environment's "
           f"block, {changed['bad']} another's")
 

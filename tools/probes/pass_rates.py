@@ -35,27 +35,38 @@ def summaries(dirs):
 def tally(runs, threshold):
     """{(size class, "same" | "other"): [passed, tests]} over every test of every decision."""
     counts = collections.defaultdict(lambda: [0, 0])
+    for _, episode, decision, blocks in replay(runs):
+        for test in decision.get("tests", []):
+            envs = blocks.get(test["block"])
+            if not envs:
+                continue
+            majority = collections.Counter(envs).most_common(1)[0][0]
+            key = (bucket(len(envs)), "same" if majority == episode["env"] else "other")
+            counts[key][0] += test["p_forward"] > threshold and test["p_backward"] > threshold
+            counts[key][1] += 1
+    return counts
+
+
+def replay(runs, before_absorbing=None):
+    """Every decision of every run in order, as (run, episode, decision, blocks): `blocks`
+    ({block id: its episodes' environments}) is the memory the decision was made in, updated
+    once the caller asks for the next (the insertion or merge, then consolidation's
+    absorptions, `before_absorbing(run, episode, absorbed, blocks)` called before each)."""
     for run in runs:
         blocks = {}
         for episode in run["episodes"]:
             decision = episode.get("memory_decision")
             if not decision:
                 continue
-            for test in decision.get("tests", []):
-                envs = blocks.get(test["block"])
-                if not envs:
-                    continue
-                majority = collections.Counter(envs).most_common(1)[0][0]
-                key = (bucket(len(envs)), "same" if majority == episode["env"] else "other")
-                counts[key][0] += test["p_forward"] > threshold and test["p_backward"] > threshold
-                counts[key][1] += 1
+            yield run, episode, decision, blocks
             if decision["action"] == "inserted":
                 blocks[decision["block"]] = [episode["env"]]
             else:
                 blocks[decision["block"]].append(episode["env"])
             for absorbed in decision.get("absorbed", []):
+                if before_absorbing:
+                    before_absorbing(run, episode, absorbed, blocks)
                 blocks[absorbed["into"]] += blocks.pop(absorbed["block"])
-    return counts
 
 
 def main(args):
