@@ -142,7 +142,7 @@ pub struct MemoryConfig {
     /// decision asks of a candidate's two halves), or when both folds pooled pass (`false`,
     /// the default). The pooled p-value passes a block whose one fold it predicts far better
     /// than its reference and whose other far worse: every absorption across environments
-    /// of the block-prior test on new evidence, over 40 runs, was such a pass
+    /// of the block-prior test on new evidence, over 50 runs, was such a pass
     /// (docs/EXPERIMENTS.md, "Consolidation by both folds").
     pub absorb_folds: bool,
     /// Architecture and training of candidates and of merged blocks' retraining.
@@ -1140,12 +1140,13 @@ impl Memory {
     /// [`HeldOutReference::BlockFeatures`], [`reference_on_features`] on the other block). A
     /// block that passes one on both halves pooled (the p-value over all the rows above the
     /// threshold; with `absorb_folds` each half too; against a block of as many episodes with
-    /// a reference on the block's network, also the other way, [`Memory::two_way`]) is absorbed into the largest it passes (then the one that explains
-    /// it best; with [`BlockChoice::Likelihood`] the one that explains it best), which is
-    /// retrained; of several such blocks, the one with the largest effect goes first. With
-    /// `absorb_equal = false` only blocks of more episodes are tried; with `retest_unchanged =
-    /// false` only pairs with a block in `changed`, those that gained data at this episode's
-    /// end. `None` when none passes.
+    /// a reference on the block's network, also the other way, [`Memory::two_way`]) is
+    /// absorbed into the largest it passes (then the one that explains it best; with
+    /// [`BlockChoice::Likelihood`] the one that explains it best), which is retrained; of
+    /// several such blocks, the one with the largest effect goes first. With `absorb_equal =
+    /// false` only blocks of more episodes are tried; with `retest_unchanged = false` only
+    /// pairs with a block in `changed`, those that gained data at this episode's end. `None`
+    /// when none passes.
     ///
     /// Only the smaller block is tested against the larger: a block of one episode predicts
     /// anything vaguely, as vaguely as an episode's half-models, so the test of a larger

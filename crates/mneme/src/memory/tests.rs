@@ -1398,7 +1398,7 @@ fn without_retest_unchanged_a_pair_waits_for_new_evidence() -> Result<()> {
 /// [`MemoryConfig::absorb_folds`]: a block whose episode follows block A's dynamics in its
 /// first half and the flipped dynamics in its second passes A on both halves pooled (the first
 /// half's reference, a model of the flipped half, explains it far worse than A does) though A
-/// predicts the flipped half about as badly as its reference does: pooled, consolidation
+/// predicts the flipped half worse than its reference does: pooled, consolidation
 /// absorbs it into A; by folds it stays apart, while a block of A's dynamics still joins A.
 #[test]
 fn by_folds_consolidation_absorbs_only_a_block_each_of_whose_halves_passes() -> Result<()> {
