@@ -899,8 +899,7 @@ fn merge_decisions_do_not_depend_on_the_units() -> Result<()> {
                 let seed = 42 + k as u64;
                 let episode = scaled(flip_data(sign, 100, seed), c)?;
                 let d = memory.end_episode(episode, k + 1, seed)?;
-                let absorbed = d.absorbed.iter().map(|a| (a.block, a.into)).collect();
-                out.push((d.action, d.block, absorbed));
+                out.push((d.action, d.block, absorbed_pairs(&d)));
             }
             let mut blocks: Vec<Vec<usize>> = (memory.blocks().iter())
                 .map(|b| {
@@ -1142,6 +1141,11 @@ fn shared_features_give_every_block_the_shared_network_with_its_code() -> Result
 /// [`small_config`] with decisions revisited ([`MemoryConfig::consolidate`]) and the held-out
 /// test at no margin: a block passes unless it predicts a half significantly worse than the
 /// episode's own half-model does.
+/// Each of a decision's absorptions as (absorbed block, block it joined), in order.
+fn absorbed_pairs(d: &Decision) -> Vec<(usize, usize)> {
+    d.absorbed.iter().map(|a| (a.block, a.into)).collect()
+}
+
 fn consolidating_config() -> MemoryConfig {
     MemoryConfig {
         consolidate: true,
@@ -1233,7 +1237,7 @@ fn consolidation_absorbs_a_block_of_the_same_dynamics_and_keeps_the_flipped_apar
         "{}",
         d.reason
     );
-    let pairs: Vec<(usize, usize)> = d.absorbed.iter().map(|a| (a.block, a.into)).collect();
+    let pairs = absorbed_pairs(&d);
     assert_eq!(pairs, [(1, 0)]);
     let a = &d.absorbed[0];
     assert!(a.reason.contains("absorbed into block 0"), "{}", a.reason);
@@ -1347,7 +1351,7 @@ fn without_absorb_equal_a_single_episode_waits_for_a_larger_block() -> Result<()
     assert_eq!(memory.blocks().len(), 3);
     let d = memory.end_episode(flip_data(1.0, 100, 4), 3, 4)?;
     assert_eq!(d.action, DecisionKind::Merged, "{}", d.reason);
-    let pairs: Vec<(usize, usize)> = d.absorbed.iter().map(|a| (a.block, a.into)).collect();
+    let pairs = absorbed_pairs(&d);
     let other = 1 - d.block;
     assert_eq!(pairs, [(other, d.block)], "{}", d.reason);
     assert_eq!(memory.blocks().len(), 2);
@@ -1370,13 +1374,10 @@ fn without_retest_unchanged_a_pair_waits_for_new_evidence() -> Result<()> {
         memory.end_episode_chosen(flip_data(1.0, 100, 3), 2, 3, None, "kept apart")?;
         Ok(memory)
     };
-    let pairs = |d: &Decision| -> Vec<(usize, usize)> {
-        d.absorbed.iter().map(|a| (a.block, a.into)).collect()
-    };
     let mut memory = kept_apart(true)?;
     let d = memory.end_episode(flip_data(-1.0, 100, 4), 3, 4)?;
     assert_eq!(d.action, DecisionKind::Inserted, "{}", d.reason);
-    assert_eq!(pairs(&d), [(1, 0)], "{:?}", d.absorbed);
+    assert_eq!(absorbed_pairs(&d), [(1, 0)], "{:?}", d.absorbed);
 
     let mut memory = kept_apart(false)?;
     let d = memory.end_episode(flip_data(-1.0, 100, 4), 3, 4)?;
@@ -1385,7 +1386,7 @@ fn without_retest_unchanged_a_pair_waits_for_new_evidence() -> Result<()> {
     assert_eq!(memory.blocks().len(), 3);
     let d = memory.end_episode(flip_data(1.0, 100, 5), 4, 5)?;
     assert_eq!(d.action, DecisionKind::Merged, "{}", d.reason);
-    let joined = pairs(&d);
+    let joined = absorbed_pairs(&d);
     assert!(
         matches!(joined[..], [(0, 1)] | [(1, 0)]),
         "{:?}",
@@ -1421,11 +1422,8 @@ fn by_folds_consolidation_absorbs_only_a_block_each_of_whose_halves_passes() -> 
         Dataset::concat(&[&flip_data(1.0, 50, 3), &flip_data(-1.0, 50, 4)])?
             .ok_or_else(|| Error::config("test", "no rows"))
     };
-    let pairs = |d: &Decision| -> Vec<(usize, usize)> {
-        d.absorbed.iter().map(|a| (a.block, a.into)).collect()
-    };
     let (_, pooled) = consolidated(false, mixed()?)?;
-    assert_eq!(pairs(&pooled), [(1, 0)], "{:?}", pooled.absorbed);
+    assert_eq!(absorbed_pairs(&pooled), [(1, 0)], "{:?}", pooled.absorbed);
     let reason = &pooled.absorbed[0].reason;
     assert!(
         reason.contains("0.101 (forward) and 1.000 (backward)"),
@@ -1435,7 +1433,7 @@ fn by_folds_consolidation_absorbs_only_a_block_each_of_whose_halves_passes() -> 
     assert!(by_folds.absorbed.is_empty(), "{:?}", by_folds.absorbed);
     assert_eq!(memory.blocks().len(), 3);
     let (memory, same) = consolidated(true, flip_data(1.0, 100, 5))?;
-    assert_eq!(pairs(&same), [(1, 0)], "{:?}", same.absorbed);
+    assert_eq!(absorbed_pairs(&same), [(1, 0)], "{:?}", same.absorbed);
     assert_eq!(memory.blocks().len(), 2);
     Ok(())
 }

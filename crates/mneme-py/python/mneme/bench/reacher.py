@@ -134,7 +134,7 @@ class TrueDynamics:
         self.goal = np.zeros(2)
         self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self._template = np.zeros(mujoco.mj_stateSize(self.model, self._spec))
-        mujoco.mj_getState(self.model, mujoco.MjData(self.model), self._template, self._spec)
+        mujoco.mj_getState(self.model, self._datas[0], self._template, self._spec)
         # The full-physics state is [time, qpos, qvel, ...].
         self._qpos = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
         self._qvel = self._qpos + self.model.nq
