@@ -232,7 +232,7 @@ impl<M: DynamicsModel> DynamicsModel for Counting<M> {
 
 /// `count` transitions of the arm under uniform random actions, in episodes of 100 steps from
 /// seeded resets: model inputs through the arm's input transform, targets `s' - s`.
-fn exploration(count: usize, seed: u64) -> anyhow::Result<Dataset> {
+pub(super) fn exploration(count: usize, seed: u64) -> anyhow::Result<Dataset> {
     let mut arm = Arm3::new(ArmConfig::default())?;
     let transform = arm.input_transform();
     let (dim, p) = (transform.input_dim(), arm.spec().state_dim);

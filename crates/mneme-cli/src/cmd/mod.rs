@@ -1,5 +1,6 @@
 //! One module per subcommand.
 
+pub mod bench_agent;
 pub mod bench_blr;
 pub mod bench_control;
 pub mod bench_memory;
@@ -30,6 +31,8 @@ pub enum Suite {
     Blr,
     /// The memory: per-step selection cost and the end-of-episode chi^2 test.
     Memory,
+    /// The whole control step of the arm's agent (memory and planning) with 4-64 blocks.
+    Agent,
 }
 
 /// `mneme bench`.
@@ -86,5 +89,6 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
         Suite::Network => bench_network::run(args.json),
         Suite::Blr => bench_blr::run(args.json),
         Suite::Memory => bench_memory::run(args.json),
+        Suite::Agent => bench_agent::run(args.json),
     }
 }
