@@ -22,7 +22,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use super::bench_control::exploration;
+use super::bench_control::{bar, exploration};
 
 /// Blocks in the memory of each case.
 const BLOCKS: [usize; 4] = [4, 16, 32, 64];
@@ -125,14 +125,17 @@ pub fn run(json: bool) -> anyhow::Result<()> {
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut rows = Vec::new();
     let mut episode_steps = 0;
+    let pb = bar(2 * BLOCKS.len() as u64, "agent cases");
     for blocks in BLOCKS {
         for t in [1, 0] {
             let (row, steps) =
                 time_agent(blocks, t).with_context(|| format!("{blocks} blocks, threads {t}"))?;
             episode_steps = steps;
             rows.push(row);
+            pb.inc(1);
         }
     }
+    pb.finish_and_clear();
     let report = Report {
         kernels: super::Kernels::current(),
         threads,

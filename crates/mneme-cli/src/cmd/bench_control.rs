@@ -259,7 +259,8 @@ pub(super) fn exploration(count: usize, seed: u64) -> anyhow::Result<Dataset> {
     Ok(Dataset::new(xs, ys, dim, p)?)
 }
 
-fn bar(len: u64, what: &str) -> ProgressBar {
+/// A progress bar on stderr of `len` steps, labelled `what`.
+pub(super) fn bar(len: u64, what: &str) -> ProgressBar {
     let pb = ProgressBar::new(len);
     pb.set_style(
         ProgressStyle::with_template(
