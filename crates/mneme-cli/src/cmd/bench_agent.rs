@@ -152,17 +152,30 @@ pub fn run(json: bool) -> anyhow::Result<()> {
         EPISODES,
         report.episode_steps
     )?;
-    outln!("  blocks  threads  step median    p95     act median  observe median")?;
-    for r in &report.rows {
-        outln!(
-            "  {:>6} {:>8} {:>12.2} {:>6.2} {:>14.2} {:>15.2}",
-            r.blocks,
-            r.threads,
-            r.step_ms.median,
-            r.step_ms.p95,
-            r.act_ms.median,
-            r.observe_ms.median
-        )?;
+    outln!("  blocks  threads  step median    p95     act median  observe median  vs 1 thread")?;
+    // Each case runs on one thread, then on the default threads: the default threads' speedup
+    // over one tells a machine whose cores share their arithmetic (virtual cores on one
+    // physical core) from a slow build.
+    for case in report.rows.chunks(2) {
+        let one_thread = case[0].step_ms.median;
+        for r in case {
+            let speedup = if r.threads > 1 {
+                format!("{:.2}x", one_thread / r.step_ms.median)
+            } else {
+                String::new()
+            };
+            let line = format!(
+                "  {:>6} {:>8} {:>12.2} {:>6.2} {:>14.2} {:>15.2} {:>12}",
+                r.blocks,
+                r.threads,
+                r.step_ms.median,
+                r.step_ms.p95,
+                r.act_ms.median,
+                r.observe_ms.median,
+                speedup
+            );
+            outln!("{}", line.trim_end())?;
+        }
     }
     Ok(())
 }
