@@ -1,5 +1,5 @@
-//! `mneme bench` knows the network, blr, memory and agent suites (the suites themselves run in release, by hand:
-//! they take minutes in a debug build).
+//! `mneme bench` knows the network, blr, memory and agent suites (the suites themselves run in
+//! release, by hand: they take minutes in a debug build).
 
 use std::process::Command;
 

@@ -71,17 +71,17 @@ fn memory_of(blocks: usize) -> anyhow::Result<Memory> {
     Ok(memory)
 }
 
-/// Times every control step of [`EPISODES`] closed-loop episodes of the arm's agent over a
-/// memory of `blocks` blocks, its planner and memory on `threads` threads (0: the default).
-/// Between episodes the episode joins the first block (not timed).
-fn time_agent(blocks: usize, threads: usize) -> anyhow::Result<(StepRow, usize)> {
+/// Times every control step of [`EPISODES`] closed-loop episodes of the arm's agent over
+/// `memory`, its planner and memory on `threads` threads (0: the default). Between episodes the
+/// episode joins the first block (not timed).
+fn time_agent(memory: Memory, threads: usize) -> anyhow::Result<StepRow> {
     let mut arm = Arm3::new(ArmConfig::default())?;
     let reach = ReachConfig::default();
     let steps = reach.episode_steps;
     let task = ReachingTask::new(reach, arm.params())?;
     let mut config = ExperimentConfig::default().agent();
     config.mpc.rollout.threads = threads;
-    let memory = memory_of(blocks)?;
+    let blocks = memory.blocks().len();
     let first = memory.blocks().first().map(|b| b.id);
     let spec = arm.spec().clone();
     let mut agent = Agent::with_memory(config, &spec, arm.input_transform(), task.clone(), memory)?;
@@ -108,29 +108,26 @@ fn time_agent(blocks: usize, threads: usize) -> anyhow::Result<(StepRow, usize)>
             .context("ending a timed episode")?;
     }
     let threads = agent.config().mpc.rollout.resolved_threads();
-    Ok((
-        StepRow {
-            blocks,
-            threads,
-            step_ms: Timing::from_samples(step),
-            act_ms: Timing::from_samples(act),
-            observe_ms: Timing::from_samples(observe),
-        },
-        steps,
-    ))
+    Ok(StepRow {
+        blocks,
+        threads,
+        step_ms: Timing::from_samples(step),
+        act_ms: Timing::from_samples(act),
+        observe_ms: Timing::from_samples(observe),
+    })
 }
 
 /// Runs the suite and prints a table or JSON.
 pub fn run(json: bool) -> anyhow::Result<()> {
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut rows = Vec::new();
-    let mut episode_steps = 0;
     let pb = bar(2 * BLOCKS.len() as u64, "agent cases");
     for blocks in BLOCKS {
+        // Trained once per size; each case runs on its own copy, which its episodes change.
+        let memory = memory_of(blocks)?;
         for t in [1, 0] {
-            let (row, steps) =
-                time_agent(blocks, t).with_context(|| format!("{blocks} blocks, threads {t}"))?;
-            episode_steps = steps;
+            let row = time_agent(memory.clone(), t)
+                .with_context(|| format!("{blocks} blocks, threads {t}"))?;
             rows.push(row);
             pb.inc(1);
         }
@@ -139,7 +136,7 @@ pub fn run(json: bool) -> anyhow::Result<()> {
     let report = Report {
         kernels: super::Kernels::current(),
         threads,
-        episode_steps,
+        episode_steps: ReachConfig::default().episode_steps,
         rows,
     };
     if json {
