@@ -151,8 +151,8 @@ pub fn run(json: bool) -> anyhow::Result<()> {
     )?;
     outln!("  blocks  threads  step median    p95     act median  observe median  vs 1 thread")?;
     // Each case runs on one thread, then on the default threads: the default threads' speedup
-    // over one tells a machine whose cores share their arithmetic (virtual cores on one
-    // physical core) from a slow build.
+    // over one shows a machine whose other cores are busy with other load (a shared virtual
+    // machine), as against a slow build.
     for case in report.rows.chunks(2) {
         let one_thread = case[0].step_ms.median;
         for r in case {
