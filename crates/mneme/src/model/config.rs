@@ -80,6 +80,15 @@ pub struct NetworkConfig {
     /// learned non-linear part. Ignored without hidden layers (the features are `[x, 1]` then).
     /// On by default (docs/EXPERIMENTS.md, "The input skip").
     pub input_skip: bool,
+    /// Input columns (0-based indices of the model's input) that the hidden layers do not see:
+    /// they enter the features only through [`NetworkConfig::input_skip`], so the prediction is
+    /// affine in them given the other inputs. For a dynamics model whose input ends with the
+    /// action, listing the action's columns gives `y = a(s) + B u` with a constant `B` in the
+    /// last layer. Empty by default (every input feeds the hidden layers); needs `input_skip`
+    /// and hidden layers; each index below the input dimension, none twice. On the arm it
+    /// separates the environments less (docs/EXPERIMENTS.md, "A network affine in the action").
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub linear_inputs: Vec<usize>,
     /// Hidden-layer non-linearity.
     pub activation: Activation,
     /// Parameterisation of the diagonal of the precision Cholesky factor.
@@ -100,6 +109,7 @@ impl Default for NetworkConfig {
             hidden_layers: 3,
             hidden_width: 64,
             input_skip: true,
+            linear_inputs: Vec::new(),
             activation: Activation::Silu,
             precision_diag: PrecisionDiag::SoftBoundedLog,
             precision_floor: 1e-3,
@@ -119,6 +129,23 @@ impl NetworkConfig {
                 "network.precision_floor",
                 "must be finite and >= 0",
             ));
+        }
+        if !self.linear_inputs.is_empty() {
+            if self.hidden_layers == 0 || !self.input_skip {
+                return Err(Error::config(
+                    "network.linear_inputs",
+                    "needs hidden layers and input_skip = true (the listed inputs reach the \
+                     features only through the skip)",
+                ));
+            }
+            let mut seen = self.linear_inputs.clone();
+            seen.sort_unstable();
+            if seen.windows(2).any(|w| w[0] == w[1]) {
+                return Err(Error::config(
+                    "network.linear_inputs",
+                    "lists an input twice",
+                ));
+            }
         }
         let [lo, hi] = self.log_precision_bounds;
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {

@@ -40,6 +40,7 @@ impl Network {
                 "needs at least one input and one output",
             ));
         }
+        check_linear_inputs(config, input_dim)?;
         let layout = Layout::new(config, input_dim, output_dim);
         let mut params = vec![0.0f32; layout.total];
         let mut uniform = |slice: &mut [f32], fan_in: usize, gain: f32| {
@@ -73,6 +74,9 @@ impl Network {
         };
         for j in 0..output_dim {
             params[layout.cov + (d - 1) * q + tri_index(j, j)] = diag_bias;
+        }
+        for r in linear_rows(config, &layout) {
+            params[r].fill(0.0);
         }
         if let Some(b) = layout.bounds {
             let [lo, hi] = config.log_precision_bounds;
@@ -120,6 +124,13 @@ impl Network {
         }
         if let Some(i) = params.iter().position(|v| !v.is_finite()) {
             return Err(Error::non_finite(format!("network parameter {i}")));
+        }
+        check_linear_inputs(config, norm.input_dim())?;
+        if linear_rows(config, &layout).any(|r| params[r].iter().any(|&v| v != 0.0)) {
+            return Err(Error::config(
+                "network.linear_inputs",
+                "a listed input has non-zero first-layer weights in the stored parameters",
+            ));
         }
         let mut net = Self {
             config: config.clone(),
@@ -177,7 +188,14 @@ impl Network {
             y_mean: self.norm.y_mean.clone(),
             y_std: self.norm.y_std.clone(),
         };
-        let mut out = Self::from_layout_only(&self.config, norm);
+        let mut config = self.config.clone();
+        config.linear_inputs = kept
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| self.config.linear_inputs.contains(c))
+            .map(|(i, _)| i)
+            .collect();
+        let mut out = Self::from_layout_only(&config, norm);
         let (w, p, q) = (
             self.config.hidden_width,
             self.output_dim,
@@ -470,6 +488,37 @@ impl Network {
             }
         }
     }
+}
+
+/// Errors unless every index of `config.linear_inputs` is below `input_dim`.
+fn check_linear_inputs(config: &NetworkConfig, input_dim: usize) -> Result<()> {
+    match config.linear_inputs.iter().find(|&&c| c >= input_dim) {
+        Some(&c) => Err(Error::dims(
+            "network.linear_inputs index (below the input dimension)",
+            input_dim,
+            c,
+        )),
+        None => Ok(()),
+    }
+}
+
+/// Parameter ranges of the first hidden layer's weight rows of `config.linear_inputs`: held at
+/// zero, so those inputs reach the features only through the input skip.
+pub(crate) fn linear_rows<'a>(
+    config: &'a NetworkConfig,
+    layout: &'a Layout,
+) -> impl Iterator<Item = std::ops::Range<usize>> + 'a {
+    let w = config.hidden_width;
+    layout
+        .hidden
+        .first()
+        .into_iter()
+        .flat_map(move |&(wo, _, _)| {
+            config
+                .linear_inputs
+                .iter()
+                .map(move |&r| wo + r * w..wo + (r + 1) * w)
+        })
 }
 
 /// The feature dimension of an architecture for `input_dim` inputs (see

@@ -275,3 +275,59 @@ fn fixing_inputs_folds_them_into_the_biases() -> crate::Result<()> {
     );
     Ok(())
 }
+
+/// `network.linear_inputs`: the listed inputs do not reach the hidden features, so after
+/// training the features change only in those inputs' skip entries, and the mean is affine in
+/// them; a stored network whose listed rows are not zero, an index out of range, a repeated
+/// index or the option without the input skip are errors; fixing an input renumbers the rest.
+#[test]
+fn linear_inputs_reach_the_features_only_through_the_skip() -> crate::Result<()> {
+    let mut cfg = quick();
+    cfg.network.linear_inputs = vec![1];
+    let (net, _) = cfg.fit(&sample(300, 3))?;
+    let h = cfg.network.hidden_width;
+    let mut ws = Workspace::default();
+    let rows = [0.3f32, -0.7, 0.3, 0.2, 0.3, 1.1];
+    let f = net.forward(&rows, &mut ws)?;
+    let (d, p) = (f.feature_dim, f.output_dim);
+    let (feats, mean) = (f.features.to_vec(), f.mean.to_vec());
+    for r in 1..3 {
+        assert_eq!(
+            feats[..h],
+            feats[r * d..r * d + h],
+            "hidden features of row {r}"
+        );
+        assert_ne!(feats[h + 1], feats[r * d + h + 1], "skip entry of row {r}");
+    }
+    // Equal steps in the linear input give equal steps in the mean (to f32 rounding).
+    for j in 0..p {
+        let (m0, m1, m2) = (mean[j], mean[p + j], mean[2 * p + j]);
+        assert!(
+            ((m1 - m0) - (m2 - m1)).abs() < 1e-4 * (1.0 + m0.abs()),
+            "output {j}"
+        );
+    }
+    let fixed = net.with_inputs_fixed(&[(0, 0.3)])?;
+    assert_eq!(fixed.config().linear_inputs, [0]);
+
+    let mut params = net.params().to_vec();
+    let first = net.tensors()[0].offset;
+    params[first + h] = 0.5; // row 1 of the first hidden layer's weight
+    let err = Network::from_parts(net.config(), net.normalizer().clone(), params)
+        .expect_err("non-zero row");
+    assert!(err.to_string().contains("linear_inputs"), "{err}");
+
+    let data = sample(50, 4);
+    for (list, skip, needle) in [
+        (vec![2], true, "below the input dimension"),
+        (vec![1, 1], true, "twice"),
+        (vec![1], false, "input_skip"),
+    ] {
+        let mut bad = quick();
+        bad.network.linear_inputs = list;
+        bad.network.input_skip = skip;
+        let err = bad.fit(&data).expect_err(needle);
+        assert!(err.to_string().contains(needle), "{err}");
+    }
+    Ok(())
+}

@@ -287,6 +287,9 @@ pub fn train(
         }
         mask
     };
+    // The first-layer rows of `network.linear_inputs` get no gradient, so they stay at zero.
+    let frozen: Vec<std::ops::Range<usize>> =
+        super::network::linear_rows(&config.network, &net.layout).collect();
     let (mut m, mut v, mut grad) = (vec![0.0f32; np], vec![0.0f32; np], vec![0.0f32; np]);
     let mut step = 0i32;
     let (mut ws, mut gws, mut yb) = (Workspace::default(), GradWorkspace::default(), Vec::new());
@@ -307,6 +310,9 @@ pub fn train(
             gather(&net, batch, &xz, &yz, &mut ws, &mut yb);
             net.forward_z(batch.len(), &mut ws);
             let loss = loss_and_grad(&net, batch.len(), &ws, &yb, opts, &mut gws, &mut grad);
+            for r in &frozen {
+                grad[r.clone()].fill(0.0);
+            }
             if !loss.is_finite() || grad.iter().any(|g| !g.is_finite()) {
                 return Err(Error::non_finite(format!(
                     "training loss or gradient at epoch {epoch} (try a smaller learning_rate)"
