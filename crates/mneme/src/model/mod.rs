@@ -59,7 +59,7 @@ pub use network::Network;
 pub use norm::Normalizer;
 pub use offset::OffsetEstimator;
 pub use persist::{FORMAT_NAME, FORMAT_VERSION, METADATA_FILE, WEIGHTS_FILE};
-pub use train::{Dataset, EpochStats, TrainReport, train};
+pub use train::{Dataset, EpochStats, TrainReport, refit_covariance, train};
 pub use workspace::{Forward, Workspace};
 pub(crate) use world::ZRows;
 pub use world::{WorldModel, WorldPredictions};

@@ -331,3 +331,57 @@ fn linear_inputs_reach_the_features_only_through_the_skip() -> crate::Result<()>
     }
     Ok(())
 }
+
+/// `refit_covariance`: the hidden layers and the mean head stay bitwise; refitted on residuals
+/// twice the training rows' own, the predicted variances are about 4 times those refitted on
+/// the rows' own residuals; bad shapes are errors.
+#[test]
+fn covariance_refit_learns_the_given_residuals_and_holds_the_rest() -> crate::Result<()> {
+    let cfg = quick();
+    let data = sample(400, 7);
+    let (net, _) = cfg.fit(&data)?;
+    let (x, p) = (data.inputs(), data.output_dim());
+    let mut ws = Workspace::default();
+    let xf: Vec<f32> = x.iter().map(|v| *v as f32).collect();
+    let f = net.forward(&xf, &mut ws)?;
+    let mut mean = f.mean.to_vec();
+    net.normalizer().denormalize_targets_f32(&mut mean);
+    let scaled = |factor: f64| -> Vec<f64> {
+        let y = data.targets().iter().zip(&mean);
+        y.map(|(y, &m)| factor * (y - f64::from(m))).collect()
+    };
+    let doubled = scaled(2.0);
+    let mut longer = cfg.clone();
+    longer.train.max_epochs = 200;
+    let (wide, _) = refit_covariance(&net, x, &doubled, &longer)?;
+    let (same, _) = refit_covariance(&net, x, &scaled(1.0), &longer)?;
+    for t in net.tensors() {
+        let (a, b) = (
+            &net.params()[t.offset..t.offset + t.len()],
+            &wide.params()[t.offset..t.offset + t.len()],
+        );
+        match t.name.as_str() {
+            "cov_head" => assert_ne!(a, b, "the covariance head is trained"),
+            "log_precision_bounds" => {}
+            _ => assert_eq!(a, b, "{} is held", t.name),
+        }
+    }
+    let variance = |n: &Network| -> crate::Result<f64> {
+        let mut ws = Workspace::default();
+        let f = n.forward(&xf, &mut ws)?;
+        let (q, mut total) = (tri_len(p), 0.0);
+        let mut cov = vec![0.0; p * p];
+        for c in f.precision_chol.chunks_exact(q) {
+            let c: Vec<f64> = c.iter().map(|&v| f64::from(v)).collect();
+            covariance_from_precision_chol(&c, p, &mut cov);
+            total += (0..p).map(|j| cov[j * p + j]).sum::<f64>();
+        }
+        Ok(total)
+    };
+    let ratio = variance(&wide)? / variance(&same)?;
+    eprintln!("variance ratio {ratio}");
+    assert!((3.0..5.0).contains(&ratio), "variance ratio {ratio}");
+    assert!(refit_covariance(&net, &x[..3], &doubled[..2], &cfg).is_err());
+    assert!(refit_covariance(&net, x, &doubled[..4], &cfg).is_err());
+    Ok(())
+}

@@ -5,6 +5,7 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
+use std::ops::Range;
 
 use super::backward::{GradWorkspace, LossOptions, loss_and_grad, mean_nll};
 use super::config::ModelConfig;
@@ -235,10 +236,9 @@ fn gather(
 pub fn train(
     data: &Dataset,
     config: &ModelConfig,
-    mut progress: impl FnMut(&EpochStats),
+    progress: impl FnMut(&EpochStats),
 ) -> Result<(Network, TrainReport)> {
     config.validate()?;
-    let tc = &config.train;
     let n = data.rows();
     if n < 2 {
         return Err(Error::config(
@@ -248,26 +248,94 @@ pub fn train(
     }
     let (dim, p) = (data.input_dim(), data.output_dim());
     let norm = Normalizer::fit(data.inputs(), dim, data.targets(), p);
-    let mut xz = vec![0.0f32; n * dim];
-    let mut yz = vec![0.0f32; n * p];
-    for i in 0..n {
-        let x: Vec<f32> = data.inputs()[i * dim..(i + 1) * dim]
-            .iter()
-            .map(|v| *v as f32)
-            .collect();
-        norm.normalize_input(&x, &mut xz[i * dim..(i + 1) * dim]);
-        norm.normalize_target(
-            &data.targets()[i * p..(i + 1) * p],
-            &mut yz[i * p..(i + 1) * p],
-        );
+    let (xz, mut yz) = (z_inputs(&norm, data.inputs()), vec![0.0f32; n * p]);
+    for (y, out) in data.targets().chunks_exact(p).zip(yz.chunks_exact_mut(p)) {
+        norm.normalize_target(y, out);
     }
-    let stream = |k: u64| {
-        let mut r = ChaCha8Rng::seed_from_u64(tc.seed);
-        r.set_stream(k);
-        r
-    };
-    let (mut init_rng, mut split_rng, mut shuffle_rng) = (stream(1), stream(2), stream(3));
-    let mut net = Network::init(&config.network, norm, &mut init_rng)?;
+    let net = Network::init(&config.network, norm, &mut stream(config.train.seed, 1))?;
+    // The first-layer rows of `network.linear_inputs` get no gradient, so they stay at zero.
+    let frozen: Vec<Range<usize>> =
+        super::network::linear_rows(&config.network, &net.layout).collect();
+    fit_params(net, &xz, &yz, config, &frozen, progress)
+}
+
+/// `net` with its covariance head (and its log-precision bounds) trained again, from its current
+/// weights, on rows whose residuals from the mean are `residuals` (original units, `n x p`, row
+/// i the residual at row i of `inputs`, `n x D`); the hidden layers and the mean head are held.
+/// For a head fitted on residuals the mean did not see, such as a cross-fit's (the example
+/// `residual_head_probe`, docs/EXPERIMENTS.md). Settings as [`train`] (the hold-out split and
+/// the early stopping of `config.train`); deterministic.
+pub fn refit_covariance(
+    net: &Network,
+    inputs: &[f64],
+    residuals: &[f64],
+    config: &ModelConfig,
+) -> Result<(Network, TrainReport)> {
+    config.validate()?;
+    let (dim, p) = (net.input_dim(), net.output_dim());
+    let n = inputs.len() / dim;
+    crate::error::check_len("inputs (rows x the input dimension)", n * dim, inputs.len())?;
+    crate::error::check_len(
+        "residuals (rows x the output dimension)",
+        n * p,
+        residuals.len(),
+    )?;
+    if n < 2 {
+        return Err(Error::config(
+            "covariance refit",
+            format!("needs at least 2 rows, got {n}"),
+        ));
+    }
+    let norm = net.normalizer();
+    let xz = z_inputs(norm, inputs);
+    let mut ws = Workspace::default();
+    ws.prepare(net, n);
+    ws.xz[..n * dim].copy_from_slice(&xz);
+    net.forward_z(n, &mut ws);
+    let yz: Vec<f32> = (0..n * p)
+        .map(|t| ws.mean[t] + (residuals[t] / norm.y_std[t % p]) as f32)
+        .collect();
+    let frozen: Vec<Range<usize>> = net
+        .tensors()
+        .iter()
+        .filter(|t| t.name != "cov_head" && t.name != "log_precision_bounds")
+        .map(|t| t.offset..t.offset + t.len())
+        .collect();
+    fit_params(net.clone(), &xz, &yz, config, &frozen, |_| {})
+}
+
+/// Stream `k` of the ChaCha8 generator seeded with `seed` (1: initialisation, 2: the hold-out
+/// split, 3: the minibatch order).
+fn stream(seed: u64, k: u64) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    r.set_stream(k);
+    r
+}
+
+/// Rows of raw `inputs` z-scored by `norm`, in f32.
+fn z_inputs(norm: &Normalizer, inputs: &[f64]) -> Vec<f32> {
+    let dim = norm.input_dim();
+    let mut xz = vec![0.0f32; inputs.len()];
+    for (x, out) in inputs.chunks_exact(dim).zip(xz.chunks_exact_mut(dim)) {
+        let x: Vec<f32> = x.iter().map(|v| *v as f32).collect();
+        norm.normalize_input(&x, out);
+    }
+    xz
+}
+
+/// Adam from `net`'s weights on the z-scored rows `xz`/`yz`, the parameters in `frozen` held,
+/// with the hold-out split and early stopping of `config.train`.
+fn fit_params(
+    mut net: Network,
+    xz: &[f32],
+    yz: &[f32],
+    config: &ModelConfig,
+    frozen: &[Range<usize>],
+    mut progress: impl FnMut(&EpochStats),
+) -> Result<(Network, TrainReport)> {
+    let tc = &config.train;
+    let n = xz.len() / net.input_dim();
+    let (mut split_rng, mut shuffle_rng) = (stream(tc.seed, 2), stream(tc.seed, 3));
 
     let mut order: Vec<usize> = (0..n).collect();
     order.shuffle(&mut split_rng);
@@ -285,11 +353,12 @@ pub fn train(
         for t in net.tensors() {
             mask[t.offset..t.offset + t.len()].fill(t.decay);
         }
+        // Held parameters get neither a gradient (below) nor weight decay.
+        for r in frozen {
+            mask[r.clone()].fill(false);
+        }
         mask
     };
-    // The first-layer rows of `network.linear_inputs` get no gradient, so they stay at zero.
-    let frozen: Vec<std::ops::Range<usize>> =
-        super::network::linear_rows(&config.network, &net.layout).collect();
     let (mut m, mut v, mut grad) = (vec![0.0f32; np], vec![0.0f32; np], vec![0.0f32; np]);
     let mut step = 0i32;
     let (mut ws, mut gws, mut yb) = (Workspace::default(), GradWorkspace::default(), Vec::new());
@@ -307,10 +376,10 @@ pub fn train(
         train_idx.shuffle(&mut shuffle_rng);
         let (mut loss_sum, mut batches) = (0.0, 0usize);
         for batch in train_idx.chunks(tc.batch_size) {
-            gather(&net, batch, &xz, &yz, &mut ws, &mut yb);
+            gather(&net, batch, xz, yz, &mut ws, &mut yb);
             net.forward_z(batch.len(), &mut ws);
             let loss = loss_and_grad(&net, batch.len(), &ws, &yb, opts, &mut gws, &mut grad);
-            for r in &frozen {
+            for r in frozen {
                 grad[r.clone()].fill(0.0);
             }
             if !loss.is_finite() || grad.iter().any(|g| !g.is_finite()) {
@@ -344,7 +413,7 @@ pub fn train(
             net.refresh_heads();
         }
         let holdout_nll = (!hold_idx.is_empty())
-            .then(|| holdout_nll(&net, &xz, &yz, &hold_idx, &mut ws, &mut yb));
+            .then(|| holdout_nll(&net, xz, yz, &hold_idx, &mut ws, &mut yb));
         let stats = EpochStats {
             epoch,
             train_loss: loss_sum / batches.max(1) as f64,
