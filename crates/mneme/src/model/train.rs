@@ -412,8 +412,8 @@ fn fit_params(
             );
             net.refresh_heads();
         }
-        let holdout_nll = (!hold_idx.is_empty())
-            .then(|| holdout_nll(&net, xz, yz, &hold_idx, &mut ws, &mut yb));
+        let holdout_nll =
+            (!hold_idx.is_empty()).then(|| holdout_nll(&net, xz, yz, &hold_idx, &mut ws, &mut yb));
         let stats = EpochStats {
             epoch,
             train_loss: loss_sum / batches.max(1) as f64,
