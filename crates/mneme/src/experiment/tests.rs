@@ -311,6 +311,24 @@ fn merge_test_configs_parse() -> Result<()> {
             include_str!("../../../../configs/merge-tests/block-prior-folds-random30.toml"),
         ),
         (
+            "block-features-tempered",
+            include_str!("../../../../configs/merge-tests/block-features-tempered.toml"),
+        ),
+        (
+            "block-features-tempered-random30",
+            include_str!("../../../../configs/merge-tests/block-features-tempered-random30.toml"),
+        ),
+        (
+            "block-prior-folds-tempered",
+            include_str!("../../../../configs/merge-tests/block-prior-folds-tempered.toml"),
+        ),
+        (
+            "block-prior-folds-tempered-random30",
+            include_str!(
+                "../../../../configs/merge-tests/block-prior-folds-tempered-random30.toml"
+            ),
+        ),
+        (
             "block-prior-equal-new-evidence",
             include_str!("../../../../configs/merge-tests/block-prior-equal-new-evidence.toml"),
         ),
@@ -367,6 +385,8 @@ fn merge_test_configs_parse() -> Result<()> {
                 "{name}"
             );
         }
+        let power = if name.contains("tempered") { 0.1 } else { 1.0 };
+        assert_eq!(m.model.blr.likelihood_power, power, "{name}");
         let random = name.ends_with("random30");
         assert_eq!(
             c.schedule.kind == super::ScheduleKind::Random,

@@ -74,6 +74,18 @@ pub struct BlrConfig {
     pub alpha_min: f64,
     /// Upper end of the evidence search for alpha.
     pub alpha_max: f64,
+    /// eta, the power on the likelihood of the fitted rows: every row's noise precision is
+    /// multiplied by eta in the fit and the evidence, so n rows count as eta n. Dimensionless,
+    /// in (0, 1]; default 1, the exact posterior. The predictive's aleatoric noise and the rows
+    /// a posterior is later conditioned on (the memory's window, in-episode adaptation) are not
+    /// tempered. docs/EXPERIMENTS.md, "A tempered last layer in the merge test".
+    #[serde(skip_serializing_if = "is_one")]
+    pub likelihood_power: f64,
+}
+
+/// Whether `v` is exactly 1 (a default left out of written configs).
+fn is_one(v: &f64) -> bool {
+    *v == 1.0
 }
 
 impl Default for BlrConfig {
@@ -84,6 +96,7 @@ impl Default for BlrConfig {
             alpha: None,
             alpha_min: 1e-6,
             alpha_max: 1e6,
+            likelihood_power: 1.0,
         }
     }
 }
@@ -104,6 +117,13 @@ impl BlrConfig {
             return Err(Error::config(
                 "blr.alpha_min",
                 format!("need 0 < alpha_min < alpha_max < inf, got [{lo}, {hi}]"),
+            ));
+        }
+        let eta = self.likelihood_power;
+        if !(eta > 0.0 && eta <= 1.0) {
+            return Err(Error::config(
+                "blr.likelihood_power",
+                format!("must be in (0, 1], got {eta}"),
             ));
         }
         Ok(())
@@ -138,6 +158,18 @@ impl Posterior {
         config: &BlrConfig,
     ) -> Result<Self> {
         config.validate()?;
+        // The tempered likelihood: the same rows, every precision factor times sqrt(eta).
+        let tempered: Vec<f64>;
+        let batch = &if config.likelihood_power == 1.0 {
+            *batch
+        } else {
+            let s = config.likelihood_power.sqrt();
+            tempered = batch.prec_chol.iter().map(|c| c * s).collect();
+            Batch {
+                prec_chol: &tempered,
+                ..*batch
+            }
+        };
         let (n, d, p) = (batch.n, batch.d, batch.p);
         let dp = d * p;
         check_len("targets (n x p)", n * p, y.len())?;

@@ -8,6 +8,7 @@ use super::predictive::Method;
 use super::*;
 
 /// A random problem: features, precision factors, targets and a trained head.
+#[derive(Clone)]
 struct Problem {
     n: usize,
     d: usize,
@@ -698,5 +699,60 @@ fn the_prior_conditioned_on_the_data_is_the_posterior() -> Result<()> {
         1e-9,
         "conditioned prior covariance",
     );
+    Ok(())
+}
+
+#[test]
+fn a_likelihood_power_of_one_over_k_makes_k_copies_of_the_rows_count_as_one() -> Result<()> {
+    let pr = problem(21, 7, 4, 3);
+    let k = 4;
+    let copies = Problem {
+        n: k * pr.n,
+        phi: pr.phi.repeat(k),
+        chol: pr.chol.repeat(k),
+        y: pr.y.repeat(k),
+        ..pr.clone()
+    };
+    for alpha in [Some(0.7), None] {
+        // V0 = I: the mean-noise V0 of tempered rows is 1 / eta times wider.
+        let exact = BlrConfig {
+            alpha,
+            prior_output_cov: PriorOutputCov::Identity,
+            ..Default::default()
+        };
+        let tempered = BlrConfig {
+            likelihood_power: 1.0 / k as f64,
+            ..exact.clone()
+        };
+        let (one, many) = (fit(&pr, &exact)?, fit(&copies, &tempered)?);
+        assert!(
+            (one.alpha() - many.alpha()).abs() <= 1e-6 * one.alpha(),
+            "alpha {alpha:?}"
+        );
+        assert_close(many.mean(), one.mean(), 1e-8, "posterior mean");
+        assert_close(
+            &many.covariance(),
+            &one.covariance(),
+            1e-8,
+            "posterior covariance",
+        );
+        // The same k copies at full weight: a narrower posterior.
+        let full = fit(&copies, &exact)?;
+        let trace = |post: &Posterior| -> f64 {
+            let c = post.covariance();
+            (0..pr.d * pr.p).map(|i| c[i * pr.d * pr.p + i]).sum()
+        };
+        assert!(trace(&full) < 0.9 * trace(&many), "alpha {alpha:?}");
+    }
+    for eta in [0.0, -0.5, 1.5, f64::NAN] {
+        let config = BlrConfig {
+            likelihood_power: eta,
+            ..Default::default()
+        };
+        assert!(
+            matches!(fit(&pr, &config), Err(Error::InvalidConfig { ref field, .. }) if field == "blr.likelihood_power"),
+            "eta {eta}"
+        );
+    }
     Ok(())
 }
