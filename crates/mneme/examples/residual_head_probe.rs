@@ -13,17 +13,8 @@
 mod common;
 
 use anyhow::Result;
-use common::{fit_of, predictive_row, probe_args};
-use mneme::model::{Calibration, CrossFit, Dataset, WorldModel, folds, refit_covariance};
-
-/// Joint 90% ellipsoid coverage of `data` under `model`.
-fn coverage(model: &WorldModel, data: &Dataset) -> Result<f64> {
-    let pred = model.predict(data.inputs())?;
-    Ok(fit_of(data.targets(), data.output_dim(), |i| {
-        predictive_row(&pred, i)
-    })?
-    .coverage)
-}
+use common::{model_fit, probe_args};
+use mneme::model::{Calibration, CrossFit, WorldModel, folds, refit_covariance};
 
 fn main() -> Result<()> {
     let (k, runs) = probe_args("residual_head_probe")?;
@@ -57,8 +48,8 @@ fn main() -> Result<()> {
             let mut line = format!("{dir} {env}:");
             for (m, (name, model)) in names.iter().zip([&base, &scaled, &refitted]).enumerate() {
                 let (later, other) = (
-                    coverage(model, &study.later)?,
-                    coverage(model, &study.other)?,
+                    model_fit(model, &study.later)?.coverage,
+                    model_fit(model, &study.other)?.coverage,
                 );
                 let (nl, no) = (study.later.rows() as f64, study.other.rows() as f64);
                 for (t, v) in pooled[m].iter_mut().zip([later * nl, nl, other * no, no]) {

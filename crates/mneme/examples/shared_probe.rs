@@ -17,16 +17,8 @@ use std::path::Path;
 mod common;
 
 use anyhow::{Context, Result};
-use common::{Fit, RunEpisodes, Study, fit_of, predictive_row, quantile};
+use common::{RunEpisodes, Study, model_fit, quantile};
 use mneme::model::{Dataset, WorldModel};
-
-/// How `model`'s predictive fits `data`.
-fn score(model: &WorldModel, data: &Dataset) -> Result<Fit> {
-    let pred = model.predict(data.inputs())?;
-    fit_of(data.targets(), data.output_dim(), |i| {
-        predictive_row(&pred, i)
-    })
-}
 
 fn main() -> Result<()> {
     let dirs: Vec<String> = std::env::args().skip(1).collect();
@@ -71,9 +63,9 @@ fn main() -> Result<()> {
             let (own, _) = WorldModel::fit(cfg, fit)?;
             let block =
                 WorldModel::from_network(shared.network().clone(), &all[k], shared.blr_config())?;
-            let (mut own_l, mut own_o) = (score(&own, later)?, score(&own, other)?);
-            let mut sh_l = score(&block, &later.with_one_hot(k, blocks)?)?;
-            let mut sh_o = score(&block, &other.with_one_hot(k, blocks)?)?;
+            let (mut own_l, mut own_o) = (model_fit(&own, later)?, model_fit(&own, other)?);
+            let mut sh_l = model_fit(&block, &later.with_one_hot(k, blocks)?)?;
+            let mut sh_o = model_fit(&block, &other.with_one_hot(k, blocks)?)?;
             let (own_later, own_other) = (own_l.coverage, own_o.coverage);
             let (sh_later, sh_other) = (sh_l.coverage, sh_o.coverage);
             let (own_rmse, sh_rmse) = (own_l.rmse.clone(), sh_l.rmse.clone());

@@ -4,7 +4,9 @@
 //! its next 3 episodes and the first 2 of every other environment. A candidate passes when on
 //! each of its halves the block's posterior explains the rows on average at least as well as
 //! the block's network with the prior last layer whose alpha the evidence chose on the other
-//! half (`held_out_reference = "block_prior"` at `held_out_threshold = 0.5`).
+//! half (`held_out_reference = "block_prior"` at `held_out_threshold = 0.5`). Each block's
+//! network is trained once; its last layer is fitted again at each power (the exact fit's
+//! calibration scale kept).
 //!
 //! `cargo run --release -p mneme --example temper_merge_probe -- K RUN_DIR...` prints the
 //! passes for eta = 1, 0.1, 0.03, 0.01 and for eta = (1 - rho) / (1 + rho) per block, the
@@ -15,7 +17,7 @@
 mod common;
 
 use anyhow::Result;
-use common::{RunEpisodes, fit_of, predictive_row, probe_args};
+use common::{RunEpisodes, model_fit, probe_args};
 use mneme::model::{Dataset, WorldModel};
 
 /// The smaller over the candidate's two halves of the mean per-row log-density of the held
@@ -83,46 +85,47 @@ fn print_passes(k: usize, what: &str, p: &Passes) {
     );
 }
 
+/// The fixed powers eta tried.
+const POWERS: [f64; 4] = [1.0, 0.1, 0.03, 0.01];
+
+/// `exact`'s network with its last layer fitted again on `data` at likelihood power `eta`.
+fn tempered(exact: &WorldModel, data: &Dataset, eta: f64) -> Result<WorldModel> {
+    let mut blr = exact.blr_config().clone();
+    blr.likelihood_power = eta;
+    let mut model = WorldModel::from_network(exact.network().clone(), data, &blr)?;
+    model.set_calibration_scale(exact.calibration_scale())?;
+    Ok(model)
+}
+
 fn main() -> Result<()> {
-    let (k, mut runs) = probe_args("temper_merge_probe")?;
-    for eta in [1.0, 0.1, 0.03, 0.01] {
-        let mut passes = [0; 4];
-        for (_, run) in &mut runs {
-            run.config.memory.model.blr.likelihood_power = eta;
-            for env in run.envs() {
-                if let Some((_, block)) = run.block(&env, k)? {
-                    add_passes(run, &env, k, &block, &mut passes)?;
-                }
-            }
-        }
-        print_passes(k, &eta.to_string(), &passes);
-    }
-    let (mut passes, mut etas) = ([0; 4], Vec::new());
+    let (k, runs) = probe_args("temper_merge_probe")?;
+    // Per fixed power, then for the power from the autocorrelation.
+    let mut passes = [[0; 4]; POWERS.len() + 1];
+    let mut etas = Vec::new();
     let mut covered = [0.0; 4]; // later: covered rows, rows; other: covered rows, rows
-    for (_, run) in &mut runs {
-        run.config.memory.model.blr.likelihood_power = 1.0;
+    for (_, run) in &runs {
         for env in run.envs() {
             let Some((data, exact)) = run.block(&env, k)? else {
                 continue;
             };
+            for (eta, out) in POWERS.iter().zip(&mut passes) {
+                add_passes(run, &env, k, &tempered(&exact, &data, *eta)?, out)?;
+            }
             let lengths: Vec<usize> = run.of_env(&env)[..k].iter().map(|e| e.2.rows()).collect();
             let rho = lag1_autocorrelation(&exact, &data, &lengths)?.max(0.0);
-            let mut blr = exact.blr_config().clone();
-            blr.likelihood_power = (1.0 - rho) / (1.0 + rho);
-            etas.push(blr.likelihood_power);
-            let block = WorldModel::from_network(exact.network().clone(), &data, &blr)?;
-            add_passes(run, &env, k, &block, &mut passes)?;
+            etas.push((1.0 - rho) / (1.0 + rho));
+            let block = tempered(&exact, &data, (1.0 - rho) / (1.0 + rho))?;
+            add_passes(run, &env, k, &block, &mut passes[POWERS.len()])?;
             if let Some(study) = run.study(&env, k)? {
                 for (at, rows) in [(0, &study.later), (2, &study.other)] {
-                    let pred = block.predict(rows.inputs())?;
-                    let fit = fit_of(rows.targets(), rows.output_dim(), |i| {
-                        predictive_row(&pred, i)
-                    })?;
-                    covered[at] += fit.coverage * rows.rows() as f64;
+                    covered[at] += model_fit(&block, rows)?.coverage * rows.rows() as f64;
                     covered[at + 1] += rows.rows() as f64;
                 }
             }
         }
+    }
+    for (eta, p) in POWERS.iter().zip(&passes) {
+        print_passes(k, &eta.to_string(), p);
     }
     let range = etas.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &e| {
         (lo.min(e), hi.max(e))
@@ -130,7 +133,7 @@ fn main() -> Result<()> {
     print_passes(
         k,
         &format!("(1 - rho) / (1 + rho), {:.2}-{:.2}", range.0, range.1),
-        &passes,
+        &passes[POWERS.len()],
     );
     println!(
         "  its joint 90% coverage: later episodes {:.3}, other environments {:.3}",

@@ -292,6 +292,14 @@ pub fn predictive_row(pred: &mneme::model::WorldPredictions, i: usize) -> (Vec<f
     (pred.mean[i * p..(i + 1) * p].to_vec(), cov)
 }
 
+/// How `model`'s predictive (mean and total covariance) fits `data`'s targets.
+pub fn model_fit(model: &WorldModel, data: &Dataset) -> Result<Fit> {
+    let pred = model.predict(data.inputs())?;
+    fit_of(data.targets(), data.output_dim(), |i| {
+        predictive_row(&pred, i)
+    })
+}
+
 /// The `q`-quantile of `v` (sorted in place; the nearest rank); `v` must not be empty.
 pub fn quantile(v: &mut [f64], q: f64) -> f64 {
     v.sort_by(f64::total_cmp);
