@@ -319,6 +319,16 @@ fn merge_test_configs_parse() -> Result<()> {
             include_str!("../../../../configs/merge-tests/block-features-tempered-random30.toml"),
         ),
         (
+            "block-features-per-episode",
+            include_str!("../../../../configs/merge-tests/block-features-per-episode.toml"),
+        ),
+        (
+            "block-features-per-episode-random30",
+            include_str!(
+                "../../../../configs/merge-tests/block-features-per-episode-random30.toml"
+            ),
+        ),
+        (
             "block-prior-folds-tempered",
             include_str!("../../../../configs/merge-tests/block-prior-folds-tempered.toml"),
         ),
@@ -387,6 +397,7 @@ fn merge_test_configs_parse() -> Result<()> {
         }
         let power = if name.contains("tempered") { 0.1 } else { 1.0 };
         assert_eq!(m.model.blr.likelihood_power, power, "{name}");
+        assert_eq!(m.power_per_episode, name.contains("per-episode"), "{name}");
         let random = name.ends_with("random30");
         assert_eq!(
             c.schedule.kind == super::ScheduleKind::Random,

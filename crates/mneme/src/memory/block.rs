@@ -8,6 +8,7 @@ use super::merge::{
     ChiSquareTest, HeldOutFolds, HeldOutReference, HeldOutSettings, MergeTest, absorb_test,
     chi_square_test, episode_ranges, held_out_test, reference_on_features,
 };
+use crate::model::blr::BlrConfig;
 use crate::model::{CrossFit, Dataset, ModelConfig, Predictive, WorldModel, member_seed};
 use crate::{Error, Result};
 
@@ -145,6 +146,17 @@ pub struct MemoryConfig {
     /// of the block-prior test on new evidence, over 50 runs, was such a pass
     /// (docs/EXPERIMENTS.md, "Consolidation by both folds").
     pub absorb_folds: bool,
+    /// Whether a block's Bayesian last layer counts its rows at a power of one over its
+    /// episodes (`true`) or as they are (`false`, the default): a block of E episodes is fitted
+    /// with likelihood power `model.blr.likelihood_power / E`, so a block of one episode keeps
+    /// its exact posterior and a block of E has the data term of its episodes' average; its
+    /// predictive stops narrowing as episodes join it. Applies to every fit of a block's last
+    /// layer (a merge's retraining, the shared features' refit) and so to the merge test's
+    /// references on the block's network, which take the block's power
+    /// ([`crate::model::WorldModel::blr_config`]); the rows a posterior is conditioned on within
+    /// an episode are not tempered. A count, no constant. Not the default yet:
+    /// docs/EXPERIMENTS.md, "A power of one over the block's episodes".
+    pub power_per_episode: bool,
     /// Architecture and training of candidates and of merged blocks' retraining.
     pub model: ModelConfig,
 }
@@ -212,6 +224,7 @@ impl Default for MemoryConfig {
             absorb_equal: true,
             retest_unchanged: true,
             absorb_folds: false,
+            power_per_episode: false,
             model: ModelConfig::default(),
         }
     }
@@ -597,11 +610,23 @@ impl Memory {
         Ok(())
     }
 
-    /// The model config with training seed `seed`.
-    fn model_config(&self, seed: u64) -> ModelConfig {
+    /// The model config with training seed `seed`, for a block of `episodes` episodes (its last
+    /// layer's settings [`Memory::last_layer`]).
+    fn model_config(&self, seed: u64, episodes: usize) -> ModelConfig {
         let mut config = self.config.model.clone();
         config.train.seed = seed;
+        config.blr = self.last_layer(episodes);
         config
+    }
+
+    /// The last layer's settings for a block of `episodes` (>= 1) episodes: the model's, with
+    /// its likelihood power divided by `episodes` under [`MemoryConfig::power_per_episode`].
+    fn last_layer(&self, episodes: usize) -> BlrConfig {
+        let mut blr = self.config.model.blr.clone();
+        if self.config.power_per_episode {
+            blr.likelihood_power /= episodes.max(1) as f64;
+        }
+        blr
     }
 
     /// Trains a calibrated model on `data` (episodes of the given lengths in rows, in order)
@@ -615,7 +640,7 @@ impl Memory {
         members: bool,
     ) -> Result<Trained> {
         let (model, report, cross) =
-            WorldModel::fit_calibrated(&self.model_config(seed), data, episodes)?;
+            WorldModel::fit_calibrated(&self.model_config(seed, episodes.len()), data, episodes)?;
         let loss = block_loss(&report);
         Ok(Trained {
             model,
@@ -644,8 +669,11 @@ impl Memory {
         let lengths: Vec<usize> = kept.iter().map(|&e| episodes[e]).collect();
         let trained = self.train(&subset, &lengths, seed, true)?;
         let refit = |fitted: &WorldModel| -> Result<WorldModel> {
-            let mut model =
-                WorldModel::from_network(fitted.network().clone(), data, &self.config.model.blr)?;
+            let mut model = WorldModel::from_network(
+                fitted.network().clone(),
+                data,
+                &self.last_layer(episodes.len()),
+            )?;
             model.set_calibration_scale(fitted.calibration_scale())?;
             Ok(model)
         };
@@ -667,7 +695,7 @@ impl Memory {
     ) -> Result<Vec<WorldModel>> {
         (1..self.config.ensemble)
             .map(|k| {
-                let config = self.model_config(member_seed(seed, k));
+                let config = self.model_config(member_seed(seed, k), episodes.len());
                 Ok(WorldModel::fit_calibrated(&config, data, episodes)?.0)
             })
             .collect()
@@ -708,15 +736,18 @@ impl Memory {
         }
         let all = Dataset::concat(&parts.iter().collect::<Vec<_>>())?
             .ok_or_else(|| Error::config("memory", "no transitions to share features on"))?;
-        let (net, report) = self.model_config(seed).fit(&all)?;
+        let (net, report) = self.model_config(seed, 1).fit(&all)?;
         let loss = block_loss(&report);
         let dim = net.input_dim() - n;
-        for (k, block) in self.blocks.iter_mut().enumerate() {
+        let layers: Vec<BlrConfig> = (self.blocks.iter())
+            .map(|b| self.last_layer(b.history.len()))
+            .collect();
+        for (k, (block, blr)) in self.blocks.iter_mut().zip(&layers).enumerate() {
             let code: Vec<(usize, f64)> = (0..n)
                 .map(|j| (dim + j, f64::from(u8::from(j == k))))
                 .collect();
             let own = net.with_inputs_fixed(&code)?;
-            block.model = WorldModel::from_network(own, &block.data, &self.config.model.blr)?;
+            block.model = WorldModel::from_network(own, &block.data, blr)?;
             block.train_loss = loss;
         }
         for id in self.blocks.iter().map(|b| b.id).collect::<Vec<_>>() {
@@ -1103,7 +1134,7 @@ impl Memory {
         // (calibrated like the candidate).
         let folds = match cross {
             Some(c) => Ok(c),
-            None => CrossFit::new(&self.model_config(seed), data, &[data.rows()]),
+            None => CrossFit::new(&self.model_config(seed, 1), data, &[data.rows()]),
         }
         .and_then(|cross| {
             let [first, second] = cross.folds;

@@ -1043,6 +1043,77 @@ fn a_block_past_the_refit_limit_trains_on_its_subset_and_fits_the_last_layer_on_
     Ok(())
 }
 
+/// With `power_per_episode` a block of E episodes has its last layer fitted at the model's
+/// likelihood power over E, on its own network or on shared features, merged past the refit
+/// limit or not: a block of one episode keeps the model's power, and the tempered block is
+/// wider than the exact posterior on the same network and rows.
+#[test]
+fn power_per_episode_fits_a_block_of_e_episodes_at_the_power_over_e() -> Result<()> {
+    let base = 0.5;
+    let config = |shared_features, power_per_episode| {
+        let mut c = MemoryConfig {
+            refit_episodes: 2,
+            shared_features,
+            power_per_episode,
+            ..small_config()
+        };
+        c.model.blr.likelihood_power = base;
+        c
+    };
+    let probe = flip_data(1.0, 20, 99);
+    for shared in [false, true] {
+        let mut memory = Memory::new(config(shared, true))?;
+        let episodes: Vec<Dataset> = (0..3).map(|e| flip_data(1.0, 80, 20 + e)).collect();
+        let three = memory.insert(episodes[0].clone(), 0, 7)?;
+        let one = memory.insert(flip_data(-1.0, 80, 30), 1, 8)?;
+        memory.end_episode_known(episodes[1].clone(), 2, 9, Some(three))?;
+        memory.end_episode_known(episodes[2].clone(), 3, 10, Some(three))?;
+        for (id, e) in [(three, 3), (one, 1)] {
+            let block = memory.block(id).ok_or(Error::NoBlock { id })?;
+            assert_eq!(
+                block.history.len(),
+                e,
+                "shared {shared}: block {id}'s episodes"
+            );
+            let power = block.model.blr_config().likelihood_power;
+            assert_eq!(power, base / e as f64, "shared {shared}: block {id}");
+            let mut blr = memory.config().model.blr.clone();
+            blr.likelihood_power = power;
+            let want = WorldModel::from_network(block.model.network().clone(), &block.data, &blr)?;
+            assert_eq!(
+                block.model.predict(probe.inputs())?,
+                want.predict(probe.inputs())?,
+                "shared {shared}: block {id}'s last layer is fitted on all its rows at that power"
+            );
+        }
+        let block = memory.block(three).ok_or(Error::NoBlock { id: three })?;
+        let exact = WorldModel::from_network(
+            block.model.network().clone(),
+            &block.data,
+            &memory.config().model.blr,
+        )?;
+        let (tempered, exact) = (
+            block.model.predict(probe.inputs())?.epistemic,
+            exact.predict(probe.inputs())?.epistemic,
+        );
+        assert!(
+            tempered
+                .iter()
+                .step_by(4)
+                .zip(exact.iter().step_by(4))
+                .all(|(t, x)| t > x),
+            "shared {shared}: the tempered block is wider than at the model's power"
+        );
+    }
+    // Off, every block keeps the model's power.
+    let mut memory = Memory::new(config(false, false))?;
+    let id = memory.insert(flip_data(1.0, 80, 20), 0, 7)?;
+    memory.end_episode_known(flip_data(1.0, 80, 21), 1, 8, Some(id))?;
+    let block = memory.block(id).ok_or(Error::NoBlock { id })?;
+    assert_eq!(block.model.blr_config().likelihood_power, base);
+    Ok(())
+}
+
 /// With shared features every block holds the one network trained on all blocks' coded
 /// transitions, its code held fixed, and a last layer on its own transitions: exactly what
 /// that training gives by hand; the blocks' networks differ only in the first layer's and the
