@@ -154,8 +154,10 @@ pub struct MemoryConfig {
     /// layer (a merge's retraining, the shared features' refit) and so to the merge test's
     /// references on the block's network, which take the block's power
     /// ([`crate::model::WorldModel::blr_config`]); the rows a posterior is conditioned on within
-    /// an episode are not tempered. A count, no constant. Not the default yet:
-    /// docs/EXPERIMENTS.md, "A power of one over the block's episodes".
+    /// an episode are not tempered. A count, no constant. Not the default: on seeds its form
+    /// was not read from it merged across environments, and on Reacher more than the
+    /// untempered test (docs/EXPERIMENTS.md, "The power of one over the block's episodes,
+    /// built").
     pub power_per_episode: bool,
     /// Architecture and training of candidates and of merged blocks' retraining.
     pub model: ModelConfig,
