@@ -216,6 +216,21 @@ def test_reacher_joint_state_and_cost_agree_with_the_observation():
     assert reacher.joint_state(after)[0] == pytest.approx(-np.pi + 0.05)
 
 
+def test_reacher_cost_of_a_diverged_rollout_is_nan_without_a_warning():
+    import warnings
+
+    import gymnasium as gym
+    import numpy as np
+    from mneme.bench import reacher
+
+    cost = reacher.JointCost(gym.make("Reacher-v5"))
+    states = np.array([[np.inf, 0.0, 0.0, 0.0], [0.1, np.nan, 0.0, 0.0], [0.1, 0.2, 0.0, 0.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        costs = cost(states, np.zeros((3, 2)))
+    assert np.isnan(costs[:2]).all() and np.isfinite(costs[2])
+
+
 def test_reacher_forms_one_block_per_regime():
     """The defaults on the paper schedule's first seven episodes (none x 3, both x 3, none):
     one pure block per regime, the return merged into the first. Measured on seeds 0-11: the

@@ -105,10 +105,13 @@ class JointCost:
         self.goal = np.zeros(2)
 
     def fingertip(self, states: np.ndarray) -> np.ndarray:
-        """Fingertip positions ``(N, 2)`` (m) of joint states ``(N, >= 2)``."""
+        """Fingertip positions ``(N, 2)`` (m) of joint states ``(N, >= 2)``; NaN where an angle
+        is not finite (a rollout that diverged, whose cost the planner ranks last: expected, so
+        NumPy's warning is silenced)."""
         q1, q12 = states[:, 0], states[:, 0] + states[:, 1]
-        return np.stack([self.l1 * np.cos(q1) + self.l2 * np.cos(q12),
-                         self.l1 * np.sin(q1) + self.l2 * np.sin(q12)], axis=1)
+        with np.errstate(invalid="ignore"):
+            return np.stack([self.l1 * np.cos(q1) + self.l2 * np.cos(q12),
+                             self.l1 * np.sin(q1) + self.l2 * np.sin(q12)], axis=1)
 
     def __call__(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
         e = self.fingertip(states) - self.goal
