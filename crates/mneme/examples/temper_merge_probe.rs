@@ -92,9 +92,7 @@ const POWERS: [f64; 4] = [1.0, 0.1, 0.03, 0.01];
 fn tempered(exact: &WorldModel, data: &Dataset, eta: f64) -> Result<WorldModel> {
     let mut blr = exact.blr_config().clone();
     blr.likelihood_power = eta;
-    let mut model = WorldModel::from_network(exact.network().clone(), data, &blr)?;
-    model.set_calibration_scale(exact.calibration_scale())?;
-    Ok(model)
+    Ok(exact.refit_last_layer(data, &blr)?)
 }
 
 fn main() -> Result<()> {
@@ -113,8 +111,9 @@ fn main() -> Result<()> {
             }
             let lengths: Vec<usize> = run.of_env(&env)[..k].iter().map(|e| e.2.rows()).collect();
             let rho = lag1_autocorrelation(&exact, &data, &lengths)?.max(0.0);
-            etas.push((1.0 - rho) / (1.0 + rho));
-            let block = tempered(&exact, &data, (1.0 - rho) / (1.0 + rho))?;
+            let eta = (1.0 - rho) / (1.0 + rho);
+            etas.push(eta);
+            let block = tempered(&exact, &data, eta)?;
             add_passes(run, &env, k, &block, &mut passes[POWERS.len()])?;
             if let Some(study) = run.study(&env, k)? {
                 for (at, rows) in [(0, &study.later), (2, &study.other)] {

@@ -233,6 +233,16 @@ impl Default for MemoryConfig {
 }
 
 impl MemoryConfig {
+    /// The last layer's settings for a block of `episodes` (>= 1) episodes: the model's, with
+    /// its likelihood power divided by `episodes` under [`MemoryConfig::power_per_episode`].
+    pub fn last_layer(&self, episodes: usize) -> BlrConfig {
+        let mut blr = self.model.blr.clone();
+        if self.power_per_episode {
+            blr.likelihood_power /= episodes.max(1) as f64;
+        }
+        blr
+    }
+
     /// The p-value threshold of the configured merge test: `held_out_threshold` for the
     /// held-out test, `p_value_threshold` for the chi^2 tests.
     pub fn threshold(&self) -> f64 {
@@ -613,22 +623,12 @@ impl Memory {
     }
 
     /// The model config with training seed `seed`, for a block of `episodes` episodes (its last
-    /// layer's settings [`Memory::last_layer`]).
+    /// layer's settings [`MemoryConfig::last_layer`]).
     fn model_config(&self, seed: u64, episodes: usize) -> ModelConfig {
         let mut config = self.config.model.clone();
         config.train.seed = seed;
-        config.blr = self.last_layer(episodes);
+        config.blr = self.config.last_layer(episodes);
         config
-    }
-
-    /// The last layer's settings for a block of `episodes` (>= 1) episodes: the model's, with
-    /// its likelihood power divided by `episodes` under [`MemoryConfig::power_per_episode`].
-    fn last_layer(&self, episodes: usize) -> BlrConfig {
-        let mut blr = self.config.model.blr.clone();
-        if self.config.power_per_episode {
-            blr.likelihood_power /= episodes.max(1) as f64;
-        }
-        blr
     }
 
     /// Trains a calibrated model on `data` (episodes of the given lengths in rows, in order)
@@ -670,15 +670,8 @@ impl Memory {
             .ok_or_else(|| Error::config("memory", "nothing to retrain on"))?;
         let lengths: Vec<usize> = kept.iter().map(|&e| episodes[e]).collect();
         let trained = self.train(&subset, &lengths, seed, true)?;
-        let refit = |fitted: &WorldModel| -> Result<WorldModel> {
-            let mut model = WorldModel::from_network(
-                fitted.network().clone(),
-                data,
-                &self.last_layer(episodes.len()),
-            )?;
-            model.set_calibration_scale(fitted.calibration_scale())?;
-            Ok(model)
-        };
+        let blr = self.config.last_layer(episodes.len());
+        let refit = |fitted: &WorldModel| fitted.refit_last_layer(data, &blr);
         Ok(Trained {
             model: refit(&trained.model)?,
             members: trained.members.iter().map(refit).collect::<Result<_>>()?,
@@ -741,15 +734,13 @@ impl Memory {
         let (net, report) = self.model_config(seed, 1).fit(&all)?;
         let loss = block_loss(&report);
         let dim = net.input_dim() - n;
-        let layers: Vec<BlrConfig> = (self.blocks.iter())
-            .map(|b| self.last_layer(b.history.len()))
-            .collect();
-        for (k, (block, blr)) in self.blocks.iter_mut().zip(&layers).enumerate() {
+        for (k, block) in self.blocks.iter_mut().enumerate() {
             let code: Vec<(usize, f64)> = (0..n)
                 .map(|j| (dim + j, f64::from(u8::from(j == k))))
                 .collect();
             let own = net.with_inputs_fixed(&code)?;
-            block.model = WorldModel::from_network(own, &block.data, blr)?;
+            let blr = self.config.last_layer(block.history.len());
+            block.model = WorldModel::from_network(own, &block.data, &blr)?;
             block.train_loss = loss;
         }
         for id in self.blocks.iter().map(|b| b.id).collect::<Vec<_>>() {

@@ -1087,20 +1087,20 @@ fn power_per_episode_fits_a_block_of_e_episodes_at_the_power_over_e() -> Result<
             );
         }
         let block = memory.block(three).ok_or(Error::NoBlock { id: three })?;
-        let exact = WorldModel::from_network(
+        let at_model_power = WorldModel::from_network(
             block.model.network().clone(),
             &block.data,
             &memory.config().model.blr,
         )?;
-        let (tempered, exact) = (
+        let (tempered, at_model_power) = (
             block.model.predict(probe.inputs())?.epistemic,
-            exact.predict(probe.inputs())?.epistemic,
+            at_model_power.predict(probe.inputs())?.epistemic,
         );
         assert!(
             tempered
                 .iter()
                 .step_by(4)
-                .zip(exact.iter().step_by(4))
+                .zip(at_model_power.iter().step_by(4))
                 .all(|(t, x)| t > x),
             "shared {shared}: the tempered block is wider than at the model's power"
         );

@@ -88,6 +88,14 @@ impl WorldModel {
         })
     }
 
+    /// This model's network with its Bayesian last layer fitted again on `data` with `blr`, at
+    /// this model's calibration scale ([`WorldModel::calibration_scale`]).
+    pub fn refit_last_layer(&self, data: &Dataset, blr: &BlrConfig) -> Result<Self> {
+        let mut model = Self::from_network(self.net.clone(), data, blr)?;
+        model.scale = self.scale;
+        Ok(model)
+    }
+
     /// Assembles a model from its parts (used when loading).
     pub(crate) fn from_parts(
         net: Network,
