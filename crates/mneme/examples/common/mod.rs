@@ -208,6 +208,17 @@ pub fn mean_ll(m: &WorldModel, d: &Dataset) -> Result<f64> {
     Ok(v.iter().sum::<f64>() / v.len() as f64)
 }
 
+/// Per output, the mean square of `held`'s residuals from `m`'s predictive mean.
+pub fn mse(m: &WorldModel, held: &Dataset) -> Result<Vec<f64>> {
+    let pred = m.predict(held.inputs())?;
+    let p = held.output_dim();
+    let mut sq = vec![0.0; p];
+    for (i, y) in held.targets().iter().enumerate() {
+        sq[i % p] += (y - pred.mean[i]).powi(2);
+    }
+    Ok(sq.iter().map(|s| s / held.rows() as f64).collect())
+}
+
 /// An episode's two halves (`mneme::memory::halves`) and a model fitted on each with `cfg`:
 /// the held-out merge test's reference.
 pub struct Halves {
