@@ -348,11 +348,21 @@ fn merge_test_configs_parse() -> Result<()> {
                 "../../../../configs/merge-tests/block-prior-equal-new-evidence-random30.toml"
             ),
         ),
+        (
+            "gp-bayes-factor",
+            include_str!("../../../../configs/merge-tests/gp-bayes-factor.toml"),
+        ),
+        (
+            "gp-bayes-factor-random30",
+            include_str!("../../../../configs/merge-tests/gp-bayes-factor-random30.toml"),
+        ),
     ];
     for (name, text) in files {
         let c = ExperimentConfig::from_toml(text, name)?;
         let literal = name.starts_with("literal");
         assert_eq!(c.memory.merge_test == MergeTest::Literal, literal, "{name}");
+        let gp = name.starts_with("gp-bayes-factor");
+        assert_eq!(c.memory.merge_test == MergeTest::GpBayesFactor, gp, "{name}");
         assert_eq!(
             c.memory.model.calibration == Calibration::Likelihood,
             name.contains("calibrated"),

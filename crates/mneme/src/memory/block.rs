@@ -4,6 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::WindowLikelihood;
+use super::same_function::{SameFunctionSettings, log_bayes_factor};
 use super::merge::{
     ChiSquareTest, HeldOutFolds, HeldOutReference, HeldOutSettings, MergeTest, absorb_test,
     chi_square_test, episode_ranges, held_out_test, reference_on_features,
@@ -41,6 +42,9 @@ pub struct MemoryConfig {
     pub held_out_threshold: f64,
     /// Which test decides a merge (see [`MergeTest`]).
     pub merge_test: MergeTest,
+    /// Settings of the Gaussian-process Bayes factor (`merge_test = "gp_bayes_factor"`):
+    /// `[memory.same_function]`, see [`SameFunctionSettings`].
+    pub same_function: SameFunctionSettings,
     /// What the held-out test compares a block with (see [`HeldOutReference`]): the
     /// episode's own half-models (`halves`, the default) or the block's own network with a
     /// last layer fitted on the other half (`block_features`; needs `merge_test =
@@ -214,6 +218,7 @@ impl Default for MemoryConfig {
             p_value_threshold: 0.05,
             held_out_threshold: 0.05,
             merge_test: MergeTest::default(),
+            same_function: SameFunctionSettings::default(),
             held_out_reference: HeldOutReference::default(),
             held_out_dof: None,
             held_out_tolerance: 125.0,
@@ -244,10 +249,13 @@ impl MemoryConfig {
     }
 
     /// The p-value threshold of the configured merge test: `held_out_threshold` for the
-    /// held-out test, `p_value_threshold` for the chi^2 tests.
+    /// held-out test, `p_value_threshold` for the chi^2 tests, and for the Gaussian-process
+    /// Bayes factor 0.5 on one function's posterior probability (prior odds one: the more
+    /// probable hypothesis decides).
     pub fn threshold(&self) -> f64 {
         match self.merge_test {
             MergeTest::HeldOut => self.held_out_threshold,
+            MergeTest::GpBayesFactor => 0.5,
             _ => self.p_value_threshold,
         }
     }
@@ -295,6 +303,7 @@ impl MemoryConfig {
                 return Err(Error::config(field, format!("must be in (0, 1), got {t}")));
             }
         }
+        self.same_function.validate()?;
         self.validate_ensemble()?;
         if self.shared_features && self.ensemble > 1 {
             return Err(Error::config(
@@ -891,6 +900,13 @@ impl Memory {
                     },
                 },
                 Some(Err(fault)) => ChiSquareTest::untestable(b.id, fault.clone()),
+                None if self.config.merge_test == MergeTest::GpBayesFactor => {
+                    match log_bayes_factor(&b.data, &data, &self.config.same_function) {
+                        Ok(same) => ChiSquareTest::bayes_factor(b.id, &same),
+                        Err(e) if e.is_numerical() => ChiSquareTest::untestable(b.id, e.to_string()),
+                        Err(e) => return Err(e),
+                    }
+                }
                 None => chi_square_test(
                     &candidate.model,
                     &data,

@@ -45,6 +45,11 @@ pub enum MergeTest {
     /// off its data, this compares how well each explains data that neither trained on.
     #[default]
     HeldOut,
+    /// The Bayes factor of one smooth function for the block's and the episode's transitions
+    /// against two, under a Gaussian process whose hyperparameters each hypothesis fits by its
+    /// own evidence (`memory::same_function`): the block passes when one function is the more
+    /// probable at prior odds of one. No tolerance, no unit.
+    GpBayesFactor,
 }
 
 impl MergeTest {
@@ -55,6 +60,7 @@ impl MergeTest {
             MergeTest::BothEpistemic => "both_epistemic",
             MergeTest::Supported => "supported",
             MergeTest::HeldOut => "held_out",
+            MergeTest::GpBayesFactor => "gp_bayes_factor",
         }
     }
 }
@@ -102,6 +108,12 @@ pub struct ChiSquareTest {
     /// for the chi^2 tests and an untestable block.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub log_density: Option<f64>,
+    /// `gp_bayes_factor`: log p(block, episode | one function) - log p(block) - log p(episode)
+    /// (nats, the whole episode); the p-values are then the posterior probability of one
+    /// function at prior odds one, `1 / (1 + e^-log_bf)`. `None` (absent from the JSON)
+    /// otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub log_bayes_factor: Option<f64>,
     /// Why the block could not be tested (its predictive is not finite on the episode's
     /// rows, e.g. far outside its data): it fails. `None` (absent from the JSON) otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -123,7 +135,29 @@ impl ChiSquareTest {
             effect: f64::NEG_INFINITY,
             start_effect: None,
             log_density: None,
+            log_bayes_factor: None,
             fault: Some(fault),
+        }
+    }
+
+    /// The record of [`MergeTest::GpBayesFactor`] against `block`: `same`'s factor, its
+    /// posterior probability as both p-values, its rows as the degrees of freedom, and the
+    /// factor per candidate transition as the effect.
+    pub fn bayes_factor(block: usize, same: &super::SameFunction) -> Self {
+        let p = 1.0 / (1.0 + (-same.log_bf).exp());
+        Self {
+            block,
+            stat_forward: same.log_bf,
+            stat_backward: same.log_bf,
+            dof_forward: same.rows[0],
+            dof_backward: same.rows[1],
+            p_forward: p,
+            p_backward: p,
+            effect: same.log_bf / same.rows[1] as f64,
+            start_effect: None,
+            log_density: None,
+            log_bayes_factor: Some(same.log_bf),
+            fault: None,
         }
     }
 
@@ -145,6 +179,19 @@ impl ChiSquareTest {
     pub fn verdict(&self, threshold: f64, tolerance: f64) -> std::result::Result<String, String> {
         if let Some(fault) = &self.fault {
             return Err(format!("it could not be tested: {fault}"));
+        }
+        if let Some(bf) = self.log_bayes_factor {
+            let why = format!(
+                "the log Bayes factor of one function for its {} and the episode's {} \
+                 transitions against two is {bf:+.1} nats ({:+.2} per transition): one \
+                 function's posterior probability at prior odds one is {:.3}",
+                self.dof_forward, self.dof_backward, self.effect, self.p_forward
+            );
+            return if self.p_forward > threshold {
+                Ok(format!("{why}, above {threshold}"))
+            } else {
+                Err(format!("{why}, not above {threshold}"))
+            };
         }
         let folds = format!(
             "p-values {:.3} (forward) and {:.3} (backward)",
@@ -187,6 +234,9 @@ impl ChiSquareTest {
             (MergeTest::HeldOut, None) => {
                 format!("by its mean effect {:+.1} nats per transition", self.effect)
             }
+            (MergeTest::GpBayesFactor, _) => {
+                format!("by its log Bayes factor {:+.1} nats", self.stat_forward)
+            }
             _ => format!(
                 "by its smaller p-value {:.3e}, then its effect {:+.3}",
                 self.min_p(),
@@ -206,6 +256,7 @@ impl ChiSquareTest {
             MergeTest::HeldOut => start(self)
                 .total_cmp(&start(other))
                 .then(self.effect.total_cmp(&other.effect)),
+            MergeTest::GpBayesFactor => self.stat_forward.total_cmp(&other.stat_forward),
             MergeTest::Literal | MergeTest::BothEpistemic | MergeTest::Supported => self
                 .min_p()
                 .total_cmp(&other.min_p())
@@ -444,7 +495,7 @@ pub(super) fn episode_ranges(lengths: &[usize]) -> Vec<std::ops::Range<usize>> {
 
 /// `f` of every item, in order, computed on up to as many scoped threads as the machine has
 /// cores (contiguous chunks of the items); `what` names the work if a thread panics.
-fn parallel_map<T: Sync, R: Send>(
+pub(super) fn parallel_map<T: Sync, R: Send>(
     items: &[T],
     f: impl Fn(&T) -> R + Sync,
     what: &str,
@@ -571,6 +622,7 @@ pub fn held_out_test(
     });
     Ok(ChiSquareTest {
         log_density: Some(mean(&density)),
+        log_bayes_factor: None,
         ..from_differences(block_id, &d, settings.tolerance, start_effect)?
     })
 }
@@ -628,6 +680,7 @@ pub fn absorb_test(
     let (_, p) = vuong(&pooled, settings.tolerance)?;
     let t = ChiSquareTest {
         log_density: Some(mean(&density.concat())),
+        log_bayes_factor: None,
         ..from_differences(block_id, &d, settings.tolerance, None)?
     };
     Ok((t, p))
@@ -687,6 +740,7 @@ fn from_differences(
         effect: 0.5 * (out[0].3 + out[1].3),
         start_effect,
         log_density: None,
+        log_bayes_factor: None,
         fault: None,
     })
 }
@@ -710,10 +764,14 @@ fn one_way(
             &supported
         }
         MergeTest::Literal | MergeTest::BothEpistemic => data.inputs(),
-        MergeTest::HeldOut => {
+        MergeTest::HeldOut | MergeTest::GpBayesFactor => {
             return Err(Error::config(
                 "merge test",
-                "held_out compares held-out halves of the episode (see held_out_test), not two models' means",
+                format!(
+                    "{} does not compare two models' means (see held_out_test and \
+                     log_bayes_factor)",
+                    test.name()
+                ),
             ));
         }
     };
@@ -722,7 +780,10 @@ fn one_way(
     let r: Vec<f64> = theirs.iter().zip(&own).map(|(a, b)| a - b).collect();
     let stat = match test {
         MergeTest::Literal => model.mahalanobis(x, &r)?,
-        MergeTest::BothEpistemic | MergeTest::Supported | MergeTest::HeldOut => {
+        MergeTest::BothEpistemic
+        | MergeTest::Supported
+        | MergeTest::HeldOut
+        | MergeTest::GpBayesFactor => {
             let (phi_own, noise_precision) = model.features_and_noise_precision(x)?;
             let (phi_other, _) = other.features_and_noise_precision(x)?;
             let (own_scale, other_scale) = (model.epistemic_scale(), other.epistemic_scale());
@@ -772,6 +833,7 @@ pub fn chi_square_test(
         effect: -ratio(stat_forward, dof_forward).max(ratio(stat_backward, dof_backward)),
         start_effect: None,
         log_density: None,
+        log_bayes_factor: None,
         fault: None,
         stat_forward,
         dof_forward,

@@ -1,6 +1,6 @@
 //! Memory development (DESIGN.md §4): blocks of (model, data), per-step selection by the joint
 //! predictive likelihood of a sliding window, end-of-episode merging by a held-out
-//! likelihood-ratio test (or the bidirectional chi^2 tests), and a crash-safe directory format.
+//! likelihood-ratio test (or the bidirectional chi^2 tests, or a Gaussian-process Bayes factor), and a crash-safe directory format.
 //! A block holds one Bayesian world model (the method) or, with `memory.ensemble` > 1, a
 //! probabilistic ensemble of them (the `ensemble_memory` baseline, see [`EnsembleWindow`]).
 
@@ -11,6 +11,7 @@ mod kalman;
 mod merge;
 mod npy;
 mod persist;
+mod same_function;
 mod select;
 mod window;
 
@@ -28,9 +29,12 @@ pub use persist::{
     BlockManifest, MANIFEST_FILE, MEMORY_FORMAT_NAME, MEMORY_FORMAT_VERSION, Manifest,
     read_manifest,
 };
+pub use same_function::{SameFunction, SameFunctionSettings, log_bayes_factor};
 pub use select::{Score, Selector};
 pub use window::{WindowLikelihood, WindowScorer};
 #[cfg(test)]
 mod ensemble_tests;
+#[cfg(test)]
+mod same_function_tests;
 #[cfg(test)]
 mod tests;

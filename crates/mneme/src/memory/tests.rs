@@ -814,6 +814,7 @@ fn decision_reasons_state_what_decided() -> Result<()> {
         effect: -1.0,
         start_effect: None,
         log_density: None,
+        log_bayes_factor: None,
         fault: None,
     };
     let with = |p: f64, start: Option<f64>| ChiSquareTest {
@@ -868,8 +869,8 @@ fn decision_reasons_state_what_decided() -> Result<()> {
 
 /// Rescaling the state's units (every input and target times 1000) changes no merge decision
 /// of a fixed scenario, for the default held-out test, the block-features test (shared
-/// features, decisions revisited, no constant in the system's units) and the seed's
-/// chi-square test: the models are fitted on z-scored data, and the tests compare
+/// features, decisions revisited, no constant in the system's units), the seed's
+/// chi-square test and the Gaussian-process Bayes factor (on standardised rows): the models are fitted on z-scored data, and the tests compare
 /// log-densities of the same rows (their ratios do not change with the units) or Mahalanobis
 /// distances, which a change of units leaves alone.
 #[test]
@@ -883,10 +884,15 @@ fn merge_decisions_do_not_depend_on_the_units() -> Result<()> {
         merge_test: MergeTest::Literal,
         ..small_config()
     };
+    let gp = MemoryConfig {
+        merge_test: MergeTest::GpBayesFactor,
+        ..small_config()
+    };
     for (name, config) in [
         ("default", small_config()),
         ("block features", block_features_config()),
         ("literal", literal),
+        ("gp bayes factor", gp),
     ] {
         // Each decision, the blocks consolidation absorbed after it, and the final blocks'
         // episodes.

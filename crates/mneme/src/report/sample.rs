@@ -244,6 +244,7 @@ fn episode(k: usize, p: &Plan) -> (EpisodeSummary, Vec<StepRecord>) {
                 effect: if same { 3.5 } else { -640.0 },
                 start_effect: Some(if same { 8.0 } else { -2100.0 }),
                 log_density: Some(if same { 21.0 } else { -619.0 }),
+                log_bayes_factor: None,
                 fault: None,
             }
         })

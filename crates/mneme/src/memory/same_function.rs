@@ -1,0 +1,344 @@
+//! Are two data sets one regression function or two? A Gaussian-process Bayes factor, the merge
+//! test [`super::MergeTest::GpBayesFactor`].
+//!
+//! Per output, a Gaussian process with a squared-exponential kernel with one length per input
+//! (automatic relevance determination), a signal and a noise variance, over inputs and targets
+//! each standardised by its mean and deviation over both data sets together. H1: the two data
+//! sets are one draw of the process; H2: two independent draws of the same process. Each
+//! hypothesis's hyperparameters maximise its own evidence (type-II maximum likelihood, Adam on
+//! their logarithms from lengths 1, signal variance 1 and noise variance 0.1 of the standardised
+//! target), and
+//!
+//! `log BF = log p(a, b | H1) - log p(a | H2) - log p(b | H2)`,
+//!
+//! summed over the outputs. It is a difference of two densities of the same rows, so it has no
+//! unit (scaling any input or output leaves the standardised data, and the factor, unchanged),
+//! and its threshold, prior odds of one, is no constant of the system. Where the two data sets'
+//! inputs lie far apart, the process's prior correlation between them vanishes and the factor
+//! goes to 0 (no evidence either way); where they overlap, one function that explains both wins
+//! by the Occam factor of not needing a second, and two different functions win by the misfit
+//! of one. Measured against the network-based tests: docs/EXPERIMENTS.md, "One smooth function
+//! or two".
+//!
+//! The cost is cubic in the rows: [`SameFunctionSettings::max_rows`] bounds them.
+
+use faer::linalg::solvers::Solve;
+use faer::{Mat, Side};
+use serde::{Deserialize, Serialize};
+
+use crate::model::Dataset;
+use crate::{Error, Result};
+
+/// Settings of the Gaussian-process Bayes factor.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SameFunctionSettings {
+    /// Adam steps of each hypothesis's hyperparameter fit (>= 1; default 150).
+    pub iterations: usize,
+    /// Rows per data set at most (>= 2; default 100): a longer candidate episode is thinned to
+    /// evenly spaced rows, and a block contributes the rows nearest to the candidate's inputs,
+    /// as many as the candidate has. A compute budget (the factor costs `(2 max_rows)^3` per
+    /// step), not a statistic.
+    pub max_rows: usize,
+}
+
+impl Default for SameFunctionSettings {
+    fn default() -> Self {
+        Self {
+            iterations: 150,
+            max_rows: 100,
+        }
+    }
+}
+
+impl SameFunctionSettings {
+    /// Checks ranges; errors name the field.
+    pub fn validate(&self) -> Result<()> {
+        if self.iterations == 0 {
+            return Err(Error::config(
+                "memory.same_function.iterations",
+                "must be at least 1",
+            ));
+        }
+        if self.max_rows < 2 {
+            return Err(Error::config(
+                "memory.same_function.max_rows",
+                "must be at least 2",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The outcome of [`log_bayes_factor`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct SameFunction {
+    /// log p(a, b | one function) - log p(a) - log p(b) (nats), summed over the outputs.
+    pub log_bf: f64,
+    /// Rows of `a` and of `b` compared.
+    pub rows: [usize; 2],
+}
+
+/// One output's standardised rows of one data set: inputs (n x d, row-major) and targets.
+struct Rows {
+    x: Vec<f64>,
+    y: Vec<f64>,
+}
+
+/// A data set's targets and its pairs of rows: for each pair i < j (in the order (0, 1), (0,
+/// 2), ..., (1, 2), ...) the squared difference of each input, `d` values in a row. Computed once
+/// per fit; every step of the fit reads it.
+struct Pairs {
+    n: usize,
+    d: usize,
+    diff2: Vec<f64>,
+    y: Vec<f64>,
+}
+
+impl Pairs {
+    fn new(rows: &Rows, d: usize) -> Self {
+        let n = rows.y.len();
+        let x = |i: usize| &rows.x[i * d..(i + 1) * d];
+        let mut diff2 = Vec::with_capacity(n * n.saturating_sub(1) / 2 * d);
+        for i in 0..n {
+            for j in i + 1..n {
+                diff2.extend(x(i).iter().zip(x(j)).map(|(a, b)| (a - b).powi(2)));
+            }
+        }
+        Self {
+            n,
+            d,
+            diff2,
+            y: rows.y.clone(),
+        }
+    }
+}
+
+/// Log-hyperparameters of one output's process: the inputs' lengths, the signal and the noise
+/// variance.
+#[derive(Clone, Debug)]
+struct Hyper {
+    log_len: Vec<f64>,
+    log_signal: f64,
+    log_noise: f64,
+}
+
+/// The lower bounds of the log-hyperparameters: lengths and signal variance `e^-10`, noise
+/// variance `e^-12` of the standardised target's (the kernel matrix stays invertible).
+const LOG_FLOOR: f64 = -10.0;
+const LOG_NOISE_FLOOR: f64 = -12.0;
+
+/// The log evidence of `set` under `h`, and its gradient by (log lengths, log signal, log
+/// noise).
+fn evidence(set: &Pairs, h: &Hyper) -> Result<(f64, Vec<f64>)> {
+    let (n, d) = (set.n, set.d);
+    let inv_l2: Vec<f64> = h.log_len.iter().map(|l| (-2.0 * l).exp()).collect();
+    let (s2, e2) = (h.log_signal.exp(), h.log_noise.exp());
+    // The squared-exponential kernel of every pair i < j.
+    let se: Vec<f64> = set
+        .diff2
+        .chunks_exact(d)
+        .map(|q| {
+            let r2: f64 = q.iter().zip(&inv_l2).map(|(a, b)| a * b).sum();
+            s2 * (-0.5 * r2).exp()
+        })
+        .collect();
+    let mut k = Mat::<f64>::zeros(n, n);
+    let mut pair = 0;
+    for i in 0..n {
+        k[(i, i)] = s2 + e2;
+        for j in i + 1..n {
+            k[(i, j)] = se[pair];
+            k[(j, i)] = se[pair];
+            pair += 1;
+        }
+    }
+    let llt = k.llt(Side::Lower).map_err(|_| Error::NotPositiveDefinite {
+        what: "the Gaussian-process kernel matrix".into(),
+    })?;
+    let y = Mat::from_fn(n, 1, |i, _| set.y[i]);
+    let alpha = llt.solve(&y);
+    let kinv = llt.solve(Mat::<f64>::identity(n, n));
+    let log_det: f64 = (0..n).map(|i| 2.0 * llt.L()[(i, i)].ln()).sum();
+    let fit: f64 = (0..n).map(|i| y[(i, 0)] * alpha[(i, 0)]).sum();
+    let value = -0.5 * (fit + log_det + n as f64 * (2.0 * std::f64::consts::PI).ln());
+    // d log Z / d theta = 1/2 sum_ij W_ij dK_ij / d theta, W = alpha alpha^T - K^-1: each pair
+    // i < j counts twice, the diagonal (no length term) once.
+    let mut grad = vec![0.0; d + 2];
+    let mut pair = 0;
+    for i in 0..n {
+        let wii = alpha[(i, 0)] * alpha[(i, 0)] - kinv[(i, i)];
+        grad[d] += 0.5 * wii * s2;
+        grad[d + 1] += 0.5 * wii * e2;
+        for j in i + 1..n {
+            let wk = (alpha[(i, 0)] * alpha[(j, 0)] - kinv[(i, j)]) * se[pair];
+            let q = &set.diff2[pair * d..(pair + 1) * d];
+            for ((g, a), l) in grad[..d].iter_mut().zip(q).zip(&inv_l2) {
+                *g += wk * a * l;
+            }
+            grad[d] += wk;
+            pair += 1;
+        }
+    }
+    if !value.is_finite() || grad.iter().any(|g| !g.is_finite()) {
+        return Err(Error::non_finite("Gaussian-process evidence"));
+    }
+    Ok((value, grad))
+}
+
+/// The largest total log evidence of `sets` (one output each) under one set of
+/// hyperparameters reached by `iterations` Adam steps.
+fn max_evidence(sets: &[Rows], d: usize, iterations: usize) -> Result<f64> {
+    let sets: Vec<Pairs> = sets.iter().map(|s| Pairs::new(s, d)).collect();
+    let mut h = Hyper {
+        log_len: vec![0.0; d],
+        log_signal: 0.0,
+        log_noise: 0.1f64.ln(),
+    };
+    // Adam's defaults (Kingma and Ba 2015) with step 0.05 on the logarithms.
+    let (rate, b1, b2, eps): (f64, f64, f64, f64) = (0.05, 0.9, 0.999, 1e-8);
+    let (mut m, mut v) = (vec![0.0; d + 2], vec![0.0; d + 2]);
+    let mut best = f64::NEG_INFINITY;
+    for t in 1..=iterations {
+        let mut total = 0.0;
+        let mut grad = vec![0.0; d + 2];
+        for s in &sets {
+            let (value, g) = evidence(s, &h)?;
+            total += value;
+            grad.iter_mut().zip(&g).for_each(|(a, b)| *a += b);
+        }
+        best = best.max(total);
+        let (c1, c2) = (1.0 - b1.powi(t as i32), 1.0 - b2.powi(t as i32));
+        for (k, g) in grad.iter().enumerate() {
+            m[k] = b1 * m[k] + (1.0 - b1) * g;
+            v[k] = b2 * v[k] + (1.0 - b2) * g * g;
+            let step = rate * (m[k] / c1) / ((v[k] / c2).sqrt() + eps);
+            let (p, floor) = match k {
+                k if k < d => (&mut h.log_len[k], LOG_FLOOR),
+                k if k == d => (&mut h.log_signal, LOG_FLOOR),
+                _ => (&mut h.log_noise, LOG_NOISE_FLOOR),
+            };
+            *p = (*p + step).max(floor);
+        }
+    }
+    Ok(best)
+}
+
+/// Each column's mean and deviation (1 where it is 0) over the rows of `parts`.
+fn column_moments(parts: &[&Dataset], column: impl Fn(&Dataset) -> (&[f64], usize)) -> Vec<(f64, f64)> {
+    let width = column(parts[0]).1;
+    let rows: usize = parts.iter().map(|p| p.rows()).sum();
+    (0..width)
+        .map(|c| {
+            let values = || {
+                parts
+                    .iter()
+                    .flat_map(|p| column(p).0.chunks_exact(width).map(move |r| r[c]))
+            };
+            let mean = values().sum::<f64>() / rows as f64;
+            let var = values().map(|v| (v - mean).powi(2)).sum::<f64>() / rows as f64;
+            (mean, if var > 0.0 { var.sqrt() } else { 1.0 })
+        })
+        .collect()
+}
+
+/// `data`'s rows at `picked`, inputs standardised by `xs` and output `j` by `ys[j]`.
+fn standardised(data: &Dataset, picked: &[usize], xs: &[(f64, f64)], ys: &[(f64, f64)], j: usize) -> Rows {
+    let (d, p) = (data.input_dim(), data.output_dim());
+    let x = picked
+        .iter()
+        .flat_map(|&i| (0..d).map(move |k| (data.inputs()[i * d + k] - xs[k].0) / xs[k].1))
+        .collect();
+    let y = picked
+        .iter()
+        .map(|&i| (data.targets()[i * p + j] - ys[j].0) / ys[j].1)
+        .collect();
+    Rows { x, y }
+}
+
+/// At most `n` evenly spaced row indices of `rows` rows (all of them if `rows <= n`).
+fn thinned(rows: usize, n: usize) -> Vec<usize> {
+    if rows <= n {
+        return (0..rows).collect();
+    }
+    (0..n).map(|i| i * rows / n).collect()
+}
+
+/// The `n` rows of `block` (indices, ascending) whose inputs lie nearest to any of `to`'s
+/// (`to` rows of `candidate`), inputs standardised by `xs`; all of them if it has at most `n`.
+fn nearest(block: &Dataset, candidate: &Dataset, to: &[usize], xs: &[(f64, f64)], n: usize) -> Vec<usize> {
+    if block.rows() <= n {
+        return (0..block.rows()).collect();
+    }
+    let d = block.input_dim();
+    let row = |data: &Dataset, i: usize| -> Vec<f64> {
+        (0..d)
+            .map(|k| (data.inputs()[i * d + k] - xs[k].0) / xs[k].1)
+            .collect()
+    };
+    let targets: Vec<Vec<f64>> = to.iter().map(|&i| row(candidate, i)).collect();
+    let mut dist: Vec<(f64, usize)> = (0..block.rows())
+        .map(|i| {
+            let r = row(block, i);
+            let near = targets
+                .iter()
+                .map(|t| t.iter().zip(&r).map(|(a, b)| (a - b).powi(2)).sum::<f64>())
+                .fold(f64::INFINITY, f64::min);
+            (near, i)
+        })
+        .collect();
+    dist.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let mut picked: Vec<usize> = dist[..n].iter().map(|&(_, i)| i).collect();
+    picked.sort_unstable();
+    picked
+}
+
+/// The Gaussian-process Bayes factor of one function for `block`'s and `candidate`'s rows
+/// against two (see the module docs): `candidate` thinned to at most `settings.max_rows`
+/// rows, `block` the as many rows nearest to them. The outputs are spread over threads
+/// (the result does not depend on how many).
+pub fn log_bayes_factor(
+    block: &Dataset,
+    candidate: &Dataset,
+    settings: &SameFunctionSettings,
+) -> Result<SameFunction> {
+    settings.validate()?;
+    if block.input_dim() != candidate.input_dim() || block.output_dim() != candidate.output_dim() {
+        return Err(Error::dims(
+            "the block's and the candidate's columns",
+            block.input_dim() + block.output_dim(),
+            candidate.input_dim() + candidate.output_dim(),
+        ));
+    }
+    if block.rows() < 2 || candidate.rows() < 2 {
+        return Err(Error::config(
+            "memory.merge_test",
+            "gp_bayes_factor needs at least 2 transitions in the block and in the episode",
+        ));
+    }
+    let both = [block, candidate];
+    let xs = column_moments(&both, |p| (p.inputs(), p.input_dim()));
+    let ys = column_moments(&both, |p| (p.targets(), p.output_dim()));
+    let c_rows = thinned(candidate.rows(), settings.max_rows);
+    let b_rows = nearest(block, candidate, &c_rows, &xs, c_rows.len());
+    let d = block.input_dim();
+    let outputs: Vec<usize> = (0..block.output_dim()).collect();
+    let per_output = |&j: &usize| -> Result<f64> {
+        let a = standardised(block, &b_rows, &xs, &ys, j);
+        let b = standardised(candidate, &c_rows, &xs, &ys, j);
+        let union = Rows {
+            x: [a.x.as_slice(), b.x.as_slice()].concat(),
+            y: [a.y.as_slice(), b.y.as_slice()].concat(),
+        };
+        let one = max_evidence(&[union], d, settings.iterations)?;
+        let two = max_evidence(&[a, b], d, settings.iterations)?;
+        Ok(one - two)
+    };
+    let log_bf = super::merge::parallel_map(&outputs, per_output, "the Gaussian-process factor")?
+        .into_iter()
+        .sum::<Result<f64>>()?;
+    Ok(SameFunction {
+        log_bf,
+        rows: [b_rows.len(), c_rows.len()],
+    })
+}

@@ -1,0 +1,111 @@
+//! The Gaussian-process Bayes factor of `same_function`: same function in another region of
+//! the inputs, the action's sign flipped, units, the row budget and bad input.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
+use super::same_function::{SameFunctionSettings, log_bayes_factor};
+use crate::Error;
+use crate::model::Dataset;
+
+/// `n` rows of y = (0.5 x1 + sign u, sin(2 x2) + 0.8 sign u) plus noise of sd 0.05, with x1 in
+/// `lo..hi`, x2 and u in -1..1: `sign` is the actuator's polarity, `lo..hi` the region.
+fn rows(sign: f64, lo: f64, hi: f64, n: usize, seed: u64) -> Dataset {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (mut x, mut y) = (Vec::new(), Vec::new());
+    for _ in 0..n {
+        let (x1, x2, u): (f64, f64, f64) = (
+            rng.random_range(lo..hi),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        );
+        let e: [f64; 2] = [rng.sample(StandardNormal), rng.sample(StandardNormal)];
+        x.extend([x1, x2, u]);
+        y.extend([
+            0.5 * x1 + sign * u + 0.05 * e[0],
+            (2.0 * x2).sin() + 0.8 * sign * u + 0.05 * e[1],
+        ]);
+    }
+    Dataset::new(x, y, 3, 2).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// The same function seen in two regions that overlap only in part is one function (log BF >
+/// 0); with the action's sign flipped it is two (log BF < 0).
+#[test]
+fn the_same_function_in_another_region_is_one_and_a_flipped_action_two() -> crate::Result<()> {
+    let s = SameFunctionSettings::default();
+    let block = rows(1.0, -1.0, 0.3, 60, 1);
+    let same = log_bayes_factor(&block, &rows(1.0, -0.3, 1.0, 60, 2), &s)?;
+    let flipped = log_bayes_factor(&block, &rows(-1.0, -0.3, 1.0, 60, 3), &s)?;
+    assert!(same.log_bf > 0.0, "same dynamics: {}", same.log_bf);
+    assert!(flipped.log_bf < 0.0, "flipped: {}", flipped.log_bf);
+    assert_eq!(same.rows, [60, 60]);
+    Ok(())
+}
+
+/// Scaling and shifting every input and output (new units) leaves the factor unchanged: the
+/// process sees standardised rows.
+#[test]
+fn the_factor_does_not_depend_on_the_units() -> crate::Result<()> {
+    let s = SameFunctionSettings {
+        iterations: 40,
+        ..SameFunctionSettings::default()
+    };
+    let rescaled = |d: &Dataset| -> crate::Result<Dataset> {
+        let x = d.inputs().iter().map(|v| 1000.0 * v + 3.0).collect();
+        let y = d.targets().iter().map(|v| 1000.0 * v - 7.0).collect();
+        Dataset::new(x, y, d.input_dim(), d.output_dim())
+    };
+    let (a, b) = (rows(1.0, -1.0, 0.3, 40, 4), rows(-1.0, -0.3, 1.0, 40, 5));
+    let plain = log_bayes_factor(&a, &b, &s)?.log_bf;
+    let thousand = log_bayes_factor(&rescaled(&a)?, &rescaled(&b)?, &s)?.log_bf;
+    assert!(
+        (plain - thousand).abs() <= 1e-6 * plain.abs().max(1.0),
+        "{plain} against {thousand}"
+    );
+    Ok(())
+}
+
+/// A long episode is thinned to `max_rows` rows and a large block gives as many, those nearest
+/// to the episode's inputs: here the block's rows in the episode's region, so the factor
+/// still finds one function.
+#[test]
+fn the_rows_compared_stay_within_the_budget() -> crate::Result<()> {
+    let s = SameFunctionSettings {
+        max_rows: 30,
+        ..SameFunctionSettings::default()
+    };
+    let block = Dataset::concat(&[&rows(1.0, -1.0, -0.5, 200, 6), &rows(1.0, 0.5, 1.0, 40, 7)])?
+        .expect("rows");
+    let same = log_bayes_factor(&block, &rows(1.0, 0.5, 1.0, 90, 8), &s)?;
+    assert_eq!(same.rows, [30, 30]);
+    assert!(same.log_bf > 0.0, "{}", same.log_bf);
+    Ok(())
+}
+
+/// Bad settings and data sets are errors that name what was wrong.
+#[test]
+fn bad_input_is_named() {
+    let a = rows(1.0, -1.0, 1.0, 10, 9);
+    let zero = SameFunctionSettings {
+        iterations: 0,
+        ..SameFunctionSettings::default()
+    };
+    let e = log_bayes_factor(&a, &a, &zero).unwrap_err();
+    assert!(e.to_string().contains("same_function.iterations"), "{e}");
+    let one = SameFunctionSettings {
+        max_rows: 1,
+        ..SameFunctionSettings::default()
+    };
+    let e = log_bayes_factor(&a, &a, &one).unwrap_err();
+    assert!(e.to_string().contains("same_function.max_rows"), "{e}");
+    let narrow = Dataset::new(vec![0.0; 20], vec![0.0; 10], 2, 1).expect("rows");
+    assert!(matches!(
+        log_bayes_factor(&a, &narrow, &SameFunctionSettings::default()),
+        Err(Error::DimensionMismatch { .. })
+    ));
+    let single = a.slice_rows(0..1).expect("a row");
+    let e = log_bayes_factor(&single, &a, &SameFunctionSettings::default()).unwrap_err();
+    assert!(e.to_string().contains("at least 2 transitions"), "{e}");
+}
