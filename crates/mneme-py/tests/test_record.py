@@ -233,8 +233,10 @@ def test_reacher_cost_of_a_diverged_rollout_is_nan_without_a_warning():
 
 def test_reacher_forms_one_block_per_regime():
     """The defaults on the paper schedule's first seven episodes (none x 3, both x 3, none):
-    one pure block per regime, the return merged into the first. Measured on seeds 0-11: the
-    same blocks in all 12 (docs/EXPERIMENTS.md, "Reacher-v5 on its joint state")."""
+    one pure block per regime, the return merged into the first. Measured with the default
+    Gaussian-process Bayes factor on the first seven episodes of seeds 0-9's full runs: the same
+    blocks in 9 of 10 (seed 3 inserts the return; docs/EXPERIMENTS.md, "One smooth function or
+    two"; with the held-out test before it, 12 of 12 seeds)."""
     from mneme.bench import reacher
 
     agent, _ = reacher.run(0, None, reacher.PAPER_SCHEDULE[:7], progress=False)

@@ -9,19 +9,62 @@
 //! these decisions for N = 1, 2, 3, 4 (seed 0 is the story test's); the test runs seed 1 (about
 //! 60 s in the test profile, so CI stays short).
 
+//!
+//! The Gaussian-process Bayes factor (`merge_test = "gp_bayes_factor"`, no tolerance) makes the
+//! same decisions: measured with `mneme sweep --seeds 1..4 --schedule e1,e1,e2,e2 --config
+//! configs/merge-tests/gp-bayes-factor.toml` (docs/EXPERIMENTS.md, "One smooth function or
+//! two"); the test runs seed 1 and checks that each reason names the factor that decided.
+
 use mneme::env::arm::Variant;
 use mneme::experiment::{ExperimentConfig, ScheduleKind, run};
+use mneme::memory::MergeTest;
 use mneme::report::MemoryAction;
 
 #[test]
 fn same_dynamics_merge_and_a_polarity_switch_is_inserted() -> mneme::Result<()> {
+    decisions_are_as_expected(MergeTest::HeldOut)
+}
+
+#[test]
+fn the_gp_bayes_factor_merges_the_same_dynamics_and_inserts_a_polarity_switch() -> mneme::Result<()>
+{
+    decisions_are_as_expected(MergeTest::GpBayesFactor)
+}
+
+/// Runs seed 1 of `e1,e1,e2,e2` with `test` and checks the four decisions.
+fn decisions_are_as_expected(test: MergeTest) -> mneme::Result<()> {
     let mut config = ExperimentConfig {
         seed: 1,
         ..ExperimentConfig::default()
     };
+    config.memory.merge_test = test;
     config.schedule.kind = ScheduleKind::Explicit;
     config.schedule.envs = vec![Variant::E1, Variant::E1, Variant::E2, Variant::E2];
     let out = run(&config, &mut |_| {})?;
+    if test == MergeTest::GpBayesFactor {
+        // The reason names the factor that decided: the chosen block's, or when inserted the
+        // best block's (the largest), with its sign.
+        for e in &out.record.summary.episodes[1..] {
+            let d = &e.memory_decision;
+            let bf = |t: &mneme::memory::ChiSquareTest| t.log_bayes_factor.expect("a factor");
+            let decisive = match d.action {
+                MemoryAction::Merged => d.tests.iter().find(|t| t.block == d.block).map(bf),
+                _ => d.tests.iter().map(bf).reduce(f64::max),
+            }
+            .expect("a test");
+            assert_eq!(
+                decisive > 0.0,
+                d.action == MemoryAction::Merged,
+                "{}",
+                d.reason
+            );
+            assert!(
+                d.reason.contains(&format!("is {decisive:+.1} nats")),
+                "{decisive}: {}",
+                d.reason
+            );
+        }
+    }
     let got: Vec<(MemoryAction, usize)> = out
         .record
         .summary

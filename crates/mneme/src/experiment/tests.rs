@@ -349,6 +349,14 @@ fn merge_test_configs_parse() -> Result<()> {
             ),
         ),
         (
+            "held-out",
+            include_str!("../../../../configs/merge-tests/held-out.toml"),
+        ),
+        (
+            "held-out-random30",
+            include_str!("../../../../configs/merge-tests/held-out-random30.toml"),
+        ),
+        (
             "gp-bayes-factor",
             include_str!("../../../../configs/merge-tests/gp-bayes-factor.toml"),
         ),
@@ -360,9 +368,14 @@ fn merge_test_configs_parse() -> Result<()> {
     for (name, text) in files {
         let c = ExperimentConfig::from_toml(text, name)?;
         let literal = name.starts_with("literal");
-        assert_eq!(c.memory.merge_test == MergeTest::Literal, literal, "{name}");
-        let gp = name.starts_with("gp-bayes-factor");
-        assert_eq!(c.memory.merge_test == MergeTest::GpBayesFactor, gp, "{name}");
+        let test = if literal {
+            MergeTest::Literal
+        } else if name.starts_with("gp-bayes-factor") || name == "random30" {
+            MergeTest::GpBayesFactor
+        } else {
+            MergeTest::HeldOut
+        };
+        assert_eq!(c.memory.merge_test, test, "{name}");
         assert_eq!(
             c.memory.model.calibration == Calibration::Likelihood,
             name.contains("calibrated"),

@@ -4,11 +4,11 @@
 use serde::{Deserialize, Serialize};
 
 use super::WindowLikelihood;
-use super::same_function::{SameFunctionSettings, log_bayes_factor};
 use super::merge::{
     ChiSquareTest, HeldOutFolds, HeldOutReference, HeldOutSettings, MergeTest, absorb_test,
     chi_square_test, episode_ranges, held_out_test, reference_on_features,
 };
+use super::same_function::{SameFunctionSettings, log_bayes_factor};
 use crate::model::blr::BlrConfig;
 use crate::model::{CrossFit, Dataset, ModelConfig, Predictive, WorldModel, member_seed};
 use crate::{Error, Result};
@@ -40,7 +40,9 @@ pub struct MemoryConfig {
     /// other half does (z >= 0 with no tolerance: a cross-validated choice between the two,
     /// no significance level); at 0.05 only a significant shortfall rejects.
     pub held_out_threshold: f64,
-    /// Which test decides a merge (see [`MergeTest`]).
+    /// Which test decides a merge (see [`MergeTest`]): `gp_bayes_factor` by default; the
+    /// `held_out_*` settings, `consolidate` and `choose_block = "likelihood"` belong to
+    /// `held_out`.
     pub merge_test: MergeTest,
     /// Settings of the Gaussian-process Bayes factor (`merge_test = "gp_bayes_factor"`):
     /// `[memory.same_function]`, see [`SameFunctionSettings`].
@@ -381,8 +383,11 @@ impl MemoryConfig {
             Some(("memory.window_likelihood", "joint"))
         } else if self.change_detection != ChangeDetection::Window {
             Some(("memory.change_detection", "window"))
-        } else if self.merge_test != MergeTest::HeldOut {
-            Some(("memory.merge_test", "held_out"))
+        } else if !matches!(
+            self.merge_test,
+            MergeTest::HeldOut | MergeTest::GpBayesFactor
+        ) {
+            Some(("memory.merge_test", "gp_bayes_factor or held_out"))
         } else {
             None
         };
@@ -903,7 +908,9 @@ impl Memory {
                 None if self.config.merge_test == MergeTest::GpBayesFactor => {
                     match log_bayes_factor(&b.data, &data, &self.config.same_function) {
                         Ok(same) => ChiSquareTest::bayes_factor(b.id, &same),
-                        Err(e) if e.is_numerical() => ChiSquareTest::untestable(b.id, e.to_string()),
+                        Err(e) if e.is_numerical() => {
+                            ChiSquareTest::untestable(b.id, e.to_string())
+                        }
                         Err(e) => return Err(e),
                     }
                 }

@@ -1,6 +1,7 @@
 //! The end-of-episode merge tests between a candidate and a memory block (DESIGN.md §4): the
-//! held-out likelihood-ratio test (the default, [`MergeTest::HeldOut`]) and the bidirectional
-//! chi^2 test in three variants.
+//! Gaussian-process Bayes factor (the default, [`MergeTest::GpBayesFactor`], computed in
+//! `memory::same_function`), the held-out likelihood-ratio test ([`MergeTest::HeldOut`]) and the
+//! bidirectional chi^2 test in three variants.
 //!
 //! The chi^2 test. Forward: the candidate's mean predictions on the block's inputs, against the
 //! block's joint predictive there: T = r^T C_j^-1 r with r = m_c - m_j, T ~ chi^2(n_j p) if
@@ -42,13 +43,18 @@ pub enum MergeTest {
     /// p-value `Phi(z)`: small only when the block predicts the episode significantly worse
     /// than the episode itself does. Forward and backward are the two folds. Where the chi^2
     /// tests compare two models' means against covariances that neither model has calibrated
-    /// off its data, this compares how well each explains data that neither trained on.
-    #[default]
+    /// off its data, this compares how well each explains data that neither trained on. The
+    /// default before [`MergeTest::GpBayesFactor`]; its tolerance and start check are in the
+    /// arm's units (docs/EXPERIMENTS.md).
     HeldOut,
     /// The Bayes factor of one smooth function for the block's and the episode's transitions
     /// against two, under a Gaussian process whose hyperparameters each hypothesis fits by its
     /// own evidence (`memory::same_function`): the block passes when one function is the more
-    /// probable at prior odds of one. No tolerance, no unit.
+    /// probable at prior odds of one, and of several passing blocks the one with the largest
+    /// factor is chosen. No tolerance, no unit; it reads the transitions only, so it needs no
+    /// Bayesian last layer (an ensemble memory runs it too). The default (docs/EXPERIMENTS.md,
+    /// "One smooth function or two").
+    #[default]
     GpBayesFactor,
 }
 

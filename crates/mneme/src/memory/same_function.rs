@@ -225,7 +225,10 @@ fn max_evidence(sets: &[Rows], d: usize, iterations: usize) -> Result<f64> {
 }
 
 /// Each column's mean and deviation (1 where it is 0) over the rows of `parts`.
-fn column_moments(parts: &[&Dataset], column: impl Fn(&Dataset) -> (&[f64], usize)) -> Vec<(f64, f64)> {
+fn column_moments(
+    parts: &[&Dataset],
+    column: impl Fn(&Dataset) -> (&[f64], usize),
+) -> Vec<(f64, f64)> {
     let width = column(parts[0]).1;
     let rows: usize = parts.iter().map(|p| p.rows()).sum();
     (0..width)
@@ -243,7 +246,13 @@ fn column_moments(parts: &[&Dataset], column: impl Fn(&Dataset) -> (&[f64], usiz
 }
 
 /// `data`'s rows at `picked`, inputs standardised by `xs` and output `j` by `ys[j]`.
-fn standardised(data: &Dataset, picked: &[usize], xs: &[(f64, f64)], ys: &[(f64, f64)], j: usize) -> Rows {
+fn standardised(
+    data: &Dataset,
+    picked: &[usize],
+    xs: &[(f64, f64)],
+    ys: &[(f64, f64)],
+    j: usize,
+) -> Rows {
     let (d, p) = (data.input_dim(), data.output_dim());
     let x = picked
         .iter()
@@ -266,7 +275,13 @@ fn thinned(rows: usize, n: usize) -> Vec<usize> {
 
 /// The `n` rows of `block` (indices, ascending) whose inputs lie nearest to any of `to`'s
 /// (`to` rows of `candidate`), inputs standardised by `xs`; all of them if it has at most `n`.
-fn nearest(block: &Dataset, candidate: &Dataset, to: &[usize], xs: &[(f64, f64)], n: usize) -> Vec<usize> {
+fn nearest(
+    block: &Dataset,
+    candidate: &Dataset,
+    to: &[usize],
+    xs: &[(f64, f64)],
+    n: usize,
+) -> Vec<usize> {
     if block.rows() <= n {
         return (0..block.rows()).collect();
     }

@@ -29,7 +29,8 @@ pub(crate) fn flip_data(sign: f64, n: usize, seed: u64) -> Dataset {
     Dataset::new(xs, ys, 3, 2).unwrap_or_else(|e| panic!("{e}"))
 }
 
-/// A small memory for the synthetic system. Its held-out tolerance is sized to that system,
+/// A small memory for the synthetic system, with the held-out test (most tests here are of its
+/// rules; the default test has its own in `same_function_tests.rs`). Its held-out tolerance is sized to that system,
 /// as a user sizes it to theirs: flipping the sign of u moves the mean by (u, 0.8 u) against a
 /// noise sd of 0.05, about 109 nats per row on average (E[u^2] = 1/3), so 30 stays well below
 /// what a flip costs (the arm's default, 125, is in the arm's units: see
@@ -41,6 +42,7 @@ pub(crate) fn small_config() -> MemoryConfig {
     model.train.max_epochs = 60;
     MemoryConfig {
         model,
+        merge_test: MergeTest::HeldOut,
         held_out_tolerance: 30.0,
         ..Default::default()
     }

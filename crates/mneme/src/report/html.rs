@@ -275,7 +275,12 @@ fn decisions(h: &mut String, run: &RunData) {
     h.push_str(
         "<p class=\"caption\">After every episode a candidate model is trained on its data and \
          tested against every block with the run's <code>memory.merge_test</code> (see \
-         config.toml): for <code>held_out</code> the statistics are Vuong's z of the two folds \
+         config.toml): for <code>gp_bayes_factor</code> (the default) both statistics are \
+         the log Bayes factor of one Gaussian-process function for the block's and the \
+         episode's transitions against two, both p-values one function's posterior \
+         probability at prior odds one (it merges above 0.5), dof the rows of the block and \
+         of the episode compared, and the effect the factor per transition; \
+         for <code>held_out</code> the statistics are Vuong's z of the two folds \
          (the block against its reference on the episode's held-out half: by default a model \
          of the other half, with <code>memory.held_out_reference = \"block_features\"</code> \
          the block's network with a last layer fitted on the other half; dof: the held-out \
