@@ -52,9 +52,11 @@ impl Env for Cart {
 }
 
 /// Two regimes, three episodes each, then one more of each: the memory keeps one block per
-/// regime, and the last episode of every stay reaches its goal. (Measured on seeds 1-7 at the
-/// default merge test: every seed gave these decisions and reached in episodes 2, 5, 6 and 7;
-/// the second episode of the flipped regime missed in one seed, so it is not asserted.)
+/// regime, and the last episode of every stay reaches its goal. (Measured on seeds 1-7 with the
+/// held-out merge test, the default then: every seed gave these decisions and reached in
+/// episodes 2, 5, 6 and 7; the second episode of the flipped regime missed in one seed, so it is
+/// not asserted. With the Gaussian-process Bayes factor, the default since 2026-12-25, the
+/// test's seed passes; the other seeds were not run again.)
 #[test]
 fn a_user_system_gets_one_block_per_regime() -> mneme::Result<()> {
     let mut config = AgentConfig::default();

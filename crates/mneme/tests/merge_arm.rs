@@ -46,12 +46,13 @@ fn decisions_are_as_expected(test: MergeTest) -> mneme::Result<()> {
         // best block's (the largest), with its sign.
         for e in &out.record.summary.episodes[1..] {
             let d = &e.memory_decision;
-            let bf = |t: &mneme::memory::ChiSquareTest| t.log_bayes_factor.expect("a factor");
+            let bf = |t: &mneme::memory::ChiSquareTest| t.log_bayes_factor.unwrap_or(f64::NAN);
             let decisive = match d.action {
                 MemoryAction::Merged => d.tests.iter().find(|t| t.block == d.block).map(bf),
                 _ => d.tests.iter().map(bf).reduce(f64::max),
             }
-            .expect("a test");
+            .unwrap_or(f64::NAN);
+            assert!(decisive.is_finite(), "no factor recorded: {:?}", d.tests);
             assert_eq!(
                 decisive > 0.0,
                 d.action == MemoryAction::Merged,
