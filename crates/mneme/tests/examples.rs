@@ -13,6 +13,8 @@ use mneme::memory::DecisionKind;
 /// Measured with `cargo run --release -p mneme --example pendulum -- SEED`, seeds 0-9: the
 /// decisions were these in all ten; of the 40 episodes after the first two of a regime, 39 ended
 /// within 0.1 rad (the one miss at 0.111), so one miss in the 8 episodes of two seeds is allowed.
+/// The same with the Gaussian-process Bayes factor, the default merge test since 2026-12-25:
+/// these decisions in 10 of 10 seeds, 39 of the 40 episodes within 0.1 rad.
 #[test]
 fn pendulum_forms_one_block_per_regime() -> mneme::Result<()> {
     let mut reached = 0;

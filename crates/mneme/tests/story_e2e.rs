@@ -4,7 +4,10 @@
 //! Asserted, with the evidence behind each: the same schedule through `mneme run --schedule
 //! e1,e1,e1,e2,e2,e2,e1 --seed N` for N = 0..7 with the defaults of the commit that adapted the
 //! blocks within each episode and widened the window to the whole episode. Every claim below
-//! held on all eight seeds unless said otherwise, so the test is not a lucky seed:
+//! held on all eight seeds unless said otherwise, so the test is not a lucky seed (and again with
+//! the Gaussian-process Bayes factor as the merge test, the default since 2026-12-25:
+//! `mneme sweep --seeds 0..7 --schedule e1,e1,e1,e2,e2,e2,e1`, the same decisions in all eight
+//! and every claim as below):
 //! - e1 is reached by episode 2 (8 of 8, all in episode 1);
 //! - the switch to e2 (episode 3) inserts a new block (8 of 8), which reaches the target by
 //!   episode 5, within two episodes of the switch (8 of 8);

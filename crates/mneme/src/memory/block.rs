@@ -871,17 +871,22 @@ impl Memory {
                 "an episode with no transitions cannot be stored",
             ));
         }
-        if self.config.merge_test == MergeTest::HeldOut
-            && !self.blocks.is_empty()
-            && data.rows() < 4
-        {
-            return Err(Error::config(
-                "memory.merge_test",
-                format!(
-                    "held_out splits an episode in halves and needs at least 4 transitions, got {}",
-                    data.rows()
-                ),
-            ));
+        let needed = match self.config.merge_test {
+            MergeTest::HeldOut => Some((4, "splits an episode in halves and")),
+            MergeTest::GpBayesFactor => Some((2, "fits a Gaussian process and")),
+            _ => None,
+        };
+        if let Some((rows, why)) = needed {
+            if !self.blocks.is_empty() && data.rows() < rows {
+                return Err(Error::config(
+                    "memory.merge_test",
+                    format!(
+                        "{} {why} needs at least {rows} transitions, got {}",
+                        self.config.merge_test.name(),
+                        data.rows()
+                    ),
+                ));
+            }
         }
         // The candidate's other ensemble members are trained only if it is inserted.
         let mut candidate = self.train(&data, &[data.rows()], seed, false)?;

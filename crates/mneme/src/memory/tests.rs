@@ -634,6 +634,25 @@ fn held_out_test_needs_four_transitions() -> Result<()> {
     Ok(())
 }
 
+/// The Gaussian-process Bayes factor needs two transitions of an episode; with one the memory
+/// says so and is left as it was.
+#[test]
+fn gp_bayes_factor_needs_two_transitions() -> Result<()> {
+    let mut memory = Memory::new(MemoryConfig {
+        merge_test: MergeTest::GpBayesFactor,
+        ..small_config()
+    })?;
+    memory.insert(flip_data(1.0, 100, 3), 0, 3)?;
+    let err = memory.end_episode(flip_data(1.0, 1, 4), 1, 4);
+    assert!(
+        matches!(&err, Err(e) if e.to_string().contains("gp_bayes_factor fits a Gaussian process and needs at least 2 transitions, got 1")),
+        "{err:?}"
+    );
+    assert_eq!(memory.blocks().len(), 1);
+    assert_eq!(memory.blocks()[0].data.rows(), 100);
+    Ok(())
+}
+
 /// r^T C^-1 r by Gaussian elimination with partial pivoting (C dense, row-major).
 fn dense_quadratic(c: &[f64], r: &[f64]) -> f64 {
     let n = r.len();
