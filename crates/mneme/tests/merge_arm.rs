@@ -11,9 +11,9 @@
 
 //!
 //! The Gaussian-process Bayes factor (`merge_test = "gp_bayes_factor"`, no tolerance) makes the
-//! same decisions: measured with `mneme sweep --seeds 1..4 --schedule e1,e1,e2,e2 --config
-//! configs/merge-tests/gp-bayes-factor.toml` (docs/EXPERIMENTS.md, "One smooth function or
-//! two"); the test runs seed 1 and checks that each reason names the factor that decided.
+//! same decisions: measured with `mneme sweep --seeds 1..4 --schedule e1,e1,e2,e2` at the
+//! defaults, whose merge test it is (docs/EXPERIMENTS.md, "One smooth function or two"); the
+//! test runs seed 1 and checks that each reason names the factor that decided.
 
 use mneme::env::arm::Variant;
 use mneme::experiment::{ExperimentConfig, ScheduleKind, run};

@@ -356,21 +356,13 @@ fn merge_test_configs_parse() -> Result<()> {
             "held-out-random30",
             include_str!("../../../../configs/merge-tests/held-out-random30.toml"),
         ),
-        (
-            "gp-bayes-factor",
-            include_str!("../../../../configs/merge-tests/gp-bayes-factor.toml"),
-        ),
-        (
-            "gp-bayes-factor-random30",
-            include_str!("../../../../configs/merge-tests/gp-bayes-factor-random30.toml"),
-        ),
     ];
     for (name, text) in files {
         let c = ExperimentConfig::from_toml(text, name)?;
         let literal = name.starts_with("literal");
         let test = if literal {
             MergeTest::Literal
-        } else if name.starts_with("gp-bayes-factor") || name == "random30" {
+        } else if name == "random30" {
             MergeTest::GpBayesFactor
         } else {
             MergeTest::HeldOut
