@@ -1,5 +1,6 @@
 //! Measures the block's predictive on the candidate's rows inside the block's data
-//! (docs/EXPERIMENTS.md, "The predictive where the block has data"): per environment of each
+//! (docs/EXPERIMENTS.md, "Does pooling help prediction, does a code help, and the predictive
+//! where the block has data"): per environment of each
 //! run folder, a block of its first `K` episodes (fitted as the memory fits blocks) against up
 //! to 3 later episodes of the environment and the first 2 of every other environment. A
 //! candidate row is in the block's support when the distance of its input to the nearest block
