@@ -20,7 +20,13 @@
 //! of one. Measured against the network-based tests: docs/EXPERIMENTS.md, "One smooth function
 //! or two".
 //!
-//! The cost is cubic in the rows: [`SameFunctionSettings::max_rows`] bounds them.
+//! The cost is cubic in the rows: [`SameFunctionSettings::max_rows`] bounds them (about 0.6 s
+//! per block on two cores at the defaults, 100 + 100 rows and 6 outputs, docs/EXPERIMENTS.md).
+//!
+//! Written here rather than taken from a Gaussian-process crate: it needs only the exact
+//! evidence and its gradient for one kernel, on faer, which the crate already uses; the crates
+//! that offer it (`friedrich`, `egobox-gp`) bring their own linear-algebra stacks (nalgebra,
+//! ndarray and linfa).
 
 use faer::linalg::solvers::Solve;
 use faer::{Mat, Side};
