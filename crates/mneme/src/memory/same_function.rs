@@ -85,38 +85,27 @@ pub struct SameFunction {
     pub rows: [usize; 2],
 }
 
-/// One output's standardised rows of one data set: inputs (n x d, row-major) and targets.
-struct Rows {
-    x: Vec<f64>,
-    y: Vec<f64>,
-}
-
-/// A data set's targets and its pairs of rows: for each pair i < j (in the order (0, 1), (0,
-/// 2), ..., (1, 2), ...) the squared difference of each input, `d` values in a row. Computed once
-/// per fit; every step of the fit reads it.
+/// A data set's pairs of rows: for each pair i < j (in the order (0, 1), (0, 2), ..., (1, 2),
+/// ...) the squared difference of each standardised input, `d` values in a row. The same for
+/// every output and every step of a fit, so computed once per data set.
 struct Pairs {
     n: usize,
     d: usize,
     diff2: Vec<f64>,
-    y: Vec<f64>,
 }
 
 impl Pairs {
-    fn new(rows: &Rows, d: usize) -> Self {
-        let n = rows.y.len();
-        let x = |i: usize| &rows.x[i * d..(i + 1) * d];
+    /// The pairs of the rows of `x` (n x `d`, row-major).
+    fn new(x: &[f64], d: usize) -> Self {
+        let n = x.len() / d;
+        let row = |i: usize| &x[i * d..(i + 1) * d];
         let mut diff2 = Vec::with_capacity(n * n.saturating_sub(1) / 2 * d);
         for i in 0..n {
             for j in i + 1..n {
-                diff2.extend(x(i).iter().zip(x(j)).map(|(a, b)| (a - b).powi(2)));
+                diff2.extend(row(i).iter().zip(row(j)).map(|(a, b)| (a - b).powi(2)));
             }
         }
-        Self {
-            n,
-            d,
-            diff2,
-            y: rows.y.clone(),
-        }
+        Self { n, d, diff2 }
     }
 }
 
@@ -134,9 +123,9 @@ struct Hyper {
 const LOG_FLOOR: f64 = -10.0;
 const LOG_NOISE_FLOOR: f64 = -12.0;
 
-/// The log evidence of `set` under `h`, and its gradient by (log lengths, log signal, log
-/// noise).
-fn evidence(set: &Pairs, h: &Hyper) -> Result<(f64, Vec<f64>)> {
+/// The log evidence of the targets `y` at `set`'s rows under `h`, and its gradient by (log
+/// lengths, log signal, log noise).
+fn evidence(set: &Pairs, y: &[f64], h: &Hyper) -> Result<(f64, Vec<f64>)> {
     let (n, d) = (set.n, set.d);
     let inv_l2: Vec<f64> = h.log_len.iter().map(|l| (-2.0 * l).exp()).collect();
     let (s2, e2) = (h.log_signal.exp(), h.log_noise.exp());
@@ -162,7 +151,7 @@ fn evidence(set: &Pairs, h: &Hyper) -> Result<(f64, Vec<f64>)> {
     let llt = k.llt(Side::Lower).map_err(|_| Error::NotPositiveDefinite {
         what: "the Gaussian-process kernel matrix".into(),
     })?;
-    let y = Mat::from_fn(n, 1, |i, _| set.y[i]);
+    let y = Mat::from_fn(n, 1, |i, _| y[i]);
     let alpha = llt.solve(&y);
     let kinv = llt.solve(Mat::<f64>::identity(n, n));
     let log_det: f64 = (0..n).map(|i| 2.0 * llt.L()[(i, i)].ln()).sum();
@@ -192,10 +181,10 @@ fn evidence(set: &Pairs, h: &Hyper) -> Result<(f64, Vec<f64>)> {
     Ok((value, grad))
 }
 
-/// The largest total log evidence of `sets` (one output each) under one set of
-/// hyperparameters reached by `iterations` Adam steps.
-fn max_evidence(sets: &[Rows], d: usize, iterations: usize) -> Result<f64> {
-    let sets: Vec<Pairs> = sets.iter().map(|s| Pairs::new(s, d)).collect();
+/// The largest total log evidence of `sets` (each a data set's pairs and one output's targets)
+/// under one set of hyperparameters reached by `iterations` Adam steps.
+fn max_evidence(sets: &[(&Pairs, &[f64])], iterations: usize) -> Result<f64> {
+    let d = sets[0].0.d;
     let mut h = Hyper {
         log_len: vec![0.0; d],
         log_signal: 0.0,
@@ -208,8 +197,8 @@ fn max_evidence(sets: &[Rows], d: usize, iterations: usize) -> Result<f64> {
     for t in 1..=iterations {
         let mut total = 0.0;
         let mut grad = vec![0.0; d + 2];
-        for s in &sets {
-            let (value, g) = evidence(s, &h)?;
+        for (pairs, y) in sets {
+            let (value, g) = evidence(pairs, y, &h)?;
             total += value;
             grad.iter_mut().zip(&g).for_each(|(a, b)| *a += b);
         }
@@ -251,24 +240,22 @@ fn column_moments(
         .collect()
 }
 
-/// `data`'s rows at `picked`, inputs standardised by `xs` and output `j` by `ys[j]`.
-fn standardised(
-    data: &Dataset,
-    picked: &[usize],
-    xs: &[(f64, f64)],
-    ys: &[(f64, f64)],
-    j: usize,
-) -> Rows {
-    let (d, p) = (data.input_dim(), data.output_dim());
-    let x = picked
+/// `data`'s inputs at rows `picked`, each column standardised by `xs` (n x D, row-major).
+fn standard_inputs(data: &Dataset, picked: &[usize], xs: &[(f64, f64)]) -> Vec<f64> {
+    let d = data.input_dim();
+    picked
         .iter()
         .flat_map(|&i| (0..d).map(move |k| (data.inputs()[i * d + k] - xs[k].0) / xs[k].1))
-        .collect();
-    let y = picked
+        .collect()
+}
+
+/// `data`'s output `j` at rows `picked`, standardised by `ys[j]`.
+fn standard_target(data: &Dataset, picked: &[usize], ys: &[(f64, f64)], j: usize) -> Vec<f64> {
+    let p = data.output_dim();
+    picked
         .iter()
         .map(|&i| (data.targets()[i * p + j] - ys[j].0) / ys[j].1)
-        .collect();
-    Rows { x, y }
+        .collect()
 }
 
 /// At most `n` evenly spaced row indices of `rows` rows (all of them if `rows <= n`).
@@ -279,31 +266,20 @@ fn thinned(rows: usize, n: usize) -> Vec<usize> {
     (0..n).map(|i| i * rows / n).collect()
 }
 
-/// The `n` rows of `block` (indices, ascending) whose inputs lie nearest to any of `to`'s
-/// (`to` rows of `candidate`), inputs standardised by `xs`; all of them if it has at most `n`.
-fn nearest(
-    block: &Dataset,
-    candidate: &Dataset,
-    to: &[usize],
-    xs: &[(f64, f64)],
-    n: usize,
-) -> Vec<usize> {
-    if block.rows() <= n {
-        return (0..block.rows()).collect();
+/// The `n` rows of `block` (indices, ascending; standardised inputs, `d` a row) whose inputs lie
+/// nearest to any row of `to`; all of them if it has at most `n`.
+fn nearest(block: &[f64], to: &[f64], d: usize, n: usize) -> Vec<usize> {
+    let rows = block.len() / d;
+    if rows <= n {
+        return (0..rows).collect();
     }
-    let d = block.input_dim();
-    let row = |data: &Dataset, i: usize| -> Vec<f64> {
-        (0..d)
-            .map(|k| (data.inputs()[i * d + k] - xs[k].0) / xs[k].1)
-            .collect()
-    };
-    let targets: Vec<Vec<f64>> = to.iter().map(|&i| row(candidate, i)).collect();
-    let mut dist: Vec<(f64, usize)> = (0..block.rows())
-        .map(|i| {
-            let r = row(block, i);
-            let near = targets
-                .iter()
-                .map(|t| t.iter().zip(&r).map(|(a, b)| (a - b).powi(2)).sum::<f64>())
+    let mut dist: Vec<(f64, usize)> = block
+        .chunks_exact(d)
+        .enumerate()
+        .map(|(i, r)| {
+            let near = to
+                .chunks_exact(d)
+                .map(|t| t.iter().zip(r).map(|(a, b)| (a - b).powi(2)).sum::<f64>())
                 .fold(f64::INFINITY, f64::min);
             (near, i)
         })
@@ -340,19 +316,21 @@ pub fn log_bayes_factor(
     let both = [block, candidate];
     let xs = column_moments(&both, |p| (p.inputs(), p.input_dim()));
     let ys = column_moments(&both, |p| (p.targets(), p.output_dim()));
-    let c_rows = thinned(candidate.rows(), settings.max_rows);
-    let b_rows = nearest(block, candidate, &c_rows, &xs, c_rows.len());
     let d = block.input_dim();
+    let c_rows = thinned(candidate.rows(), settings.max_rows);
+    let c_x = standard_inputs(candidate, &c_rows, &xs);
+    let all: Vec<usize> = (0..block.rows()).collect();
+    let b_rows = nearest(&standard_inputs(block, &all, &xs), &c_x, d, c_rows.len());
+    let b_x = standard_inputs(block, &b_rows, &xs);
+    let union = Pairs::new(&[b_x.as_slice(), c_x.as_slice()].concat(), d);
+    let (b_pairs, c_pairs) = (Pairs::new(&b_x, d), Pairs::new(&c_x, d));
     let outputs: Vec<usize> = (0..block.output_dim()).collect();
     let per_output = |&j: &usize| -> Result<f64> {
-        let a = standardised(block, &b_rows, &xs, &ys, j);
-        let b = standardised(candidate, &c_rows, &xs, &ys, j);
-        let union = Rows {
-            x: [a.x.as_slice(), b.x.as_slice()].concat(),
-            y: [a.y.as_slice(), b.y.as_slice()].concat(),
-        };
-        let one = max_evidence(&[union], d, settings.iterations)?;
-        let two = max_evidence(&[a, b], d, settings.iterations)?;
+        let b_y = standard_target(block, &b_rows, &ys, j);
+        let c_y = standard_target(candidate, &c_rows, &ys, j);
+        let both_y = [b_y.as_slice(), c_y.as_slice()].concat();
+        let one = max_evidence(&[(&union, &both_y)], settings.iterations)?;
+        let two = max_evidence(&[(&b_pairs, &b_y), (&c_pairs, &c_y)], settings.iterations)?;
         Ok(one - two)
     };
     let log_bf = super::merge::parallel_map(&outputs, per_output, "the Gaussian-process factor")?
