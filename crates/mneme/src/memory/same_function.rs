@@ -127,35 +127,11 @@ const LOG_NOISE_FLOOR: f64 = -12.0;
 /// lengths, log signal, log noise).
 fn evidence(set: &Pairs, y: &[f64], h: &Hyper) -> Result<(f64, Vec<f64>)> {
     let (n, d) = (set.n, set.d);
-    let inv_l2: Vec<f64> = h.log_len.iter().map(|l| (-2.0 * l).exp()).collect();
+    let inv_l2 = h.inverse_squared_lengths();
     let (s2, e2) = (h.log_signal.exp(), h.log_noise.exp());
-    // The squared-exponential kernel of every pair i < j.
-    let se: Vec<f64> = set
-        .diff2
-        .chunks_exact(d)
-        .map(|q| {
-            let r2: f64 = q.iter().zip(&inv_l2).map(|(a, b)| a * b).sum();
-            s2 * (-0.5 * r2).exp()
-        })
-        .collect();
-    let mut k = Mat::<f64>::zeros(n, n);
-    let mut pair = 0;
-    for i in 0..n {
-        k[(i, i)] = s2 + e2;
-        for j in i + 1..n {
-            k[(i, j)] = se[pair];
-            k[(j, i)] = se[pair];
-            pair += 1;
-        }
-    }
-    let llt = k.llt(Side::Lower).map_err(|_| Error::NotPositiveDefinite {
-        what: "the Gaussian-process kernel matrix".into(),
-    })?;
-    let y = Mat::from_fn(n, 1, |i, _| y[i]);
-    let alpha = llt.solve(&y);
-    let kinv = llt.solve(Mat::<f64>::identity(n, n));
+    let (se, alpha, kinv, llt) = solved(set, y, h)?;
     let log_det: f64 = (0..n).map(|i| 2.0 * llt.L()[(i, i)].ln()).sum();
-    let fit: f64 = (0..n).map(|i| y[(i, 0)] * alpha[(i, 0)]).sum();
+    let fit: f64 = (0..n).map(|i| y[i] * alpha[(i, 0)]).sum();
     let value = -0.5 * (fit + log_det + n as f64 * (2.0 * std::f64::consts::PI).ln());
     // d log Z / d theta = 1/2 sum_ij W_ij dK_ij / d theta, W = alpha alpha^T - K^-1: each pair
     // i < j counts twice, the diagonal (no length term) once.
@@ -181,9 +157,68 @@ fn evidence(set: &Pairs, y: &[f64], h: &Hyper) -> Result<(f64, Vec<f64>)> {
     Ok((value, grad))
 }
 
+impl Hyper {
+    /// `1 / length^2` of each input.
+    fn inverse_squared_lengths(&self) -> Vec<f64> {
+        self.log_len.iter().map(|l| (-2.0 * l).exp()).collect()
+    }
+
+    /// The squared-exponential kernel (no noise) between two standardised rows.
+    fn kernel(&self, inv_l2: &[f64], a: &[f64], b: &[f64]) -> f64 {
+        let r2: f64 = a
+            .iter()
+            .zip(b)
+            .zip(inv_l2)
+            .map(|((x, y), l)| (x - y).powi(2) * l)
+            .sum();
+        self.log_signal.exp() * (-0.5 * r2).exp()
+    }
+}
+
+/// The kernel of `set`'s pairs i < j under `h` (in [`Pairs`]' order), and with the kernel
+/// matrix plus noise K: `K^-1 y`, `K^-1` and K's Cholesky factor.
+type Solved = (
+    Vec<f64>,
+    Mat<f64>,
+    Mat<f64>,
+    faer::linalg::solvers::Llt<f64>,
+);
+
+/// See [`Solved`]; an error when K does not factor.
+fn solved(set: &Pairs, y: &[f64], h: &Hyper) -> Result<Solved> {
+    let (n, d) = (set.n, set.d);
+    let inv_l2 = h.inverse_squared_lengths();
+    let (s2, e2) = (h.log_signal.exp(), h.log_noise.exp());
+    let se: Vec<f64> = set
+        .diff2
+        .chunks_exact(d)
+        .map(|q| {
+            let r2: f64 = q.iter().zip(&inv_l2).map(|(a, b)| a * b).sum();
+            s2 * (-0.5 * r2).exp()
+        })
+        .collect();
+    let mut k = Mat::<f64>::zeros(n, n);
+    let mut pair = 0;
+    for i in 0..n {
+        k[(i, i)] = s2 + e2;
+        for j in i + 1..n {
+            k[(i, j)] = se[pair];
+            k[(j, i)] = se[pair];
+            pair += 1;
+        }
+    }
+    let llt = k.llt(Side::Lower).map_err(|_| Error::NotPositiveDefinite {
+        what: "the Gaussian-process kernel matrix".into(),
+    })?;
+    let alpha = llt.solve(Mat::from_fn(n, 1, |i, _| y[i]));
+    let kinv = llt.solve(Mat::<f64>::identity(n, n));
+    Ok((se, alpha, kinv, llt))
+}
+
 /// The largest total log evidence of `sets` (each a data set's pairs and one output's targets)
-/// under one set of hyperparameters reached by `iterations` Adam steps.
-fn max_evidence(sets: &[(&Pairs, &[f64])], iterations: usize) -> Result<f64> {
+/// under one set of hyperparameters reached by `iterations` Adam steps, and those
+/// hyperparameters.
+fn max_evidence(sets: &[(&Pairs, &[f64])], iterations: usize) -> Result<(f64, Hyper)> {
     let d = sets[0].0.d;
     let mut h = Hyper {
         log_len: vec![0.0; d],
@@ -193,7 +228,7 @@ fn max_evidence(sets: &[(&Pairs, &[f64])], iterations: usize) -> Result<f64> {
     // Adam's defaults (Kingma and Ba 2015) with step 0.05 on the logarithms.
     let (rate, b1, b2, eps): (f64, f64, f64, f64) = (0.05, 0.9, 0.999, 1e-8);
     let (mut m, mut v) = (vec![0.0; d + 2], vec![0.0; d + 2]);
-    let mut best = f64::NEG_INFINITY;
+    let mut best = (f64::NEG_INFINITY, h.clone());
     for t in 1..=iterations {
         let mut total = 0.0;
         let mut grad = vec![0.0; d + 2];
@@ -202,7 +237,9 @@ fn max_evidence(sets: &[(&Pairs, &[f64])], iterations: usize) -> Result<f64> {
             total += value;
             grad.iter_mut().zip(&g).for_each(|(a, b)| *a += b);
         }
-        best = best.max(total);
+        if total > best.0 {
+            best = (total, h.clone());
+        }
         let (c1, c2) = (1.0 - b1.powi(t as i32), 1.0 - b2.powi(t as i32));
         for (k, g) in grad.iter().enumerate() {
             m[k] = b1 * m[k] + (1.0 - b1) * g;
@@ -329,8 +366,8 @@ pub fn log_bayes_factor(
         let b_y = standard_target(block, &b_rows, &ys, j);
         let c_y = standard_target(candidate, &c_rows, &ys, j);
         let both_y = [b_y.as_slice(), c_y.as_slice()].concat();
-        let one = max_evidence(&[(&union, &both_y)], settings.iterations)?;
-        let two = max_evidence(&[(&b_pairs, &b_y), (&c_pairs, &c_y)], settings.iterations)?;
+        let (one, _) = max_evidence(&[(&union, &both_y)], settings.iterations)?;
+        let (two, _) = max_evidence(&[(&b_pairs, &b_y), (&c_pairs, &c_y)], settings.iterations)?;
         Ok(one - two)
     };
     let log_bf = super::merge::parallel_map(&outputs, per_output, "the Gaussian-process factor")?
@@ -340,4 +377,102 @@ pub fn log_bayes_factor(
         log_bf,
         rows: [b_rows.len(), c_rows.len()],
     })
+}
+
+/// One Gaussian process per output of a data set, each with the hyperparameters of its own
+/// evidence, on inputs and targets standardised over the data set: the predictive of the
+/// nonparametric model the Bayes factor compares with (used to measure calibration beside the
+/// network's, docs/EXPERIMENTS.md).
+pub struct GaussianProcesses {
+    inputs: Vec<(f64, f64)>,
+    targets: Vec<(f64, f64)>,
+    x: Vec<f64>,
+    outputs: Vec<Process>,
+}
+
+/// One output's fitted process: its hyperparameters, `K^-1 y` and `K^-1`.
+struct Process {
+    hyper: Hyper,
+    alpha: Vec<f64>,
+    kinv: Mat<f64>,
+}
+
+impl GaussianProcesses {
+    /// Fits every output of `data` (at least 2 rows; thinned to `settings.max_rows` evenly
+    /// spaced rows) by `settings.iterations` Adam steps on its evidence.
+    pub fn fit(data: &Dataset, settings: &SameFunctionSettings) -> Result<Self> {
+        settings.validate()?;
+        if data.rows() < 2 {
+            return Err(Error::config(
+                "memory.same_function",
+                "a Gaussian process needs at least 2 transitions",
+            ));
+        }
+        let inputs = column_moments(&[data], |p| (p.inputs(), p.input_dim()));
+        let targets = column_moments(&[data], |p| (p.targets(), p.output_dim()));
+        let rows = thinned(data.rows(), settings.max_rows);
+        let x = standard_inputs(data, &rows, &inputs);
+        let pairs = Pairs::new(&x, data.input_dim());
+        let outputs: Vec<usize> = (0..data.output_dim()).collect();
+        let fit = |&j: &usize| -> Result<Process> {
+            let y = standard_target(data, &rows, &targets, j);
+            let (_, hyper) = max_evidence(&[(&pairs, &y)], settings.iterations)?;
+            let (_, alpha, kinv, _) = solved(&pairs, &y, &hyper)?;
+            Ok(Process {
+                hyper,
+                alpha: (0..alpha.nrows()).map(|i| alpha[(i, 0)]).collect(),
+                kinv,
+            })
+        };
+        let outputs = super::merge::parallel_map(&outputs, fit, "the Gaussian processes")?
+            .into_iter()
+            .collect::<Result<_>>()?;
+        Ok(Self {
+            inputs,
+            targets,
+            x,
+            outputs,
+        })
+    }
+
+    /// The predictive mean and variance (noise included) of every output at `inputs` (row
+    /// major, the data set's input width), in the targets' units: two n x p row-major arrays.
+    pub fn predict(&self, inputs: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
+        let d = self.inputs.len();
+        if inputs.len() % d != 0 {
+            return Err(Error::dims(
+                "Gaussian-process inputs (a multiple of D)",
+                d,
+                inputs.len(),
+            ));
+        }
+        let p = self.outputs.len();
+        let rows = inputs.len() / d;
+        let (mut mean, mut var) = (vec![0.0; rows * p], vec![0.0; rows * p]);
+        let train = self.x.len() / d;
+        for r in 0..rows {
+            let z: Vec<f64> = (0..d)
+                .map(|k| (inputs[r * d + k] - self.inputs[k].0) / self.inputs[k].1)
+                .collect();
+            for (j, out) in self.outputs.iter().enumerate() {
+                let inv_l2 = out.hyper.inverse_squared_lengths();
+                let ks: Vec<f64> = self
+                    .x
+                    .chunks_exact(d)
+                    .map(|t| out.hyper.kernel(&inv_l2, t, &z))
+                    .collect();
+                let m: f64 = ks.iter().zip(&out.alpha).map(|(a, b)| a * b).sum();
+                let mut quad = 0.0;
+                for a in 0..train {
+                    let row: f64 = (0..train).map(|b| out.kinv[(a, b)] * ks[b]).sum();
+                    quad += ks[a] * row;
+                }
+                let v = (out.hyper.log_signal.exp() - quad).max(0.0) + out.hyper.log_noise.exp();
+                let (mu, sd) = self.targets[j];
+                mean[r * p + j] = mu + sd * m;
+                var[r * p + j] = sd * sd * v;
+            }
+        }
+        Ok((mean, var))
+    }
 }

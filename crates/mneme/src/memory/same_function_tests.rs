@@ -5,7 +5,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-use super::same_function::{SameFunctionSettings, log_bayes_factor};
+use super::same_function::{GaussianProcesses, SameFunctionSettings, log_bayes_factor};
 use crate::Error;
 use crate::model::Dataset;
 
@@ -108,4 +108,57 @@ fn bad_input_is_named() {
     let single = a.slice_rows(0..1).expect("a row");
     let e = log_bayes_factor(&single, &a, &SameFunctionSettings::default()).unwrap_err();
     assert!(e.to_string().contains("at least 2 transitions"), "{e}");
+}
+
+/// The processes fitted by their evidence are calibrated where they have data: on fresh rows of
+/// the training region each output's 90% interval covers within 0.05 of 0.90 (800 rows, so
+/// about 3.5 binomial standard deviations), and their variance grows away from the data (in
+/// every input: each output ignores one of them).
+#[test]
+fn the_processes_are_calibrated_on_their_region_and_widen_off_it() -> crate::Result<()> {
+    let s = SameFunctionSettings {
+        max_rows: 150,
+        ..SameFunctionSettings::default()
+    };
+    let gp = GaussianProcesses::fit(&rows(1.0, -1.0, 1.0, 150, 10), &s)?;
+    let fresh = rows(1.0, -1.0, 1.0, 800, 11);
+    let (mean, var) = gp.predict(fresh.inputs())?;
+    for j in 0..2 {
+        let inside = (0..fresh.rows())
+            .filter(|&i| {
+                (fresh.targets()[2 * i + j] - mean[2 * i + j]).abs()
+                    <= 1.645 * var[2 * i + j].sqrt()
+            })
+            .count() as f64
+            / fresh.rows() as f64;
+        assert!((inside - 0.9).abs() <= 0.05, "output {j}: {inside}");
+    }
+    let (_, far) = gp.predict(&[4.0, 4.0, 4.0])?;
+    let (_, near) = gp.predict(&[0.0, 0.0, 0.0])?;
+    for j in 0..2 {
+        assert!(
+            far[j] > 10.0 * near[j],
+            "output {j}: {} against {}",
+            far[j],
+            near[j]
+        );
+    }
+    Ok(())
+}
+
+/// Inputs of the wrong width and a data set of one row are errors that say so.
+#[test]
+fn the_processes_reject_bad_input() -> crate::Result<()> {
+    let s = SameFunctionSettings::default();
+    let gp = GaussianProcesses::fit(&rows(1.0, -1.0, 1.0, 20, 12), &s)?;
+    assert!(matches!(
+        gp.predict(&[0.0, 0.0]),
+        Err(Error::DimensionMismatch { .. })
+    ));
+    let one = rows(1.0, -1.0, 1.0, 1, 13);
+    let err = GaussianProcesses::fit(&one, &s)
+        .err()
+        .map(|e| e.to_string());
+    assert!(err.is_some_and(|e| e.contains("at least 2")), "one row");
+    Ok(())
 }
