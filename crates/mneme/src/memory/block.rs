@@ -888,13 +888,22 @@ impl Memory {
                 ));
             }
         }
-        // The candidate's other ensemble members are trained only if it is inserted.
-        let mut candidate = self.train(&data, &[data.rows()], seed, false)?;
+        // The candidate's model, where a test reads it; else it is trained only if the episode
+        // is inserted (the same model: its seed is the episode's). Its other ensemble members
+        // are trained only if it is inserted.
+        let tested = self.config.merge_test != MergeTest::GpBayesFactor
+            || self.config.held_out_reference.on_block_network();
+        let mut candidate = if tested {
+            Some(self.train(&data, &[data.rows()], seed, false)?)
+        } else {
+            None
+        };
         let folds = match self.config.merge_test {
             MergeTest::HeldOut
                 if !self.blocks.is_empty() || (self.config.consolidate && data.rows() >= 4) =>
             {
-                Some(self.held_out_folds(&data, seed, candidate.cross.take())?)
+                let cross = candidate.as_mut().and_then(|c| c.cross.take());
+                Some(self.held_out_folds(&data, seed, cross)?)
             }
             _ => None,
         };
@@ -920,7 +929,7 @@ impl Memory {
                     }
                 }
                 None => chi_square_test(
-                    &candidate.model,
+                    tested_model(&candidate)?,
                     &data,
                     b.id,
                     &b.model,
@@ -954,7 +963,7 @@ impl Memory {
                 for t in tests.iter().filter(|t| t.passes(threshold, tolerance)) {
                     let block = self.block(t.block).ok_or(Error::NoBlock { id: t.block })?;
                     if self.two_way(block, 1) {
-                        let p = self.explains(&candidate.model, &self.retested(block)?)?;
+                        let p = self.explains(tested_model(&candidate)?, &self.retested(block)?)?;
                         reverse.push((t.block, p));
                         if p <= threshold {
                             continue;
@@ -1059,6 +1068,10 @@ impl Memory {
                         })
                         .unwrap_or_default();
                     format!("no block passes the {} test{best}", test.name())
+                };
+                let mut candidate = match candidate {
+                    Some(c) => c,
+                    None => self.train(&data, &[data.rows()], seed, false)?,
                 };
                 candidate.members = self.train_members(&data, &[data.rows()], seed)?;
                 let id = self.push_block(candidate, data, reference, episode);
@@ -1495,4 +1508,12 @@ pub(crate) fn refit_subset(episodes: usize, limit: usize) -> Vec<usize> {
     (0..limit)
         .map(|i| (i * (episodes - 1) + (limit - 1) / 2) / (limit - 1))
         .collect()
+}
+
+/// The candidate's model of [`Memory::update`], trained before the tests whenever one reads it.
+fn tested_model(candidate: &Option<Trained>) -> Result<&WorldModel> {
+    candidate
+        .as_ref()
+        .map(|c| &c.model)
+        .ok_or_else(|| Error::config("memory", "the candidate's model was not trained"))
 }
