@@ -28,7 +28,7 @@
 //! that offer it (`friedrich`, `egobox-gp`) bring their own linear-algebra stacks (nalgebra,
 //! ndarray and linfa).
 
-use faer::linalg::solvers::Solve;
+use faer::linalg::solvers::{DenseSolveCore, Solve};
 use faer::{Mat, Side};
 use serde::{Deserialize, Serialize};
 
@@ -211,7 +211,7 @@ fn solved(set: &Pairs, y: &[f64], h: &Hyper) -> Result<Solved> {
         what: "the Gaussian-process kernel matrix".into(),
     })?;
     let alpha = llt.solve(Mat::from_fn(n, 1, |i, _| y[i]));
-    let kinv = llt.solve(Mat::<f64>::identity(n, n));
+    let kinv = llt.inverse();
     Ok((se, alpha, kinv, llt))
 }
 
