@@ -6,8 +6,11 @@ quality against episode index, from one `mneme run` folder (summary.json and tim
 
 Per bin of episodes: median and largest wall-clock seconds per episode and of the memory
 update, resident memory (MiB) at the bin's last episode, blocks at its end, inserts and merges
-in the bin (a merge "across" joins a block whose first episode was another environment), and
-the success rate of its MPC episodes. The standard library only.
+in the bin (a merge "across" joins a block whose first episode was another environment), the
+success rate of its MPC episodes, and the merge test's margins: the smallest `effect` (the
+test's statistic per transition, the log Bayes factor's for `gp_bayes_factor`) against a block
+of the episode's own environment and the largest against another environment's block. The
+standard library only.
 """
 
 import argparse
@@ -38,15 +41,20 @@ def main() -> int:
     block_env = {}  # block id -> environment of the episode that created it
     print(
         "| episodes | s per episode, median (max) | update s, median (max) | RSS MiB | blocks | "
-        "inserts | merges (across) | MPC success |"
+        "inserts | merges (across) | MPC success | effect, own min / other max |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for start in range(0, len(episodes), args.bin):
         chunk = range(start, min(start + args.bin, len(episodes)))
         inserts = merges = across = mpc = success = 0
+        own, other = [], []
         for i in chunk:
             e = episodes[i]
             decision = e["memory_decision"]
+            for test in decision.get("tests", []):
+                if test["block"] in block_env:
+                    same = block_env[test["block"]] == e["env"]
+                    (own if same else other).append(test["effect"])
             if decision["action"] == "inserted":
                 inserts += 1
                 block_env[decision["block"]] = e["env"]
@@ -67,9 +75,11 @@ def main() -> int:
         else:
             ep_s = up_s = rss_s = "-"
         rate = f"{100 * success / mpc:.0f}% ({success} of {mpc})" if mpc else "-"
+        own_s = f"{min(own):+.2f}" if own else "-"
+        other_s = f"{max(other):+.2f}" if other else "-"
         print(
             f"| {chunk.start}-{chunk.stop - 1} | {ep_s} | {up_s} | {rss_s} | {len(block_env)} | "
-            f"{inserts} | {merges} ({across}) | {rate} |"
+            f"{inserts} | {merges} ({across}) | {rate} | {own_s} / {other_s} |"
         )
     return 0
 

@@ -20,8 +20,9 @@
 //! of one. Measured against the network-based tests: docs/EXPERIMENTS.md, "One smooth function
 //! or two".
 //!
-//! The cost is cubic in the rows: [`SameFunctionSettings::max_rows`] bounds them (about 0.6 s
-//! per block on two cores at the defaults, 100 + 100 rows and 6 outputs, docs/EXPERIMENTS.md).
+//! The cost is cubic in the rows: [`SameFunctionSettings::max_rows`] bounds them (about 0.5 s
+//! per block on two cores at the defaults, 100 + 100 rows and 6 outputs; docs/EXPERIMENTS.md,
+//! "Its cost").
 //!
 //! Written here rather than taken from a Gaussian-process crate: it needs only the exact
 //! evidence and its gradient for one kernel, on faer, which the crate already uses; the crates
