@@ -12,33 +12,34 @@
 mod common;
 
 use anyhow::{Context, Result};
-use common::{model_fit, probe_args};
+use common::{fit_of, model_fit, probe_args};
+use faer::Mat;
 use mneme::memory::{GaussianProcesses, SameFunctionSettings};
 use mneme::model::Dataset;
-use statrs::distribution::{ChiSquared, ContinuousCDF, Normal};
+use statrs::distribution::{ContinuousCDF, Normal};
 
-/// Joint 90% coverage, each output's 90% coverage and the NLL per row of `data` under
-/// independent Gaussians per output with `mean` and `var`.
+/// Joint 90% coverage ([`fit_of`]), each output's 90% coverage and the NLL per row of `data`
+/// under independent Gaussians per output with `mean` and `var`.
 fn diagonal_fit(data: &Dataset, mean: &[f64], var: &[f64]) -> Result<(f64, Vec<f64>, f64)> {
     let p = data.output_dim();
     let n = data.rows();
-    let q90 = ChiSquared::new(p as f64)?.inverse_cdf(0.9);
+    let joint = fit_of(data.targets(), p, |i| {
+        let cov = Mat::from_fn(p, p, |a, b| if a == b { var[i * p + a] } else { 0.0 });
+        (mean[i * p..(i + 1) * p].to_vec(), cov)
+    })?;
     let z90 = Normal::standard().inverse_cdf(0.95);
-    let (mut joint, mut each, mut nll) = (0usize, vec![0usize; p], 0.0);
+    let (mut each, mut nll) = (vec![0usize; p], 0.0);
     for i in 0..n {
-        let mut m2 = 0.0;
         for j in 0..p {
             let t = i * p + j;
             let z2 = (data.targets()[t] - mean[t]).powi(2) / var[t];
-            m2 += z2;
             each[j] += usize::from(z2.sqrt() <= z90);
             nll += 0.5 * (z2 + var[t].ln() + (2.0 * std::f64::consts::PI).ln());
         }
-        joint += usize::from(m2 <= q90);
     }
     let share = |c: usize| c as f64 / n as f64;
     Ok((
-        share(joint),
+        joint.coverage,
         each.into_iter().map(share).collect(),
         nll / n as f64,
     ))

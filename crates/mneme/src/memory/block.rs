@@ -888,21 +888,16 @@ impl Memory {
                 ));
             }
         }
-        // The candidate's model, where a test reads it; else it is trained only if the episode
-        // is inserted (the same model: its seed is the episode's). Its other ensemble members
-        // are trained only if it is inserted.
-        let tested = self.config.merge_test != MergeTest::GpBayesFactor
-            || self.config.held_out_reference.on_block_network();
-        let mut candidate = if tested {
-            Some(self.train(&data, &[data.rows()], seed, false)?)
-        } else {
-            None
-        };
+        // The candidate's model, trained when a test first reads it or, if none does (the
+        // Gaussian-process factor), when the episode is inserted: the same model either way,
+        // since nothing it is trained from changes before then. Its other ensemble members are
+        // trained only if it is inserted.
+        let mut candidate: Option<Trained> = None;
         let folds = match self.config.merge_test {
             MergeTest::HeldOut
                 if !self.blocks.is_empty() || (self.config.consolidate && data.rows() >= 4) =>
             {
-                let cross = candidate.as_mut().and_then(|c| c.cross.take());
+                let cross = self.candidate(&mut candidate, &data, seed)?.cross.take();
                 Some(self.held_out_folds(&data, seed, cross)?)
             }
             _ => None,
@@ -929,7 +924,7 @@ impl Memory {
                     }
                 }
                 None => chi_square_test(
-                    tested_model(&candidate)?,
+                    &self.candidate(&mut candidate, &data, seed)?.model,
                     &data,
                     b.id,
                     &b.model,
@@ -963,7 +958,8 @@ impl Memory {
                 for t in tests.iter().filter(|t| t.passes(threshold, tolerance)) {
                     let block = self.block(t.block).ok_or(Error::NoBlock { id: t.block })?;
                     if self.two_way(block, 1) {
-                        let p = self.explains(tested_model(&candidate)?, &self.retested(block)?)?;
+                        let model = &self.candidate(&mut candidate, &data, seed)?.model;
+                        let p = self.explains(model, &self.retested(block)?)?;
                         reverse.push((t.block, p));
                         if p <= threshold {
                             continue;
@@ -1069,10 +1065,7 @@ impl Memory {
                         .unwrap_or_default();
                     format!("no block passes the {} test{best}", test.name())
                 };
-                let mut candidate = match candidate {
-                    Some(c) => c,
-                    None => self.train(&data, &[data.rows()], seed, false)?,
-                };
+                let mut candidate = self.trained(candidate, &data, seed)?;
                 candidate.members = self.train_members(&data, &[data.rows()], seed)?;
                 let id = self.push_block(candidate, data, reference, episode);
                 self.share_features(seed)?;
@@ -1144,6 +1137,26 @@ impl Memory {
             tolerance: self.config.held_out_tolerance,
             start_rows: self.config.held_out_start_rows,
         }
+    }
+
+    /// The candidate model of [`Memory::update`]: the one in `slot`, or else `data`'s trained
+    /// with the episode's `seed`.
+    fn trained(&self, slot: Option<Trained>, data: &Dataset, seed: u64) -> Result<Trained> {
+        match slot {
+            Some(c) => Ok(c),
+            None => self.train(data, &[data.rows()], seed, false),
+        }
+    }
+
+    /// [`Memory::trained`], kept in `slot` for the tests that read it after this one.
+    fn candidate<'a>(
+        &self,
+        slot: &'a mut Option<Trained>,
+        data: &Dataset,
+        seed: u64,
+    ) -> Result<&'a mut Trained> {
+        let trained = self.trained(slot.take(), data, seed)?;
+        Ok(slot.insert(trained))
     }
 
     /// The held-out test's folds of episode `data` (`cross`: its cross-fit when training made
@@ -1508,12 +1521,4 @@ pub(crate) fn refit_subset(episodes: usize, limit: usize) -> Vec<usize> {
     (0..limit)
         .map(|i| (i * (episodes - 1) + (limit - 1) / 2) / (limit - 1))
         .collect()
-}
-
-/// The candidate's model of [`Memory::update`], trained before the tests whenever one reads it.
-fn tested_model(candidate: &Option<Trained>) -> Result<&WorldModel> {
-    candidate
-        .as_ref()
-        .map(|c| &c.model)
-        .ok_or_else(|| Error::config("memory", "the candidate's model was not trained"))
 }

@@ -130,7 +130,12 @@ fn evidence(set: &Pairs, y: &[f64], h: &Hyper) -> Result<(f64, Vec<f64>)> {
     let (n, d) = (set.n, set.d);
     let inv_l2 = h.inverse_squared_lengths();
     let (s2, e2) = (h.log_signal.exp(), h.log_noise.exp());
-    let (se, alpha, kinv, llt) = solved(set, y, h)?;
+    let Solved {
+        se,
+        alpha,
+        kinv,
+        llt,
+    } = solved(set, y, h)?;
     let log_det: f64 = (0..n).map(|i| 2.0 * llt.L()[(i, i)].ln()).sum();
     let fit: f64 = (0..n).map(|i| y[i] * alpha[(i, 0)]).sum();
     let value = -0.5 * (fit + log_det + n as f64 * (2.0 * std::f64::consts::PI).ln());
@@ -163,29 +168,28 @@ impl Hyper {
     fn inverse_squared_lengths(&self) -> Vec<f64> {
         self.log_len.iter().map(|l| (-2.0 * l).exp()).collect()
     }
-
-    /// The squared-exponential kernel (no noise) between two standardised rows.
-    fn kernel(&self, inv_l2: &[f64], a: &[f64], b: &[f64]) -> f64 {
-        let r2: f64 = a
-            .iter()
-            .zip(b)
-            .zip(inv_l2)
-            .map(|((x, y), l)| (x - y).powi(2) * l)
-            .sum();
-        self.log_signal.exp() * (-0.5 * r2).exp()
-    }
 }
 
-/// The kernel of `set`'s pairs i < j under `h` (in [`Pairs`]' order), and with the kernel
-/// matrix plus noise K: `K^-1 y`, `K^-1` and K's Cholesky factor.
-type Solved = (
-    Vec<f64>,
-    Mat<f64>,
-    Mat<f64>,
-    faer::linalg::solvers::Llt<f64>,
-);
+/// The squared-exponential kernel (no noise), signal variance `s2`, of two standardised rows
+/// whose inputs differ by the squares `diff2`, `1 / length^2` of each input in `inv_l2`.
+fn squared_exponential(s2: f64, inv_l2: &[f64], diff2: impl Iterator<Item = f64>) -> f64 {
+    let r2: f64 = diff2.zip(inv_l2).map(|(q, l)| q * l).sum();
+    s2 * (-0.5 * r2).exp()
+}
 
-/// See [`Solved`]; an error when K does not factor.
+/// A data set's kernel matrix plus noise K under one set of hyperparameters, solved.
+struct Solved {
+    /// The kernel of each pair i < j (in [`Pairs`]' order).
+    se: Vec<f64>,
+    /// `K^-1 y` (n x 1).
+    alpha: Mat<f64>,
+    /// `K^-1`.
+    kinv: Mat<f64>,
+    /// K's Cholesky factor.
+    llt: faer::linalg::solvers::Llt<f64>,
+}
+
+/// `set`'s K under `h` with targets `y`, solved; an error when K does not factor.
 fn solved(set: &Pairs, y: &[f64], h: &Hyper) -> Result<Solved> {
     let (n, d) = (set.n, set.d);
     let inv_l2 = h.inverse_squared_lengths();
@@ -193,10 +197,7 @@ fn solved(set: &Pairs, y: &[f64], h: &Hyper) -> Result<Solved> {
     let se: Vec<f64> = set
         .diff2
         .chunks_exact(d)
-        .map(|q| {
-            let r2: f64 = q.iter().zip(&inv_l2).map(|(a, b)| a * b).sum();
-            s2 * (-0.5 * r2).exp()
-        })
+        .map(|q| squared_exponential(s2, &inv_l2, q.iter().copied()))
         .collect();
     let mut k = Mat::<f64>::zeros(n, n);
     let mut pair = 0;
@@ -213,7 +214,12 @@ fn solved(set: &Pairs, y: &[f64], h: &Hyper) -> Result<Solved> {
     })?;
     let alpha = llt.solve(Mat::from_fn(n, 1, |i, _| y[i]));
     let kinv = llt.inverse();
-    Ok((se, alpha, kinv, llt))
+    Ok(Solved {
+        se,
+        alpha,
+        kinv,
+        llt,
+    })
 }
 
 /// The largest total log evidence of `sets` (each a data set's pairs and one output's targets)
@@ -358,8 +364,13 @@ pub fn log_bayes_factor(
     let c_rows = thinned(candidate.rows(), settings.max_rows);
     let c_x = standard_inputs(candidate, &c_rows, &xs);
     let all: Vec<usize> = (0..block.rows()).collect();
-    let b_rows = nearest(&standard_inputs(block, &all, &xs), &c_x, d, c_rows.len());
-    let b_x = standard_inputs(block, &b_rows, &xs);
+    let block_x = standard_inputs(block, &all, &xs);
+    let b_rows = nearest(&block_x, &c_x, d, c_rows.len());
+    let b_x: Vec<f64> = b_rows
+        .iter()
+        .flat_map(|&i| &block_x[i * d..(i + 1) * d])
+        .copied()
+        .collect();
     let union = Pairs::new(&[b_x.as_slice(), c_x.as_slice()].concat(), d);
     let (b_pairs, c_pairs) = (Pairs::new(&b_x, d), Pairs::new(&c_x, d));
     let outputs: Vec<usize> = (0..block.output_dim()).collect();
@@ -391,9 +402,11 @@ pub struct GaussianProcesses {
     outputs: Vec<Process>,
 }
 
-/// One output's fitted process: its hyperparameters, `K^-1 y` and `K^-1`.
+/// One output's fitted process: its hyperparameters, `1 / length^2` of each input, `K^-1 y`
+/// and `K^-1`.
 struct Process {
     hyper: Hyper,
+    inv_l2: Vec<f64>,
     alpha: Vec<f64>,
     kinv: Mat<f64>,
 }
@@ -418,8 +431,9 @@ impl GaussianProcesses {
         let fit = |&j: &usize| -> Result<Process> {
             let y = standard_target(data, &rows, &targets, j);
             let (_, hyper) = max_evidence(&[(&pairs, &y)], settings.iterations)?;
-            let (_, alpha, kinv, _) = solved(&pairs, &y, &hyper)?;
+            let Solved { alpha, kinv, .. } = solved(&pairs, &y, &hyper)?;
             Ok(Process {
+                inv_l2: hyper.inverse_squared_lengths(),
                 hyper,
                 alpha: (0..alpha.nrows()).map(|i| alpha[(i, 0)]).collect(),
                 kinv,
@@ -456,11 +470,14 @@ impl GaussianProcesses {
                 .map(|k| (inputs[r * d + k] - self.inputs[k].0) / self.inputs[k].1)
                 .collect();
             for (j, out) in self.outputs.iter().enumerate() {
-                let inv_l2 = out.hyper.inverse_squared_lengths();
+                let s2 = out.hyper.log_signal.exp();
                 let ks: Vec<f64> = self
                     .x
                     .chunks_exact(d)
-                    .map(|t| out.hyper.kernel(&inv_l2, t, &z))
+                    .map(|t| {
+                        let diff2 = t.iter().zip(&z).map(|(a, b)| (a - b).powi(2));
+                        squared_exponential(s2, &out.inv_l2, diff2)
+                    })
                     .collect();
                 let m: f64 = ks.iter().zip(&out.alpha).map(|(a, b)| a * b).sum();
                 let mut quad = 0.0;
@@ -468,7 +485,7 @@ impl GaussianProcesses {
                     let row: f64 = (0..train).map(|b| out.kinv[(a, b)] * ks[b]).sum();
                     quad += ks[a] * row;
                 }
-                let v = (out.hyper.log_signal.exp() - quad).max(0.0) + out.hyper.log_noise.exp();
+                let v = (s2 - quad).max(0.0) + out.hyper.log_noise.exp();
                 let (mu, sd) = self.targets[j];
                 mean[r * p + j] = mu + sd * m;
                 var[r * p + j] = sd * sd * v;
