@@ -5,7 +5,8 @@ quality against episode index, from one `mneme run` folder (summary.json and tim
     python3 tools/long_run_table.py RUN_DIR [--bin 50]
 
 Per bin of episodes: median and largest wall-clock seconds per episode and of the memory
-update, resident memory (MiB) at the bin's last episode, blocks at its end, inserts and merges
+update, resident memory and the allocator's bytes in use (MiB, `rss_mib` and `heap_mib`; the
+difference is freed memory the allocator keeps) at the bin's last episode, blocks at its end, inserts and merges
 in the bin (a merge "across" joins a block whose first episode was another environment), the
 success rate of its MPC episodes, and the merge test's margins: the smallest `effect` (the
 test's statistic per transition, the log Bayes factor's for `gp_bayes_factor`) against a block
@@ -40,10 +41,10 @@ def main() -> int:
         return 1
     block_env = {}  # block id -> environment of the episode that created it
     print(
-        "| episodes | s per episode, median (max) | update s, median (max) | RSS MiB | blocks | "
-        "inserts | merges (across) | MPC success | effect, own min / other max |"
+        "| episodes | s per episode, median (max) | update s, median (max) | RSS MiB | heap MiB | "
+        "blocks | inserts | merges (across) | MPC success | effect, own min / other max |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for start in range(0, len(episodes), args.bin):
         chunk = range(start, min(start + args.bin, len(episodes)))
         inserts = merges = across = mpc = success = 0
@@ -68,17 +69,18 @@ def main() -> int:
         if timed:
             ep = [t["episode_s"] for t in timed]
             up = [t["update_s"] for t in timed]
-            rss = timed[-1].get("rss_mib")
+            rss, heap = timed[-1].get("rss_mib"), timed[-1].get("heap_mib")
             ep_s = f"{statistics.median(ep):.2f} ({max(ep):.2f})"
             up_s = f"{statistics.median(up):.2f} ({max(up):.2f})"
             rss_s = "-" if rss is None else f"{rss:.0f}"
+            heap_s = "-" if heap is None else f"{heap:.1f}"
         else:
-            ep_s = up_s = rss_s = "-"
+            ep_s = up_s = rss_s = heap_s = "-"
         rate = f"{100 * success / mpc:.0f}% ({success} of {mpc})" if mpc else "-"
         own_s = f"{min(own):+.2f}" if own else "-"
         other_s = f"{max(other):+.2f}" if other else "-"
         print(
-            f"| {chunk.start}-{chunk.stop - 1} | {ep_s} | {up_s} | {rss_s} | {len(block_env)} | "
+            f"| {chunk.start}-{chunk.stop - 1} | {ep_s} | {up_s} | {rss_s} | {heap_s} | {len(block_env)} | "
             f"{inserts} | {merges} ({across}) | {rate} | {own_s} / {other_s} |"
         )
     return 0

@@ -44,7 +44,9 @@ fn run_until(args: &[&str], after: Duration, log: &Path) -> bool {
 fn a_run_killed_anywhere_resumes_to_the_same_summary() {
     let root = tempfile::tempdir().unwrap();
     let cfg = root.path().join("cheap.toml");
-    fs::write(&cfg, CHEAP).unwrap();
+    // Two episodes a block: the e1 block forgets its first at episode 3, so the resumed
+    // memory must forget as the uninterrupted one does.
+    fs::write(&cfg, format!("{CHEAP}[memory]\nkeep_episodes = 2\n")).unwrap();
     let cfg = cfg.to_str().unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     for seed in ["3", "8"] {

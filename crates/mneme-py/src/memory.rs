@@ -28,9 +28,10 @@ impl Memory {
         self.inner.save(&path).map_err(to_py)
     }
 
-    /// The blocks: a list of dicts with `id`, `transitions`, `episodes` (the episode indices
-    /// it holds, in order) and `history` (`created`/`merged` events with their episode and
-    /// transitions).
+    /// The blocks: a list of dicts with `id`, `transitions` (the rows it keeps), `episodes`
+    /// (the episode indices it took in, in order) and `history` (`created`/`merged` events with
+    /// their episode and transitions, and `forgotten: true` where the block no longer keeps
+    /// them, past `memory.keep_episodes`).
     #[getter]
     fn blocks(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
         #[derive(serde::Serialize)]

@@ -117,12 +117,13 @@ fn inspect(args: &InspectArgs) -> anyhow::Result<()> {
             .map_or_else(|| "none".to_string(), |b| b.to_string())
     )?;
     outln!(
-        "settings: window {}, min_window {}, merge_test {:?} at p {}, consolidate {}; candidates {}x{} network, max {} epochs",
+        "settings: window {}, min_window {}, merge_test {:?} at p {}, consolidate {}, a block keeps {} episodes; candidates {}x{} network, max {} epochs",
         c.window,
         c.min_window,
         c.merge_test,
         c.threshold(),
         c.consolidate,
+        c.keep_episodes,
         c.model.network.hidden_layers,
         c.model.network.hidden_width,
         c.model.train.max_epochs

@@ -7,8 +7,9 @@ use crate::model::{Calibration, CrossFit, Dataset, ModelConfig, WorldModel};
 use crate::report::{CalibrationStudy, EnvCalibration, MethodEvaluation};
 use crate::{Error, Result};
 
-/// Runs the study on `memory`'s episodes, whose environments `schedule` names (index =
-/// episode), fitting with `config` (training seed `seed`). A numerical fault in one
+/// Runs the study on `memory`'s episodes ([`Memory::episodes`]: those its blocks still keep,
+/// see [`crate::memory::MemoryConfig::keep_episodes`]), whose environments `schedule` names
+/// (index = episode), fitting with `config` (training seed `seed`). A numerical fault in one
 /// environment's study leaves that environment out, recorded in
 /// [`CalibrationStudy::faults`] (and logged): the study is an analysis of the run, and never
 /// the reason a run is lost.

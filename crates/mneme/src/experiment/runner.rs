@@ -14,7 +14,7 @@ use crate::env::arm::reach::ReachingTask;
 use crate::env::arm::{Arm3, ArmConfig, Variant};
 use crate::env::{Env, Task};
 use crate::memory::Memory;
-use crate::report::{EpisodeKind, EpisodeTiming, RunData, StepRecord, resident_mib};
+use crate::report::{EpisodeKind, EpisodeTiming, RunData, StepRecord, heap_mib, resident_mib};
 
 /// Episodes of each environment the run's calibration study fits on (the default of
 /// `mneme calibrate --fit-episodes`): three, as a block of the default schedule holds after
@@ -48,8 +48,8 @@ pub fn run(config: &ExperimentConfig, progress: &mut dyn FnMut(Progress)) -> Res
 /// [`run`], continuing from the checkpoint in folder `checkpoint` when there is one, and
 /// writing one there after every episode: a run killed at any point and run again with the
 /// same config and folder ends with the same record (`summary.json`) as one never interrupted.
-/// The finished episodes' steps stay in the checkpoint's episodes file until the run's end, not
-/// in memory.
+/// The finished episodes' records stay in the checkpoint's episodes file until the run's end,
+/// not in memory.
 pub fn run_checkpointed(
     config: &ExperimentConfig,
     checkpoint: Option<&Path>,
@@ -100,7 +100,10 @@ pub fn run_checkpointed(
     };
     // The single block of the one-model baselines.
     let mut only_block: Option<usize> = None;
-    let mut logs: Vec<EpisodeRecord> = Vec::with_capacity(schedule.len());
+    // The finished episodes' records, kept here only without a checkpoint (with one they are
+    // in its episodes file, read back at the end), and their count.
+    let mut logs: Vec<EpisodeRecord> = Vec::new();
+    let mut finished = 0;
     // The block of each environment, for the known-environment baseline only.
     let mut env_blocks: Vec<(Variant, usize)> = Vec::new();
     if let Some((state, done)) = state {
@@ -115,20 +118,19 @@ pub fn run_checkpointed(
         }
         only_block = state.only_block;
         env_blocks = state.env_blocks;
-        logs = done;
-        if logs.len() > schedule.len() {
+        finished = done.len();
+        if finished > schedule.len() {
             return Err(crate::Error::config(
                 "checkpoint",
                 format!(
-                    "it holds {} episodes, the schedule has {}",
-                    logs.len(),
+                    "it holds {finished} episodes, the schedule has {}",
                     schedule.len()
                 ),
             ));
         }
     }
     let mut timings = Vec::new();
-    for (episode, &variant) in schedule.iter().enumerate().skip(logs.len()) {
+    for (episode, &variant) in schedule.iter().enumerate().skip(finished) {
         let episode_clock = Instant::now();
         let mut env = arm_for(variant)?;
         let goal = task.sample_goal(&mut task_rng);
@@ -234,7 +236,7 @@ pub fn run_checkpointed(
                 decision.block
             ),
         });
-        let mut record = EpisodeRecord {
+        let record = EpisodeRecord {
             env: variant.to_string(),
             kind,
             target: goal,
@@ -258,26 +260,25 @@ pub fn run_checkpointed(
                 streams,
                 only_block,
                 env_blocks: env_blocks.clone(),
-                episodes: logs.len() + 1,
+                episodes: finished + 1,
             };
+            // The record is on disk now: the run's memory does not grow with its episodes.
             checkpoint::save(dir, &state, agent.memory(), &record)?;
+        } else {
+            logs.push(record);
         }
-        // With a checkpoint the episode's steps are on disk now: the run keeps the rest of its
-        // record and reads the steps back at the end, so its memory does not grow with them.
-        if checkpoint.is_some() {
-            record.steps = Vec::new();
-        }
-        logs.push(record);
+        finished += 1;
         release_freed_memory();
         timings.push(EpisodeTiming {
             episode,
             episode_s: episode_clock.elapsed().as_secs_f64(),
             update_s,
             rss_mib: resident_mib(),
+            heap_mib: heap_mib(),
         });
     }
     if let Some(dir) = checkpoint {
-        logs = checkpoint::episode_records(dir, logs.len())?;
+        logs = checkpoint::episode_records(dir, finished)?;
     }
     // How calibrated the models are on later episodes of each environment (the report's
     // reliability diagrams): the first CALIBRATION_FIT_EPISODES of each, fitted as the memory

@@ -65,6 +65,10 @@ fn same_seed_gives_the_same_run() -> Result<()> {
         if cfg!(target_os = "linux") {
             assert!(t.rss_mib.is_some_and(|m| m > 1.0), "{t:?}");
         }
+        if cfg!(all(target_os = "linux", target_env = "gnu")) {
+            // The allocator's bytes in use: the run's memory and records at least.
+            assert!(t.heap_mib.is_some_and(|m| m > 0.1), "{t:?}");
+        }
     }
     without_clocks(&mut a);
     without_clocks(&mut b);

@@ -81,10 +81,20 @@ pub struct MemoryConfig {
     /// Most episodes a merged block's feature network is retrained on (>= 1; default 20, the
     /// paper's whole schedule, so its runs retrain on everything). A block with more episodes
     /// retrains its network on this many spread evenly over its history, the newest always
-    /// among them, then fits its Bayesian last layer exactly on all its transitions: the
-    /// training cost of a merge stops growing with the block's data (a fit of 28 800 rows took
-    /// 66 times as long as one of 300 here; docs/EXPERIMENTS.md, "Long runs").
+    /// among them, then fits its Bayesian last layer exactly on all the transitions it keeps
+    /// (see `keep_episodes`): the training cost of a merge stops growing with the block's data
+    /// (a fit of 28 800 rows took 66 times as long as one of 300 here; docs/EXPERIMENTS.md,
+    /// "Long runs").
     pub refit_episodes: usize,
+    /// Most episodes whose transitions a block keeps (>= 1; default 50). A merge that takes a
+    /// block past it drops the transitions of the episodes it took in first (its history
+    /// marks them `forgotten`): what a block holds, and with it the resident memory and the
+    /// last layer's refit, stops growing with the run. A count of episodes, not tuned: 50
+    /// episodes of the arm are 5000 transitions, 720 KB a block, and more than any block of
+    /// the paper's schedule or of a random 30-episode one holds, so their runs keep every
+    /// transition; the 500-episode run that measures it is in docs/EXPERIMENTS.md ("A block
+    /// that keeps its newest episodes").
+    pub keep_episodes: usize,
     /// Networks per block, N >= 1. 1 (the default) is the method: one world model whose
     /// Bayesian last layer gives the window likelihood, the merge test's densities and the
     /// rollouts' weight samples. N > 1 makes every block a PETS-style probabilistic ensemble
@@ -226,6 +236,7 @@ impl Default for MemoryConfig {
             held_out_tolerance: 125.0,
             held_out_start_rows: 5,
             refit_episodes: 20,
+            keep_episodes: 50,
             ensemble: 1,
             shared_features: false,
             consolidate: false,
@@ -295,6 +306,12 @@ impl MemoryConfig {
             return Err(Error::config(
                 "memory.refit_episodes",
                 "must be at least 1 (episodes a merged block's network is retrained on)",
+            ));
+        }
+        if self.keep_episodes == 0 {
+            return Err(Error::config(
+                "memory.keep_episodes",
+                "must be at least 1 (episodes whose transitions a block keeps)",
             ));
         }
         for (field, t) in [
@@ -414,6 +431,10 @@ pub struct BlockEvent {
     pub episode: usize,
     /// Transitions added.
     pub transitions: usize,
+    /// Whether the block has since dropped these transitions to stay within
+    /// [`MemoryConfig::keep_episodes`] (default `false`; absent from the JSON when `false`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub forgotten: bool,
 }
 
 /// Kinds of [`BlockEvent`].
@@ -437,7 +458,8 @@ pub struct Block {
     /// An ensemble block's other members (`memory.ensemble - 1` models, trained on the same
     /// data with their own seeds); empty for the method's blocks.
     pub members: Vec<WorldModel>,
-    /// Its training data.
+    /// Its training data: the rows of the episodes it keeps ([`Block::held`], at most
+    /// [`MemoryConfig::keep_episodes`]), in order.
     pub data: Dataset,
     /// Creation and merges.
     pub history: Vec<BlockEvent>,
@@ -454,6 +476,17 @@ pub struct Block {
 }
 
 impl Block {
+    /// The episodes whose transitions `data` holds, in its order (those of `history` not
+    /// [`BlockEvent::forgotten`]).
+    pub fn held(&self) -> impl Iterator<Item = &BlockEvent> {
+        self.history.iter().filter(|e| !e.forgotten)
+    }
+
+    /// The lengths in rows of the episodes `data` holds, in its order.
+    pub fn held_lengths(&self) -> Vec<usize> {
+        self.held().map(|e| e.transitions).collect()
+    }
+
     /// Every model of the block: `model`, then the other ensemble members (just `model` for
     /// the method's blocks).
     pub fn ensemble(&self) -> Vec<&WorldModel> {
@@ -604,13 +637,13 @@ impl Memory {
     }
 
     /// Every stored episode's transitions, rebuilt from the blocks' data and histories (a
-    /// block's data is its episodes' rows in the order of its events): `(episode, block id,
-    /// data)`, in episode order.
+    /// block's data is its held episodes' rows in the order of its events, [`Block::held`]):
+    /// `(episode, block id, data)`, in episode order; episodes a block has forgotten are not
+    /// among them.
     pub fn episodes(&self) -> Result<Vec<(usize, usize, Dataset)>> {
         let mut out = Vec::new();
         for b in &self.blocks {
-            let lengths: Vec<usize> = b.history.iter().map(|e| e.transitions).collect();
-            for (e, rows) in b.history.iter().zip(episode_ranges(&lengths)) {
+            for (e, rows) in b.held().zip(episode_ranges(&b.held_lengths())) {
                 if rows.end > b.data.rows() {
                     return Err(Error::config(
                         "memory",
@@ -737,7 +770,7 @@ impl Memory {
         let n = self.blocks.len();
         let mut parts = Vec::new();
         for (k, block) in self.blocks.iter().enumerate() {
-            let lengths: Vec<usize> = block.history.iter().map(|e| e.transitions).collect();
+            let lengths = block.held_lengths();
             let kept = refit_subset(lengths.len(), self.config.refit_episodes);
             for rows in episode_rows(&block.data, &lengths, &kept)? {
                 parts.push(rows.with_one_hot(k, n)?);
@@ -753,7 +786,7 @@ impl Memory {
                 .map(|j| (dim + j, f64::from(u8::from(j == k))))
                 .collect();
             let own = net.with_inputs_fixed(&code)?;
-            let blr = self.config.last_layer(block.history.len());
+            let blr = self.config.last_layer(block.held().count());
             block.model = WorldModel::from_network(own, &block.data, &blr)?;
             block.train_loss = loss;
         }
@@ -778,6 +811,7 @@ impl Memory {
                 kind: EventKind::Created,
                 episode,
                 transitions: data.rows(),
+                forgotten: false,
             }],
             model: trained.model,
             members: trained.members,
@@ -1020,6 +1054,7 @@ impl Memory {
                     },
                     episode,
                     transitions: data.rows(),
+                    forgotten: false,
                 };
                 self.join(index, !replace, &data, vec![event], &reference, seed)?;
                 self.last_used = Some(target);
@@ -1085,9 +1120,10 @@ impl Memory {
     }
 
     /// Adds the episodes `events` (their rows `data`, in order, with their `reference`) to
-    /// block `index` (`keep` false: in place of its own, the latest-model baseline), retrains
-    /// it (as a merged block; with shared features every block, from the shared network) and
-    /// readies its window.
+    /// block `index` (`keep` false: in place of its own, the latest-model baseline), drops the
+    /// transitions of the episodes it took in first beyond `keep_episodes` ([`forget_first`]),
+    /// retrains it (as a merged block; with shared features every block, from the shared
+    /// network) and readies its window.
     fn join(
         &mut self,
         index: usize,
@@ -1109,7 +1145,13 @@ impl Memory {
         };
         history.extend(events);
         references.extend_from_slice(reference);
-        let episodes: Vec<usize> = history.iter().map(|e| e.transitions).collect();
+        let (merged, references) =
+            forget_first(&mut history, merged, references, self.config.keep_episodes)?;
+        let episodes: Vec<usize> = history
+            .iter()
+            .filter(|e| !e.forgotten)
+            .map(|e| e.transitions)
+            .collect();
         let trained = if self.config.shared_features {
             None
         } else {
@@ -1363,7 +1405,7 @@ impl Memory {
     /// Block `b`'s episodes as a retest tests them: at most `refit_episodes` of them, as a
     /// merge retrains on (the cost of a retest stops growing with the block).
     pub(super) fn retested(&self, b: &Block) -> Result<Retest> {
-        let lengths: Vec<usize> = b.history.iter().map(|e| e.transitions).collect();
+        let lengths = b.held_lengths();
         let kept = refit_subset(lengths.len(), self.config.refit_episodes);
         let ranges = episode_ranges(&lengths);
         let parts = episode_rows(&b.data, &lengths, &kept)?;
@@ -1505,6 +1547,35 @@ fn episode_rows(data: &Dataset, lengths: &[usize], kept: &[usize]) -> Result<Vec
     kept.iter()
         .map(|&e| data.slice_rows(ranges[e].clone()))
         .collect()
+}
+
+/// Marks the first episodes of `history` that `data` (their rows, in order) still holds
+/// forgotten until it holds at most `keep`, and returns `data` and `reference` (one value per
+/// row) without their rows.
+fn forget_first(
+    history: &mut [BlockEvent],
+    data: Dataset,
+    reference: Vec<f64>,
+    keep: usize,
+) -> Result<(Dataset, Vec<f64>)> {
+    let held = history.iter().filter(|e| !e.forgotten).count();
+    if held <= keep {
+        return Ok((data, reference));
+    }
+    let mut rows = 0;
+    for e in history
+        .iter_mut()
+        .filter(|e| !e.forgotten)
+        .take(held - keep)
+    {
+        e.forgotten = true;
+        rows += e.transitions;
+    }
+    crate::error::check_len("block references", data.rows(), reference.len())?;
+    Ok((
+        data.slice_rows(rows..data.rows())?,
+        reference[rows..].to_vec(),
+    ))
 }
 
 /// The episodes (0-based, ascending) of a block of `episodes` that its network is retrained

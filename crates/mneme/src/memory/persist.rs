@@ -265,6 +265,21 @@ impl Memory {
                     ),
                 ));
             }
+            let held: usize = b
+                .history
+                .iter()
+                .filter(|e| !e.forgotten)
+                .map(|e| e.transitions)
+                .sum();
+            if held != b.transitions {
+                return Err(corrupt(
+                    &dir.join(MANIFEST_FILE),
+                    format!(
+                        "block {}'s history holds {held} transitions, its data {}",
+                        b.id, b.transitions
+                    ),
+                ));
+            }
             let members = (1..=b.members)
                 .map(|k| WorldModel::load(&member_dir(&bdir, k)))
                 .collect::<Result<Vec<_>>>()?;

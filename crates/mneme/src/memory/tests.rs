@@ -1070,6 +1070,71 @@ fn a_block_past_the_refit_limit_trains_on_its_subset_and_fits_the_last_layer_on_
     Ok(())
 }
 
+/// A block past `keep_episodes` drops the transitions of the episodes it took in first: its
+/// history marks them forgotten, its data, references and last layer are those of the newest
+/// episodes alone, and it saves and loads so; a manifest whose history disagrees with its data
+/// is refused.
+#[test]
+fn a_block_past_keep_episodes_forgets_its_first_episodes() -> Result<()> {
+    let mut memory = Memory::new(MemoryConfig {
+        keep_episodes: 2,
+        ..small_config()
+    })?;
+    let episodes: Vec<Dataset> = (0..4usize)
+        .map(|e| flip_data(1.0, 60 + 10 * e, 40 + e as u64))
+        .collect();
+    let id = memory.insert(episodes[0].clone(), 0, 7)?;
+    for e in 1..4 {
+        memory.end_episode_known(episodes[e].clone(), e, 7 + e as u64, Some(id))?;
+    }
+    let block = memory.block(id).ok_or(Error::NoBlock { id })?;
+    let forgotten: Vec<bool> = block.history.iter().map(|e| e.forgotten).collect();
+    assert_eq!(forgotten, [true, true, false, false]);
+    assert_eq!(block.held_lengths(), [80, 90]);
+    let newest = Dataset::concat(&[&episodes[2], &episodes[3]])?.ok_or(Error::NoBlock { id })?;
+    assert_eq!(
+        block.data, newest,
+        "the newest two episodes' rows, in order"
+    );
+    assert_eq!(block.reference.len(), newest.rows());
+    let stored: Vec<usize> = memory.episodes()?.iter().map(|e| e.0).collect();
+    assert_eq!(stored, [2, 3], "only the held episodes are rebuilt");
+    // The last layer: the exact posterior on the held rows with the block's network.
+    let blr = memory.config().last_layer(2);
+    let want = WorldModel::from_network(block.model.network().clone(), &newest, &blr)?;
+    let probe = flip_data(1.0, 20, 99);
+    assert_eq!(
+        block.model.predict(probe.inputs())?,
+        want.predict(probe.inputs())?
+    );
+    let dir = tempfile::tempdir().map_err(|e| Error::io("tempdir", e))?;
+    memory.save(dir.path())?;
+    assert_same_memory(&memory, &Memory::load(dir.path())?)?;
+    // A manifest that claims the forgotten episodes are held no longer matches its data.
+    let path = dir.path().join(MANIFEST_FILE);
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+    std::fs::write(
+        &path,
+        text.replace("\"forgotten\": true", "\"forgotten\": false"),
+    )
+    .map_err(|e| Error::io(&path, e))?;
+    match Memory::load(dir.path()) {
+        Err(Error::Corrupt { path: p, reason }) => {
+            assert_eq!(p, path);
+            assert!(reason.contains("history holds 300 transitions"), "{reason}");
+        }
+        other => panic!("a manifest at odds with its data loaded: {other:?}"),
+    }
+    assert!(matches!(
+        Memory::new(MemoryConfig {
+            keep_episodes: 0,
+            ..small_config()
+        }),
+        Err(Error::InvalidConfig { field, .. }) if field == "memory.keep_episodes"
+    ));
+    Ok(())
+}
+
 /// With `power_per_episode` a block of E episodes has its last layer fitted at the model's
 /// likelihood power over E, on its own network or on shared features, merged past the refit
 /// limit or not: a block of one episode keeps the model's power, and the tempered block is
