@@ -72,6 +72,10 @@ fn inspect_lists_blocks_and_settings() -> Result<()> {
         assert_eq!(b["transitions"], rows);
         assert_eq!(b["created_episode"], created);
         assert_eq!(b["merged_episodes"].as_array().map(Vec::len), Some(0));
+        assert_eq!(
+            (&b["episodes"], &b["kept_episodes"]),
+            (&1.into(), &1.into())
+        );
         assert_eq!(b["history"][0]["kind"], "created");
         assert_eq!(b["last_used_episode"].as_u64(), used);
         assert!(b["train_loss"].as_f64().is_some_and(f64::is_finite), "{b}");
@@ -89,10 +93,7 @@ fn inspect_lists_blocks_and_settings() -> Result<()> {
         .collect();
     assert_eq!(rows.len(), 2, "{text}");
     let first: Vec<&str> = rows[0].split_whitespace().collect();
-    assert_eq!(
-        (first[0], first[1], first[2], first[3]),
-        ("0", "60", "0", "-")
-    );
+    assert_eq!(first[..6], ["0", "60", "1", "(1)", "0", "-"]);
     assert_eq!(first.last(), Some(&"4"));
     Ok(())
 }

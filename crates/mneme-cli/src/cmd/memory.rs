@@ -29,6 +29,9 @@ pub struct InspectArgs {
 struct BlockRow {
     id: usize,
     transitions: usize,
+    /// Episodes it took in, and those whose transitions it still keeps.
+    episodes: usize,
+    kept_episodes: usize,
     created_episode: Option<usize>,
     merged_episodes: Vec<usize>,
     history: Vec<BlockEvent>,
@@ -67,6 +70,8 @@ fn inspect(args: &InspectArgs) -> anyhow::Result<()> {
         .map(|b| BlockRow {
             id: b.id,
             transitions: b.transitions,
+            episodes: b.history.len(),
+            kept_episodes: b.history.iter().filter(|e| !e.forgotten).count(),
             created_episode: b
                 .history
                 .iter()
@@ -128,7 +133,9 @@ fn inspect(args: &InspectArgs) -> anyhow::Result<()> {
         c.model.network.hidden_width,
         c.model.train.max_epochs
     )?;
-    outln!("block  transitions  created  merged (episodes)   train loss  last used")?;
+    outln!(
+        "block  transitions  episodes (kept)  created  merged (episodes)   train loss  last used"
+    )?;
     let ep = |e: Option<usize>| e.map_or_else(|| "-".to_string(), |v| v.to_string());
     for b in &report.blocks {
         let merged = if b.merged_episodes.is_empty() {
@@ -141,9 +148,10 @@ fn inspect(args: &InspectArgs) -> anyhow::Result<()> {
                 .join(",")
         };
         outln!(
-            "{:>5} {:>12} {:>8}  {:<18} {:>10.4} {:>10}",
+            "{:>5} {:>12} {:>16} {:>8}  {:<18} {:>10.4} {:>10}",
             b.id,
             b.transitions,
+            format!("{} ({})", b.episodes, b.kept_episodes),
             ep(b.created_episode),
             merged,
             b.train_loss,

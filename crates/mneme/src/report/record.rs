@@ -116,7 +116,7 @@ pub fn heap_mib() -> Option<f64> {
         // SAFETY: mallinfo takes nothing and returns a struct by value; it only reads the
         // allocator's statistics, under its locks, and may be called from any thread.
         let m = unsafe { mallinfo() };
-        let bytes = |v: c_int| f64::from(v.cast_unsigned());
+        let bytes = |v: c_int| f64::from(u32::from_ne_bytes(v.to_ne_bytes()));
         Some((bytes(m.uordblks) + bytes(m.hblkhd)) / (1024.0 * 1024.0))
     }
     #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
