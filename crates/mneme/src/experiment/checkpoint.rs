@@ -130,14 +130,11 @@ pub(crate) fn save(
     remove(&old)
 }
 
-/// The checkpoint in `dir` (or the one a kill during a swap left as `NAME.old`) with the
-/// records of its episodes without their steps ([`episode_records`] reads those), `None` when
-/// there is none yet. The episodes' file is cut back to those records (removed when there is
-/// no checkpoint).
-pub(crate) fn load(
-    dir: &Path,
-    seed: u64,
-) -> Result<Option<(RunState, Memory, Vec<EpisodeRecord>)>> {
+/// The checkpoint in `dir` (or the one a kill during a swap left as `NAME.old`), `None` when
+/// there is none yet. The episodes' file is checked to hold the checkpoint's
+/// `RunState::episodes` records and cut back to them (removed when there is no checkpoint);
+/// [`episode_records`] reads them.
+pub(crate) fn load(dir: &Path, seed: u64) -> Result<Option<(RunState, Memory)>> {
     let old = sibling(dir, "old");
     let from = if dir.join(STATE_FILE).is_file() {
         dir.to_path_buf()
@@ -169,7 +166,7 @@ pub(crate) fn load(
     }
     let memory = Memory::load(&from.join(MEMORY_DIR))?;
     let path = episodes_file(dir);
-    let (logs, kept) = read_records(&path, state.episodes, false)?;
+    let kept = read_records(&path, state.episodes, |_| ())?;
     let len = fs::metadata(&path).map_err(|e| Error::io(&path, e))?.len();
     if kept < len {
         let file = fs::OpenOptions::new()
@@ -180,22 +177,24 @@ pub(crate) fn load(
             .and_then(|()| file.sync_data())
             .map_err(|e| Error::io(&path, e))?;
     }
-    Ok(Some((state, memory, logs)))
+    Ok(Some((state, memory)))
 }
 
-/// The records of the first `count` episodes of the checkpoint in `dir`, with their steps:
-/// what a run that keeps only their summaries in memory ([`load`]) reads back at its end.
+/// The records of the first `count` episodes of the checkpoint in `dir`: what a checkpointed
+/// run, which does not keep them in memory, reads back at its end.
 pub(crate) fn episode_records(dir: &Path, count: usize) -> Result<Vec<EpisodeRecord>> {
-    Ok(read_records(&episodes_file(dir), count, true)?.0)
+    let mut records = Vec::with_capacity(count);
+    read_records(&episodes_file(dir), count, |r| records.push(r))?;
+    Ok(records)
 }
 
-/// The first `count` records of the episodes' file `path`, read one line at a time, each with
-/// its steps or (`keep_steps` false) without; and the bytes those lines take.
-fn read_records(path: &Path, count: usize, keep_steps: bool) -> Result<(Vec<EpisodeRecord>, u64)> {
+/// Reads the first `count` records of the episodes' file `path` one line at a time, handing
+/// each to `each`; the bytes those lines take.
+fn read_records(path: &Path, count: usize, mut each: impl FnMut(EpisodeRecord)) -> Result<u64> {
     let file = fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let mut reader = std::io::BufReader::new(file);
-    let (mut records, mut kept, mut line) = (Vec::with_capacity(count), 0u64, Vec::new());
-    while records.len() < count {
+    let (mut read, mut kept, mut line) = (0, 0u64, Vec::new());
+    while read < count {
         line.clear();
         let n = reader
             .read_until(b'\n', &mut line)
@@ -203,22 +202,16 @@ fn read_records(path: &Path, count: usize, keep_steps: bool) -> Result<(Vec<Epis
         if n == 0 || line.last() != Some(&b'\n') {
             return Err(Error::Corrupt {
                 path: path.to_path_buf(),
-                reason: format!(
-                    "{} complete episode records, the checkpoint counts {count}",
-                    records.len()
-                ),
+                reason: format!("{read} complete episode records, the checkpoint counts {count}"),
             });
         }
         kept += n as u64;
-        let mut record: EpisodeRecord =
-            serde_json::from_slice(&line).map_err(|e| Error::Corrupt {
-                path: path.to_path_buf(),
-                reason: format!("episode record {}: {e}", records.len()),
-            })?;
-        if !keep_steps {
-            record.steps = Vec::new();
-        }
-        records.push(record);
+        let record: EpisodeRecord = serde_json::from_slice(&line).map_err(|e| Error::Corrupt {
+            path: path.to_path_buf(),
+            reason: format!("episode record {read}: {e}"),
+        })?;
+        each(record);
+        read += 1;
     }
-    Ok((records, kept))
+    Ok(kept)
 }

@@ -14,7 +14,7 @@ use crate::env::arm::reach::ReachingTask;
 use crate::env::arm::{Arm3, ArmConfig, Variant};
 use crate::env::{Env, Task};
 use crate::memory::Memory;
-use crate::report::{EpisodeKind, EpisodeTiming, RunData, StepRecord, heap_mib, resident_mib};
+use crate::report::{EpisodeKind, EpisodeTiming, RunData, StepRecord, resident_mib};
 
 /// Episodes of each environment the run's calibration study fits on (the default of
 /// `mneme calibrate --fit-episodes`): three, as a block of the default schedule holds after
@@ -73,7 +73,7 @@ pub fn run_checkpointed(
         None => None,
     };
     let (mut agent, state) = match resumed {
-        Some((state, memory, logs)) => (
+        Some((state, memory)) => (
             Agent::with_memory(
                 agent_config,
                 &spec,
@@ -81,7 +81,7 @@ pub fn run_checkpointed(
                 task.clone(),
                 memory,
             )?,
-            Some((state, logs)),
+            Some(state),
         ),
         None => (
             Agent::new(agent_config, &spec, probe.input_transform(), task.clone())?,
@@ -106,7 +106,7 @@ pub fn run_checkpointed(
     let mut finished = 0;
     // The block of each environment, for the known-environment baseline only.
     let mut env_blocks: Vec<(Variant, usize)> = Vec::new();
-    if let Some((state, done)) = state {
+    if let Some(state) = state {
         let s = &state.streams;
         Streams::seek(&mut env_rng, &s.env)?;
         Streams::seek(&mut task_rng, &s.task)?;
@@ -118,7 +118,7 @@ pub fn run_checkpointed(
         }
         only_block = state.only_block;
         env_blocks = state.env_blocks;
-        finished = done.len();
+        finished = state.episodes;
         if finished > schedule.len() {
             return Err(crate::Error::config(
                 "checkpoint",
@@ -326,4 +326,41 @@ fn release_freed_memory() {
             malloc_trim(0);
         }
     }
+}
+
+/// The bytes the allocator has handed out and not had back, MiB: glibc's `mallinfo`, the
+/// heap's allocated chunks (`uordblks`) plus the mmapped ones (`hblkhd`), all arenas; `None`
+/// off glibc. Its fields are C ints, read as unsigned: right up to 4 GiB each (`mallinfo2`,
+/// which has no such limit, needs glibc 2.33). A foreign call, hence `unsafe`.
+#[allow(unsafe_code)]
+fn heap_mib() -> Option<f64> {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        use std::ffi::c_int;
+        /// glibc's `struct mallinfo`, field for field (its layout: two fields are read).
+        #[repr(C)]
+        #[allow(dead_code)]
+        struct Mallinfo {
+            arena: c_int,
+            ordblks: c_int,
+            smblks: c_int,
+            hblks: c_int,
+            hblkhd: c_int,
+            usmblks: c_int,
+            fsmblks: c_int,
+            uordblks: c_int,
+            fordblks: c_int,
+            keepcost: c_int,
+        }
+        unsafe extern "C" {
+            fn mallinfo() -> Mallinfo;
+        }
+        // SAFETY: mallinfo takes nothing and returns a struct by value; it only reads the
+        // allocator's statistics, under its locks, and may be called from any thread.
+        let m = unsafe { mallinfo() };
+        let bytes = |v: c_int| f64::from(u32::from_ne_bytes(v.to_ne_bytes()));
+        Some((bytes(m.uordblks) + bytes(m.hblkhd)) / (1024.0 * 1024.0))
+    }
+    #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+    None
 }

@@ -484,7 +484,7 @@ impl Block {
 
     /// The lengths in rows of the episodes `data` holds, in its order.
     pub fn held_lengths(&self) -> Vec<usize> {
-        self.held().map(|e| e.transitions).collect()
+        held_lengths(&self.history)
     }
 
     /// Every model of the block: `model`, then the other ensemble members (just `model` for
@@ -1147,11 +1147,7 @@ impl Memory {
         references.extend_from_slice(reference);
         let (merged, references) =
             forget_first(&mut history, merged, references, self.config.keep_episodes)?;
-        let episodes: Vec<usize> = history
-            .iter()
-            .filter(|e| !e.forgotten)
-            .map(|e| e.transitions)
-            .collect();
+        let episodes = held_lengths(&history);
         let trained = if self.config.shared_features {
             None
         } else {
@@ -1546,6 +1542,16 @@ fn episode_rows(data: &Dataset, lengths: &[usize], kept: &[usize]) -> Result<Vec
     let ranges = episode_ranges(lengths);
     kept.iter()
         .map(|&e| data.slice_rows(ranges[e].clone()))
+        .collect()
+}
+
+/// The lengths in rows of the episodes of `history` not forgotten, in order: the episodes a
+/// block's data holds.
+pub(crate) fn held_lengths(history: &[BlockEvent]) -> Vec<usize> {
+    history
+        .iter()
+        .filter(|e| !e.forgotten)
+        .map(|e| e.transitions)
         .collect()
 }
 

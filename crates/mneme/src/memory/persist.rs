@@ -23,7 +23,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use super::block::{Block, BlockEvent, Memory, MemoryConfig};
+use super::block::{Block, BlockEvent, Memory, MemoryConfig, held_lengths};
 use super::npy::{from_npy, to_npy};
 use crate::io::atomic_write;
 use crate::model::{Dataset, WorldModel};
@@ -265,12 +265,7 @@ impl Memory {
                     ),
                 ));
             }
-            let held: usize = b
-                .history
-                .iter()
-                .filter(|e| !e.forgotten)
-                .map(|e| e.transitions)
-                .sum();
+            let held: usize = held_lengths(&b.history).iter().sum();
             if held != b.transitions {
                 return Err(corrupt(
                     &dir.join(MANIFEST_FILE),

@@ -48,8 +48,8 @@ pub use png::svg_to_png;
 pub use record::{
     BlockEnv, ChiSquareTest, EpisodeKind, EpisodeSummary, EpisodeTiming, MemoryAction,
     MemoryDecision, MemorySummary, Metrics, RunData, RunTiming, STEPS_FILE, SUMMARY_FILE, Summary,
-    SwitchDetection, SwitchEpisode, TIMING_FILE, heap_mib, load_run, read_summary, resident_mib,
-    resolve, save_run, write_summary,
+    SwitchDetection, SwitchEpisode, TIMING_FILE, load_run, read_summary, resident_mib, resolve,
+    save_run, write_summary,
 };
 #[cfg(feature = "report")]
 pub use render::{

@@ -71,8 +71,8 @@ pub struct EpisodeTiming {
     /// absent where the system has no such file).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rss_mib: Option<f64>,
-    /// The allocator's bytes in use after the episode, MiB ([`heap_mib`]): what the run holds,
-    /// without the freed pages that `rss_mib` also counts; absent where it is not known.
+    /// The allocator's bytes in use after the episode, MiB (glibc's `mallinfo`): what the run
+    /// holds, without the freed pages that `rss_mib` also counts; absent off glibc.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub heap_mib: Option<f64>,
 }
@@ -84,43 +84,6 @@ pub fn resident_mib() -> Option<f64> {
     let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
     let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib / 1024.0)
-}
-
-/// The bytes the allocator has handed out and not had back, MiB: glibc's `mallinfo`, the
-/// heap's allocated chunks (`uordblks`) plus the mmapped ones (`hblkhd`), all arenas; `None`
-/// off glibc. Its fields are C ints, read as unsigned: right up to 4 GiB each (`mallinfo2`,
-/// which has no such limit, needs glibc 2.33). A foreign call, hence `unsafe`.
-#[allow(unsafe_code)]
-pub fn heap_mib() -> Option<f64> {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    {
-        use std::ffi::c_int;
-        /// glibc's `struct mallinfo`, field for field (its layout: two fields are read).
-        #[repr(C)]
-        #[allow(dead_code)]
-        struct Mallinfo {
-            arena: c_int,
-            ordblks: c_int,
-            smblks: c_int,
-            hblks: c_int,
-            hblkhd: c_int,
-            usmblks: c_int,
-            fsmblks: c_int,
-            uordblks: c_int,
-            fordblks: c_int,
-            keepcost: c_int,
-        }
-        unsafe extern "C" {
-            fn mallinfo() -> Mallinfo;
-        }
-        // SAFETY: mallinfo takes nothing and returns a struct by value; it only reads the
-        // allocator's statistics, under its locks, and may be called from any thread.
-        let m = unsafe { mallinfo() };
-        let bytes = |v: c_int| f64::from(u32::from_ne_bytes(v.to_ne_bytes()));
-        Some((bytes(m.uordblks) + bytes(m.hblkhd)) / (1024.0 * 1024.0))
-    }
-    #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
-    None
 }
 
 /// What kind of control an episode used.
