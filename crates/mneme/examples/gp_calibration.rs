@@ -60,6 +60,7 @@ fn main() -> Result<()> {
             let settings = SameFunctionSettings {
                 max_rows: study.fit.rows(),
                 iterations,
+                ..SameFunctionSettings::default()
             };
             let gp = GaussianProcesses::fit(&study.fit, &settings)?;
             let Some((_, model)) = run.block(env, k)? else {

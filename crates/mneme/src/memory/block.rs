@@ -950,7 +950,11 @@ impl Memory {
                 Some(Err(fault)) => ChiSquareTest::untestable(b.id, fault.clone()),
                 None if self.config.merge_test == MergeTest::GpBayesFactor => {
                     match log_bayes_factor(&b.data, &data, &self.config.same_function) {
-                        Ok(same) => ChiSquareTest::bayes_factor(b.id, &same),
+                        Ok(same) => ChiSquareTest::bayes_factor(
+                            b.id,
+                            &same,
+                            self.config.same_function.alternative,
+                        ),
                         Err(e) if e.is_numerical() => {
                             ChiSquareTest::untestable(b.id, e.to_string())
                         }

@@ -120,6 +120,11 @@ pub struct ChiSquareTest {
     /// otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub log_bayes_factor: Option<f64>,
+    /// `gp_bayes_factor` against [`super::Alternative::SomeOutputs`]: then `log_bayes_factor`
+    /// holds the log odds of one function for every output against two for some. `None`
+    /// (absent from the JSON) for the default alternative and the other tests.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alternative: Option<super::Alternative>,
     /// Why the block could not be tested (its predictive is not finite on the episode's
     /// rows, e.g. far outside its data): it fails. `None` (absent from the JSON) otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -142,6 +147,7 @@ impl ChiSquareTest {
             start_effect: None,
             log_density: None,
             log_bayes_factor: None,
+            alternative: None,
             fault: Some(fault),
         }
     }
@@ -149,20 +155,26 @@ impl ChiSquareTest {
     /// The record of [`MergeTest::GpBayesFactor`] against `block`: `same`'s factor, its
     /// posterior probability as both p-values, its rows as the degrees of freedom, and the
     /// factor per candidate transition as the effect.
-    pub fn bayes_factor(block: usize, same: &super::SameFunction) -> Self {
-        let p = 1.0 / (1.0 + (-same.log_bf).exp());
+    pub fn bayes_factor(
+        block: usize,
+        same: &super::SameFunction,
+        alternative: super::Alternative,
+    ) -> Self {
+        let odds = same.log_odds(alternative);
+        let p = 1.0 / (1.0 + (-odds).exp());
         Self {
             block,
-            stat_forward: same.log_bf,
-            stat_backward: same.log_bf,
+            stat_forward: odds,
+            stat_backward: odds,
             dof_forward: same.rows[0],
             dof_backward: same.rows[1],
             p_forward: p,
             p_backward: p,
-            effect: same.log_bf / same.rows[1] as f64,
+            effect: odds / same.rows[1] as f64,
             start_effect: None,
             log_density: None,
-            log_bayes_factor: Some(same.log_bf),
+            log_bayes_factor: Some(odds),
+            alternative: (alternative != super::Alternative::EveryOutput).then_some(alternative),
             fault: None,
         }
     }
@@ -187,9 +199,13 @@ impl ChiSquareTest {
             return Err(format!("it could not be tested: {fault}"));
         }
         if let Some(bf) = self.log_bayes_factor {
+            let against = match self.alternative {
+                Some(super::Alternative::SomeOutputs) => "two for some of the outputs",
+                _ => "two",
+            };
             let why = format!(
                 "the log Bayes factor of one function for its {} and the episode's {} \
-                 transitions against two is {bf:+.1} nats ({:+.2} per transition): one \
+                 transitions against {against} is {bf:+.1} nats ({:+.2} per transition): one \
                  function's posterior probability at prior odds one is {:.3}",
                 self.dof_forward, self.dof_backward, self.effect, self.p_forward
             );
@@ -629,6 +645,7 @@ pub fn held_out_test(
     Ok(ChiSquareTest {
         log_density: Some(mean(&density)),
         log_bayes_factor: None,
+        alternative: None,
         ..from_differences(block_id, &d, settings.tolerance, start_effect)?
     })
 }
@@ -687,6 +704,7 @@ pub fn absorb_test(
     let t = ChiSquareTest {
         log_density: Some(mean(&density.concat())),
         log_bayes_factor: None,
+        alternative: None,
         ..from_differences(block_id, &d, settings.tolerance, None)?
     };
     Ok((t, p))
@@ -747,6 +765,7 @@ fn from_differences(
         start_effect,
         log_density: None,
         log_bayes_factor: None,
+        alternative: None,
         fault: None,
     })
 }
@@ -840,6 +859,7 @@ pub fn chi_square_test(
         start_effect: None,
         log_density: None,
         log_bayes_factor: None,
+        alternative: None,
         fault: None,
         stat_forward,
         dof_forward,

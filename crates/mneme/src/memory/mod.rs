@@ -29,7 +29,9 @@ pub use persist::{
     BlockManifest, MANIFEST_FILE, MEMORY_FORMAT_NAME, MEMORY_FORMAT_VERSION, Manifest,
     read_manifest,
 };
-pub use same_function::{GaussianProcesses, SameFunction, SameFunctionSettings, log_bayes_factor};
+pub use same_function::{
+    Alternative, GaussianProcesses, SameFunction, SameFunctionSettings, log_bayes_factor,
+};
 pub use select::{Score, Selector};
 pub use window::{WindowLikelihood, WindowScorer};
 #[cfg(test)]

@@ -47,6 +47,8 @@ pub struct SameFunctionSettings {
     /// as many as the candidate has. A compute budget (the factor costs `(2 max_rows)^3` per
     /// step), not a statistic.
     pub max_rows: usize,
+    /// What "one function" is weighed against (default: [`Alternative::EveryOutput`]).
+    pub alternative: Alternative,
 }
 
 impl Default for SameFunctionSettings {
@@ -54,8 +56,24 @@ impl Default for SameFunctionSettings {
         Self {
             iterations: 150,
             max_rows: 100,
+            alternative: Alternative::EveryOutput,
         }
     }
+}
+
+/// The hypothesis the merge weighs "every output one function" against, at prior odds one.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Alternative {
+    /// Every output two functions: the log odds are the sum of the outputs' log Bayes factors
+    /// (the default).
+    #[default]
+    EveryOutput,
+    /// Some outputs two functions, each of the `2^p - 1` non-empty sets of outputs equally
+    /// likely: `log(2^p - 1) - log(prod_j (1 + e^-b_j) - 1)` for the outputs' factors `b_j`,
+    /// so one output that two functions explain far better decides. Measured, not the
+    /// default: docs/EXPERIMENTS.md, "Which outputs differ".
+    SomeOutputs,
 }
 
 impl SameFunctionSettings {
@@ -82,8 +100,45 @@ impl SameFunctionSettings {
 pub struct SameFunction {
     /// log p(a, b | one function) - log p(a) - log p(b) (nats), summed over the outputs.
     pub log_bf: f64,
+    /// The same per output, in the targets' order (they sum to `log_bf`).
+    pub per_output: Vec<f64>,
     /// Rows of `a` and of `b` compared.
     pub rows: [usize; 2],
+}
+
+impl SameFunction {
+    /// The log odds of one function for every output against `alternative` (nats; prior odds
+    /// one; see [`Alternative`]).
+    pub fn log_odds(&self, alternative: Alternative) -> f64 {
+        match alternative {
+            Alternative::EveryOutput => self.log_bf,
+            Alternative::SomeOutputs => {
+                // log(prod_j (1 + e^-b_j) - 1) = log(e^s - 1), s = sum_j softplus(-b_j),
+                // through log s so that factors of thousands of nats (s below f64's range)
+                // stay finite: log softplus(x) is x where e^x is below 1e-13 of 1.
+                let log_softplus = |x: f64| {
+                    if x < -30.0 {
+                        x
+                    } else {
+                        (x.max(0.0) + (-x.abs()).exp().ln_1p()).ln()
+                    }
+                };
+                let logs: Vec<f64> = self.per_output.iter().map(|&b| log_softplus(-b)).collect();
+                let top = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let log_s = top + logs.iter().map(|l| (l - top).exp()).sum::<f64>().ln();
+                let s = log_s.exp();
+                let log_expm1 = if s > 30.0 {
+                    s + (-(-s).exp()).ln_1p()
+                } else if s > 0.0 {
+                    log_s + (s.exp_m1() / s).ln()
+                } else {
+                    log_s
+                };
+                let p = self.per_output.len() as i32;
+                (2f64.powi(p) - 1.0).ln() - log_expm1
+            }
+        }
+    }
 }
 
 /// A data set's pairs of rows: for each pair i < j (in the order (0, 1), (0, 2), ..., (1, 2),
@@ -382,11 +437,13 @@ pub fn log_bayes_factor(
         let (two, _) = max_evidence(&[(&b_pairs, &b_y), (&c_pairs, &c_y)], settings.iterations)?;
         Ok(one - two)
     };
-    let log_bf = super::merge::parallel_map(&outputs, per_output, "the Gaussian-process factor")?
-        .into_iter()
-        .sum::<Result<f64>>()?;
+    let per_output =
+        super::merge::parallel_map(&outputs, per_output, "the Gaussian-process factor")?
+            .into_iter()
+            .collect::<Result<Vec<f64>>>()?;
     Ok(SameFunction {
-        log_bf,
+        log_bf: per_output.iter().sum(),
+        per_output,
         rows: [b_rows.len(), c_rows.len()],
     })
 }

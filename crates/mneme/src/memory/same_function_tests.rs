@@ -5,7 +5,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-use super::same_function::{GaussianProcesses, SameFunctionSettings, log_bayes_factor};
+use super::same_function::{
+    Alternative, GaussianProcesses, SameFunction, SameFunctionSettings, log_bayes_factor,
+};
 use crate::Error;
 use crate::model::Dataset;
 
@@ -41,6 +43,62 @@ fn the_same_function_in_another_region_is_one_and_a_flipped_action_two() -> crat
     assert!(same.log_bf > 0.0, "same dynamics: {}", same.log_bf);
     assert!(flipped.log_bf < 0.0, "flipped: {}", flipped.log_bf);
     assert_eq!(same.rows, [60, 60]);
+    Ok(())
+}
+
+/// The outputs' factors sum to the factor; against "some outputs two" the log odds are those of
+/// the mixture over the non-empty sets of outputs, enumerated here, stable where the factors
+/// are thousands of nats, and decided by one output that two functions explain far better.
+#[test]
+fn some_outputs_weighs_every_set_of_differing_outputs() -> crate::Result<()> {
+    let s = SameFunctionSettings::default();
+    let flipped = log_bayes_factor(
+        &rows(1.0, -1.0, 0.3, 40, 1),
+        &rows(-1.0, -0.3, 1.0, 40, 3),
+        &s,
+    )?;
+    assert_eq!(flipped.per_output.len(), 2);
+    let sum: f64 = flipped.per_output.iter().sum();
+    assert!((sum - flipped.log_bf).abs() <= 1e-12 * sum.abs().max(1.0));
+    assert_eq!(flipped.log_odds(Alternative::EveryOutput), flipped.log_bf);
+    // log p(same) / p(different), p(different) the mean over the non-empty sets S of
+    // prod_{j in S} p2_j prod_{j not in S} p1_j, relative to prod_j p1_j: e^-b_j for j in S.
+    let enumerated = |b: &[f64]| {
+        let p = b.len();
+        let mean = (1..1usize << p)
+            .map(|set| {
+                let log: f64 = (0..p).filter(|j| set >> j & 1 == 1).map(|j| -b[j]).sum();
+                log.exp()
+            })
+            .sum::<f64>()
+            / ((1usize << p) - 1) as f64;
+        -mean.ln()
+    };
+    let of = |b: &[f64]| SameFunction {
+        log_bf: b.iter().sum(),
+        per_output: b.to_vec(),
+        rows: [50, 50],
+    };
+    for b in [
+        vec![3.0, -2.0, 0.5],
+        vec![0.0, 0.0],
+        vec![40.0, 35.0, 20.0, 31.0],
+        vec![-20.0, 15.0],
+        vec![1e-9, -1e-9, 2.0],
+    ] {
+        let (got, want) = (of(&b).log_odds(Alternative::SomeOutputs), enumerated(&b));
+        assert!(
+            (got - want).abs() <= 1e-9 * want.abs().max(1.0),
+            "{b:?}: {got} against {want}"
+        );
+    }
+    // Factors of thousands of nats: finite, and one output far below 0 decides.
+    let strong = of(&[2000.0, 3000.0, 2500.0]).log_odds(Alternative::SomeOutputs);
+    assert!(strong.is_finite() && strong > 1000.0, "{strong}");
+    let one_differs = of(&[2000.0, 3000.0, -40.0]);
+    assert!(one_differs.log_bf > 0.0);
+    let odds = one_differs.log_odds(Alternative::SomeOutputs);
+    assert!((odds - (7f64.ln() - 40.0)).abs() < 1e-9, "{odds}");
     Ok(())
 }
 

@@ -836,6 +836,7 @@ fn decision_reasons_state_what_decided() -> Result<()> {
         start_effect: None,
         log_density: None,
         log_bayes_factor: None,
+        alternative: None,
         fault: None,
     };
     let with = |p: f64, start: Option<f64>| ChiSquareTest {

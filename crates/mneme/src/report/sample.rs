@@ -245,6 +245,7 @@ fn episode(k: usize, p: &Plan) -> (EpisodeSummary, Vec<StepRecord>) {
                 start_effect: Some(if same { 8.0 } else { -2100.0 }),
                 log_density: Some(if same { 21.0 } else { -619.0 }),
                 log_bayes_factor: None,
+                alternative: None,
                 fault: None,
             }
         })
