@@ -8,7 +8,8 @@
 //! `cargo run --release -p mneme --example gp_probe -- K RUN_DIR...` prints one line per pair:
 //! the folder, the block's environment, K, the candidate's environment, whether they are the
 //! same, the rows compared of the block and of the candidate, log BF per candidate row, and
-//! each output's log BF per candidate row (comma-separated).
+//! each output's log BF per candidate row (comma-separated), the block's episodes and the
+//! candidate's (episode indices; the block's joined by `+`).
 
 mod common;
 
@@ -23,13 +24,19 @@ fn main() -> Result<()> {
         settings.iterations = v.parse().context("ITERS must be a count")?;
     }
     let others = common::others(2)?;
-    println!("dir env k cand same n_b n_c log_bf_per_row per_output");
+    println!("dir env k cand same n_b n_c log_bf_per_row per_output block_episodes episode");
     for (dir, run) in &runs {
         for env in &run.envs() {
             if run.of_env(env).len() < k + 1 {
                 continue;
             }
             let block = run.first_rows(env, k)?;
+            let block_episodes: Vec<String> = run
+                .of_env(env)
+                .iter()
+                .take(k)
+                .map(|e| e.0.to_string())
+                .collect();
             for (e, _, c) in run.candidates(env, k, 3, others) {
                 let same = log_bayes_factor(&block, c, &settings)?;
                 let n = same.rows[1] as f64;
@@ -39,13 +46,14 @@ fn main() -> Result<()> {
                     .map(|b| format!("{:.3}", b / n))
                     .collect();
                 println!(
-                    "{dir} {env} {k} {} {} {} {} {:.3} {}",
+                    "{dir} {env} {k} {} {} {} {} {:.3} {} {} {e}",
                     run.env_of(*e),
                     run.env_of(*e) == env.as_str(),
                     same.rows[0],
                     same.rows[1],
                     same.log_bf / n,
-                    per_output.join(",")
+                    per_output.join(","),
+                    block_episodes.join("+")
                 );
             }
         }
