@@ -46,13 +46,29 @@ fn decisions_are_as_expected(test: MergeTest) -> mneme::Result<()> {
         // best block's (the largest), with its sign.
         for e in &out.record.summary.episodes[1..] {
             let d = &e.memory_decision;
-            let bf = |t: &mneme::memory::ChiSquareTest| t.log_bayes_factor.unwrap_or(f64::NAN);
-            let decisive = match d.action {
-                MemoryAction::Merged => d.tests.iter().find(|t| t.block == d.block).map(bf),
-                _ => d.tests.iter().map(bf).reduce(f64::max),
-            }
-            .unwrap_or(f64::NAN);
+            let bf = |t: &&mneme::memory::ChiSquareTest| t.log_bayes_factor.unwrap_or(f64::NAN);
+            let test = match d.action {
+                MemoryAction::Merged => d.tests.iter().find(|t| t.block == d.block),
+                _ => d
+                    .tests
+                    .iter()
+                    .filter(|t| bf(t).is_finite())
+                    .max_by(|a, b| bf(a).total_cmp(&bf(b))),
+            };
+            let decisive = test.map_or(f64::NAN, |t| bf(&t));
             assert!(decisive.is_finite(), "no factor recorded: {:?}", d.tests);
+            // Its outputs' factors, which sum to it, are in the record and the reason.
+            let per_output = test.and_then(|t| t.per_output.clone()).unwrap_or_default();
+            assert_eq!(per_output.len(), 6, "{:?}", d.tests);
+            let sum: f64 = per_output.iter().sum();
+            assert!((sum - decisive).abs() <= 1e-9 * decisive.abs().max(1.0));
+            let listed: Vec<String> = per_output.iter().map(|v| format!("{v:+.1}")).collect();
+            assert!(
+                d.reason
+                    .contains(&format!("per output {}", listed.join(" "))),
+                "{}",
+                d.reason
+            );
             assert_eq!(
                 decisive > 0.0,
                 d.action == MemoryAction::Merged,

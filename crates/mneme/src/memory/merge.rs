@@ -125,6 +125,11 @@ pub struct ChiSquareTest {
     /// (absent from the JSON) for the default alternative and the other tests.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub alternative: Option<super::Alternative>,
+    /// `gp_bayes_factor`: each output's log Bayes factor of one function against two (nats,
+    /// in the targets' order; they sum to the factor for every output), so a record shows
+    /// which outputs agreed. `None` (absent from the JSON) otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub per_output: Option<Vec<f64>>,
     /// Why the block could not be tested (its predictive is not finite on the episode's
     /// rows, e.g. far outside its data): it fails. `None` (absent from the JSON) otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -148,6 +153,7 @@ impl ChiSquareTest {
             log_density: None,
             log_bayes_factor: None,
             alternative: None,
+            per_output: None,
             fault: Some(fault),
         }
     }
@@ -175,6 +181,7 @@ impl ChiSquareTest {
             log_density: None,
             log_bayes_factor: Some(odds),
             alternative: (alternative != super::Alternative::EveryOutput).then_some(alternative),
+            per_output: Some(same.per_output.clone()),
             fault: None,
         }
     }
@@ -203,10 +210,14 @@ impl ChiSquareTest {
                 Some(super::Alternative::SomeOutputs) => "two for some of the outputs",
                 _ => "two",
             };
+            let outputs = self.per_output.as_ref().map_or(String::new(), |b| {
+                let each: Vec<String> = b.iter().map(|v| format!("{v:+.1}")).collect();
+                format!("; per output {}", each.join(" "))
+            });
             let why = format!(
                 "the log Bayes factor of one function for its {} and the episode's {} \
-                 transitions against {against} is {bf:+.1} nats ({:+.2} per transition): one \
-                 function's posterior probability at prior odds one is {:.3}",
+                 transitions against {against} is {bf:+.1} nats ({:+.2} per transition{outputs}): \
+                 one function's posterior probability at prior odds one is {:.3}",
                 self.dof_forward, self.dof_backward, self.effect, self.p_forward
             );
             return if self.p_forward > threshold {
@@ -646,6 +657,7 @@ pub fn held_out_test(
         log_density: Some(mean(&density)),
         log_bayes_factor: None,
         alternative: None,
+        per_output: None,
         ..from_differences(block_id, &d, settings.tolerance, start_effect)?
     })
 }
@@ -705,6 +717,7 @@ pub fn absorb_test(
         log_density: Some(mean(&density.concat())),
         log_bayes_factor: None,
         alternative: None,
+        per_output: None,
         ..from_differences(block_id, &d, settings.tolerance, None)?
     };
     Ok((t, p))
@@ -766,6 +779,7 @@ fn from_differences(
         log_density: None,
         log_bayes_factor: None,
         alternative: None,
+        per_output: None,
         fault: None,
     })
 }
@@ -860,6 +874,7 @@ pub fn chi_square_test(
         log_density: None,
         log_bayes_factor: None,
         alternative: None,
+        per_output: None,
         fault: None,
         stat_forward,
         dof_forward,

@@ -837,6 +837,7 @@ fn decision_reasons_state_what_decided() -> Result<()> {
         log_density: None,
         log_bayes_factor: None,
         alternative: None,
+        per_output: None,
         fault: None,
     };
     let with = |p: f64, start: Option<f64>| ChiSquareTest {

@@ -246,6 +246,7 @@ fn episode(k: usize, p: &Plan) -> (EpisodeSummary, Vec<StepRecord>) {
                 log_density: Some(if same { 21.0 } else { -619.0 }),
                 log_bayes_factor: None,
                 alternative: None,
+                per_output: None,
                 fault: None,
             }
         })
