@@ -9,6 +9,8 @@
 //! larger block's environment, its episodes, the candidate's environment, whether they are the
 //! same, the rows compared, log BF per candidate row and each output's.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -51,21 +53,12 @@ fn main() -> Result<()> {
                     (a, b)
                 };
                 let same = log_bayes_factor(&big.data, &small.data, settings)?;
-                let n = same.rows[1] as f64;
-                let per_output: Vec<String> = same
-                    .per_output
-                    .iter()
-                    .map(|v| format!("{:.3}", v / n))
-                    .collect();
                 let (env, cand) = (majority(big, &schedule), majority(small, &schedule));
                 println!(
-                    "{dir} {env} {} {cand} {} {} {} {:.3} {}",
+                    "{dir} {env} {} {cand} {} {}",
                     big.history.len(),
                     env == cand,
-                    same.rows[0],
-                    same.rows[1],
-                    same.log_bf / n,
-                    per_output.join(",")
+                    common::factor_columns(&same)
                 );
             }
         }

@@ -39,20 +39,11 @@ fn main() -> Result<()> {
                 .collect();
             for (e, _, c) in run.candidates(env, k, 3, others) {
                 let same = log_bayes_factor(&block, c, &settings)?;
-                let n = same.rows[1] as f64;
-                let per_output: Vec<String> = same
-                    .per_output
-                    .iter()
-                    .map(|b| format!("{:.3}", b / n))
-                    .collect();
                 println!(
-                    "{dir} {env} {k} {} {} {} {} {:.3} {} {} {e}",
+                    "{dir} {env} {k} {} {} {} {} {e}",
                     run.env_of(*e),
                     run.env_of(*e) == env.as_str(),
-                    same.rows[0],
-                    same.rows[1],
-                    same.log_bf / n,
-                    per_output.join(","),
+                    common::factor_columns(&same),
                     block_episodes.join("+")
                 );
             }

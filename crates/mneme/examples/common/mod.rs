@@ -338,3 +338,21 @@ pub fn probe_args(name: &str) -> Result<(usize, Vec<(String, RunEpisodes)>)> {
         .collect::<Result<_>>()?;
     Ok((k, runs))
 }
+
+/// A Gaussian-process factor's columns in `gp_probe`'s lines: the rows of both data sets, the
+/// factor per candidate row and each output's (comma-separated), space-separated.
+pub fn factor_columns(same: &mneme::memory::SameFunction) -> String {
+    let n = same.rows[1] as f64;
+    let per_output: Vec<String> = same
+        .per_output
+        .iter()
+        .map(|b| format!("{:.3}", b / n))
+        .collect();
+    format!(
+        "{} {} {:.3} {}",
+        same.rows[0],
+        same.rows[1],
+        same.log_bf / n,
+        per_output.join(",")
+    )
+}
