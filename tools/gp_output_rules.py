@@ -5,37 +5,21 @@
     python3 tools/gp_output_rules.py probe.txt [more.txt ...]
 
 Each line of `gp_probe` is one pair (a block of an environment's first K episodes, a
-candidate episode) with each output's log Bayes factor b_j per candidate row. The rules:
+candidate episode) with, per candidate row, each output's log Bayes factor b_j and the log
+odds of the two merge rules the memory has (`[memory.same_function] alternative`):
 
-- `sum` (the memory's `gp_bayes_factor`): merge when sum_j b_j > 0, i.e. "every output one
+- `sum` (`every_output`, the default): merge when sum_j b_j > 0, i.e. "every output one
   function" against "every output two";
-- `some output` (not in the memory): prior odds one between "every output one function" and
+- `some output` (`some_outputs`): prior odds one between "every output one function" and
   "the dynamics differ", the latter spread evenly over the 2^p - 1 non-empty sets of outputs
-  that differ; merge when log odds = log(2^p - 1) - log(prod_j (1 + e^-b_j) - 1) > 0, so that
-  one output that two functions explain far better decides, whatever the others say.
+  that differ; merge when its log odds (`SameFunction::log_odds`, printed by the probe) are
+  above 0, so that one output that two functions explain far better decides.
 
 Prints, per rule and per kind of pair (same environment or not), the pairs merged and the
 statistic per candidate row, then the pairs of each kind whose lowest output factor is
 negative, with every output's factor (nats, whole candidate).
 """
-import math
 import sys
-
-
-def softplus(x):
-    return x + math.log1p(math.exp(-x)) if x > 0 else math.log1p(math.exp(x))
-
-
-def log_expm1(s):
-    """log(e^s - 1) for s >= 0."""
-    if s > 30:
-        return s + math.log1p(-math.exp(-s))
-    return math.log(math.expm1(s)) if s > 0 else -math.inf
-
-
-def some_output(b):
-    """The log odds of every output one function against some outputs two (see the docs)."""
-    return math.log(2 ** len(b) - 1) - log_expm1(sum(softplus(-x) for x in b))
 
 
 def pairs(paths):
@@ -46,7 +30,8 @@ def pairs(paths):
                 continue
             n = int(t[6])
             per = [float(v) * n for v in t[8].split(",")]
-            yield dict(dir=t[0], env=t[1], cand=t[3], same=t[4] == "true", n=n, per=per)
+            yield dict(dir=t[0], env=t[1], cand=t[3], same=t[4] == "true", n=n, per=per,
+                       some=float(t[9]) * n)
 
 
 def main():
@@ -55,13 +40,14 @@ def main():
     rows = list(pairs(sys.argv[1:]))
     print("| rule | pairs | merged | per row: min / median / max |")
     print("| --- | --- | --- | --- |")
-    for label, rule in [("sum", sum), ("some output", some_output)]:
+    rules = [("sum", lambda r: sum(r["per"])), ("some output", lambda r: r["some"])]
+    for label, rule in rules:
         for same in (True, False):
             sel = [r for r in rows if r["same"] == same]
             if not sel:
                 continue
-            stats = sorted(rule(r["per"]) / r["n"] for r in sel)
-            merged = sum(rule(r["per"]) > 0 for r in sel)
+            stats = sorted(rule(r) / r["n"] for r in sel)
+            merged = sum(rule(r) > 0 for r in sel)
             kind = "same environment" if same else "other environments"
             print(f"| {label} | {kind} | {merged} of {len(sel)} | {stats[0]:+.2f} / "
                   f"{stats[len(stats) // 2]:+.2f} / {stats[-1]:+.2f} |")

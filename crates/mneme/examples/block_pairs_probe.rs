@@ -7,17 +7,16 @@
 //! `cargo run --release -p mneme --example block_pairs_probe -- RUN_DIR...` prints one line per
 //! pair in `gp_probe`'s columns (so `tools/gp_output_rules.py` tallies them): the folder, the
 //! larger block's environment, its episodes, the candidate's environment, whether they are the
-//! same, the rows compared, log BF per candidate row and each output's.
+//! same, the rows compared, and per candidate row log BF, each output's and the log odds
+//! against "some outputs two".
 
 mod common;
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use anyhow::{Context, Result};
-use mneme::experiment::{CONFIG_FILE, ExperimentConfig, MEMORY_DIR};
-use mneme::memory::{Block, Memory, log_bayes_factor};
-use mneme::report::{SUMMARY_FILE, read_summary};
+use anyhow::Result;
+use mneme::memory::{Block, log_bayes_factor};
 
 /// The environment most of `block`'s episodes ran in (ties: the first in name order).
 fn majority<'a>(block: &Block, schedule: &'a [String]) -> &'a str {
@@ -35,15 +34,10 @@ fn majority<'a>(block: &Block, schedule: &'a [String]) -> &'a str {
 fn main() -> Result<()> {
     let dirs: Vec<String> = std::env::args().skip(1).collect();
     anyhow::ensure!(!dirs.is_empty(), "usage: block_pairs_probe RUN_DIR...");
-    println!("dir env k cand same n_b n_c log_bf_per_row per_output");
+    println!("dir env k cand same n_b n_c log_bf_per_row per_output some_outputs_per_row");
     for dir in &dirs {
-        let dir_path = Path::new(dir);
-        let path = dir_path.join(CONFIG_FILE);
-        let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
-        let config = ExperimentConfig::from_toml(&text, &path.display().to_string())?;
+        let (config, schedule, memory) = common::run_folder(Path::new(dir))?;
         let settings = &config.memory.same_function;
-        let schedule = read_summary(&dir_path.join(SUMMARY_FILE))?.schedule;
-        let memory = Memory::load(&dir_path.join(MEMORY_DIR))?;
         let blocks = memory.blocks();
         for (i, a) in blocks.iter().enumerate() {
             for b in &blocks[i + 1..] {

@@ -7,9 +7,10 @@
 //!
 //! `cargo run --release -p mneme --example gp_probe -- K RUN_DIR...` prints one line per pair:
 //! the folder, the block's environment, K, the candidate's environment, whether they are the
-//! same, the rows compared of the block and of the candidate, log BF per candidate row, and
-//! each output's log BF per candidate row (comma-separated), the block's episodes and the
-//! candidate's (episode indices; the block's joined by `+`).
+//! same, the rows compared of the block and of the candidate, per candidate row log BF, each
+//! output's (comma-separated) and the log odds against "some outputs two"
+//! (`Alternative::SomeOutputs`), then the block's episodes and the candidate's (episode
+//! indices; the block's joined by `+`).
 
 mod common;
 
@@ -24,7 +25,9 @@ fn main() -> Result<()> {
         settings.iterations = v.parse().context("ITERS must be a count")?;
     }
     let others = common::others(2)?;
-    println!("dir env k cand same n_b n_c log_bf_per_row per_output block_episodes episode");
+    println!(
+        "dir env k cand same n_b n_c log_bf_per_row per_output some_outputs_per_row block_episodes episode"
+    );
     for (dir, run) in &runs {
         for env in &run.envs() {
             if run.of_env(env).len() < k + 1 {

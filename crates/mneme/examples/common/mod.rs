@@ -21,6 +21,17 @@ pub type Episode = (usize, usize, Dataset);
 /// environments and the candidate episodes.
 pub type MergeCase<'a> = (&'static str, String, Vec<String>, Vec<&'a Episode>);
 
+/// A run folder's resolved config (`config.toml`), the environment of every episode of its
+/// schedule (`summary.json`) and its memory.
+pub fn run_folder(dir: &Path) -> Result<(ExperimentConfig, Vec<String>, Memory)> {
+    let path = dir.join(mneme::experiment::CONFIG_FILE);
+    let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
+    let config = ExperimentConfig::from_toml(&text, &path.display().to_string())?;
+    let summary = mneme::report::read_summary(&dir.join(mneme::report::SUMMARY_FILE))?;
+    let memory = Memory::load(&dir.join(mneme::experiment::MEMORY_DIR))?;
+    Ok((config, summary.schedule, memory))
+}
+
 /// A run folder's config and memory episodes, with each episode's true environment.
 pub struct RunEpisodes {
     /// The run's resolved config (`config.toml`).
@@ -34,15 +45,11 @@ pub struct RunEpisodes {
 impl RunEpisodes {
     /// Reads `dir`'s config, summary and memory.
     pub fn load(dir: &Path) -> Result<Self> {
-        let path = dir.join(mneme::experiment::CONFIG_FILE);
-        let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
-        let config = ExperimentConfig::from_toml(&text, &path.display().to_string())?;
-        let summary = mneme::report::read_summary(&dir.join(mneme::report::SUMMARY_FILE))?;
-        let episodes = Memory::load(&dir.join(mneme::experiment::MEMORY_DIR))?.episodes()?;
+        let (config, schedule, memory) = run_folder(dir)?;
         Ok(Self {
             config,
-            schedule: summary.schedule,
-            episodes,
+            schedule,
+            episodes: memory.episodes()?,
         })
     }
 
@@ -339,8 +346,9 @@ pub fn probe_args(name: &str) -> Result<(usize, Vec<(String, RunEpisodes)>)> {
     Ok((k, runs))
 }
 
-/// A Gaussian-process factor's columns in `gp_probe`'s lines: the rows of both data sets, the
-/// factor per candidate row and each output's (comma-separated), space-separated.
+/// A Gaussian-process factor's columns in `gp_probe`'s lines, space-separated: the rows of
+/// both data sets, per candidate row the factor, each output's (comma-separated) and the log
+/// odds against "some outputs two" (`Alternative::SomeOutputs`).
 pub fn factor_columns(same: &mneme::memory::SameFunction) -> String {
     let n = same.rows[1] as f64;
     let per_output: Vec<String> = same
@@ -348,11 +356,13 @@ pub fn factor_columns(same: &mneme::memory::SameFunction) -> String {
         .iter()
         .map(|b| format!("{:.3}", b / n))
         .collect();
+    let some = same.log_odds(mneme::memory::Alternative::SomeOutputs);
     format!(
-        "{} {} {:.3} {}",
+        "{} {} {:.3} {} {:.3}",
         same.rows[0],
         same.rows[1],
         same.log_bf / n,
-        per_output.join(",")
+        per_output.join(","),
+        some / n
     )
 }
